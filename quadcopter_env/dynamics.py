@@ -1,0 +1,227 @@
+"""Pure, batched quadcopter dynamics (model.md sections 2-4 and 8). No gymnasium, no RNG, no state.
+
+State layout ``(..., 13)``, float64:
+
+=====  ========  =====  ======  ===============================================
+index  name      unit   frame   meaning
+=====  ========  =====  ======  ===============================================
+0-2    p_N       m      N       position of the centre of mass
+3-5    v_N       m/s    N       velocity (inertial, paper eq. 8)
+6-9    q_NC      -      C -> N  unit quaternion ``[w, x, y, z]``
+10-12  w_C       rad/s  C       angular velocity of C in N, body components
+=====  ========  =====  ======  ===============================================
+
+Motor speeds ``omega`` are ``(..., 4)`` in rad/s, order (front, left, back, right), clipped to
+``[omega_min, omega_max]`` (the motors cannot go beyond) and held constant over a call.
+
+The compiled scalar functions (``*_s``) are the one implementation of the physics: the batched functions
+here and the environments' step kernels call them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from quadcopter_env._batch import apply_rows
+from quadcopter_env.params import QuadParams
+from quadcopter_env.rotations import (
+    body_rates_from_euler_rates,
+    euler_from_quat,
+    euler_rates_from_body_rates,
+    quat_from_euler,
+)
+
+STATE_SIZE = 13
+P_N, V_N, Q_NC, W_C = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
+
+# Columns of the packed parameter rows (quadcopter_env.params.FIELDS).
+_MASS, _ARM, _G, _K, _KT, _WMIN, _WMAX = range(7)
+
+
+@njit(cache=True, inline="always")
+def wrench_s(omega: np.ndarray, p: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """Accelerations that stay constant over a control period (zero-order hold on motor speeds).
+
+    Returns ``(T/m, M_x/I_t, M_y/I_t, M_z/I_z, (I_z - I_t)/I_t, g)`` from motor speeds (rad/s) and one
+    packed parameter row; speeds are clipped to the motor limits first.
+    """
+    lo, hi = p[_WMIN], p[_WMAX]
+    f = min(hi, max(lo, omega[0])) ** 2
+    l = min(hi, max(lo, omega[1])) ** 2  # noqa: E741 (the paper's name for the left motor)
+    b = min(hi, max(lo, omega[2])) ** 2
+    r = min(hi, max(lo, omega[3])) ** 2
+    m, L, k, kt = p[_MASS], p[_ARM], p[_K], p[_KT]
+    i_t, i_z = 0.5 * m * L * L, m * L * L
+    thrust = k * (f + l + b + r)
+    m_x = k * L * (l - r)  # more left thrust rolls +a
+    m_y = k * L * (b - f)  # more back thrust pitches +b (nose down)
+    m_z = kt * (f + b - l - r)  # drag reaction opposes each rotor's spin
+    return thrust / m, m_x / i_t, m_y / i_t, m_z / i_z, (i_z - i_t) / i_t, p[_G]
+
+
+@njit(cache=True, inline="always")
+def derivative_s(x: np.ndarray, wr: tuple, out: np.ndarray) -> None:
+    """Time derivative of one 13-value state under the wrench ``wr`` of :func:`wrench_s`, into ``out``."""
+    t_m, al_x, al_y, al_z, gyro, g = wr
+    w, qx, qy, qz = x[6], x[7], x[8], x[9]
+    wx, wy, wz = x[10], x[11], x[12]
+    out[0], out[1], out[2] = x[3], x[4], x[5]
+    # m r'' = T c_z - m g n_z, with c_z = R(q) e_z.
+    out[3] = t_m * 2.0 * (qx * qz + w * qy)
+    out[4] = t_m * 2.0 * (qy * qz - w * qx)
+    out[5] = t_m * (1.0 - 2.0 * (qx * qx + qy * qy)) - g
+    # q' = q (x) (0, w_C) / 2.
+    out[6] = -0.5 * (qx * wx + qy * wy + qz * wz)
+    out[7] = 0.5 * (w * wx + qy * wz - qz * wy)
+    out[8] = 0.5 * (w * wy + qz * wx - qx * wz)
+    out[9] = 0.5 * (w * wz + qx * wy - qy * wx)
+    # Euler's equations for the axisymmetric body I = diag(I_t, I_t, I_z).
+    out[10] = al_x - gyro * wy * wz
+    out[11] = al_y + gyro * wx * wz
+    out[12] = al_z
+
+
+@njit(cache=True, inline="always")
+def rk4_s(x: np.ndarray, wr: tuple, h: float, substeps: int, scratch: np.ndarray) -> None:
+    """Advance one state in place by ``substeps`` classical RK4 steps of ``h`` s, renormalising ``q``.
+
+    ``scratch`` is a ``(5, 13)`` work array.
+    """
+    k1, k2, k3, k4, tmp = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
+    for _ in range(substeps):
+        derivative_s(x, wr, k1)
+        for j in range(STATE_SIZE):
+            tmp[j] = x[j] + 0.5 * h * k1[j]
+        derivative_s(tmp, wr, k2)
+        for j in range(STATE_SIZE):
+            tmp[j] = x[j] + 0.5 * h * k2[j]
+        derivative_s(tmp, wr, k3)
+        for j in range(STATE_SIZE):
+            tmp[j] = x[j] + h * k3[j]
+        derivative_s(tmp, wr, k4)
+        for j in range(STATE_SIZE):
+            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        norm = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+        for j in range(6, 10):
+            x[j] /= norm
+
+
+@njit(cache=True)
+def _derivative_rows(x: np.ndarray, omega: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
+    for i in range(x.shape[0]):
+        derivative_s(x[i], wrench_s(omega[i], p[i]), out[i])
+
+
+@njit(cache=True)
+def _rk4_rows(
+    x: np.ndarray, omega: np.ndarray, p: np.ndarray, h: float, substeps: int, out: np.ndarray
+) -> None:
+    scratch = np.empty((5, STATE_SIZE))
+    for i in range(x.shape[0]):
+        out[i] = x[i]
+        rk4_s(out[i], wrench_s(omega[i], p[i]), h, substeps, scratch)
+
+
+def _param_rows(params: QuadParams) -> np.ndarray:
+    """Packed parameters: ``(7,)`` for scalar fields, ``(N, 7)`` for per-vehicle fields (broadcasts)."""
+    packed = params.as_array()
+    return packed[0] if params.num_vehicles is None else packed
+
+
+def state_derivative(x: np.ndarray, omega: np.ndarray, params: QuadParams) -> np.ndarray:
+    """``dx/dt`` of states ``x`` ``(..., 13)`` under motor speeds ``omega`` ``(..., 4)`` (rad/s)."""
+    return apply_rows(_derivative_rows, STATE_SIZE, x, omega, _param_rows(params))
+
+
+def rk4_step(
+    x: np.ndarray, omega: np.ndarray, params: QuadParams, dt: float, substeps: int = 1
+) -> np.ndarray:
+    """Advance states ``x`` ``(..., 13)`` by ``dt`` seconds in ``substeps`` equal RK4 steps.
+
+    Motor speeds ``omega`` ``(..., 4)`` (rad/s) are held over ``dt``; the quaternion is renormalised after
+    every RK4 step. Leading axes of ``x``, ``omega`` and per-vehicle ``params`` broadcast.
+    """
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+    if int(substeps) != substeps or substeps < 1:
+        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+    h, n = float(dt) / int(substeps), int(substeps)
+    return apply_rows(lambda a, b, c, out: _rk4_rows(a, b, c, h, n, out), STATE_SIZE, x, omega, _param_rows(params))
+
+
+# ----------------------------------------------------------------------------------------------------
+# The paper's 12-value Euler-angle state (model.md section 3): for observations, tests and teaching.
+
+
+def paper_state_from_state(x: np.ndarray) -> np.ndarray:
+    """``(..., 13)`` state -> paper state ``(x, y, z, a, b, c, x', y', z', a', b', c')`` ``(..., 12)``."""
+    x = np.asarray(x, dtype=np.float64)
+    euler = euler_from_quat(x[..., Q_NC])
+    rates = euler_rates_from_body_rates(euler, x[..., W_C])
+    return np.concatenate([x[..., P_N], euler, x[..., V_N], rates], axis=-1)
+
+
+def state_from_paper_state(s: np.ndarray) -> np.ndarray:
+    """Paper state ``(..., 12)`` -> ``(..., 13)`` state (quaternion from the angles, ``w_C = J q'``)."""
+    s = np.asarray(s, dtype=np.float64)
+    euler = s[..., 3:6]
+    w_C = body_rates_from_euler_rates(euler, s[..., 9:12])
+    return np.concatenate([s[..., 0:3], s[..., 6:9], quat_from_euler(euler), w_C], axis=-1)
+
+
+def make_state(
+    p_N: np.ndarray = (0.0, 0.0, 0.0),
+    v_N: np.ndarray = (0.0, 0.0, 0.0),
+    euler: np.ndarray = (0.0, 0.0, 0.0),
+    w_C: np.ndarray = (0.0, 0.0, 0.0),
+) -> np.ndarray:
+    """Build ``(..., 13)`` states from position (m), velocity (m/s), paper Euler angles (rad), body rates."""
+    parts = [np.asarray(v, dtype=np.float64) for v in (p_N, v_N, euler, w_C)]
+    lead = np.broadcast_shapes(*(v.shape[:-1] for v in parts))
+    p, v, e, w = (np.broadcast_to(part, (*lead, 3)) for part in parts)
+    return np.concatenate([p, v, quat_from_euler(e), w], axis=-1)
+
+
+def euler_state_derivative(s: np.ndarray, omega: np.ndarray, params: QuadParams) -> np.ndarray:
+    """The paper's Euler-angle equations of motion (model.md section 3), written independently.
+
+    ``s`` is the paper state ``(..., 12)``; returns its time derivative. Singular at ``cos b = 0``. The
+    environments integrate the quaternion form; this one exists to cross-check it.
+    """
+    s = np.asarray(s, dtype=np.float64)
+    u = np.clip(np.asarray(omega, dtype=np.float64), params.omega_min, params.omega_max) ** 2
+    f, l, b2, r = u[..., 0], u[..., 1], u[..., 2], u[..., 3]  # noqa: E741
+    m, L, g, k, kt = params.mass, params.arm_length, params.g, params.k_force, params.k_torque
+    a, b, c = s[..., 3], s[..., 4], s[..., 5]
+    da, db, dc = s[..., 9], s[..., 10], s[..., 11]
+    sa, ca, sb, cb, sc, cc = np.sin(a), np.cos(a), np.sin(b), np.cos(b), np.sin(c), np.cos(c)
+    thrust_per_mass = k * (f + l + b2 + r) / m
+    accel = np.stack([thrust_per_mass * sb, -thrust_per_mass * sa * cb, thrust_per_mass * ca * cb - g], axis=-1)
+    # w = J q'
+    wx, wy, wz = cb * cc * da + sc * db, -cb * sc * da + cc * db, sb * da + dc
+    dwx = 2 * k * (l - r) / (m * L) - wy * wz
+    dwy = 2 * k * (b2 - f) / (m * L) + wx * wz
+    dwz = kt * (f + b2 - l - r) / (m * L**2)
+    # q'' = J^-1 (w' - J' q')
+    jdot = np.stack(
+        [
+            -da * db * sb * cc - da * dc * cb * sc + db * dc * cc,
+            da * db * sb * sc - da * dc * cb * cc - db * dc * sc,
+            da * db * cb,
+        ],
+        axis=-1,
+    )
+    rhs = np.stack([dwx, dwy, dwz], axis=-1) - jdot
+    tb = np.tan(b)
+    qdd = np.stack(
+        [
+            (cc * rhs[..., 0] - sc * rhs[..., 1]) / cb,
+            sc * rhs[..., 0] + cc * rhs[..., 1],
+            -cc * tb * rhs[..., 0] + sc * tb * rhs[..., 1] + rhs[..., 2],
+        ],
+        axis=-1,
+    )
+    return np.concatenate([s[..., 6:9], s[..., 9:12], accel, qdd], axis=-1)

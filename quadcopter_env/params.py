@@ -1,0 +1,215 @@
+"""Physical parameters of the quadcopter: one frozen dataclass, two presets, YAML loading.
+
+Every field is in SI units. Inertia and hover speed are derived, never stored, so a variant made with
+``dataclasses.replace`` can never disagree with itself. Fields may be scalars or ``(N,)`` arrays (one
+value per vehicle of a vector env); every check and derived value broadcasts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Field order of the packed parameter array handed to the compiled kernels.
+FIELDS: tuple[str, ...] = ("mass", "arm_length", "g", "k_force", "k_torque", "omega_min", "omega_max")
+
+#: Key names of the original author's ``model.yaml`` and the field each one means.
+AUTHOR_KEYS: dict[str, str] = {
+    "Mass": "mass",
+    "Radius": "arm_length",
+    "GAccel": "g",
+    "kForce": "k_force",
+    "kTorque": "k_torque",
+}
+
+# Fields that must be strictly positive, with their units; the others must be >= 0.
+_POSITIVE = {"mass": "kg", "arm_length": "m", "k_force": "N/(rad/s)^2"}
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class QuadParams:
+    """Parameters of the '+'-layout quadcopter of model.md sections 2 and 6.
+
+    Attributes:
+        mass: total mass m (kg).
+        arm_length: distance L from the centre to each rotor (m).
+        g: gravitational acceleration (m/s^2), along -n_z.
+        k_force: thrust coefficient k, thrust = k * omega^2 (N/(rad/s)^2).
+        k_torque: drag-torque coefficient k_tau, yaw torque = k_tau * omega^2 (N m/(rad/s)^2).
+        omega_min: lowest motor speed (rad/s); actions are clipped to it.
+        omega_max: highest motor speed (rad/s); actions are clipped to it.
+    """
+
+    mass: float
+    arm_length: float
+    g: float
+    k_force: float
+    k_torque: float
+    omega_min: float
+    omega_max: float
+    source: str = dataclasses.field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        where = f" in {self.source}" if self.source else ""
+        for name in FIELDS:
+            value = getattr(self, name)
+            array = np.asarray(value, dtype=np.float64)
+            if array.ndim > 1:
+                raise ValueError(f"QuadParams.{name}{where} must be a scalar or a 1-D array, got shape {array.shape}")
+            if not np.all(np.isfinite(array)):
+                raise ValueError(f"QuadParams.{name}{where} must be finite, got {value!r}")
+            if name in _POSITIVE and np.any(array <= 0):
+                raise ValueError(f"QuadParams.{name}{where} must be > 0 ({_POSITIVE[name]}), got {value!r}")
+            if name not in _POSITIVE and np.any(array < 0):
+                raise ValueError(f"QuadParams.{name}{where} must be >= 0, got {value!r}")
+            object.__setattr__(self, name, float(array) if array.ndim == 0 else array.copy())
+        if np.any(np.asarray(self.omega_max) <= np.asarray(self.omega_min)):
+            raise ValueError(
+                f"QuadParams.omega_max{where} must exceed omega_min "
+                f"(got omega_min={self.omega_min!r}, omega_max={self.omega_max!r})"
+            )
+        sizes = {np.size(getattr(self, n)) for n in FIELDS if np.ndim(getattr(self, n)) == 1}
+        if len(sizes) > 1:
+            raise ValueError(f"QuadParams{where}: per-vehicle arrays must share one length, got {sorted(sizes)}")
+
+    # Derived values (model.md sections 2 and 5).
+    @property
+    def inertia_t(self) -> float | np.ndarray:
+        """Transverse moment of inertia I_t = m L^2 / 2 (kg m^2), about c_x and c_y."""
+        return self.mass * self.arm_length**2 / 2.0
+
+    @property
+    def inertia_z(self) -> float | np.ndarray:
+        """Axial moment of inertia I_z = m L^2 (kg m^2), about the thrust axis c_z."""
+        return self.mass * self.arm_length**2
+
+    @property
+    def omega_hover(self) -> float | np.ndarray:
+        """Motor speed at which four motors carry the weight: 4 k w_h^2 = m g (rad/s)."""
+        return 0.5 * np.sqrt(self.mass * self.g / self.k_force)
+
+    @property
+    def num_vehicles(self) -> int | None:
+        """Length of the per-vehicle arrays, or None when every field is a scalar."""
+        for name in FIELDS:
+            if np.ndim(getattr(self, name)) == 1:
+                return int(np.size(getattr(self, name)))
+        return None
+
+    def as_array(self, n: int | None = None) -> np.ndarray:
+        """Pack the fields (order :data:`FIELDS`) into a C-contiguous float64 ``(n, 7)`` array."""
+        rows = self.num_vehicles if n is None else n
+        rows = 1 if rows is None else rows
+        if self.num_vehicles not in (None, rows):
+            raise ValueError(f"QuadParams holds {self.num_vehicles} vehicles, but {rows} were asked for")
+        packed = np.empty((rows, len(FIELDS)), dtype=np.float64)
+        for j, name in enumerate(FIELDS):
+            packed[:, j] = getattr(self, name)
+        return packed
+
+    def to_dict(self) -> dict[str, Any]:
+        """The physical fields as plain Python values (lists for per-vehicle arrays)."""
+        out: dict[str, Any] = {}
+        for name in FIELDS:
+            value = getattr(self, name)
+            out[name] = value.tolist() if isinstance(value, np.ndarray) else value
+        return out
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, QuadParams):
+            return NotImplemented
+        return all(np.array_equal(getattr(self, n), getattr(other, n)) for n in FIELDS)
+
+    def __hash__(self) -> int:
+        return hash(tuple(np.asarray(getattr(self, n)).tobytes() for n in FIELDS))
+
+
+# Preset values and their sources: model.md section 6.
+_SEED = {"mass": 1.0, "arm_length": 1.0, "g": 1.0, "k_force": 1.0, "k_torque": 1.0, "omega_min": 0.0}
+# omega_max = 2 w_h = 1.0 is not in the author's yaml; it lets the 'high' controller run unclipped.
+_SEED["omega_max"] = 2.0 * 0.5 * math.sqrt(_SEED["mass"] * _SEED["g"] / _SEED["k_force"])
+
+_CRAZYFLIE = {
+    "mass": 0.027,  # Bitcraze spec: 27 g takeoff weight
+    "arm_length": 0.0397,  # gym-pybullet-drones cf2p.urdf, props at +-0.0397 m
+    "g": 9.81,
+    "k_force": 2.8816e-8,  # cf2p.urdf kf = 3.16e-10 N/rpm^2 * (60/2pi)^2
+    "k_torque": 7.2404e-10,  # cf2p.urdf km = 7.94e-12 N m/rpm^2 * (60/2pi)^2
+    "omega_min": 0.0,
+}
+# omega_max = sqrt(2.25) w_h: cf2p.urdf thrust-to-weight ratio 2.25.
+_CRAZYFLIE["omega_max"] = 1.5 * 0.5 * math.sqrt(_CRAZYFLIE["mass"] * _CRAZYFLIE["g"] / _CRAZYFLIE["k_force"])
+
+PRESETS: dict[str, QuadParams] = {
+    "seed": QuadParams(**_SEED, source="preset 'seed'"),
+    "crazyflie": QuadParams(**_CRAZYFLIE, source="preset 'crazyflie'"),
+}
+
+
+def params_from_mapping(values: Mapping[str, Any], source: str = "mapping") -> QuadParams:
+    """Build :class:`QuadParams` from a mapping of field names (or the author's ``model.yaml`` names).
+
+    Unknown keys, missing keys and non-numeric values raise ``ValueError`` naming the key and ``source``.
+    Without ``omega_max`` the motors may spin up to twice the hover speed (as for the author's file).
+    """
+    fields: dict[str, float] = {}
+    for key, value in values.items():
+        name = AUTHOR_KEYS.get(key, key)
+        if name not in FIELDS:
+            known = ", ".join(FIELDS + tuple(AUTHOR_KEYS))
+            raise ValueError(f"unknown key {key!r} in {source}; known keys: {known}")
+        if name in fields:
+            raise ValueError(f"key {key!r} in {source} sets {name!r} a second time")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(
+                f"key {key!r} in {source} must be a number, got {value!r} "
+                "(write exponents with a dot, e.g. 1.0e-3, so YAML reads a float)"
+            )
+        fields[name] = float(value)
+    missing = [n for n in ("mass", "arm_length", "g", "k_force", "k_torque") if n not in fields]
+    if missing:
+        raise ValueError(f"{source} is missing the key(s) {', '.join(missing)}")
+    fields.setdefault("omega_min", 0.0)
+    if "omega_max" not in fields:
+        # The author's file has no motor limit: allow 2 w_h = sqrt(m g / k) (model.md section 6).
+        weight_per_k = fields["mass"] * fields["g"] / fields["k_force"] if fields["k_force"] > 0 else 0.0
+        fields["omega_max"] = math.sqrt(weight_per_k) if weight_per_k > 0 else math.nan
+        if math.isnan(fields["omega_max"]) and fields["k_force"] > 0 and fields["mass"] > 0:
+            raise ValueError(f"{source} needs omega_max: with g = 0 there is no hover speed to default to")
+    return QuadParams(**fields, source=source)
+
+
+def load_params(path: str | Path) -> QuadParams:
+    """Load :class:`QuadParams` from a YAML file (our field names or the author's ``model.yaml`` names)."""
+    import yaml
+
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise ValueError(f"{path} is not valid YAML: {err}") from err
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{path} must hold a mapping of parameter names to numbers, got {type(data).__name__}")
+    return params_from_mapping(data, source=str(path))
+
+
+def resolve_params(model: str | Path | QuadParams) -> QuadParams:
+    """Turn a preset name, a YAML path or a :class:`QuadParams` into :class:`QuadParams`."""
+    if isinstance(model, QuadParams):
+        return model
+    if isinstance(model, str) and model in PRESETS:
+        return PRESETS[model]
+    if isinstance(model, (str, Path)) and Path(model).suffix in (".yaml", ".yml"):
+        if not Path(model).is_file():
+            raise ValueError(f"model file {model!s} does not exist")
+        return load_params(model)
+    raise ValueError(
+        f"model={model!r} is neither a preset ({', '.join(PRESETS)}), a .yaml path, nor a QuadParams"
+    )
