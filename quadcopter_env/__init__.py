@@ -1,0 +1,25 @@
+"""quadcopter_env: ``Quadcopter-v0``, a Gymnasium environment on an exact analytic quadcopter model.
+
+``import quadcopter_env`` registers the ids, so ``gym.make("Quadcopter-v0")`` works; so does
+``gym.make("quadcopter_env:Quadcopter-v0")`` without a prior import.
+"""
+
+from quadcopter_env.env import QuadcopterEnv
+from quadcopter_env.params import PRESETS, QuadParams, load_params
+from quadcopter_env.registration import ENV_IDS, register_envs
+from quadcopter_env.tasks import REWARD_TERMS, HoverTask, RewardWeights
+
+__version__ = "0.1.0"
+__all__ = [
+    "ENV_IDS",
+    "PRESETS",
+    "REWARD_TERMS",
+    "HoverTask",
+    "QuadParams",
+    "QuadcopterEnv",
+    "RewardWeights",
+    "__version__",
+    "load_params",
+]
+
+register_envs()

@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from quadcopter_env._batch import apply_rows
-from quadcopter_env.params import QuadParams
+from quadcopter_env.params import P_ARM, P_G, P_K, P_KT, P_MASS, P_WMAX, P_WMIN, QuadParams
 from quadcopter_env.rotations import (
     body_rates_from_euler_rates,
     euler_from_quat,
@@ -37,9 +37,6 @@ from quadcopter_env.rotations import (
 STATE_SIZE = 13
 P_N, V_N, Q_NC, W_C = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
 
-# Columns of the packed parameter rows (quadcopter_env.params.FIELDS).
-_MASS, _ARM, _G, _K, _KT, _WMIN, _WMAX = range(7)
-
 
 @njit(cache=True, inline="always")
 def wrench_s(omega: np.ndarray, p: np.ndarray) -> tuple[float, float, float, float, float, float]:
@@ -48,18 +45,18 @@ def wrench_s(omega: np.ndarray, p: np.ndarray) -> tuple[float, float, float, flo
     Returns ``(T/m, M_x/I_t, M_y/I_t, M_z/I_z, (I_z - I_t)/I_t, g)`` from motor speeds (rad/s) and one
     packed parameter row; speeds are clipped to the motor limits first.
     """
-    lo, hi = p[_WMIN], p[_WMAX]
+    lo, hi = p[P_WMIN], p[P_WMAX]
     f = min(hi, max(lo, omega[0])) ** 2
     l = min(hi, max(lo, omega[1])) ** 2  # noqa: E741 (the paper's name for the left motor)
     b = min(hi, max(lo, omega[2])) ** 2
     r = min(hi, max(lo, omega[3])) ** 2
-    m, L, k, kt = p[_MASS], p[_ARM], p[_K], p[_KT]
+    m, L, k, kt = p[P_MASS], p[P_ARM], p[P_K], p[P_KT]
     i_t, i_z = 0.5 * m * L * L, m * L * L
     thrust = k * (f + l + b + r)
     m_x = k * L * (l - r)  # more left thrust rolls +a
     m_y = k * L * (b - f)  # more back thrust pitches +b (nose down)
     m_z = kt * (f + b - l - r)  # drag reaction opposes each rotor's spin
-    return thrust / m, m_x / i_t, m_y / i_t, m_z / i_z, (i_z - i_t) / i_t, p[_G]
+    return thrust / m, m_x / i_t, m_y / i_t, m_z / i_z, (i_z - i_t) / i_t, p[P_G]
 
 
 @njit(cache=True, inline="always")
@@ -149,7 +146,13 @@ def rk4_step(
     if int(substeps) != substeps or substeps < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
     h, n = float(dt) / int(substeps), int(substeps)
-    return apply_rows(lambda a, b, c, out: _rk4_rows(a, b, c, h, n, out), STATE_SIZE, x, omega, _param_rows(params))
+    return apply_rows(
+        lambda a, b, c, out: _rk4_rows(a, b, c, h, n, out),
+        STATE_SIZE,
+        x,
+        omega,
+        _param_rows(params),
+    )
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -199,7 +202,9 @@ def euler_state_derivative(s: np.ndarray, omega: np.ndarray, params: QuadParams)
     da, db, dc = s[..., 9], s[..., 10], s[..., 11]
     sa, ca, sb, cb, sc, cc = np.sin(a), np.cos(a), np.sin(b), np.cos(b), np.sin(c), np.cos(c)
     thrust_per_mass = k * (f + l + b2 + r) / m
-    accel = np.stack([thrust_per_mass * sb, -thrust_per_mass * sa * cb, thrust_per_mass * ca * cb - g], axis=-1)
+    accel = np.stack(
+        [thrust_per_mass * sb, -thrust_per_mass * sa * cb, thrust_per_mass * ca * cb - g], axis=-1
+    )
     # w = J q'
     wx, wy, wz = cb * cc * da + sc * db, -cb * sc * da + cc * db, sb * da + dc
     dwx = 2 * k * (l - r) / (m * L) - wy * wz

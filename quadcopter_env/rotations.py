@@ -170,7 +170,10 @@ def euler_from_rotmat(R_NC: np.ndarray) -> np.ndarray:
     ``c = atan2(-R01, R00)``."""
     R = np.asarray(R_NC, dtype=np.float64)
     b = np.arcsin(np.clip(R[..., 0, 2], -1.0, 1.0))
-    return np.stack([np.arctan2(-R[..., 1, 2], R[..., 2, 2]), b, np.arctan2(-R[..., 0, 1], R[..., 0, 0])], axis=-1)
+    return np.stack(
+        [np.arctan2(-R[..., 1, 2], R[..., 2, 2]), b, np.arctan2(-R[..., 0, 1], R[..., 0, 0])],
+        axis=-1,
+    )
 
 
 def quat_from_rotmat(R_NC: np.ndarray) -> np.ndarray:
@@ -180,7 +183,9 @@ def quat_from_rotmat(R_NC: np.ndarray) -> np.ndarray:
     R = R.reshape(-1, 3, 3)
     tr = R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2]
     # Each candidate is 4x one quaternion component squared; build from the largest for stability.
-    cand = np.stack([1 + tr, 1 + 2 * R[:, 0, 0] - tr, 1 + 2 * R[:, 1, 1] - tr, 1 + 2 * R[:, 2, 2] - tr], axis=-1)
+    cand = np.stack(
+        [1 + tr, 1 + 2 * R[:, 0, 0] - tr, 1 + 2 * R[:, 1, 1] - tr, 1 + 2 * R[:, 2, 2] - tr], axis=-1
+    )
     k = np.argmax(cand, axis=-1)
     q = np.empty((R.shape[0], 4))
     s = 2.0 * np.sqrt(np.maximum(cand[np.arange(len(k)), k], 0.0))

@@ -1,0 +1,384 @@
+"""``Quadcopter-v0``: hover a quadcopter at a target point, on the exact analytic model."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from quadcopter_env.params import QuadParams, resolve_params
+from quadcopter_env.rotations import (
+    body_rates_from_euler_rates_s,
+    euler_from_quat_s,
+    quat_from_euler_s,
+)
+from quadcopter_env.simulator import first_bad_action, observe_kernel, step_kernel
+from quadcopter_env.tasks import (
+    OBS_SIZE,
+    REWARD_TERMS,
+    TERMINATION_REASONS,
+    HoverTask,
+    RewardWeights,
+    hover_action,
+)
+
+#: RK4 steps per 100 Hz control period: the fewest that keep one control step within 1e-6 of a
+#: DOP853 reference integration (benchmarks/substep_error.py measures it).
+DEFAULT_SUBSTEPS = 2
+
+RESET_OPTIONS = ("position", "velocity", "euler", "euler_rates", "body_rates")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class EnvSettings:
+    """Everything that fixes the simulation of one ``Quadcopter-v0``, validated once at construction.
+
+    The single and the vector env both build one; fields of ``params`` may be ``(N,)`` arrays in the
+    vector env.
+    """
+
+    params: QuadParams
+    control_hz: float = 100.0
+    substeps: int = DEFAULT_SUBSTEPS
+    episode_seconds: float = 10.0
+    task: HoverTask = dataclasses.field(default_factory=HoverTask)
+    reward_weights: RewardWeights = dataclasses.field(default_factory=RewardWeights)
+
+    def __post_init__(self) -> None:
+        if not (
+            isinstance(self.control_hz, (int, float))
+            and math.isfinite(self.control_hz)
+            and self.control_hz > 0
+        ):
+            raise ValueError(f"control_hz must be a positive number (Hz), got {self.control_hz!r}")
+        if (
+            isinstance(self.substeps, bool)
+            or not isinstance(self.substeps, (int, np.integer))
+            or self.substeps < 1
+        ):
+            raise ValueError(f"substeps must be a positive integer, got {self.substeps!r}")
+        seconds = self.episode_seconds
+        if not (
+            isinstance(seconds, (int, float))
+            and math.isfinite(seconds)
+            and seconds * self.control_hz >= 1
+        ):
+            raise ValueError(
+                f"episode_seconds must be finite and last at least one control step, got {seconds!r}"
+            )
+
+    @classmethod
+    def from_kwargs(
+        cls,
+        model: str | Path | QuadParams = "crazyflie",
+        control_hz: float = 100.0,
+        substeps: int = DEFAULT_SUBSTEPS,
+        episode_seconds: float = 10.0,
+        reward_weights: RewardWeights | Mapping[str, float] | None = None,
+        **task_kwargs: Any,
+    ) -> EnvSettings:
+        """Build settings from the env's constructor keywords (task keywords go to :class:`HoverTask`)."""
+        fields = {f.name for f in dataclasses.fields(HoverTask)}
+        unknown = sorted(set(task_kwargs) - fields)
+        if unknown:
+            known = ", ".join(
+                [
+                    "model",
+                    "control_hz",
+                    "substeps",
+                    "episode_seconds",
+                    "reward_weights",
+                    *sorted(fields),
+                ]
+            )
+            raise TypeError(
+                f"unknown Quadcopter-v0 keyword(s) {unknown}; known keywords: {known}, render_mode"
+            )
+        return cls(
+            params=resolve_params(model),
+            control_hz=float(control_hz),
+            substeps=substeps,
+            episode_seconds=float(episode_seconds),
+            task=HoverTask(**task_kwargs),
+            reward_weights=RewardWeights.from_any(reward_weights),
+        )
+
+    @property
+    def dt(self) -> float:
+        """Control period (s)."""
+        return 1.0 / self.control_hz
+
+    @property
+    def max_steps(self) -> int:
+        """Control steps after which an episode is truncated."""
+        return max(1, round(self.episode_seconds * self.control_hz))
+
+    def kernel_arrays(self, n: int) -> dict[str, np.ndarray]:
+        """The read-only arrays the step kernel takes for ``n`` vehicles."""
+        p = self.params
+        return {
+            "params": p.as_array(n),
+            "hover_action": np.broadcast_to(
+                hover_action(p.omega_hover, p.omega_min, p.omega_max), (n,)
+            ).astype(np.float64),
+            "target": np.tile(self.task.target_N, (n, 1)),
+            "weights": self.reward_weights.as_array(),
+            "limits": self.task.limits(),
+        }
+
+    def start_state(
+        self, rng: np.random.Generator, options: Mapping[str, Any] | None
+    ) -> np.ndarray:
+        """A start state: drawn from the task's start distribution, then overridden by ``reset`` options.
+
+        The draw always happens, so the generator advances the same way with or without options.
+        """
+        x = self.task.sample_start(rng)
+        if not options:
+            return x
+        unknown = sorted(set(options) - set(RESET_OPTIONS))
+        if unknown:
+            raise ValueError(
+                f"unknown reset option(s) {unknown}; known options: {', '.join(RESET_OPTIONS)}"
+            )
+        if "euler_rates" in options and "body_rates" in options:
+            raise ValueError("reset options: give euler_rates or body_rates, not both")
+        values = {name: _vector3(options[name], name) for name in RESET_OPTIONS if name in options}
+        if "position" in values:
+            x[0:3] = values["position"]
+        if "velocity" in values:
+            x[3:6] = values["velocity"]
+        euler = values.get("euler", np.array(euler_from_quat_s(x[6], x[7], x[8], x[9])))
+        if abs(euler[1]) >= math.pi / 2:
+            raise ValueError(
+                f"reset option euler: pitch b must lie in (-pi/2, pi/2), got {euler[1]!r}"
+            )
+        x[6:10] = quat_from_euler_s(euler[0], euler[1], euler[2])
+        if "body_rates" in values:
+            x[10:13] = values["body_rates"]
+        if "euler_rates" in values:
+            x[10:13] = body_rates_from_euler_rates_s(*euler, *values["euler_rates"])
+        return x
+
+
+def _vector3(value: Any, name: str) -> np.ndarray:
+    array = np.asarray(value, dtype=np.float64)
+    if array.shape != (3,) or not np.all(np.isfinite(array)):
+        raise ValueError(f"reset option {name} must be 3 finite numbers, got {value!r}")
+    return array
+
+
+def check_action_shape(action: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """The action as an array of ``shape``, or a ``ValueError`` saying what is wrong with it."""
+    try:
+        array = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"action must be numbers of shape {shape}, got {action!r}") from err
+    if array.shape != shape:
+        raise ValueError(
+            f"action must have shape {shape} (front, left, back, right), got shape {array.shape}"
+        )
+    return array
+
+
+class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
+    """
+    ## Description
+
+    A '+'-layout quadcopter (motors front, left, back, right) must fly to and hover at a target point
+    1 m above the origin with yaw 0. The model is the exact analytic rigid-body model of the paper
+    "quadcopter package" (dinay-kingkiller), corrected: thrust ``k w^2`` per motor along the body z axis,
+    roll/pitch moments ``k L (w_l^2 - w_r^2)``, ``k L (w_b^2 - w_f^2)``, yaw moment
+    ``k_tau (w_f^2 + w_b^2 - w_l^2 - w_r^2)``, gravity along ``-n_z``, point-mass inertia. It is integrated
+    with classical RK4 on a 13-value quaternion state (no gimbal lock) with ``substeps`` steps per control
+    period, motor speeds held constant over the period. There is no noise, drag or ground contact.
+
+    Frames: N is inertial with z up; C is the body with ``c_x`` to the front motor, ``c_y`` to the left
+    motor, ``c_z`` the thrust axis. Euler angles are the paper's roll ``a`` about x, then pitch ``b`` about
+    the new y, then yaw ``c`` about the new z (intrinsic X-Y'-Z'', not aerospace Z-Y-X).
+
+    ## Action Space
+
+    ``Box(-1, 1, (4,), float32)``: motor speed commands mapped affinely to ``[omega_min, omega_max]`` of the
+    model (rad/s). Values outside [-1, 1] are clipped. A NaN/inf or a wrongly shaped action raises
+    ``ValueError``. For the default ``crazyflie`` model the hover action is 1/3 on every motor.
+
+    | Num | Action         | Unit of the mapped value | Min         | Max         |
+    |-----|----------------|--------------------------|-------------|-------------|
+    | 0   | front motor    | rad/s                    | omega_min   | omega_max   |
+    | 1   | left motor     | rad/s                    | omega_min   | omega_max   |
+    | 2   | back motor     | rad/s                    | omega_min   | omega_max   |
+    | 3   | right motor    | rad/s                    | omega_min   | omega_max   |
+
+    Front and back rotors spin clockwise seen from above, left and right counter-clockwise.
+
+    ## Observation Space
+
+    ``Box(float32, (12,))``, the paper's 12-value state relative to the target:
+
+    | Num | Observation                    | Unit  | Frame | Min    | Max   |
+    |-----|--------------------------------|-------|-------|--------|-------|
+    | 0   | roll ``a``                     | rad   | -     | -pi    | pi    |
+    | 1   | pitch ``b``                    | rad   | -     | -pi/2  | pi/2  |
+    | 2   | yaw ``c``                      | rad   | -     | -pi    | pi    |
+    | 3   | roll rate ``a_dot``            | rad/s | -     | -inf   | inf   |
+    | 4   | pitch rate ``b_dot``           | rad/s | -     | -inf   | inf   |
+    | 5   | yaw rate ``c_dot``             | rad/s | -     | -inf   | inf   |
+    | 6   | ``x - x*``                     | m     | N     | -inf   | inf   |
+    | 7   | ``y - y*``                     | m     | N     | -inf   | inf   |
+    | 8   | ``z - z*``                     | m     | N     | -inf   | inf   |
+    | 9   | ``vx``                         | m/s   | N     | -inf   | inf   |
+    | 10  | ``vy``                         | m/s   | N     | -inf   | inf   |
+    | 11  | ``vz``                         | m/s   | N     | -inf   | inf   |
+
+    Euler rates are ``J^-1 w_C``; termination at ``max_tilt_rad < pi/2`` keeps ``|b|`` away from gimbal lock.
+
+    ## Rewards
+
+    The reward is the sum of named, weighted terms (weights from ``reward_weights``; each term is also in
+    ``info["reward_<name>"]``):
+
+    | Term        | Value per step                                    | Default weight |
+    |-------------|---------------------------------------------------|----------------|
+    | alive       | ``+w`` while not terminated                       | 1.0            |
+    | position    | ``-w |p - p*|`` (m)                               | 1.0            |
+    | velocity    | ``-w |v|`` (m/s)                                  | 0.1            |
+    | attitude    | ``-w tilt`` (rad, c_z against n_z)                | 0.2            |
+    | yaw         | ``-w |c|`` (rad)                                  | 0.1            |
+    | body_rate   | ``-w |w_C|`` (rad/s)                              | 0.02           |
+    | effort      | ``-w |action - hover_action|^2``                  | 0.05           |
+    | crash       | ``-w`` on the terminating step                    | 10.0           |
+
+    ## Starting State
+
+    Position ``target_N`` + uniform ``+-start_position_m`` per axis (default 0.5 m), roll and pitch uniform
+    in ``+-0.35`` rad, yaw ``+-0.5`` rad (``start_euler_rad``), velocity ``+-0.5`` m/s per axis
+    (``start_velocity_m_s``), body rates ``+-1`` rad/s per axis (``start_body_rate_rad_s``), all from the
+    seeded generator. ``reset(options=...)`` sets any of ``position`` (m, N), ``velocity`` (m/s, N),
+    ``euler`` (rad), and ``euler_rates`` (rad/s) or ``body_rates`` (rad/s, C) exactly; the rest is drawn.
+
+    ## Episode End
+
+    ### Termination (the physics failed)
+    1. The centre of mass is at or below ``ground_z_m`` (default 0 m): the vehicle hit the ground.
+    2. Any position axis is further than ``flight_half_width_m`` (default 2 m) from the target.
+    3. The tilt exceeds ``max_tilt_rad`` (default 1.0 rad).
+    4. The state is not finite.
+
+    ``info["termination"]`` names the reason (``""`` while flying).
+
+    ### Truncation (time only)
+    After ``episode_seconds`` (default 10 s, i.e. 1000 steps at 100 Hz).
+
+    ## Information
+
+    ``info`` holds ``reward_<term>`` for each term, ``state`` (the true 13-value state
+    ``p_N, v_N, q_NC [w x y z], w_C``, float64) and ``motor_speeds_rad_s`` (the applied speeds, float64).
+
+    ## Arguments
+
+    | Keyword                 | Default              | Meaning                                               |
+    |-------------------------|----------------------|-------------------------------------------------------|
+    | model                   | ``"crazyflie"``      | preset name (``"crazyflie"``, ``"seed"``), YAML path, or ``QuadParams`` |
+    | control_hz              | 100.0                | control rate (Hz)                                     |
+    | substeps                | 2                    | RK4 steps per control period                          |
+    | episode_seconds         | 10.0                 | episode length before truncation (s)                  |
+    | target_N                | (0, 0, 1)            | target position (m, N)                                |
+    | max_tilt_rad            | 1.0                  | tilt that terminates (rad), in (0, pi/2)              |
+    | flight_half_width_m     | 2.0                  | flight volume half width around the target (m), scalar or 3 |
+    | ground_z_m              | 0.0                  | ground height (m)                                     |
+    | start_position_m        | 0.5                  | start position range (m), scalar or 3                 |
+    | start_euler_rad         | (0.35, 0.35, 0.5)    | start roll, pitch, yaw range (rad)                    |
+    | start_velocity_m_s      | 0.5                  | start velocity range (m/s), scalar or 3               |
+    | start_body_rate_rad_s   | 1.0                  | start body-rate range (rad/s), scalar or 3            |
+    | reward_weights          | see Rewards          | mapping of term name to weight, or ``RewardWeights``  |
+    | render_mode             | None                 | None                                                  |
+
+    Unknown keywords and bad values raise at construction.
+
+    ## Version History
+
+    - v0: initial version.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 100}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        self.settings = EnvSettings.from_kwargs(**kwargs)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": self.settings.control_hz}
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(_OBS_LOW, -_OBS_LOW, dtype=np.float32)
+
+        s = self.settings
+        self._kernel = s.kernel_arrays(1)
+        self._h = s.dt / s.substeps
+        self._x = np.zeros((1, 13))
+        self._action = np.zeros((1, 4))
+        self._obs = np.zeros((1, OBS_SIZE), dtype=np.float32)
+        self._terms = np.zeros((1, len(REWARD_TERMS)))
+        self._reward = np.zeros(1)
+        self._termination = np.zeros(1, dtype=np.int8)
+        self._omega = np.zeros((1, 4))
+        self._steps = 0
+
+    @property
+    def params(self) -> QuadParams:
+        """The model's parameters."""
+        return self.settings.params
+
+    @property
+    def state(self) -> np.ndarray:
+        """A copy of the true 13-value state ``p_N, v_N, q_NC, w_C`` (float64)."""
+        return self._x[0].copy()
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self._x[0] = self.settings.start_state(self.np_random, options)
+        self._steps = 0
+        self._omega[0] = self.params.omega_hover
+        self._terms[:] = 0.0
+        observe_kernel(self._x, self._kernel["target"], self._obs)
+        return self._obs[0].copy(), self._info("")
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        self._action[0] = check_action_shape(action, (4,))
+        if first_bad_action(self._action) >= 0:
+            raise ValueError(f"action must be finite, got {action!r}")
+        k = self._kernel
+        step_kernel(
+            self._x, self._action, k["params"], k["hover_action"], k["target"], self._h, self.settings.substeps,
+            k["weights"], k["limits"], self._obs, self._terms, self._reward, self._termination, self._omega,
+        )  # fmt: skip
+        self._steps += 1
+        code = int(self._termination[0])
+        truncated = self._steps >= self.settings.max_steps
+        info = self._info(TERMINATION_REASONS[code])
+        return self._obs[0].copy(), float(self._reward[0]), code != 0, truncated, info
+
+    def _info(self, reason: str) -> dict[str, Any]:
+        terms = self._terms[0]
+        info: dict[str, Any] = {
+            f"reward_{name}": float(terms[j]) for j, name in enumerate(REWARD_TERMS)
+        }
+        info["state"] = self._x[0].copy()
+        info["motor_speeds_rad_s"] = self._omega[0].copy()
+        info["termination"] = reason
+        return info
+
+    def render(self) -> None:
+        return None
+
+
+_OBS_LOW = np.array([-np.pi, -np.pi / 2, -np.pi] + [-np.inf] * 9, dtype=np.float32)

@@ -1,0 +1,324 @@
+"""The hover task: observation, reward terms, termination and start distribution, as pure functions.
+
+The compiled scalar functions (``*_s``) run inside the environments' step kernel
+(:mod:`quadcopter_env.simulator`); the batched wrappers below call the same functions, for tests and
+analysis. Randomness comes only from an explicit ``np.random.Generator``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from quadcopter_env._batch import apply_rows
+from quadcopter_env.rotations import (
+    euler_from_quat_s,
+    euler_rates_from_body_rates_s,
+    quat_from_euler_s,
+)
+
+OBS_SIZE = 12
+#: Observation layout (index -> name, unit, frame); the env docstring and README repeat it.
+OBS_NAMES: tuple[str, ...] = (
+    "roll_a_rad", "pitch_b_rad", "yaw_c_rad",
+    "roll_rate_a_dot_rad_s", "pitch_rate_b_dot_rad_s", "yaw_rate_c_dot_rad_s",
+    "x_error_m", "y_error_m", "z_error_m",
+    "vx_m_s", "vy_m_s", "vz_m_s",
+)  # fmt: skip
+
+#: Reward terms, in the order of the compiled weight vector and the ``reward_<name>`` info keys.
+REWARD_TERMS: tuple[str, ...] = (
+    "alive", "position", "velocity", "attitude", "yaw", "body_rate", "effort", "crash",
+)  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the reward terms; each term is ``weight * quantity`` (penalties enter negated).
+
+    ========== ===================================================== ==========
+    term       quantity                                              unit
+    ========== ===================================================== ==========
+    alive      1 per step survived (not terminated)                  -
+    position   ``-|p_N - p*|``, distance to the target               m
+    velocity   ``-|v_N|``                                            m/s
+    attitude   ``-tilt``, angle between c_z and n_z                  rad
+    yaw        ``-|c|``, yaw wrapped to (-pi, pi]                    rad
+    body_rate  ``-|w_C|``                                            rad/s
+    effort     ``-|action - hover_action|^2`` over the four motors  (action)^2
+    crash      ``-1`` on the step that terminates                    -
+    ========== ===================================================== ==========
+
+    Norms (not squares) of the errors keep the reward sharp at the target, so precision pays until the end.
+    """
+
+    alive: float = 1.0
+    position: float = 1.0
+    velocity: float = 0.1
+    attitude: float = 0.2
+    yaw: float = 0.1
+    body_rate: float = 0.02
+    effort: float = 0.05
+    crash: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in REWARD_TERMS:
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not math.isfinite(value)
+            ):
+                raise ValueError(f"reward weight {name!r} must be a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+
+    @classmethod
+    def from_any(cls, weights: RewardWeights | Mapping[str, float] | None) -> RewardWeights:
+        """Accept a :class:`RewardWeights`, a mapping of some term names to weights, or None (defaults)."""
+        if weights is None:
+            return cls()
+        if isinstance(weights, RewardWeights):
+            return weights
+        if not isinstance(weights, Mapping):
+            raise ValueError(
+                f"reward_weights must be a mapping of term names to numbers, got {weights!r}"
+            )
+        unknown = sorted(set(weights) - set(REWARD_TERMS))
+        if unknown:
+            raise ValueError(
+                f"unknown reward term(s) {unknown}; known terms: {', '.join(REWARD_TERMS)}"
+            )
+        return cls(**weights)
+
+    def as_array(self) -> np.ndarray:
+        """Weights in :data:`REWARD_TERMS` order, float64."""
+        return np.array([getattr(self, name) for name in REWARD_TERMS], dtype=np.float64)
+
+
+def _as_axes(value: Any, name: str, unit: str, positive: bool = False) -> np.ndarray:
+    """A scalar or a 3-vector of finite non-negative numbers as a float64 ``(3,)`` array."""
+    try:
+        array = np.broadcast_to(np.asarray(value, dtype=np.float64), (3,)).copy()
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"{name} must be a number or 3 numbers ({unit}), got {value!r}") from err
+    if not np.all(np.isfinite(array)) or np.any(array < 0) or (positive and np.any(array == 0)):
+        bound = "> 0" if positive else ">= 0"
+        raise ValueError(f"{name} must be finite and {bound} ({unit}), got {value!r}")
+    return array
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class HoverTask:
+    """Hover at ``target_N`` with yaw 0: where the episode ends and where it starts.
+
+    Attributes:
+        target_N: target position (m, frame N).
+        max_tilt_rad: terminate when the thrust axis tilts further than this from vertical (rad).
+            Pitch never exceeds tilt, so a limit below pi/2 keeps the Euler angles away from gimbal lock.
+        flight_half_width_m: terminate when any position axis is further than this from the target (m).
+        ground_z_m: terminate when the centre of mass is at or below this height (m).
+        start_position_m: start position offset from the target, uniform in +- this per axis (m).
+        start_euler_rad: start roll, pitch, yaw, uniform in +- this per angle (rad).
+        start_velocity_m_s: start velocity, uniform in +- this per axis (m/s, frame N).
+        start_body_rate_rad_s: start body rates, uniform in +- this per axis (rad/s, frame C).
+    """
+
+    target_N: Any = (0.0, 0.0, 1.0)
+    max_tilt_rad: float = 1.0
+    flight_half_width_m: Any = 2.0
+    ground_z_m: float = 0.0
+    start_position_m: Any = 0.5
+    start_euler_rad: Any = (0.35, 0.35, 0.5)
+    start_velocity_m_s: Any = 0.5
+    start_body_rate_rad_s: Any = 1.0
+
+    def __post_init__(self) -> None:
+        target = np.asarray(self.target_N, dtype=np.float64)
+        if target.shape != (3,) or not np.all(np.isfinite(target)):
+            raise ValueError(f"target_N must be 3 finite numbers (m), got {self.target_N!r}")
+        object.__setattr__(self, "target_N", target)
+        if not (0.0 < self.max_tilt_rad < math.pi / 2):
+            raise ValueError(
+                f"max_tilt_rad must lie in (0, pi/2) to stay clear of gimbal lock, got {self.max_tilt_rad!r}"
+            )
+        if not math.isfinite(self.ground_z_m):
+            raise ValueError(f"ground_z_m must be finite (m), got {self.ground_z_m!r}")
+        object.__setattr__(
+            self,
+            "flight_half_width_m",
+            _as_axes(self.flight_half_width_m, "flight_half_width_m", "m", True),
+        )
+        object.__setattr__(
+            self, "start_position_m", _as_axes(self.start_position_m, "start_position_m", "m")
+        )
+        object.__setattr__(
+            self, "start_euler_rad", _as_axes(self.start_euler_rad, "start_euler_rad", "rad")
+        )
+        object.__setattr__(
+            self,
+            "start_velocity_m_s",
+            _as_axes(self.start_velocity_m_s, "start_velocity_m_s", "m/s"),
+        )
+        object.__setattr__(
+            self,
+            "start_body_rate_rad_s",
+            _as_axes(self.start_body_rate_rad_s, "start_body_rate_rad_s", "rad/s"),
+        )
+        if np.any(self.start_euler_rad[:2] >= self.max_tilt_rad):
+            raise ValueError("start_euler_rad roll/pitch ranges must stay below max_tilt_rad")
+        if np.any(self.start_position_m >= self.flight_half_width_m):
+            raise ValueError("start_position_m must stay inside flight_half_width_m")
+        if self.target_N[2] - self.start_position_m[2] <= self.ground_z_m:
+            raise ValueError(
+                "the start box reaches the ground: raise target_N[2] or shrink start_position_m[2]"
+            )
+
+    def limits(self) -> np.ndarray:
+        """Packed termination limits for the compiled kernel: tilt, three half widths, ground height."""
+        return np.array(
+            [self.max_tilt_rad, *self.flight_half_width_m, self.ground_z_m], dtype=np.float64
+        )
+
+    def sample_start(self, rng: np.random.Generator) -> np.ndarray:
+        """Draw one 13-value start state: one ``rng.uniform(-1, 1, 12)`` call, scaled per component."""
+        u = rng.uniform(-1.0, 1.0, size=12)
+        euler = u[3:6] * self.start_euler_rad
+        x = np.empty(13)
+        x[0:3] = self.target_N + u[0:3] * self.start_position_m
+        x[3:6] = u[6:9] * self.start_velocity_m_s
+        x[6:10] = quat_from_euler_s(euler[0], euler[1], euler[2])
+        x[10:13] = u[9:12] * self.start_body_rate_rad_s
+        return x
+
+
+# ----------------------------------------------------------------------------------------------------
+# Compiled scalar functions of one vehicle.
+
+
+@njit(cache=True, inline="always")
+def observe_s(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> None:
+    """Write the 12-value observation of state ``x`` relative to ``target`` into ``obs``."""
+    a, b, c = euler_from_quat_s(x[6], x[7], x[8], x[9])
+    da, db, dc = euler_rates_from_body_rates_s(a, b, c, x[10], x[11], x[12])
+    obs[0], obs[1], obs[2] = a, b, c
+    obs[3], obs[4], obs[5] = da, db, dc
+    obs[6], obs[7], obs[8] = x[0] - target[0], x[1] - target[1], x[2] - target[2]
+    obs[9], obs[10], obs[11] = x[3], x[4], x[5]
+
+
+@njit(cache=True, inline="always")
+def motor_speed_s(action: float, omega_min: float, omega_max: float) -> float:
+    """Motor speed (rad/s) of one action in [-1, 1]: the affine map of the action space."""
+    return omega_min + 0.5 * (action + 1.0) * (omega_max - omega_min)
+
+
+@njit(cache=True, inline="always")
+def tilt_s(x: np.ndarray) -> float:
+    """Angle (rad) between c_z and n_z: ``acos(R22)``."""
+    return math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8]))))
+
+
+#: Why an episode terminated, indexed by the code of :func:`termination_code_s` (0: it did not).
+TERMINATION_REASONS: tuple[str, ...] = ("", "non_finite", "ground", "flight_volume", "tilt")
+
+
+@njit(cache=True, inline="always")
+def termination_code_s(x: np.ndarray, target: np.ndarray, limits: np.ndarray) -> int:
+    """0 while flying, else the index in :data:`TERMINATION_REASONS` of the first failure found."""
+    for j in range(13):
+        if not math.isfinite(x[j]):
+            return 1
+    if x[2] <= limits[4]:
+        return 2
+    for j in range(3):
+        if abs(x[j] - target[j]) > limits[1 + j]:
+            return 3
+    return 4 if tilt_s(x) > limits[0] else 0
+
+
+@njit(cache=True, inline="always")
+def reward_s(
+    x: np.ndarray,
+    action: np.ndarray,
+    hover_action: float,
+    target: np.ndarray,
+    terminated: bool,
+    weights: np.ndarray,
+    terms: np.ndarray,
+) -> float:
+    """Write each weighted reward term (order :data:`REWARD_TERMS`) into ``terms``; return their sum."""
+    ex, ey, ez = x[0] - target[0], x[1] - target[1], x[2] - target[2]
+    qw, qz = x[6], x[9]
+    yaw = math.atan2(2.0 * (qw * qz - x[7] * x[8]), 1.0 - 2.0 * (x[8] * x[8] + qz * qz))
+    effort = 0.0
+    for j in range(4):
+        effort += (action[j] - hover_action) ** 2
+    terms[0] = 0.0 if terminated else weights[0]
+    terms[1] = -weights[1] * math.sqrt(ex * ex + ey * ey + ez * ez)
+    terms[2] = -weights[2] * math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5])
+    terms[3] = -weights[3] * tilt_s(x)
+    terms[4] = -weights[4] * abs(yaw)
+    terms[5] = -weights[5] * math.sqrt(x[10] * x[10] + x[11] * x[11] + x[12] * x[12])
+    terms[6] = -weights[6] * effort
+    terms[7] = -weights[7] if terminated else 0.0
+    total = 0.0
+    for j in range(terms.shape[0]):
+        total += terms[j]
+    return total
+
+
+# ----------------------------------------------------------------------------------------------------
+# Batched wrappers (tests, notebooks, analysis).
+
+
+@njit(cache=True)
+def _observe_rows(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> None:
+    for i in range(x.shape[0]):
+        observe_s(x[i], target[i], obs[i])
+
+
+@njit(cache=True)
+def _termination_rows(
+    x: np.ndarray, target: np.ndarray, limits: np.ndarray, out: np.ndarray
+) -> None:
+    for i in range(x.shape[0]):
+        out[i, 0] = termination_code_s(x[i], target[i], limits)
+
+
+def termination_reason(x: np.ndarray, task: HoverTask) -> np.ndarray:
+    """Termination reason (:data:`TERMINATION_REASONS`) of states ``(..., 13)``, as a string array."""
+    limits = task.limits()
+    codes = apply_rows(
+        lambda xs, t, out: _termination_rows(xs, t, limits, out), 1, x, task.target_N
+    )
+    return np.asarray(TERMINATION_REASONS)[codes[..., 0].astype(np.int64)]
+
+
+def observe(x: np.ndarray, target_N: np.ndarray) -> np.ndarray:
+    """Observations ``(..., 12)`` float64 of states ``(..., 13)`` relative to ``target_N`` ``(..., 3)``."""
+    return apply_rows(_observe_rows, OBS_SIZE, x, target_N)
+
+
+def hover_action(omega_hover: Any, omega_min: Any, omega_max: Any) -> Any:
+    """The action in [-1, 1] that commands the hover speed on every motor."""
+    return 2.0 * (omega_hover - omega_min) / (omega_max - omega_min) - 1.0
+
+
+def motor_speeds_from_action(action: np.ndarray, omega_min: Any, omega_max: Any) -> np.ndarray:
+    """Motor speeds (rad/s) of actions in [-1, 1] (clipped first): the affine map of the action space."""
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    return omega_min + 0.5 * (a + 1.0) * (omega_max - omega_min)
+
+
+def action_from_motor_speeds(omega_rad_s: np.ndarray, omega_min: Any, omega_max: Any) -> np.ndarray:
+    """Actions in [-1, 1] (clipped) that command motor speeds ``omega_rad_s``."""
+    a = (
+        2.0 * (np.asarray(omega_rad_s, dtype=np.float64) - omega_min) / (omega_max - omega_min)
+        - 1.0
+    )
+    return np.clip(a, -1.0, 1.0)
