@@ -14,10 +14,7 @@ def apply_rows(kernel: Callable[..., None], out_width: int, *arrays: np.ndarray)
     """
     arrays = tuple(np.asarray(a, dtype=np.float64) for a in arrays)
     lead = np.broadcast_shapes(*(a.shape[:-1] for a in arrays))
-    rows = [
-        np.ascontiguousarray(np.broadcast_to(a, (*lead, a.shape[-1]))).reshape(-1, a.shape[-1])
-        for a in arrays
-    ]
+    rows = [np.ascontiguousarray(np.broadcast_to(a, (*lead, a.shape[-1]))).reshape(-1, a.shape[-1]) for a in arrays]
     out = np.empty((rows[0].shape[0], out_width))
     kernel(*rows, out)
     return out.reshape(*lead, out_width)

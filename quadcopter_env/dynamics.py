@@ -113,9 +113,7 @@ def _derivative_rows(x: np.ndarray, omega: np.ndarray, p: np.ndarray, out: np.nd
 
 
 @njit(cache=True)
-def _rk4_rows(
-    x: np.ndarray, omega: np.ndarray, p: np.ndarray, h: float, substeps: int, out: np.ndarray
-) -> None:
+def _rk4_rows(x: np.ndarray, omega: np.ndarray, p: np.ndarray, h: float, substeps: int, out: np.ndarray) -> None:
     scratch = np.empty((5, STATE_SIZE))
     for i in range(x.shape[0]):
         out[i] = x[i]
@@ -133,9 +131,7 @@ def state_derivative(x: np.ndarray, omega: np.ndarray, params: QuadParams) -> np
     return apply_rows(_derivative_rows, STATE_SIZE, x, omega, _param_rows(params))
 
 
-def rk4_step(
-    x: np.ndarray, omega: np.ndarray, params: QuadParams, dt: float, substeps: int = 1
-) -> np.ndarray:
+def rk4_step(x: np.ndarray, omega: np.ndarray, params: QuadParams, dt: float, substeps: int = 1) -> np.ndarray:
     """Advance states ``x`` ``(..., 13)`` by ``dt`` seconds in ``substeps`` equal RK4 steps.
 
     Motor speeds ``omega`` ``(..., 4)`` (rad/s) are held over ``dt``; the quaternion is renormalised after
@@ -202,9 +198,7 @@ def euler_state_derivative(s: np.ndarray, omega: np.ndarray, params: QuadParams)
     da, db, dc = s[..., 9], s[..., 10], s[..., 11]
     sa, ca, sb, cb, sc, cc = np.sin(a), np.cos(a), np.sin(b), np.cos(b), np.sin(c), np.cos(c)
     thrust_per_mass = k * (f + l + b2 + r) / m
-    accel = np.stack(
-        [thrust_per_mass * sb, -thrust_per_mass * sa * cb, thrust_per_mass * ca * cb - g], axis=-1
-    )
+    accel = np.stack([thrust_per_mass * sb, -thrust_per_mass * sa * cb, thrust_per_mass * ca * cb - g], axis=-1)
     # w = J q'
     wx, wy, wz = cb * cc * da + sc * db, -cb * sc * da + cc * db, sb * da + dc
     dwx = 2 * k * (l - r) / (m * L) - wy * wz

@@ -6,7 +6,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -50,27 +50,13 @@ class EnvSettings:
     reward_weights: RewardWeights = dataclasses.field(default_factory=RewardWeights)
 
     def __post_init__(self) -> None:
-        if not (
-            isinstance(self.control_hz, (int, float))
-            and math.isfinite(self.control_hz)
-            and self.control_hz > 0
-        ):
+        if not (isinstance(self.control_hz, (int, float)) and math.isfinite(self.control_hz) and self.control_hz > 0):
             raise ValueError(f"control_hz must be a positive number (Hz), got {self.control_hz!r}")
-        if (
-            isinstance(self.substeps, bool)
-            or not isinstance(self.substeps, (int, np.integer))
-            or self.substeps < 1
-        ):
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer)) or self.substeps < 1:
             raise ValueError(f"substeps must be a positive integer, got {self.substeps!r}")
         seconds = self.episode_seconds
-        if not (
-            isinstance(seconds, (int, float))
-            and math.isfinite(seconds)
-            and seconds * self.control_hz >= 1
-        ):
-            raise ValueError(
-                f"episode_seconds must be finite and last at least one control step, got {seconds!r}"
-            )
+        if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds * self.control_hz >= 1):
+            raise ValueError(f"episode_seconds must be finite and last at least one control step, got {seconds!r}")
 
     @classmethod
     def from_kwargs(
@@ -96,9 +82,7 @@ class EnvSettings:
                     *sorted(fields),
                 ]
             )
-            raise TypeError(
-                f"unknown Quadcopter-v0 keyword(s) {unknown}; known keywords: {known}, render_mode"
-            )
+            raise TypeError(f"unknown Quadcopter-v0 keyword(s) {unknown}; known keywords: {known}, render_mode")
         return cls(
             params=resolve_params(model),
             control_hz=float(control_hz),
@@ -123,17 +107,15 @@ class EnvSettings:
         p = self.params
         return {
             "params": p.as_array(n),
-            "hover_action": np.broadcast_to(
-                hover_action(p.omega_hover, p.omega_min, p.omega_max), (n,)
-            ).astype(np.float64),
+            "hover_action": np.broadcast_to(hover_action(p.omega_hover, p.omega_min, p.omega_max), (n,)).astype(
+                np.float64
+            ),
             "target": np.tile(self.task.target_N, (n, 1)),
             "weights": self.reward_weights.as_array(),
             "limits": self.task.limits(),
         }
 
-    def start_state(
-        self, rng: np.random.Generator, options: Mapping[str, Any] | None
-    ) -> np.ndarray:
+    def start_state(self, rng: np.random.Generator, options: Mapping[str, Any] | None) -> np.ndarray:
         """A start state: drawn from the task's start distribution, then overridden by ``reset`` options.
 
         The draw always happens, so the generator advances the same way with or without options.
@@ -143,9 +125,7 @@ class EnvSettings:
             return x
         unknown = sorted(set(options) - set(RESET_OPTIONS))
         if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {unknown}; known options: {', '.join(RESET_OPTIONS)}"
-            )
+            raise ValueError(f"unknown reset option(s) {unknown}; known options: {', '.join(RESET_OPTIONS)}")
         if "euler_rates" in options and "body_rates" in options:
             raise ValueError("reset options: give euler_rates or body_rates, not both")
         values = {name: _vector3(options[name], name) for name in RESET_OPTIONS if name in options}
@@ -155,9 +135,7 @@ class EnvSettings:
             x[3:6] = values["velocity"]
         euler = values.get("euler", np.array(euler_from_quat_s(x[6], x[7], x[8], x[9])))
         if abs(euler[1]) >= math.pi / 2:
-            raise ValueError(
-                f"reset option euler: pitch b must lie in (-pi/2, pi/2), got {euler[1]!r}"
-            )
+            raise ValueError(f"reset option euler: pitch b must lie in (-pi/2, pi/2), got {euler[1]!r}")
         x[6:10] = quat_from_euler_s(euler[0], euler[1], euler[2])
         if "body_rates" in values:
             x[10:13] = values["body_rates"]
@@ -180,9 +158,7 @@ def check_action_shape(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     except (TypeError, ValueError) as err:
         raise ValueError(f"action must be numbers of shape {shape}, got {action!r}") from err
     if array.shape != shape:
-        raise ValueError(
-            f"action must have shape {shape} (front, left, back, right), got shape {array.shape}"
-        )
+        raise ValueError(f"action must have shape {shape} (front, left, back, right), got shape {array.shape}")
     return array
 
 
@@ -284,7 +260,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     | Keyword                 | Default              | Meaning                                               |
     |-------------------------|----------------------|-------------------------------------------------------|
-    | model                   | ``"crazyflie"``      | preset name (``"crazyflie"``, ``"seed"``), YAML path, or ``QuadParams`` |
+    | model                   | ``"crazyflie"``      | preset (``"crazyflie"``, ``"seed"``), YAML path, QuadParams |
     | control_hz              | 100.0                | control rate (Hz)                                     |
     | substeps                | 2                    | RK4 steps per control period                          |
     | episode_seconds         | 10.0                 | episode length before truncation (s)                  |
@@ -306,14 +282,12 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     - v0: initial version.
     """
 
-    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 100}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "render_fps": 100}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         self.settings = EnvSettings.from_kwargs(**kwargs)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
-            )
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": self.settings.control_hz}
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
@@ -369,9 +343,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _info(self, reason: str) -> dict[str, Any]:
         terms = self._terms[0]
-        info: dict[str, Any] = {
-            f"reward_{name}": float(terms[j]) for j, name in enumerate(REWARD_TERMS)
-        }
+        info: dict[str, Any] = {f"reward_{name}": float(terms[j]) for j, name in enumerate(REWARD_TERMS)}
         info["state"] = self._x[0].copy()
         info["motor_speeds_rad_s"] = self._omega[0].copy()
         info["termination"] = reason

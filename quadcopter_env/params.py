@@ -72,15 +72,11 @@ class QuadParams:
             value = getattr(self, name)
             array = np.asarray(value, dtype=np.float64)
             if array.ndim > 1:
-                raise ValueError(
-                    f"QuadParams.{name}{where} must be a scalar or a 1-D array, got shape {array.shape}"
-                )
+                raise ValueError(f"QuadParams.{name}{where} must be a scalar or a 1-D array, got shape {array.shape}")
             if not np.all(np.isfinite(array)):
                 raise ValueError(f"QuadParams.{name}{where} must be finite, got {value!r}")
             if name in _POSITIVE and np.any(array <= 0):
-                raise ValueError(
-                    f"QuadParams.{name}{where} must be > 0 ({_POSITIVE[name]}), got {value!r}"
-                )
+                raise ValueError(f"QuadParams.{name}{where} must be > 0 ({_POSITIVE[name]}), got {value!r}")
             if name not in _POSITIVE and np.any(array < 0):
                 raise ValueError(f"QuadParams.{name}{where} must be >= 0, got {value!r}")
             object.__setattr__(self, name, float(array) if array.ndim == 0 else array.copy())
@@ -91,9 +87,7 @@ class QuadParams:
             )
         sizes = {np.size(getattr(self, n)) for n in FIELDS if np.ndim(getattr(self, n)) == 1}
         if len(sizes) > 1:
-            raise ValueError(
-                f"QuadParams{where}: per-vehicle arrays must share one length, got {sorted(sizes)}"
-            )
+            raise ValueError(f"QuadParams{where}: per-vehicle arrays must share one length, got {sorted(sizes)}")
 
     # Derived values (model.md sections 2 and 5).
     @property
@@ -124,9 +118,7 @@ class QuadParams:
         rows = self.num_vehicles if n is None else n
         rows = 1 if rows is None else rows
         if self.num_vehicles not in (None, rows):
-            raise ValueError(
-                f"QuadParams holds {self.num_vehicles} vehicles, but {rows} were asked for"
-            )
+            raise ValueError(f"QuadParams holds {self.num_vehicles} vehicles, but {rows} were asked for")
         packed = np.empty((rows, len(FIELDS)), dtype=np.float64)
         for j, name in enumerate(FIELDS):
             packed[:, j] = getattr(self, name)
@@ -170,9 +162,7 @@ _CRAZYFLIE = {
     "omega_min": 0.0,
 }
 # omega_max = sqrt(2.25) w_h: cf2p.urdf thrust-to-weight ratio 2.25.
-_CRAZYFLIE["omega_max"] = (
-    1.5 * 0.5 * math.sqrt(_CRAZYFLIE["mass"] * _CRAZYFLIE["g"] / _CRAZYFLIE["k_force"])
-)
+_CRAZYFLIE["omega_max"] = 1.5 * 0.5 * math.sqrt(_CRAZYFLIE["mass"] * _CRAZYFLIE["g"] / _CRAZYFLIE["k_force"])
 
 PRESETS: dict[str, QuadParams] = {
     "seed": QuadParams(**_SEED, source="preset 'seed'"),
@@ -206,14 +196,10 @@ def params_from_mapping(values: Mapping[str, Any], source: str = "mapping") -> Q
     fields.setdefault("omega_min", 0.0)
     if "omega_max" not in fields:
         # The author's file has no motor limit: allow 2 w_h = sqrt(m g / k) (model.md section 6).
-        weight_per_k = (
-            fields["mass"] * fields["g"] / fields["k_force"] if fields["k_force"] > 0 else 0.0
-        )
+        weight_per_k = fields["mass"] * fields["g"] / fields["k_force"] if fields["k_force"] > 0 else 0.0
         fields["omega_max"] = math.sqrt(weight_per_k) if weight_per_k > 0 else math.nan
         if math.isnan(fields["omega_max"]) and fields["k_force"] > 0 and fields["mass"] > 0:
-            raise ValueError(
-                f"{source} needs omega_max: with g = 0 there is no hover speed to default to"
-            )
+            raise ValueError(f"{source} needs omega_max: with g = 0 there is no hover speed to default to")
     return QuadParams(**fields, source=source)
 
 
@@ -227,9 +213,7 @@ def load_params(path: str | Path) -> QuadParams:
     except yaml.YAMLError as err:
         raise ValueError(f"{path} is not valid YAML: {err}") from err
     if not isinstance(data, Mapping):
-        raise ValueError(
-            f"{path} must hold a mapping of parameter names to numbers, got {type(data).__name__}"
-        )
+        raise ValueError(f"{path} must hold a mapping of parameter names to numbers, got {type(data).__name__}")
     return params_from_mapping(data, source=str(path))
 
 
@@ -243,6 +227,4 @@ def resolve_params(model: str | Path | QuadParams) -> QuadParams:
         if not Path(model).is_file():
             raise ValueError(f"model file {model!s} does not exist")
         return load_params(model)
-    raise ValueError(
-        f"model={model!r} is neither a preset ({', '.join(PRESETS)}), a .yaml path, nor a QuadParams"
-    )
+    raise ValueError(f"model={model!r} is neither a preset ({', '.join(PRESETS)}), a .yaml path, nor a QuadParams")

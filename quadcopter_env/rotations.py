@@ -183,9 +183,7 @@ def quat_from_rotmat(R_NC: np.ndarray) -> np.ndarray:
     R = R.reshape(-1, 3, 3)
     tr = R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2]
     # Each candidate is 4x one quaternion component squared; build from the largest for stability.
-    cand = np.stack(
-        [1 + tr, 1 + 2 * R[:, 0, 0] - tr, 1 + 2 * R[:, 1, 1] - tr, 1 + 2 * R[:, 2, 2] - tr], axis=-1
-    )
+    cand = np.stack([1 + tr, 1 + 2 * R[:, 0, 0] - tr, 1 + 2 * R[:, 1, 1] - tr, 1 + 2 * R[:, 2, 2] - tr], axis=-1)
     k = np.argmax(cand, axis=-1)
     q = np.empty((R.shape[0], 4))
     s = 2.0 * np.sqrt(np.maximum(cand[np.arange(len(k)), k], 0.0))

@@ -69,11 +69,7 @@ class RewardWeights:
     def __post_init__(self) -> None:
         for name in REWARD_TERMS:
             value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float))
-                or not math.isfinite(value)
-            ):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"reward weight {name!r} must be a finite number, got {value!r}")
             object.__setattr__(self, name, float(value))
 
@@ -85,14 +81,10 @@ class RewardWeights:
         if isinstance(weights, RewardWeights):
             return weights
         if not isinstance(weights, Mapping):
-            raise ValueError(
-                f"reward_weights must be a mapping of term names to numbers, got {weights!r}"
-            )
+            raise ValueError(f"reward_weights must be a mapping of term names to numbers, got {weights!r}")
         unknown = sorted(set(weights) - set(REWARD_TERMS))
         if unknown:
-            raise ValueError(
-                f"unknown reward term(s) {unknown}; known terms: {', '.join(REWARD_TERMS)}"
-            )
+            raise ValueError(f"unknown reward term(s) {unknown}; known terms: {', '.join(REWARD_TERMS)}")
         return cls(**weights)
 
     def as_array(self) -> np.ndarray:
@@ -153,12 +145,8 @@ class HoverTask:
             "flight_half_width_m",
             _as_axes(self.flight_half_width_m, "flight_half_width_m", "m", True),
         )
-        object.__setattr__(
-            self, "start_position_m", _as_axes(self.start_position_m, "start_position_m", "m")
-        )
-        object.__setattr__(
-            self, "start_euler_rad", _as_axes(self.start_euler_rad, "start_euler_rad", "rad")
-        )
+        object.__setattr__(self, "start_position_m", _as_axes(self.start_position_m, "start_position_m", "m"))
+        object.__setattr__(self, "start_euler_rad", _as_axes(self.start_euler_rad, "start_euler_rad", "rad"))
         object.__setattr__(
             self,
             "start_velocity_m_s",
@@ -174,15 +162,11 @@ class HoverTask:
         if np.any(self.start_position_m >= self.flight_half_width_m):
             raise ValueError("start_position_m must stay inside flight_half_width_m")
         if self.target_N[2] - self.start_position_m[2] <= self.ground_z_m:
-            raise ValueError(
-                "the start box reaches the ground: raise target_N[2] or shrink start_position_m[2]"
-            )
+            raise ValueError("the start box reaches the ground: raise target_N[2] or shrink start_position_m[2]")
 
     def limits(self) -> np.ndarray:
         """Packed termination limits for the compiled kernel: tilt, three half widths, ground height."""
-        return np.array(
-            [self.max_tilt_rad, *self.flight_half_width_m, self.ground_z_m], dtype=np.float64
-        )
+        return np.array([self.max_tilt_rad, *self.flight_half_width_m, self.ground_z_m], dtype=np.float64)
 
     def sample_start(self, rng: np.random.Generator) -> np.ndarray:
         """Draw one 13-value start state: one ``rng.uniform(-1, 1, 12)`` call, scaled per component."""
@@ -283,9 +267,7 @@ def _observe_rows(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def _termination_rows(
-    x: np.ndarray, target: np.ndarray, limits: np.ndarray, out: np.ndarray
-) -> None:
+def _termination_rows(x: np.ndarray, target: np.ndarray, limits: np.ndarray, out: np.ndarray) -> None:
     for i in range(x.shape[0]):
         out[i, 0] = termination_code_s(x[i], target[i], limits)
 
@@ -293,9 +275,7 @@ def _termination_rows(
 def termination_reason(x: np.ndarray, task: HoverTask) -> np.ndarray:
     """Termination reason (:data:`TERMINATION_REASONS`) of states ``(..., 13)``, as a string array."""
     limits = task.limits()
-    codes = apply_rows(
-        lambda xs, t, out: _termination_rows(xs, t, limits, out), 1, x, task.target_N
-    )
+    codes = apply_rows(lambda xs, t, out: _termination_rows(xs, t, limits, out), 1, x, task.target_N)
     return np.asarray(TERMINATION_REASONS)[codes[..., 0].astype(np.int64)]
 
 
@@ -317,8 +297,5 @@ def motor_speeds_from_action(action: np.ndarray, omega_min: Any, omega_max: Any)
 
 def action_from_motor_speeds(omega_rad_s: np.ndarray, omega_min: Any, omega_max: Any) -> np.ndarray:
     """Actions in [-1, 1] (clipped) that command motor speeds ``omega_rad_s``."""
-    a = (
-        2.0 * (np.asarray(omega_rad_s, dtype=np.float64) - omega_min) / (omega_max - omega_min)
-        - 1.0
-    )
+    a = 2.0 * (np.asarray(omega_rad_s, dtype=np.float64) - omega_min) / (omega_max - omega_min) - 1.0
     return np.clip(a, -1.0, 1.0)
