@@ -1,0 +1,1 @@
+"""Runnable scripts on top of the library: ``python -m agents.train``, ``agents.evaluate``, ``agents.replay``."""

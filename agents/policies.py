@@ -1,0 +1,113 @@
+"""Turn a run folder or a baseline name into a controller: a callable from observations to actions.
+
+A run folder (written by ``python -m agents.train``) holds:
+
+====================  ==============================================================================
+file                  content
+====================  ==============================================================================
+``model.zip``         the SB3 PPO model (``PPO.save``)
+``vecnormalize.pkl``  observation-normalisation statistics (``VecNormalize.save``), if training used them
+``config.yaml``       the resolved training config; its ``env`` mapping holds the env's keyword arguments
+====================  ==============================================================================
+
+Baselines are named: ``lqr`` and the paper's constant controllers (``balanced``, ``zero``, ...).
+Every controller takes a batch of observations ``(n, 12)`` and returns actions ``(n, 4)`` in [-1, 1].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadcopter_env.params import QuadParams
+
+Controller = Callable[[np.ndarray], np.ndarray]
+
+
+def read_run_config(run_dir: str | Path) -> dict[str, Any]:
+    """The resolved config of a run folder (``config.yaml``)."""
+    import yaml
+
+    path = Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir} is not a run folder: it has no config.yaml")
+    return yaml.safe_load(path.read_text())
+
+
+class PPOController:
+    """A trained SB3 policy as a controller: normalises observations as in training, acts deterministically."""
+
+    def __init__(self, run_dir: str | Path, model_file: str = "model.zip") -> None:
+        try:
+            from stable_baselines3 import PPO
+        except ImportError as err:  # pragma: no cover - depends on the installed extras
+            raise ImportError(
+                "loading a trained policy needs the train extra: pip install 'quadcopter_env[train]'"
+            ) from err
+        run_dir = Path(run_dir)
+        model_path = run_dir / model_file
+        if not model_path.is_file():
+            raise FileNotFoundError(f"{run_dir} has no {model_file}: train first with python -m agents.train")
+        self.model = PPO.load(model_path, device="cpu")
+        self._obs_mean: np.ndarray | None = None
+        stats_path = run_dir / "vecnormalize.pkl"
+        if stats_path.is_file():
+            import pickle
+
+            with stats_path.open("rb") as f:
+                vecnorm = pickle.load(f)
+            if vecnorm.norm_obs:
+                self._obs_mean = vecnorm.obs_rms.mean.astype(np.float32)
+                self._obs_std = np.sqrt(vecnorm.obs_rms.var + vecnorm.epsilon).astype(np.float32)
+                self._clip_obs = np.float32(vecnorm.clip_obs)
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        """Observations as the policy saw them in training."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if self._obs_mean is None:
+            return obs
+        return np.clip((obs - self._obs_mean) / self._obs_std, -self._clip_obs, self._clip_obs)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        actions, _ = self.model.predict(self.normalize(obs), deterministic=True)
+        return np.clip(actions, -1.0, 1.0)
+
+
+def baseline_names() -> tuple[str, ...]:
+    """Names accepted by :func:`load_controller` besides run folders."""
+    from quadcopter_env.controllers import CONSTANT_CONTROLLERS
+
+    return ("lqr", *CONSTANT_CONTROLLERS)
+
+
+def baseline_controller(name: str, params: QuadParams) -> Controller:
+    """The LQR hover controller or a constant controller of the paper, for the model ``params``."""
+    from quadcopter_env.controllers import CONSTANT_CONTROLLERS, LQRController, constant_action
+
+    if name == "lqr":
+        return LQRController(params)
+    if name in CONSTANT_CONTROLLERS:
+        action = np.asarray(constant_action(name, params), dtype=np.float32)
+        return lambda obs: np.broadcast_to(action, (*np.shape(obs)[:-1], 4)).copy()
+    raise ValueError(f"unknown baseline {name!r}; known: {', '.join(baseline_names())}, or a run folder")
+
+
+def load_controller(source: str | Path, env_kwargs: dict[str, Any] | None = None) -> tuple[Controller, dict[str, Any]]:
+    """A controller and the env keywords it was made for, from a run folder or a baseline name.
+
+    For a run folder the env keywords come from its ``config.yaml``; for a baseline they are
+    ``env_kwargs`` (default: the env's defaults), and the baseline is derived for that env's model.
+    """
+    from quadcopter_env.env import EnvSettings
+
+    path = Path(source)
+    if path.is_dir():
+        kwargs = dict(read_run_config(path).get("env") or {})
+        kwargs.update(env_kwargs or {})
+        return PPOController(path), kwargs
+    kwargs = dict(env_kwargs or {})
+    params = EnvSettings.from_kwargs(**kwargs).params
+    return baseline_controller(str(source), params), kwargs
