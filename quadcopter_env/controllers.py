@@ -1,0 +1,299 @@
+"""Baseline controllers: the paper's constant motor commands and an LQR hover controller.
+
+Every controller here is a :class:`Controller`, a callable from observations ``(..., 12)`` to env
+actions ``(..., 4)`` in [-1, 1]. Evaluation code can run PPO (via :class:`PolicyController`), LQR
+and the constant controllers through one path.
+
+Observation layout (the env's default, float32)::
+
+    index  0  1  2  3      4      5      6      7      8      9   10  11
+    name   a  b  c  a_dot  b_dot  c_dot  x-x*   y-y*   z-z*   vx  vy  vz
+    unit   rad        rad/s               m (frame N)          m/s (frame N)
+
+Action mapping (affine, per motor, order front, left, back, right)::
+
+    omega_rad_s = omega_min + (action + 1) / 2 * (omega_max - omega_min)
+"""
+
+from __future__ import annotations
+
+import types
+from collections.abc import Mapping
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import scipy.linalg
+
+from quadcopter_env.params import QuadParams
+from quadcopter_env.rotations import wrap_angle
+
+OBS_SIZE = 12
+ACTION_SIZE = 4
+OBS_NAMES: tuple[str, ...] = (
+    *("a", "b", "c", "a_dot", "b_dot", "c_dot"),
+    *("x_err", "y_err", "z_err", "vx", "vy", "vz"),
+)
+#: ``obs[i] = paper_state[OBS_FROM_PAPER[i]]``, paper state ``(x, y, z, a, b, c, x', ..., c')``.
+OBS_FROM_PAPER: tuple[int, ...] = (3, 4, 5, 9, 10, 11, 0, 1, 2, 6, 7, 8)
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """Anything that maps observations ``(..., 12)`` to env actions ``(..., 4)`` in [-1, 1]."""
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+# -------------------------------------------------------------------------------------------------
+# Action <-> motor speed mapping.
+
+
+def _limits(params: QuadParams) -> tuple[np.ndarray, np.ndarray]:
+    """``omega_min``, ``omega_max`` (rad/s), shaped ``()`` or ``(N, 1)``."""
+    return (
+        np.asarray(params.omega_min, dtype=np.float64)[..., None],
+        np.asarray(params.omega_max, dtype=np.float64)[..., None],
+    )
+
+
+def motor_speeds_from_action(action: np.ndarray, params: QuadParams) -> np.ndarray:
+    """Motor speeds (rad/s) ``(..., 4)`` of env actions (clipped to [-1, 1] first)."""
+    lo, hi = _limits(params)
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    return lo + (a + 1.0) * 0.5 * (hi - lo)
+
+
+def action_from_motor_speeds(omega_rad_s: np.ndarray, params: QuadParams) -> np.ndarray:
+    """Env actions ``(..., 4)`` float32 of motor speeds (rad/s), clipped to [-1, 1]."""
+    lo, hi = _limits(params)
+    a = 2.0 * (np.asarray(omega_rad_s, dtype=np.float64) - lo) / (hi - lo) - 1.0
+    return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
+def _check_obs(obs: np.ndarray) -> np.ndarray:
+    obs = np.asarray(obs, dtype=np.float64)
+    if obs.shape[-1:] != (OBS_SIZE,):
+        raise ValueError(f"observations must have shape (..., {OBS_SIZE}), got {obs.shape}")
+    return obs
+
+
+# -------------------------------------------------------------------------------------------------
+# The paper's constant controllers (model.md section 5).
+
+#: Motor speeds as multiples of ``omega_hover``, order (front, left, back, right).
+CONSTANT_CONTROLLERS: Mapping[str, tuple[float, float, float, float]] = types.MappingProxyType(
+    {
+        "zero": (0.0, 0.0, 0.0, 0.0),  # free fall
+        "low": (0.5, 0.5, 0.5, 0.5),  # falls at 3/4 g, level
+        "balanced": (1.0, 1.0, 1.0, 1.0),  # hover equilibrium
+        "high": (2.0, 2.0, 2.0, 2.0),  # climbs at 3 g (crazyflie clips to 1.5 omega_hover)
+        "roll": (0.0, 0.25, 0.0, 0.75),  # a < 0, c < 0; drifts +y; falls
+        "pitch": (0.75, 0.0, 0.25, 0.0),  # b < 0 (nose up), c > 0; drifts -x; falls
+        "yaw": (0.375, 0.125, 0.375, 0.125),  # c > 0 only; falls
+    }
+)
+
+
+def _constant_multiples(name: str) -> np.ndarray:
+    if name not in CONSTANT_CONTROLLERS:
+        known = ", ".join(CONSTANT_CONTROLLERS)
+        raise ValueError(f"unknown constant controller {name!r}; known: {known}")
+    return np.asarray(CONSTANT_CONTROLLERS[name], dtype=np.float64)
+
+
+def constant_motor_speeds(name: str, params: QuadParams) -> np.ndarray:
+    """Motor speeds (rad/s) of a constant controller, ``(4,)`` or ``(N, 4)`` (per-vehicle params).
+
+    Not clipped: crazyflie 'high' asks for 2 omega_hover > omega_max (the motors clip it).
+    """
+    omega_hover = np.asarray(params.omega_hover, dtype=np.float64)[..., None]
+    return omega_hover * _constant_multiples(name)
+
+
+def constant_action(name: str, params: QuadParams) -> np.ndarray:
+    """Env action (float32) of a constant controller; speeds beyond the limits clip to +-1."""
+    return action_from_motor_speeds(constant_motor_speeds(name, params), params)
+
+
+class ConstantController:
+    """One of the paper's constant controllers as a :class:`Controller` (ignores ``obs``)."""
+
+    def __init__(self, name: str, params: QuadParams) -> None:
+        self.name = name
+        self.params = params
+        self.action_const = constant_action(name, params)
+
+    def motor_speeds(self, obs: np.ndarray) -> np.ndarray:
+        """Motor speeds (rad/s) ``(..., 4)`` after the motor limits, for ``obs`` ``(..., 12)``."""
+        return motor_speeds_from_action(self(obs), self.params)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs = _check_obs(obs)
+        return np.broadcast_to(self.action_const, (*obs.shape[:-1], ACTION_SIZE)).copy()
+
+    def __repr__(self) -> str:
+        return f"ConstantController({self.name!r})"
+
+
+class PolicyController:
+    """A policy with an SB3-style ``predict(obs, deterministic=...)`` as a :class:`Controller`."""
+
+    def __init__(self, policy: Any, deterministic: bool = True) -> None:
+        if not callable(getattr(policy, "predict", None)):
+            raise ValueError(
+                "policy must have a predict(obs, deterministic=...) method, "
+                f"got {type(policy).__name__}"
+            )
+        self.policy = policy
+        self.deterministic = deterministic
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs32 = np.asarray(obs, dtype=np.float32)
+        action, _ = self.policy.predict(obs32, deterministic=self.deterministic)
+        return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
+
+
+# -------------------------------------------------------------------------------------------------
+# LQR hover controller.
+
+
+def hover_linearization(params: QuadParams) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous ``(A, B)`` of the paper state about hover at yaw 0 (model.md sections 2, 3).
+
+    State, paper order: ``(x, y, z, a, b, c, x', y', z', a', b', c')``. Inputs:
+    ``u_i = omega_i^2 - omega_hover^2`` in (rad/s)^2, order (front, left, back, right).
+    ``A`` is ``(12, 12)``, ``B`` is ``(12, 4)``.
+    """
+    if params.num_vehicles is not None:
+        raise ValueError("hover_linearization needs scalar QuadParams; linearise each vehicle")
+    m, L, g, k, kt = params.mass, params.arm_length, params.g, params.k_force, params.k_torque
+    A = np.zeros((12, 12))
+    A[0:6, 6:12] = np.eye(6)
+    A[6, 4] = g  # x'' = (T/m) sin b
+    A[7, 3] = -g  # y'' = -(T/m) sin a cos b
+    B = np.zeros((12, 4))
+    B[8, :] = k / m  # z'' = (T/m) cos a cos b - g
+    roll = 2.0 * k / (m * L)
+    B[9, 1], B[9, 3] = roll, -roll  # a'' = 2k(l - r)/(mL)
+    B[10, 2], B[10, 0] = roll, -roll  # b'' = 2k(b - f)/(mL)
+    B[11, :] = kt / (m * L**2) * np.array([1.0, -1.0, 1.0, -1.0])  # c'' = k_tau(f+b-l-r)/(mL^2)
+    return A, B
+
+
+#: Bryson's-rule maxima in observation order, in the vehicle's natural units (length ``L``, time
+#: ``sqrt(L/g)``): angles (rad), Euler rates (``sqrt(g/L)``), position error (``L``), velocity
+#: (``sqrt(g L)``). For the crazyflie: 0.5 rad, 1.97 rad/s, 0.20 m, 1.0 m/s. By dynamic
+#: similarity every vehicle gets the same dimensionless loop (up to k_tau/(k L), omega_max).
+BRYSON_MAX_OBS_NATURAL: tuple[float, ...] = (0.5,) * 3 + (0.125,) * 3 + (5.0,) * 3 + (1.6,) * 3
+#: Bryson's-rule maximum of each normalised input ``(omega_i^2 - omega_hover^2) / omega_hover^2``.
+BRYSON_MAX_INPUT: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+
+
+def natural_units(params: QuadParams) -> np.ndarray:
+    """``(12,)`` SI size of the natural unit of each observation: 1 rad, sqrt(g/L), L, sqrt(gL)."""
+    L, g = float(params.arm_length), float(params.g)
+    rate, speed = np.sqrt(g / L), np.sqrt(g * L)
+    return np.array([1.0] * 3 + [rate] * 3 + [L] * 3 + [speed] * 3)
+
+
+def default_q_weights(params: QuadParams) -> np.ndarray:
+    """Bryson's-rule state weights ``1/max^2`` (observation order, SI units), ``(12,)``."""
+    return 1.0 / np.square(np.array(BRYSON_MAX_OBS_NATURAL) * natural_units(params))
+
+
+def default_r_weights() -> np.ndarray:
+    """Bryson's-rule weights ``1/max^2`` of the normalised inputs, ``(4,)``."""
+    return 1.0 / np.square(np.array(BRYSON_MAX_INPUT))
+
+
+def _weight_matrix(weights: np.ndarray, n: int, name: str) -> np.ndarray:
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape == (n,):
+        w = np.diag(w)
+    if w.shape != (n, n) or not np.all(np.isfinite(w)) or not np.allclose(w, w.T):
+        raise ValueError(
+            f"{name} must be a finite ({n},) diagonal or a symmetric ({n}, {n}) matrix, "
+            f"got shape {w.shape}"
+        )
+    return w
+
+
+class LQRController:
+    """Hover LQR from the model linearised at hover (yaw 0), computed from :class:`QuadParams`.
+
+    Feedback on the observation: ``omega_i^2 = omega_hover^2 - (K obs)_i``, then the motor
+    limits. The design input is ``(omega_i^2 - omega_hover^2) / omega_hover^2``: dimensionless,
+    and thrust and moments are exactly linear in it.
+
+    Args:
+        params: scalar vehicle parameters (``g > 0``).
+        q_weights: state weights, ``(12,)`` diagonal or ``(12, 12)``, observation order, SI
+            units; default :func:`default_q_weights` (Bryson's rule in natural units).
+        r_weights: weights of the normalised inputs, ``(4,)`` or ``(4, 4)``; default
+            :func:`default_r_weights` (one ``omega_hover^2`` of swing per motor).
+        dt: control period (s) of a discrete LQR on the zero-order-hold model, or ``None`` for
+            a continuous LQR.
+
+    Attributes:
+        A, B: continuous model in observation order (``B`` for the normalised input).
+        K: ``(4, 12)`` gain from observations to ``omega^2 - omega_hover^2`` in (rad/s)^2.
+        closed_loop_eigenvalues: of ``A - B K_n`` (continuous) or ``Ad - Bd K_n`` (discrete).
+    """
+
+    def __init__(
+        self,
+        params: QuadParams,
+        q_weights: np.ndarray | None = None,
+        r_weights: np.ndarray | None = None,
+        dt: float | None = 0.01,
+    ) -> None:
+        if dt is not None and not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a period in seconds > 0, or None, got {dt!r}")
+        if params.num_vehicles is not None:
+            raise ValueError("LQRController needs scalar QuadParams; build one per vehicle type")
+        if not float(params.g) > 0:
+            raise ValueError(f"LQRController needs params.g > 0 to hover, got g={params.g!r}")
+        self.params = params
+        self.dt = dt
+        self.omega_hover_sq = float(params.omega_hover) ** 2
+        A_paper, B_paper = hover_linearization(params)
+        perm = list(OBS_FROM_PAPER)
+        self.A = A_paper[np.ix_(perm, perm)]
+        self.B = B_paper[perm] * self.omega_hover_sq
+        q_weights = default_q_weights(params) if q_weights is None else q_weights
+        r_weights = default_r_weights() if r_weights is None else r_weights
+        self.Q = _weight_matrix(q_weights, OBS_SIZE, "q_weights")
+        self.R = _weight_matrix(r_weights, ACTION_SIZE, "r_weights")
+        if dt is None:
+            P = scipy.linalg.solve_continuous_are(self.A, self.B, self.Q, self.R)
+            K_n = np.linalg.solve(self.R, self.B.T @ P)
+            self.closed_loop_eigenvalues = np.linalg.eigvals(self.A - self.B @ K_n)
+        else:
+            n, m = self.B.shape
+            block = np.zeros((n + m, n + m))
+            block[:n, :n], block[:n, n:] = self.A, self.B
+            zoh = scipy.linalg.expm(block * dt)
+            Ad, Bd = zoh[:n, :n], zoh[:n, n:]
+            P = scipy.linalg.solve_discrete_are(Ad, Bd, self.Q, self.R)
+            K_n = np.linalg.solve(self.R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+            self.closed_loop_eigenvalues = np.linalg.eigvals(Ad - Bd @ K_n)
+        self.K = K_n * self.omega_hover_sq
+
+    def motor_speeds(self, obs: np.ndarray) -> np.ndarray:
+        """Motor speeds (rad/s) ``(..., 4)`` within the motor limits, for ``obs`` ``(..., 12)``."""
+        obs = _check_obs(obs).copy()
+        obs[..., 2] = wrap_angle(obs[..., 2])  # yaw error to (-pi, pi]
+        omega_sq = self.omega_hover_sq - obs @ self.K.T
+        lo, hi = float(self.params.omega_min), float(self.params.omega_max)
+        return np.sqrt(np.clip(omega_sq, lo * lo, hi * hi))
+
+    def action(self, obs: np.ndarray) -> np.ndarray:
+        """Env actions ``(..., 4)`` float32 in [-1, 1] for observations ``(..., 12)``."""
+        return action_from_motor_speeds(self.motor_speeds(obs), self.params)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.action(obs)
+
+    def __repr__(self) -> str:
+        mode = "continuous" if self.dt is None else f"dt={self.dt}"
+        return f"LQRController({self.params.source or 'QuadParams'}, {mode})"
