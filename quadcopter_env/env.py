@@ -133,10 +133,13 @@ class EnvSettings:
             x[0:3] = values["position"]
         if "velocity" in values:
             x[3:6] = values["velocity"]
-        euler = values.get("euler", np.array(euler_from_quat_s(x[6], x[7], x[8], x[9])))
-        if abs(euler[1]) >= math.pi / 2:
-            raise ValueError(f"reset option euler: pitch b must lie in (-pi/2, pi/2), got {euler[1]!r}")
-        x[6:10] = quat_from_euler_s(euler[0], euler[1], euler[2])
+        if "euler" in values:
+            euler = values["euler"]
+            if abs(euler[1]) >= math.pi / 2:
+                raise ValueError(f"reset option euler: pitch b must lie in (-pi/2, pi/2), got {euler[1]!r}")
+            x[6:10] = quat_from_euler_s(euler[0], euler[1], euler[2])
+        else:  # keep the drawn quaternion bit for bit; its angles only serve the Euler-rate map
+            euler = np.array(euler_from_quat_s(x[6], x[7], x[8], x[9]))
         if "body_rates" in values:
             x[10:13] = values["body_rates"]
         if "euler_rates" in values:
