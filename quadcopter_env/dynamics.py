@@ -60,47 +60,69 @@ def wrench_s(omega: np.ndarray, p: np.ndarray) -> tuple[float, float, float, flo
 
 
 @njit(cache=True, inline="always")
-def derivative_s(x: np.ndarray, wr: tuple, out: np.ndarray) -> None:
-    """Time derivative of one 13-value state under the wrench ``wr`` of :func:`wrench_s`, into ``out``."""
+def derivative_t(s: tuple, wr: tuple) -> tuple:
+    """Time derivative of one 13-value state ``s`` (a tuple) under the wrench ``wr`` of :func:`wrench_s`.
+
+    The one formula of the equations of motion. Tuples keep the RK4 stages in registers, which made the
+    step about twice as fast as stages in work arrays.
+    """
     t_m, al_x, al_y, al_z, gyro, g = wr
-    w, qx, qy, qz = x[6], x[7], x[8], x[9]
-    wx, wy, wz = x[10], x[11], x[12]
-    out[0], out[1], out[2] = x[3], x[4], x[5]
-    # m r'' = T c_z - m g n_z, with c_z = R(q) e_z.
-    out[3] = t_m * 2.0 * (qx * qz + w * qy)
-    out[4] = t_m * 2.0 * (qy * qz - w * qx)
-    out[5] = t_m * (1.0 - 2.0 * (qx * qx + qy * qy)) - g
-    # q' = q (x) (0, w_C) / 2.
-    out[6] = -0.5 * (qx * wx + qy * wy + qz * wz)
-    out[7] = 0.5 * (w * wx + qy * wz - qz * wy)
-    out[8] = 0.5 * (w * wy + qz * wx - qx * wz)
-    out[9] = 0.5 * (w * wz + qx * wy - qy * wx)
-    # Euler's equations for the axisymmetric body I = diag(I_t, I_t, I_z).
-    out[10] = al_x - gyro * wy * wz
-    out[11] = al_y + gyro * wx * wz
-    out[12] = al_z
+    w, qx, qy, qz = s[6], s[7], s[8], s[9]
+    wx, wy, wz = s[10], s[11], s[12]
+    return (
+        s[3],
+        s[4],
+        s[5],
+        # m r'' = T c_z - m g n_z, with c_z = R(q) e_z.
+        t_m * 2.0 * (qx * qz + w * qy),
+        t_m * 2.0 * (qy * qz - w * qx),
+        t_m * (1.0 - 2.0 * (qx * qx + qy * qy)) - g,
+        # q' = q (x) (0, w_C) / 2.
+        -0.5 * (qx * wx + qy * wy + qz * wz),
+        0.5 * (w * wx + qy * wz - qz * wy),
+        0.5 * (w * wy + qz * wx - qx * wz),
+        0.5 * (w * wz + qx * wy - qy * wx),
+        # Euler's equations for the axisymmetric body I = diag(I_t, I_t, I_z).
+        al_x - gyro * wy * wz,
+        al_y + gyro * wx * wz,
+        al_z,
+    )
 
 
 @njit(cache=True, inline="always")
-def rk4_s(x: np.ndarray, wr: tuple, h: float, substeps: int, scratch: np.ndarray) -> None:
-    """Advance one state in place by ``substeps`` classical RK4 steps of ``h`` s, renormalising ``q``.
+def _load(x: np.ndarray) -> tuple:
+    return (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12])
 
-    ``scratch`` is a ``(5, 13)`` work array.
-    """
-    k1, k2, k3, k4, tmp = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
+
+@njit(cache=True, inline="always")
+def _axpy(s: tuple, c: float, k: tuple) -> tuple:
+    """``s + c k`` for 13-tuples."""
+    return (
+        s[0] + c * k[0], s[1] + c * k[1], s[2] + c * k[2], s[3] + c * k[3], s[4] + c * k[4],
+        s[5] + c * k[5], s[6] + c * k[6], s[7] + c * k[7], s[8] + c * k[8], s[9] + c * k[9],
+        s[10] + c * k[10], s[11] + c * k[11], s[12] + c * k[12],
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def derivative_s(x: np.ndarray, wr: tuple, out: np.ndarray) -> None:
+    """Time derivative of one 13-value state array under the wrench ``wr``, written into ``out``."""
+    d = derivative_t(_load(x), wr)
+    for j in range(STATE_SIZE):
+        out[j] = d[j]
+
+
+@njit(cache=True, inline="always")
+def rk4_s(x: np.ndarray, wr: tuple, h: float, substeps: int) -> None:
+    """Advance one state array in place by ``substeps`` classical RK4 steps of ``h`` s, renormalising ``q``."""
     for _ in range(substeps):
-        derivative_s(x, wr, k1)
+        s = _load(x)
+        k1 = derivative_t(s, wr)
+        k2 = derivative_t(_axpy(s, 0.5 * h, k1), wr)
+        k3 = derivative_t(_axpy(s, 0.5 * h, k2), wr)
+        k4 = derivative_t(_axpy(s, h, k3), wr)
         for j in range(STATE_SIZE):
-            tmp[j] = x[j] + 0.5 * h * k1[j]
-        derivative_s(tmp, wr, k2)
-        for j in range(STATE_SIZE):
-            tmp[j] = x[j] + 0.5 * h * k2[j]
-        derivative_s(tmp, wr, k3)
-        for j in range(STATE_SIZE):
-            tmp[j] = x[j] + h * k3[j]
-        derivative_s(tmp, wr, k4)
-        for j in range(STATE_SIZE):
-            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            x[j] = s[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         norm = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
         for j in range(6, 10):
             x[j] /= norm
@@ -114,10 +136,9 @@ def _derivative_rows(x: np.ndarray, omega: np.ndarray, p: np.ndarray, out: np.nd
 
 @njit(cache=True)
 def _rk4_rows(x: np.ndarray, omega: np.ndarray, p: np.ndarray, h: float, substeps: int, out: np.ndarray) -> None:
-    scratch = np.empty((5, STATE_SIZE))
     for i in range(x.shape[0]):
         out[i] = x[i]
-        rk4_s(out[i], wrench_s(omega[i], p[i]), h, substeps, scratch)
+        rk4_s(out[i], wrench_s(omega[i], p[i]), h, substeps)
 
 
 def _param_rows(params: QuadParams) -> np.ndarray:

@@ -168,15 +168,17 @@ class HoverTask:
         """Packed termination limits for the compiled kernel: tilt, three half widths, ground height."""
         return np.array([self.max_tilt_rad, *self.flight_half_width_m, self.ground_z_m], dtype=np.float64)
 
+    def start_ranges(self) -> np.ndarray:
+        """Packed start ranges ``(4, 3)`` for the compiled kernels: position, Euler angles, velocity, body rates."""
+        return np.array(
+            [self.start_position_m, self.start_euler_rad, self.start_velocity_m_s, self.start_body_rate_rad_s],
+            dtype=np.float64,
+        )
+
     def sample_start(self, rng: np.random.Generator) -> np.ndarray:
         """Draw one 13-value start state: one ``rng.uniform(-1, 1, 12)`` call, scaled per component."""
-        u = rng.uniform(-1.0, 1.0, size=12)
-        euler = u[3:6] * self.start_euler_rad
         x = np.empty(13)
-        x[0:3] = self.target_N + u[0:3] * self.start_position_m
-        x[3:6] = u[6:9] * self.start_velocity_m_s
-        x[6:10] = quat_from_euler_s(euler[0], euler[1], euler[2])
-        x[10:13] = u[9:12] * self.start_body_rate_rad_s
+        start_state_s(rng.uniform(-1.0, 1.0, size=12), self.target_N, self.start_ranges(), x)
         return x
 
 
@@ -193,6 +195,21 @@ def observe_s(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> None:
     obs[3], obs[4], obs[5] = da, db, dc
     obs[6], obs[7], obs[8] = x[0] - target[0], x[1] - target[1], x[2] - target[2]
     obs[9], obs[10], obs[11] = x[3], x[4], x[5]
+
+
+@njit(cache=True, inline="always")
+def start_state_s(u: np.ndarray, target: np.ndarray, ranges: np.ndarray, x: np.ndarray) -> None:
+    """Write the start state of 12 uniform numbers ``u`` in [-1, 1) into ``x``: the start distribution.
+
+    ``u`` scales, in order, position (3), Euler angles (3), velocity (3) and body rates (3) by the rows of
+    :meth:`HoverTask.start_ranges`; the single env draws ``u`` with ``rng.uniform``, the vector env's
+    autoreset from the same generators inside the step kernel.
+    """
+    for j in range(3):
+        x[j] = target[j] + u[j] * ranges[0, j]
+        x[3 + j] = u[6 + j] * ranges[2, j]
+        x[10 + j] = u[9 + j] * ranges[3, j]
+    x[6], x[7], x[8], x[9] = quat_from_euler_s(u[3] * ranges[1, 0], u[4] * ranges[1, 1], u[5] * ranges[1, 2])
 
 
 @njit(cache=True, inline="always")

@@ -1,0 +1,383 @@
+"""``Quadcopter-v0`` as a native Gymnasium vector env: N vehicles stepped by one compiled kernel."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from quadcopter_env.env import _OBS_LOW, EnvSettings, check_action_shape
+from quadcopter_env.params import QuadParams
+from quadcopter_env.simulator import (
+    VectorModel,
+    VectorState,
+    VectorStepOut,
+    draw_start_kernel,
+    first_bad_action,
+    observe_kernel,
+    vector_step_kernel,
+    vector_step_kernel_parallel,
+)
+from quadcopter_env.tasks import OBS_SIZE, REWARD_TERMS, TERMINATION_REASONS
+
+_REASONS = np.array(TERMINATION_REASONS, dtype=object)
+_AUTORESET_MODES = (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP)
+
+
+class QuadcopterVectorEnv(gym.vector.VectorEnv):
+    """
+    ``Quadcopter-v0`` for ``num_envs`` vehicles at once: ``gym.make_vec("Quadcopter-v0", num_envs=N)``.
+
+    Sub-env ``i`` behaves exactly like ``gym.make("Quadcopter-v0", ...)`` reset with seed ``seed + i``: the
+    same model, task, observations, rewards, episode ends and start states, bit for bit (the tests step both
+    side by side). See :class:`~quadcopter_env.env.QuadcopterEnv` for the spaces, rewards and keywords; every
+    keyword of the single env is accepted here and applies to all sub-envs. One compiled kernel
+    (:mod:`quadcopter_env.simulator`) steps all vehicles, counts their steps and resets ended episodes; no
+    Python loop runs over vehicles in :meth:`step`.
+
+    ## Spaces
+
+    ``single_observation_space`` is ``Box(float32, (12,))``, ``single_action_space`` ``Box(-1, 1, (4,),
+    float32)``; ``observation_space`` and ``action_space`` batch them to ``(N, 12)`` and ``(N, 4)``.
+    ``step`` takes actions of shape ``(N, 4)``; a wrong shape or a NaN/inf raises ``ValueError`` (naming the
+    sub-env) before any vehicle moves.
+
+    ## Autoreset
+
+    ``metadata["autoreset_mode"]`` is ``AutoresetMode.SAME_STEP`` by default (what SB3 needs): an episode
+    that ends is reset within the same ``step``, which returns the new episode's first observation, the
+    final step's reward, ``terminated``/``truncated`` of the final step, and in ``infos["final_obs"]`` (an
+    object array: the ``(12,)`` observation for ended sub-envs, None elsewhere, mask ``"_final_obs"``) and
+    ``infos["final_info"]`` (dict of arrays, mask ``"_final_info"``) how it ended. With
+    ``autoreset_mode=AutoresetMode.NEXT_STEP`` the ended sub-env is reset on the next ``step`` instead,
+    which ignores its action and returns reward 0 (Gymnasium's default mode).
+
+    ## Infos
+
+    Gymnasium's dict of arrays, each key with a boolean mask ``"_<key>"``: ``reward_<term>`` ``(N,)`` for
+    each reward term, ``state`` ``(N, 13)`` (true states ``p_N, v_N, q_NC, w_C``), ``motor_speeds_rad_s``
+    ``(N, 4)``, ``termination`` ``(N,)`` (reason, ``""`` while flying). After an autoreset these rows
+    describe the new episode, as the single env's ``reset`` info does. Every call returns new arrays.
+
+    ## Seeding
+
+    ``reset(seed=s)`` seeds sub-env ``i`` with ``s + i``; a list gives one seed (or None) per sub-env. Each
+    sub-env draws its start states from its own ``np.random.Generator`` (``np_random`` is the tuple of them),
+    so the vector env equals N single envs seeded alike, through every autoreset.
+
+    ## Arguments (besides the single env's)
+
+    | Keyword           | Default       | Meaning                                                              |
+    |-------------------|---------------|----------------------------------------------------------------------|
+    | num_envs          | 1             | number of vehicles N                                                 |
+    | model             | "crazyflie"   | as the single env; a ``QuadParams`` whose fields are ``(N,)`` arrays gives each vehicle its own parameters |
+    | autoreset_mode    | SAME_STEP     | ``AutoresetMode.SAME_STEP`` or ``NEXT_STEP`` (or their values)       |
+    | max_episode_steps | None          | cap the episode at this many steps, as the ``TimeLimit`` that ``gym.make(..., max_episode_steps=K)`` adds to the single env: the budget is ``min(K, episode_seconds * control_hz)`` |
+    | parallel          | False         | spread vehicles over Numba's threads (same results bit for bit); pays from about a thousand vehicles. On a machine shared with busy processes, Numba's default OpenMP layer spins while it waits and can run slower than serial: set ``OMP_WAIT_POLICY=passive`` or ``NUMBA_THREADING_LAYER=workqueue`` |
+
+    ``reset(options=...)`` takes the single env's options (applied to every reset sub-env) and
+    ``reset_mask``, a ``(N,)`` bool array choosing which sub-envs to reset.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": [],
+        "render_fps": 100,
+        "autoreset_mode": AutoresetMode.SAME_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+        max_episode_steps: int | None = None,
+        parallel: bool = False,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.num_envs = n = int(num_envs)
+        self.settings = s = EnvSettings.from_kwargs(**kwargs)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.autoreset_mode = _autoreset_mode(autoreset_mode)
+        self.max_episode_steps = _step_budget(max_episode_steps, s.max_steps)
+        if not isinstance(parallel, (bool, np.bool_)):
+            raise ValueError(f"parallel must be True or False, got {parallel!r}")
+        self.parallel = bool(parallel)
+        self.metadata = {**self.metadata, "render_fps": s.control_hz, "autoreset_mode": self.autoreset_mode}
+
+        self.single_observation_space = gym.spaces.Box(_OBS_LOW, -_OBS_LOW, dtype=np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, n)
+        self.action_space = batch_space(self.single_action_space, n)
+
+        self._model = _vector_model(s, n)
+        self._state = VectorState(x=np.zeros((n, 13)), steps=np.zeros(n, dtype=np.int64), uniform=np.zeros((n, 12)))
+        self._h = s.dt / s.substeps
+        self._action = np.zeros((n, 4))
+        self._reset_first = np.zeros(n, dtype=bool)  # next-step autoreset: ended on the previous step
+        self._started = np.zeros(n, dtype=bool)  # reset at least once
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        self._seeds: list[int | None] = [None] * n
+        self._rng_states = np.zeros(n, dtype=np.uintp)
+        self._next_double: Any = None
+
+    # ------------------------------------------------------------------------------------------------
+    # Properties
+
+    @property
+    def params(self) -> QuadParams:
+        """The model's parameters (fields are scalars, or ``(N,)`` arrays for per-vehicle values)."""
+        return self.settings.params
+
+    @property
+    def states(self) -> np.ndarray:
+        """A copy of the true states ``(N, 13)``: ``p_N, v_N, q_NC, w_C`` (float64)."""
+        return self._state.x.copy()
+
+    @property
+    def episode_steps(self) -> np.ndarray:
+        """A copy of each sub-env's step count in its current episode ``(N,)``."""
+        return self._state.steps.copy()
+
+    @property
+    def np_random(self) -> tuple[np.random.Generator, ...]:
+        """The sub-envs' generators (created with random seeds if none was given yet), as ``SyncVectorEnv``."""
+        for i in range(self.num_envs):
+            if self._rngs[i] is None:
+                self._seed_row(i, None)
+        return tuple(self._rngs)  # type: ignore[arg-type]
+
+    @property
+    def np_random_seed(self) -> tuple[int | None, ...]:
+        """The seed each sub-env's generator was created from."""
+        self.np_random  # noqa: B018 (creates missing generators)
+        return tuple(self._seeds)
+
+    # ------------------------------------------------------------------------------------------------
+    # Gymnasium API
+
+    def reset(
+        self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset all sub-envs (or those of ``options["reset_mask"]``); return all observations and infos."""
+        n = self.num_envs
+        options = dict(options or {})
+        mask = _reset_mask(options.pop("reset_mask", None), n)
+        rows = np.flatnonzero(mask)
+        for i, row_seed in zip(rows, _seed_list(seed, n)[rows], strict=True):
+            if row_seed is not None or self._rngs[i] is None:
+                self._seed_row(i, row_seed)
+        if options:
+            # Exact start states: the single env's own option handling, once per reset sub-env.
+            for i in rows:
+                self._state.x[i] = self.settings.start_state(self._rngs[i], options)
+            self._state.steps[rows] = 0
+        else:
+            draw_start_kernel(self._model, self._state, rows, self._next_double, self._rng_states)
+        self._started[rows] = True
+        self._reset_first[rows] = False
+        obs = np.empty((n, OBS_SIZE), dtype=np.float32)
+        observe_kernel(self._state.x, self._model.target, obs)
+        m = self._model
+        terms = np.zeros((n, len(REWARD_TERMS)))
+        omega = np.broadcast_to(m.omega_hover[:, None], (n, 4))
+        infos = _info_dict(terms, np.zeros(n, dtype=np.int8), self._state.x, omega, mask)
+        return obs, infos
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every sub-env by one control period; autoreset as ``metadata["autoreset_mode"]`` says."""
+        out = self.step_arrays(actions)
+        infos = _info_dict(out.terms, out.termination, out.state, out.omega, None)
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            ended = out.terminated | out.truncated
+            if ended.any():
+                rows = np.flatnonzero(ended)
+                final_obs = np.full(self.num_envs, None, dtype=object)
+                for i, row in zip(rows, out.final_obs[rows], strict=True):  # Gymnasium's format: one array each
+                    final_obs[i] = row
+                infos["final_obs"], infos["_final_obs"] = final_obs, ended
+                infos["final_info"] = _info_dict(
+                    out.final_terms, out.final_termination, out.final_state, out.final_omega, ended
+                )
+                infos["_final_info"] = ended.copy()
+        return out.obs, out.reward, out.terminated, out.truncated, infos
+
+    def step_arrays(self, actions: np.ndarray) -> VectorStepOut:
+        """:meth:`step` without building the infos dict: every result as arrays (the SB3 adapter uses it).
+
+        In same-step mode the ``final_*`` rows of the sub-envs with ``terminated | truncated`` hold how
+        their episode ended; the other ``final_*`` rows are unspecified.
+        """
+        if not self._started.all():
+            missing = np.flatnonzero(~self._started)
+            raise RuntimeError(f"call reset() before step(): sub-env(s) {missing[:10].tolist()} were never reset")
+        np.copyto(self._action, check_action_shape(actions, (self.num_envs, 4)))
+        bad = first_bad_action(self._action)
+        if bad >= 0:
+            raise ValueError(f"actions must be finite, got {np.asarray(actions)[bad]!r} for sub-env {bad}")
+        out = _empty_out(self.num_envs)
+        kernel = vector_step_kernel_parallel if self.parallel else vector_step_kernel
+        s = self.settings
+        kernel(
+            self._model, self._state, self._action, self._h, s.substeps, self.max_episode_steps,
+            self.autoreset_mode == AutoresetMode.SAME_STEP, self._reset_first, self._next_double,
+            self._rng_states, out,
+        )  # fmt: skip
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            self._reset_first = out.terminated | out.truncated
+        return out
+
+    def render(self) -> None:
+        return None
+
+    # ------------------------------------------------------------------------------------------------
+    # Generators and pickling
+
+    def _seed_row(self, i: int, seed: int | None) -> None:
+        """Give sub-env ``i`` a new generator, exactly as ``gymnasium.Env.reset(seed=seed)`` creates one."""
+        rng, self._seeds[i] = seeding.np_random(seed)
+        self._rngs[i] = rng
+        # The kernel draws through the bit generator's C interface; it needs the generator alive (kept in
+        # self._rngs) and one draw function for all (every generator here is a PCG64).
+        self._rng_states[i] = rng.bit_generator.ctypes.state_address
+        if self._next_double is None:
+            self._next_double = rng.bit_generator.ctypes.next_double
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        # C addresses and function pointers are per process; __setstate__ takes them from the generators.
+        del state["_rng_states"], state["_next_double"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._rng_states = np.zeros(self.num_envs, dtype=np.uintp)
+        self._next_double = None
+        for i, rng in enumerate(self._rngs):
+            if rng is not None:
+                self._rng_states[i] = rng.bit_generator.ctypes.state_address
+                self._next_double = rng.bit_generator.ctypes.next_double
+
+
+# ----------------------------------------------------------------------------------------------------
+# Helpers
+
+
+def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
+    try:
+        value = mode if isinstance(mode, AutoresetMode) else AutoresetMode(mode)
+    except ValueError:
+        value = None
+    if value not in _AUTORESET_MODES:
+        names = ", ".join(f"AutoresetMode.{m.name} ({m.value!r})" for m in _AUTORESET_MODES)
+        raise ValueError(f"autoreset_mode must be {names}, got {mode!r}")
+    return value
+
+
+def _step_budget(max_episode_steps: int | None, max_steps: int) -> int:
+    if max_episode_steps is None:
+        return max_steps
+    k = max_episode_steps
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+        raise ValueError(f"max_episode_steps must be a positive integer or None, got {k!r}")
+    return min(int(k), max_steps)
+
+
+def _vector_model(settings: EnvSettings, n: int) -> VectorModel:
+    p = settings.params
+    if p.num_vehicles not in (None, n):
+        raise ValueError(
+            f"the model's per-vehicle parameter arrays have length {p.num_vehicles}, but num_envs is {n}: "
+            "give arrays of length num_envs, or scalars"
+        )
+    k = settings.kernel_arrays(n)
+    return VectorModel(
+        params=k["params"],
+        hover_action=k["hover_action"],
+        omega_hover=np.broadcast_to(np.asarray(p.omega_hover, dtype=np.float64), (n,)).copy(),
+        target=k["target"],
+        weights=k["weights"],
+        limits=k["limits"],
+        start_ranges=settings.task.start_ranges(),
+    )
+
+
+def _reset_mask(mask: Any, n: int) -> np.ndarray:
+    """The ``reset_mask`` option, checked as ``SyncVectorEnv`` checks it; all sub-envs when None."""
+    if mask is None:
+        return np.ones(n, dtype=bool)
+    if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (n,):
+        raise ValueError(f"options['reset_mask'] must be a numpy bool array of shape ({n},), got {mask!r}")
+    if not mask.any():
+        raise ValueError("options['reset_mask'] must select at least one sub-env")
+    return mask
+
+
+def _seed_list(seed: int | Sequence[int | None] | None, n: int) -> np.ndarray:
+    """One seed (or None) per sub-env: ``seed + i`` for an int, as ``SyncVectorEnv`` does."""
+    if seed is None:
+        seeds: list[int | None] = [None] * n
+    elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        seeds = [int(seed) + i for i in range(n)]
+    else:
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"a list of seeds must have one seed (or None) per sub-env: {n}, got {len(seeds)}")
+    out = np.empty(n, dtype=object)
+    out[:] = seeds
+    return out
+
+
+def _empty_out(n: int) -> VectorStepOut:
+    k = len(REWARD_TERMS)
+    e = np.empty
+    return VectorStepOut(
+        obs=e((n, OBS_SIZE), dtype=np.float32),
+        reward=e(n),
+        terminated=e(n, dtype=bool),
+        truncated=e(n, dtype=bool),
+        terms=e((n, k)),
+        termination=e(n, dtype=np.int8),
+        state=e((n, 13)),
+        omega=e((n, 4)),
+        final_obs=e((n, OBS_SIZE), dtype=np.float32),
+        final_terms=e((n, k)),
+        final_termination=e(n, dtype=np.int8),
+        final_state=e((n, 13)),
+        final_omega=e((n, 4)),
+    )
+
+
+def _info_dict(
+    terms: np.ndarray, termination: np.ndarray, state: np.ndarray, omega: np.ndarray, rows: np.ndarray | None
+) -> dict[str, Any]:
+    """Gymnasium's vector infos: each key an array over sub-envs with its mask ``_key``.
+
+    ``rows`` (a bool mask) keeps only those sub-envs, zeros (None for reasons) elsewhere, as
+    ``SyncVectorEnv`` fills keys that only some sub-envs report; None keeps all and reuses the arrays.
+    """
+    n = termination.shape[0]
+    if rows is None:
+        reasons = _REASONS[termination]
+    else:
+        keep = rows[:, None]
+        terms, state, omega = (np.where(keep, a, 0.0) for a in (terms, state, omega))
+        reasons = np.full(n, None, dtype=object)
+        reasons[rows] = _REASONS[termination[rows]]
+    mask = np.ones(n, dtype=bool) if rows is None else rows
+    info: dict[str, Any] = {}
+    for j, name in enumerate(REWARD_TERMS):
+        info[f"reward_{name}"], info[f"_reward_{name}"] = terms[:, j], mask.copy()
+    info["state"], info["_state"] = state, mask.copy()
+    info["motor_speeds_rad_s"], info["_motor_speeds_rad_s"] = omega, mask.copy()
+    info["termination"], info["_termination"] = reasons, mask.copy()
+    return info
