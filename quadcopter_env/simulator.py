@@ -54,19 +54,29 @@ def step_vehicle_s(
     omega: np.ndarray,
 ) -> None:
     """Advance vehicle ``i`` by one control period in place; the arguments are those of :func:`step_kernel`."""
-    p = params[i]
-    a = action[i]
+    p, a, x_i, target_i, omega_i = params[i], action[i], x[i], target[i], omega[i]
     for j in range(4):
         a[j] = min(1.0, max(-1.0, a[j]))
-        omega[i, j] = motor_speed_s(a[j], p[P_WMIN], p[P_WMAX])
-    rk4_s(x[i], wrench_s(omega[i], p), h, substeps)
-    observe_s(x[i], target[i], obs[i])
-    code = termination_code_s(x[i], target[i], limits)
+        omega_i[j] = motor_speed_s(a[j], p[P_WMIN], p[P_WMAX])
+    rk4_s(x_i, wrench_s(omega_i, p), h, substeps)
+    observe_s(x_i, target_i, obs[i])
+    code = termination_code_s(x_i, target_i, limits)
     termination[i] = code
-    reward[i] = reward_s(x[i], a, hover_action[i], target[i], code != 0, weights, terms[i])
+    reward[i] = reward_s(x_i, a, hover_action[i], target_i, code != 0, weights, terms[i])
 
 
-@njit(cache=True)
+def _kernel(**options: Any) -> Any:
+    """``njit`` for the step kernels, without Numba's reference counting (``_nrt=False``).
+
+    Each array view and argument binding in the per-vehicle code otherwise costs an atomic increment and
+    decrement that Numba does not prune here: about 30% of a vector step. Numba compiles its own string and
+    sort kernels this way. Such a kernel cannot allocate, and these do not: every array is an argument, so
+    each outlives the call.
+    """
+    return njit(cache=True, _nrt=False, **options)
+
+
+@_kernel()
 def step_kernel(
     x: np.ndarray,
     action: np.ndarray,
@@ -137,7 +147,7 @@ class VectorState(NamedTuple):
 
 
 class VectorStepOut(NamedTuple):
-    """Everything one vector step returns, in freshly allocated arrays (callers may keep them)."""
+    """What one vector step writes for every vehicle, in new arrays each step (callers may keep them)."""
 
     obs: np.ndarray  #: (N, 12) float32 observations (after an autoreset: of the new episode)
     reward: np.ndarray  #: (N,) float64 rewards
@@ -147,11 +157,17 @@ class VectorStepOut(NamedTuple):
     termination: np.ndarray  #: (N,) int8 termination codes (0 after a reset)
     state: np.ndarray  #: (N, 13) float64 states (after an autoreset: the new start state)
     omega: np.ndarray  #: (N, 4) float64 motor speeds applied (rad/s; the hover speed after a reset)
-    final_obs: np.ndarray  #: (N, 12) float32 observation an episode ended with; rows of ended envs only
-    final_terms: np.ndarray  #: (N, K) like terms, at the end of the episode; rows of ended envs only
-    final_termination: np.ndarray  #: (N,) int8, rows of ended envs only
-    final_state: np.ndarray  #: (N, 13), rows of ended envs only
-    final_omega: np.ndarray  #: (N, 4), rows of ended envs only
+
+
+class VectorFinal(NamedTuple):
+    """How episodes ended, before their same-step autoreset: one row per vehicle (kernel buffers, reused) or
+    one row per ended episode (what the vector env returns)."""
+
+    obs: np.ndarray  #: (., 12) float32 last observation
+    terms: np.ndarray  #: (., K) weighted reward terms of the last step
+    termination: np.ndarray  #: (.,) int8 termination code
+    state: np.ndarray  #: (., 13) last state
+    omega: np.ndarray  #: (., 4) motor speeds of the last step (rad/s)
 
 
 @njit(cache=True, inline="always")
@@ -162,46 +178,68 @@ def _copy_row(src: np.ndarray, dst: np.ndarray, i: int) -> None:
 
 
 @njit(cache=True, inline="always")
-def draw_start_s(i: int, model: VectorModel, state: VectorState, next_double: Any, rng_states: np.ndarray) -> None:
-    """Draw the start state of vehicle ``i`` from its own generator and zero its step counter."""
-    u = state.uniform[i]
-    for j in range(12):
-        u[j] = -1.0 + 2.0 * next_double(rng_states[i])  # rng.uniform(-1.0, 1.0), bit for bit
-    start_state_s(u, model.target[i], model.start_ranges, state.x[i])
-    state.steps[i] = 0
-
-
-@njit(cache=True, inline="always")
-def reset_vehicle_s(
+def draw_start_s(
     i: int,
-    model: VectorModel,
-    state: VectorState,
+    x: np.ndarray,
+    steps: np.ndarray,
+    uniform: np.ndarray,
+    target: np.ndarray,
+    start_ranges: np.ndarray,
     next_double: Any,
     rng_states: np.ndarray,
-    out: VectorStepOut,
 ) -> None:
-    """Start a new episode of vehicle ``i`` and write what a reset reports into its rows of ``out``."""
-    draw_start_s(i, model, state, next_double, rng_states)
-    observe_s(state.x[i], model.target[i], out.obs[i])
-    for j in range(out.terms.shape[1]):
-        out.terms[i, j] = 0.0
-    for j in range(4):
-        out.omega[i, j] = model.omega_hover[i]
-    out.termination[i] = 0
+    """Draw the start state of vehicle ``i`` from its own generator into ``x[i]``; zero its step counter."""
+    u = uniform[i]
+    for j in range(12):
+        u[j] = -1.0 + 2.0 * next_double(rng_states[i])  # rng.uniform(-1.0, 1.0), bit for bit
+    start_state_s(u, target[i], start_ranges, x[i])
+    steps[i] = 0
+
+
+@njit(cache=True)
+def draw_start_kernel(
+    params: np.ndarray,
+    hover_action: np.ndarray,
+    omega_hover: np.ndarray,
+    target: np.ndarray,
+    weights: np.ndarray,
+    limits: np.ndarray,
+    start_ranges: np.ndarray,
+    x: np.ndarray,
+    steps: np.ndarray,
+    uniform: np.ndarray,
+    rows: np.ndarray,
+    next_double: Any,
+    rng_states: np.ndarray,
+) -> None:
+    """Draw start states of the vehicles ``rows`` (int indices) from their generators; zero their counters.
+
+    Called as ``draw_start_kernel(*model, *state, rows, next_double, rng_states)``.
+    """
+    for r in range(rows.shape[0]):
+        draw_start_s(rows[r], x, steps, uniform, target, start_ranges, next_double, rng_states)
 
 
 def _make_vector_step_kernel(parallel: bool) -> Any:
     """Compile the vector step over ``range`` (serial) or ``prange`` (parallel); one body for both.
 
-    The body sits in the loop itself: behind an inlined per-vehicle function taking the named tuples it ran
-    about 40% slower.
+    The arguments are flat: named tuples cost about 1 us each to unbox per call, and the body sits in the
+    loop itself, since behind an inlined per-vehicle function taking named tuples it ran about 40% slower.
     """
     loop = prange if parallel else range
 
-    @njit(cache=True, parallel=parallel)
+    @_kernel(parallel=parallel)
     def vector_step(
-        model: VectorModel,
-        state: VectorState,
+        params: np.ndarray,
+        hover_action: np.ndarray,
+        omega_hover: np.ndarray,
+        target: np.ndarray,
+        weights: np.ndarray,
+        limits: np.ndarray,
+        start_ranges: np.ndarray,
+        x: np.ndarray,
+        steps: np.ndarray,
+        uniform: np.ndarray,
         action: np.ndarray,
         h: float,
         substeps: int,
@@ -210,59 +248,70 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
         reset_first: np.ndarray,
         next_double: Any,
         rng_states: np.ndarray,
-        out: VectorStepOut,
+        obs: np.ndarray,
+        reward: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        terms: np.ndarray,
+        termination: np.ndarray,
+        state_out: np.ndarray,
+        omega: np.ndarray,
+        final_obs: np.ndarray,
+        final_terms: np.ndarray,
+        final_termination: np.ndarray,
+        final_state: np.ndarray,
+        final_omega: np.ndarray,
     ) -> None:
         for i in loop(action.shape[0]):
-            if reset_first[i]:
-                # Next-step autoreset: the episode ended on the previous step, so this step only resets.
-                reset_vehicle_s(i, model, state, next_double, rng_states, out)
-                out.reward[i] = 0.0
-                out.terminated[i] = False
-                out.truncated[i] = False
-            else:
+            reset = reset_first[i]
+            if not reset:
                 step_vehicle_s(
-                    i, state.x, action, model.params, model.hover_action, model.target, h, substeps, model.weights,
-                    model.limits, out.obs, out.terms, out.reward, out.termination, out.omega,
+                    i, x, action, params, hover_action, target, h, substeps, weights, limits, obs, terms, reward,
+                    termination, omega,
                 )  # fmt: skip
-                state.steps[i] += 1
-                out.terminated[i] = out.termination[i] != 0
-                out.truncated[i] = state.steps[i] >= max_steps
-                if same_step and (out.terminated[i] or out.truncated[i]):
-                    _copy_row(out.obs, out.final_obs, i)
-                    _copy_row(out.terms, out.final_terms, i)
-                    _copy_row(state.x, out.final_state, i)
-                    _copy_row(out.omega, out.final_omega, i)
-                    out.final_termination[i] = out.termination[i]
-                    reset_vehicle_s(i, model, state, next_double, rng_states, out)
-            _copy_row(state.x, out.state, i)
+                steps[i] += 1
+                terminated[i] = termination[i] != 0
+                truncated[i] = steps[i] >= max_steps
+                if same_step and (terminated[i] or truncated[i]):
+                    _copy_row(obs, final_obs, i)
+                    _copy_row(terms, final_terms, i)
+                    _copy_row(x, final_state, i)
+                    _copy_row(omega, final_omega, i)
+                    final_termination[i] = termination[i]
+                    reset = True
+            else:
+                # Next-step autoreset: the episode ended on the previous step, so this step only resets.
+                reward[i] = 0.0
+                terminated[i] = False
+                truncated[i] = False
+            if reset:
+                # What the single env's reset reports: the new start, zero terms, hover speeds.
+                draw_start_s(i, x, steps, uniform, target, start_ranges, next_double, rng_states)
+                observe_s(x[i], target[i], obs[i])
+                for j in range(terms.shape[1]):
+                    terms[i, j] = 0.0
+                for j in range(4):
+                    omega[i, j] = omega_hover[i]
+                termination[i] = 0
+            _copy_row(x, state_out, i)
 
     return vector_step
 
 
-#: Step N vehicles by one control period, counting steps and autoresetting ended episodes.
+#: Step N vehicles by one control period, counting steps and autoresetting ended episodes, in place.
 #:
-#: ``vector_step_kernel(model, state, action, h, substeps, max_steps, same_step, reset_first, next_double,
-#: rng_states, out)``:
+#: Called as ``vector_step_kernel(*model, *state, action, h, substeps, max_steps, same_step, reset_first,
+#: next_double, rng_states, *out, *final)`` with a :class:`VectorModel`, a :class:`VectorState` (updated in
+#: place), a :class:`VectorStepOut` and a :class:`VectorFinal` of ``(N, ...)`` buffers:
 #:
-#: - ``model`` (:class:`VectorModel`): the vehicles' read-only arrays;
-#: - ``state`` (:class:`VectorState`): states, step counters and work rows, updated in place;
 #: - ``action``: ``(N, 4)`` finite actions, clipped to [-1, 1] in place;
 #: - ``h``, ``substeps``: RK4 step (s) and steps per control period;
 #: - ``max_steps``: the step budget; an episode is truncated on its ``max_steps``-th step;
-#: - ``same_step``: reset an ended episode within the step that ended it (its ``final_*`` rows keep the end);
+#: - ``same_step``: reset an ended episode within the step that ended it (its ``final`` rows keep the end);
 #: - ``reset_first``: ``(N,)`` bool, vehicles to reset instead of step (next-step autoreset);
-#: - ``next_double``, ``rng_states``: the C interface of the sub-envs' generators (one state address each);
-#: - ``out`` (:class:`VectorStepOut`): every row is written except the ``final_*`` rows of episodes that
-#:   did not end.
+#: - ``next_double``, ``rng_states``: the C interface of the sub-envs' generators (one state address each).
+#:
+#: Every row of ``out`` is written; of ``final``, only the rows of episodes that ended.
 vector_step_kernel = _make_vector_step_kernel(parallel=False)
 #: :data:`vector_step_kernel` with the vehicles spread over Numba's threads; the same results bit for bit.
 vector_step_kernel_parallel = _make_vector_step_kernel(parallel=True)
-
-
-@njit(cache=True)
-def draw_start_kernel(
-    model: VectorModel, state: VectorState, rows: np.ndarray, next_double: Any, rng_states: np.ndarray
-) -> None:
-    """Draw start states of the vehicles ``rows`` (int indices) from their generators; zero their counters."""
-    for r in range(rows.shape[0]):
-        draw_start_s(rows[r], model, state, next_double, rng_states)

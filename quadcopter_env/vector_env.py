@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -14,6 +14,7 @@ from gymnasium.vector.utils import batch_space
 from quadcopter_env.env import _OBS_LOW, EnvSettings, check_action_shape
 from quadcopter_env.params import QuadParams
 from quadcopter_env.simulator import (
+    VectorFinal,
     VectorModel,
     VectorState,
     VectorStepOut,
@@ -26,6 +27,16 @@ from quadcopter_env.simulator import (
 from quadcopter_env.tasks import OBS_SIZE, REWARD_TERMS, TERMINATION_REASONS
 
 _REASONS = np.array(TERMINATION_REASONS, dtype=object)
+
+
+class VectorStep(NamedTuple):
+    """Everything one :meth:`QuadcopterVectorEnv.step_arrays` call returns, in new arrays."""
+
+    out: VectorStepOut  #: results of every sub-env (after an autoreset: the new episode's start)
+    final_rows: np.ndarray  #: (k,) int indices of the sub-envs whose episode ended and was reset this step
+    final: VectorFinal  #: (k, ...) how those episodes ended, row r for sub-env final_rows[r]
+
+
 _AUTORESET_MODES = (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP)
 
 
@@ -72,13 +83,20 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     ## Arguments (besides the single env's)
 
-    | Keyword           | Default       | Meaning                                                              |
-    |-------------------|---------------|----------------------------------------------------------------------|
-    | num_envs          | 1             | number of vehicles N                                                 |
-    | model             | "crazyflie"   | as the single env; a ``QuadParams`` whose fields are ``(N,)`` arrays gives each vehicle its own parameters |
-    | autoreset_mode    | SAME_STEP     | ``AutoresetMode.SAME_STEP`` or ``NEXT_STEP`` (or their values)       |
-    | max_episode_steps | None          | cap the episode at this many steps, as the ``TimeLimit`` that ``gym.make(..., max_episode_steps=K)`` adds to the single env: the budget is ``min(K, episode_seconds * control_hz)`` |
-    | parallel          | False         | spread vehicles over Numba's threads (same results bit for bit); pays from about a thousand vehicles. On a machine shared with busy processes, Numba's default OpenMP layer spins while it waits and can run slower than serial: set ``OMP_WAIT_POLICY=passive`` or ``NUMBA_THREADING_LAYER=workqueue`` |
+    | Keyword           | Default     | Meaning                                                                |
+    |-------------------|-------------|------------------------------------------------------------------------|
+    | num_envs          | 1           | number of vehicles N                                                   |
+    | model             | "crazyflie" | as the single env; ``QuadParams`` fields may be ``(N,)`` arrays        |
+    | autoreset_mode    | SAME_STEP   | ``AutoresetMode.SAME_STEP`` or ``NEXT_STEP`` (or their string values)  |
+    | max_episode_steps | None        | cap episodes at K steps, as ``gym.make(..., max_episode_steps=K)``    |
+    | parallel          | False       | spread the vehicles over Numba's threads (same results bit for bit)    |
+
+    Per-vehicle parameter arrays give each vehicle its own model (domain randomisation as a broadcast).
+    ``max_episode_steps`` acts like the ``TimeLimit`` that ``gym.make`` adds to the single env: the budget
+    is ``min(K, episode_seconds * control_hz)`` steps. ``parallel`` pays from about a thousand vehicles on
+    an idle machine. On a machine shared with busy processes, Numba's default OpenMP layer spins while it
+    waits and can run several times slower than serial: set ``OMP_WAIT_POLICY=passive`` (or
+    ``NUMBA_THREADING_LAYER=workqueue``) before the first step.
 
     ``reset(options=...)`` takes the single env's options (applied to every reset sub-env) and
     ``reset_mask``, a ``(N,)`` bool array choosing which sub-envs to reset.
@@ -123,6 +141,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._state = VectorState(x=np.zeros((n, 13)), steps=np.zeros(n, dtype=np.int64), uniform=np.zeros((n, 12)))
         self._h = s.dt / s.substeps
         self._action = np.zeros((n, 4))
+        self._final = _final_buffers(n)  # written by the kernel only for episodes that end
         self._reset_first = np.zeros(n, dtype=bool)  # next-step autoreset: ended on the previous step
         self._started = np.zeros(n, dtype=bool)  # reset at least once
         self._rngs: list[np.random.Generator | None] = [None] * n
@@ -182,59 +201,64 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
                 self._state.x[i] = self.settings.start_state(self._rngs[i], options)
             self._state.steps[rows] = 0
         else:
-            draw_start_kernel(self._model, self._state, rows, self._next_double, self._rng_states)
+            draw_start_kernel(*self._model, *self._state, rows, self._next_double, self._rng_states)
         self._started[rows] = True
         self._reset_first[rows] = False
         obs = np.empty((n, OBS_SIZE), dtype=np.float32)
         observe_kernel(self._state.x, self._model.target, obs)
-        m = self._model
-        terms = np.zeros((n, len(REWARD_TERMS)))
-        omega = np.broadcast_to(m.omega_hover[:, None], (n, 4))
-        infos = _info_dict(terms, np.zeros(n, dtype=np.int8), self._state.x, omega, mask)
+        k = rows.shape[0]
+        omega = np.repeat(self._model.omega_hover[rows, None], 4, axis=1)
+        terms = np.zeros((k, len(REWARD_TERMS)))
+        infos = _info_dict(terms, np.zeros(k, dtype=np.int8), self._state.x[rows], omega, rows, n)
         return obs, infos
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every sub-env by one control period; autoreset as ``metadata["autoreset_mode"]`` says."""
-        out = self.step_arrays(actions)
-        infos = _info_dict(out.terms, out.termination, out.state, out.omega, None)
-        if self.autoreset_mode == AutoresetMode.SAME_STEP:
-            ended = out.terminated | out.truncated
-            if ended.any():
-                rows = np.flatnonzero(ended)
-                final_obs = np.full(self.num_envs, None, dtype=object)
-                for i, row in zip(rows, out.final_obs[rows], strict=True):  # Gymnasium's format: one array each
-                    final_obs[i] = row
-                infos["final_obs"], infos["_final_obs"] = final_obs, ended
-                infos["final_info"] = _info_dict(
-                    out.final_terms, out.final_termination, out.final_state, out.final_omega, ended
-                )
-                infos["_final_info"] = ended.copy()
+        out, rows, final = self.step_arrays(actions)
+        n = self.num_envs
+        infos = _info_dict(out.terms, out.termination, out.state, out.omega, None, n)
+        if rows.shape[0]:
+            ended = np.zeros(n, dtype=bool)
+            ended[rows] = True
+            final_obs = np.full(n, None, dtype=object)
+            for i, row in zip(rows, final.obs, strict=True):  # Gymnasium's format: one array per sub-env
+                final_obs[i] = row
+            infos["final_obs"], infos["_final_obs"] = final_obs, ended
+            infos["final_info"] = _info_dict(final.terms, final.termination, final.state, final.omega, rows, n)
+            infos["_final_info"] = ended.copy()
         return out.obs, out.reward, out.terminated, out.truncated, infos
 
-    def step_arrays(self, actions: np.ndarray) -> VectorStepOut:
-        """:meth:`step` without building the infos dict: every result as arrays (the SB3 adapter uses it).
+    def step_arrays(self, actions: np.ndarray) -> VectorStep:
+        """:meth:`step` without the infos dict: the results as arrays (the SB3 adapter steps with this).
 
-        In same-step mode the ``final_*`` rows of the sub-envs with ``terminated | truncated`` hold how
-        their episode ended; the other ``final_*`` rows are unspecified.
+        Returns ``(out, final_rows, final)``: every sub-env's results, and for the episodes that ended and
+        were reset within this step (same-step mode; none in next-step mode) their sub-env indices and how
+        they ended.
         """
         if not self._started.all():
             missing = np.flatnonzero(~self._started)
             raise RuntimeError(f"call reset() before step(): sub-env(s) {missing[:10].tolist()} were never reset")
-        np.copyto(self._action, check_action_shape(actions, (self.num_envs, 4)))
+        if isinstance(actions, np.ndarray) and actions.shape == self._action.shape and actions.dtype.kind == "f":
+            np.copyto(self._action, actions)  # one pass, casting on the way
+        else:
+            np.copyto(self._action, check_action_shape(actions, self._action.shape))
         bad = first_bad_action(self._action)
         if bad >= 0:
             raise ValueError(f"actions must be finite, got {np.asarray(actions)[bad]!r} for sub-env {bad}")
-        out = _empty_out(self.num_envs)
+        out = _new_out(self.num_envs)
+        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         kernel = vector_step_kernel_parallel if self.parallel else vector_step_kernel
-        s = self.settings
         kernel(
-            self._model, self._state, self._action, self._h, s.substeps, self.max_episode_steps,
-            self.autoreset_mode == AutoresetMode.SAME_STEP, self._reset_first, self._next_double,
-            self._rng_states, out,
+            *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
+            same_step, self._reset_first, self._next_double, self._rng_states, *out, *self._final,
         )  # fmt: skip
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            self._reset_first = out.terminated | out.truncated
-        return out
+        ended = out.terminated | out.truncated
+        if same_step:
+            rows = np.flatnonzero(ended)
+        else:
+            self._reset_first = ended
+            rows = np.zeros(0, dtype=np.int64)
+        return VectorStep(out, rows, VectorFinal(*(buffer[rows] for buffer in self._final)))
 
     def render(self) -> None:
         return None
@@ -337,47 +361,66 @@ def _seed_list(seed: int | Sequence[int | None] | None, n: int) -> np.ndarray:
     return out
 
 
-def _empty_out(n: int) -> VectorStepOut:
-    k = len(REWARD_TERMS)
+def _new_out(n: int) -> VectorStepOut:
     e = np.empty
     return VectorStepOut(
         obs=e((n, OBS_SIZE), dtype=np.float32),
         reward=e(n),
         terminated=e(n, dtype=bool),
         truncated=e(n, dtype=bool),
-        terms=e((n, k)),
+        terms=e((n, len(REWARD_TERMS))),
         termination=e(n, dtype=np.int8),
         state=e((n, 13)),
         omega=e((n, 4)),
-        final_obs=e((n, OBS_SIZE), dtype=np.float32),
-        final_terms=e((n, k)),
-        final_termination=e(n, dtype=np.int8),
-        final_state=e((n, 13)),
-        final_omega=e((n, 4)),
+    )
+
+
+def _final_buffers(n: int) -> VectorFinal:
+    return VectorFinal(
+        obs=np.zeros((n, OBS_SIZE), dtype=np.float32),
+        terms=np.zeros((n, len(REWARD_TERMS))),
+        termination=np.zeros(n, dtype=np.int8),
+        state=np.zeros((n, 13)),
+        omega=np.zeros((n, 4)),
     )
 
 
 def _info_dict(
-    terms: np.ndarray, termination: np.ndarray, state: np.ndarray, omega: np.ndarray, rows: np.ndarray | None
+    terms: np.ndarray,
+    termination: np.ndarray,
+    state: np.ndarray,
+    omega: np.ndarray,
+    rows: np.ndarray | None,
+    n: int,
 ) -> dict[str, Any]:
-    """Gymnasium's vector infos: each key an array over sub-envs with its mask ``_key``.
+    """Gymnasium's vector infos: each key an array over the ``n`` sub-envs with its mask ``_key``.
 
-    ``rows`` (a bool mask) keeps only those sub-envs, zeros (None for reasons) elsewhere, as
-    ``SyncVectorEnv`` fills keys that only some sub-envs report; None keeps all and reuses the arrays.
+    With ``rows`` (int indices), the values are those rows' only: they are spread into zeros (None for
+    reasons) as ``SyncVectorEnv`` fills keys that only some sub-envs report. Without, they are all rows and
+    the arrays are used as they are.
     """
-    n = termination.shape[0]
     if rows is None:
         reasons = _REASONS[termination]
+        mask = np.ones(n, dtype=bool)
     else:
-        keep = rows[:, None]
-        terms, state, omega = (np.where(keep, a, 0.0) for a in (terms, state, omega))
+        terms, state, omega = (_spread(a, rows, n) for a in (terms, state, omega))
         reasons = np.full(n, None, dtype=object)
-        reasons[rows] = _REASONS[termination[rows]]
-    mask = np.ones(n, dtype=bool) if rows is None else rows
+        reasons[rows] = _REASONS[termination]
+        mask = np.zeros(n, dtype=bool)
+        mask[rows] = True
     info: dict[str, Any] = {}
-    for j, name in enumerate(REWARD_TERMS):
-        info[f"reward_{name}"], info[f"_reward_{name}"] = terms[:, j], mask.copy()
+    for j, (key, mask_key) in enumerate(_TERM_KEYS):
+        info[key], info[mask_key] = terms[:, j], mask.copy()
     info["state"], info["_state"] = state, mask.copy()
     info["motor_speeds_rad_s"], info["_motor_speeds_rad_s"] = omega, mask.copy()
     info["termination"], info["_termination"] = reasons, mask.copy()
     return info
+
+
+def _spread(values: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:
+    out = np.zeros((n, *values.shape[1:]), dtype=values.dtype)
+    out[rows] = values
+    return out
+
+
+_TERM_KEYS = tuple((f"reward_{name}", f"_reward_{name}") for name in REWARD_TERMS)
