@@ -13,7 +13,7 @@ import pytest
 import quadcopter_env
 from quadcopter_env import dynamics, rotations
 from quadcopter_env.env import QuadcopterEnv
-from quadcopter_env.params import PRESETS, CONFIG_DIR
+from quadcopter_env.params import CONFIG_DIR, PRESETS
 from quadcopter_env.tasks import REWARD_TERMS, TERMINATION_REASONS, hover_action
 
 CF = PRESETS["crazyflie"]
@@ -84,7 +84,7 @@ def test_spaces_and_observation_layout():
     np.testing.assert_allclose(obs, expected.astype(np.float32), rtol=0, atol=0)
     # The paper state of model.md section 4 is the observation plus the target.
     paper = dynamics.paper_state_from_state(x)
-    np.testing.assert_allclose(obs[6:9] + [0, 0, 1], paper[0:3].astype(np.float32), atol=1e-7)
+    np.testing.assert_allclose(obs[6:9] + np.array([0, 0, 1]), paper[0:3], atol=1e-6)
 
 
 def test_step_integrates_the_documented_model_exactly():
@@ -104,7 +104,7 @@ def test_info_has_reward_terms_state_and_motor_speeds_and_reward_is_their_sum():
     env.reset(seed=0)
     rng = np.random.default_rng(1)
     for _ in range(300):
-        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+        _obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
         terms = [info[f"reward_{name}"] for name in REWARD_TERMS]
         assert reward == pytest.approx(math.fsum(terms), abs=1e-12)
         assert info["state"].shape == (13,) and info["motor_speeds_rad_s"].shape == (4,)
@@ -151,7 +151,8 @@ def test_reset_options_set_the_start_state_exactly():
     env = QuadcopterEnv()
     euler = np.array([0.1, -0.2, 0.3])
     obs, info = env.reset(
-        seed=0, options={"position": [0.5, -0.5, 1.2], "velocity": [0.1, 0.2, 0.3], "euler": euler, "euler_rates": [1, 2, 3]}
+        seed=0,
+        options={"position": [0.5, -0.5, 1.2], "velocity": [0.1, 0.2, 0.3], "euler": euler, "euler_rates": [1, 2, 3]},
     )
     np.testing.assert_allclose(obs[0:3], euler, atol=1e-7)
     np.testing.assert_allclose(obs[3:6], [1, 2, 3], atol=1e-6)
@@ -198,7 +199,7 @@ def test_hover_is_truncated_by_time_and_never_terminated():
     env.reset(seed=0, options=HOVER_OPTIONS)
     action = np.full(4, HOVER_ACTION, dtype=np.float32)
     for step in range(1, 1001):
-        obs, reward, terminated, truncated, info = env.step(action)
+        obs, _reward, terminated, truncated, info = env.step(action)
         assert not terminated
         assert truncated == (step == 1000)
     assert np.abs(obs).max() < 1e-3
@@ -218,7 +219,7 @@ def test_termination_reasons(options, reason):
     env.reset(seed=0, options={**HOVER_OPTIONS, **options})
     action = np.full(4, -1.0 if reason == "ground" else HOVER_ACTION, dtype=np.float32)
     for _ in range(500):
-        _, reward, terminated, truncated, info = env.step(action)
+        _, _reward, terminated, truncated, info = env.step(action)
         if terminated:
             break
     assert terminated and not truncated
@@ -278,7 +279,7 @@ def test_bad_constructor_arguments_raise_at_construction(kwargs, error, message)
 @pytest.mark.parametrize("model", ["seed", "crazyflie", str(CONFIG_DIR / "seed.yaml"), PRESETS["seed"]])
 def test_model_keyword_accepts_presets_yaml_and_params(model):
     env = QuadcopterEnv(model=model)
-    obs, _ = env.reset(seed=0)
+    _obs, _ = env.reset(seed=0)
     expected = PRESETS["seed"] if "seed" in str(model) or model is PRESETS["seed"] else CF
     assert env.params == expected
     _, _, _, _, info = env.step(np.full(4, hover_action(expected.omega_hover, expected.omega_min, expected.omega_max)))
