@@ -26,13 +26,9 @@ import scipy.linalg
 
 from quadcopter_env.params import QuadParams
 from quadcopter_env.rotations import wrap_angle
+from quadcopter_env.tasks import OBS_SIZE, action_from_motor_speeds, motor_speeds_from_action
 
-OBS_SIZE = 12
 ACTION_SIZE = 4
-OBS_NAMES: tuple[str, ...] = (
-    *("a", "b", "c", "a_dot", "b_dot", "c_dot"),
-    *("x_err", "y_err", "z_err", "vx", "vy", "vz"),
-)
 #: ``obs[i] = paper_state[OBS_FROM_PAPER[i]]``, paper state ``(x, y, z, a, b, c, x', ..., c')``.
 OBS_FROM_PAPER: tuple[int, ...] = (3, 4, 5, 9, 10, 11, 0, 1, 2, 6, 7, 8)
 
@@ -42,32 +38,6 @@ class Controller(Protocol):
     """Anything that maps observations ``(..., 12)`` to env actions ``(..., 4)`` in [-1, 1]."""
 
     def __call__(self, obs: np.ndarray) -> np.ndarray: ...
-
-
-# -------------------------------------------------------------------------------------------------
-# Action <-> motor speed mapping.
-
-
-def _limits(params: QuadParams) -> tuple[np.ndarray, np.ndarray]:
-    """``omega_min``, ``omega_max`` (rad/s), shaped ``()`` or ``(N, 1)``."""
-    return (
-        np.asarray(params.omega_min, dtype=np.float64)[..., None],
-        np.asarray(params.omega_max, dtype=np.float64)[..., None],
-    )
-
-
-def motor_speeds_from_action(action: np.ndarray, params: QuadParams) -> np.ndarray:
-    """Motor speeds (rad/s) ``(..., 4)`` of env actions (clipped to [-1, 1] first)."""
-    lo, hi = _limits(params)
-    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-    return lo + (a + 1.0) * 0.5 * (hi - lo)
-
-
-def action_from_motor_speeds(omega_rad_s: np.ndarray, params: QuadParams) -> np.ndarray:
-    """Env actions ``(..., 4)`` float32 of motor speeds (rad/s), clipped to [-1, 1]."""
-    lo, hi = _limits(params)
-    a = 2.0 * (np.asarray(omega_rad_s, dtype=np.float64) - lo) / (hi - lo) - 1.0
-    return np.clip(a, -1.0, 1.0).astype(np.float32)
 
 
 def _check_obs(obs: np.ndarray) -> np.ndarray:
@@ -140,10 +110,7 @@ class PolicyController:
 
     def __init__(self, policy: Any, deterministic: bool = True) -> None:
         if not callable(getattr(policy, "predict", None)):
-            raise ValueError(
-                "policy must have a predict(obs, deterministic=...) method, "
-                f"got {type(policy).__name__}"
-            )
+            raise ValueError(f"policy must have a predict(obs, deterministic=...) method, got {type(policy).__name__}")
         self.policy = policy
         self.deterministic = deterministic
 
@@ -212,8 +179,7 @@ def _weight_matrix(weights: np.ndarray, n: int, name: str) -> np.ndarray:
         w = np.diag(w)
     if w.shape != (n, n) or not np.all(np.isfinite(w)) or not np.allclose(w, w.T):
         raise ValueError(
-            f"{name} must be a finite ({n},) diagonal or a symmetric ({n}, {n}) matrix, "
-            f"got shape {w.shape}"
+            f"{name} must be a finite ({n},) diagonal or a symmetric ({n}, {n}) matrix, got shape {w.shape}"
         )
     return w
 

@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit
 
 from quadcopter_env._batch import apply_rows
+from quadcopter_env.params import QuadParams
 from quadcopter_env.rotations import (
     euler_from_quat_s,
     euler_rates_from_body_rates_s,
@@ -289,13 +290,23 @@ def hover_action(omega_hover: Any, omega_min: Any, omega_max: Any) -> Any:
     return 2.0 * (omega_hover - omega_min) / (omega_max - omega_min) - 1.0
 
 
-def motor_speeds_from_action(action: np.ndarray, omega_min: Any, omega_max: Any) -> np.ndarray:
-    """Motor speeds (rad/s) of actions in [-1, 1] (clipped first): the affine map of the action space."""
+def _motor_limits(params: QuadParams) -> tuple[np.ndarray, np.ndarray]:
+    """``omega_min``, ``omega_max`` (rad/s), shaped ``()`` or ``(N, 1)`` to broadcast over motors."""
+    return (
+        np.asarray(params.omega_min, dtype=np.float64)[..., None],
+        np.asarray(params.omega_max, dtype=np.float64)[..., None],
+    )
+
+
+def motor_speeds_from_action(action: np.ndarray, params: QuadParams) -> np.ndarray:
+    """Motor speeds (rad/s) ``(..., 4)`` of env actions (clipped to [-1, 1] first): the action map."""
+    lo, hi = _motor_limits(params)
     a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-    return omega_min + 0.5 * (a + 1.0) * (omega_max - omega_min)
+    return lo + (a + 1.0) * 0.5 * (hi - lo)
 
 
-def action_from_motor_speeds(omega_rad_s: np.ndarray, omega_min: Any, omega_max: Any) -> np.ndarray:
-    """Actions in [-1, 1] (clipped) that command motor speeds ``omega_rad_s``."""
-    a = 2.0 * (np.asarray(omega_rad_s, dtype=np.float64) - omega_min) / (omega_max - omega_min) - 1.0
-    return np.clip(a, -1.0, 1.0)
+def action_from_motor_speeds(omega_rad_s: np.ndarray, params: QuadParams) -> np.ndarray:
+    """Env actions ``(..., 4)`` float32 that command motor speeds ``omega_rad_s`` (rad/s), clipped."""
+    lo, hi = _motor_limits(params)
+    a = 2.0 * (np.asarray(omega_rad_s, dtype=np.float64) - lo) / (hi - lo) - 1.0
+    return np.clip(a, -1.0, 1.0).astype(np.float32)
