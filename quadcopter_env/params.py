@@ -203,8 +203,8 @@ def params_from_mapping(values: Mapping[str, Any], source: str = "mapping") -> Q
     return QuadParams(**fields, source=source)
 
 
-def load_params(path: str | Path) -> QuadParams:
-    """Load :class:`QuadParams` from a YAML file (our field names or the author's ``model.yaml`` names)."""
+def read_yaml_mapping(path: str | Path, what: str) -> Mapping[str, Any]:
+    """The top-level mapping of a YAML file; ``ValueError`` naming the file if it is not one."""
     import yaml
 
     path = Path(path)
@@ -213,8 +213,13 @@ def load_params(path: str | Path) -> QuadParams:
     except yaml.YAMLError as err:
         raise ValueError(f"{path} is not valid YAML: {err}") from err
     if not isinstance(data, Mapping):
-        raise ValueError(f"{path} must hold a mapping of parameter names to numbers, got {type(data).__name__}")
-    return params_from_mapping(data, source=str(path))
+        raise ValueError(f"{path} must hold a mapping of {what}, got {type(data).__name__}")
+    return data
+
+
+def load_params(path: str | Path) -> QuadParams:
+    """Load :class:`QuadParams` from a YAML file (our field names or the author's ``model.yaml`` names)."""
+    return params_from_mapping(read_yaml_mapping(path, "parameter names to numbers"), source=str(path))
 
 
 def resolve_params(model: str | Path | QuadParams) -> QuadParams:

@@ -29,7 +29,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from quadcopter_env.dynamics import Q_NC, V_N, W_C, state_derivative
-from quadcopter_env.params import QuadParams
+from quadcopter_env.params import QuadParams, read_yaml_mapping
 from quadcopter_env.rotations import rotmat_from_quat
 
 # Full-scale tables indexed by FS_SEL = 0..3 (InvenSense DS-000189, ICM-20948 datasheet).
@@ -161,16 +161,7 @@ def sensor_config_from_mapping(values: Mapping[str, Any], source: str = "mapping
 
 def load_sensor_config(path: str | Path) -> SensorConfig:
     """Load a :class:`SensorConfig` from a YAML file (e.g. the author's ``sensor.yaml``)."""
-    import yaml
-
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise ValueError(f"{path} is not valid YAML: {err}") from err
-    if not isinstance(data, Mapping):
-        raise ValueError(f"{path} must hold a mapping of sensor settings, got {type(data).__name__}")
-    return sensor_config_from_mapping(data, source=str(path))
+    return sensor_config_from_mapping(read_yaml_mapping(path, "sensor settings"), source=str(path))
 
 
 # -------------------------------------------------------------------------------------------------
