@@ -192,7 +192,9 @@ def euler_state_derivative(s: np.ndarray, omega: np.ndarray, params: QuadParams)
     environments integrate the quaternion form; this one exists to cross-check it.
     """
     s = np.asarray(s, dtype=np.float64)
-    u = np.clip(np.asarray(omega, dtype=np.float64), params.omega_min, params.omega_max) ** 2
+    # Per-vehicle limits are (N,): add the motor axis so they broadcast over (N, 4), not (4,).
+    lo, hi = np.asarray(params.omega_min)[..., None], np.asarray(params.omega_max)[..., None]
+    u = np.clip(np.asarray(omega, dtype=np.float64), lo, hi) ** 2
     f, l, b2, r = u[..., 0], u[..., 1], u[..., 2], u[..., 3]  # noqa: E741
     m, L, g, k, kt = params.mass, params.arm_length, params.g, params.k_force, params.k_torque
     a, b, c = s[..., 3], s[..., 4], s[..., 5]
