@@ -172,6 +172,8 @@ def params_from_mapping(values: Mapping[str, Any], source: str = "mapping") -> Q
                 f"key {key!r} in {source} must be a number, got {value!r} "
                 "(write exponents with a dot, e.g. 1.0e-3, so YAML reads a float)"
             )
+        if not math.isfinite(value):
+            raise ValueError(f"key {key!r} in {source} must be finite, got {value!r}")
         fields[name] = float(value)
     missing = [n for n in ("mass", "arm_length", "g", "k_force", "k_torque") if n not in fields]
     if missing:
@@ -179,10 +181,11 @@ def params_from_mapping(values: Mapping[str, Any], source: str = "mapping") -> Q
     fields.setdefault("omega_min", 0.0)
     if "omega_max" not in fields:
         # The author's file has no motor limit: allow 2 w_h = sqrt(m g / k) (model.md section 6).
-        weight_per_k = fields["mass"] * fields["g"] / fields["k_force"] if fields["k_force"] > 0 else 0.0
-        fields["omega_max"] = math.sqrt(weight_per_k) if weight_per_k > 0 else math.nan
-        if math.isnan(fields["omega_max"]) and fields["k_force"] > 0 and fields["mass"] > 0:
+        m, g, k = fields["mass"], fields["g"], fields["k_force"]
+        if m > 0 and k > 0 and g == 0:
             raise ValueError(f"{source} needs omega_max: with g = 0 there is no hover speed to default to")
+        # With a bad mass, g or k_force, QuadParams below names that key (it checks omega_max last).
+        fields["omega_max"] = math.sqrt(m * g / k) if m > 0 and k > 0 and g > 0 else math.nan
     return QuadParams(**fields, source=source)
 
 
