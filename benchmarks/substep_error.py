@@ -89,9 +89,7 @@ def tilt(x: np.ndarray) -> float:
     return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x[7] ** 2 + x[8] ** 2))))
 
 
-def draw_trajectory(
-    rng: np.random.Generator, p: QuadParams, rate_max: float, tilt_limit: float = TILT_LIMIT
-):
+def draw_trajectory(rng: np.random.Generator, p: QuadParams, rate_max: float, tilt_limit: float = TILT_LIMIT):
     x = make_state(
         p_N=np.array([0.0, 0.0, 1.0]) + rng.uniform(-0.5, 0.5, 3),
         v_N=rng.uniform(-0.5, 0.5, 3),
@@ -155,9 +153,7 @@ def reference_self_check(trajectories, p: QuadParams, count: int = 40) -> float:
     for x, omega, end in pairs:
         u2 = np.clip(omega, p.omega_min, p.omega_max) ** 2
         args = (u2, p.mass, p.arm_length, p.g, p.k_force, p.k_torque)
-        sol = solve_ivp(
-            reference_rhs, (0, DT), x, method="DOP853", rtol=1e-13, atol=1e-14, args=args
-        )
+        sol = solve_ivp(reference_rhs, (0, DT), x, method="DOP853", rtol=1e-13, atol=1e-14, args=args)
         y = sol.y[:, -1].copy()
         y[6:10] /= np.linalg.norm(y[6:10])
         worst = max(worst, float(state_error(y, end)))
@@ -167,9 +163,7 @@ def reference_self_check(trajectories, p: QuadParams, count: int = 40) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--typical", type=int, default=40, help="trajectories with |w| <= 1 rad/s")
-    parser.add_argument(
-        "--aggressive", type=int, default=20, help="trajectories with |w| <= 10 rad/s"
-    )
+    parser.add_argument("--aggressive", type=int, default=20, help="trajectories with |w| <= 10 rad/s")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--tilt-limit",
@@ -184,9 +178,7 @@ def main() -> None:
     t0 = time.perf_counter()
     sets = {
         "typical": [draw_trajectory(rng, p, 1.0, args.tilt_limit) for _ in range(args.typical)],
-        "aggressive": [
-            draw_trajectory(rng, p, 10.0, args.tilt_limit) for _ in range(args.aggressive)
-        ],
+        "aggressive": [draw_trajectory(rng, p, 10.0, args.tilt_limit) for _ in range(args.aggressive)],
     }
     t_ref = time.perf_counter() - t0
     results = {name: measure(trajs, p) for name, trajs in sets.items()}

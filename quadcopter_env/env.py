@@ -27,9 +27,10 @@ from quadcopter_env.tasks import (
     hover_action,
 )
 
-#: RK4 steps per 100 Hz control period: the fewest that keep one control step within 1e-6 of a
-#: DOP853 reference integration (benchmarks/substep_error.py measures it).
-DEFAULT_SUBSTEPS = 2
+#: RK4 steps per 100 Hz control period: the fewest that keep every control step of the crazyflie within
+#: 1e-6 of a DOP853 reference (worst 5.2e-7 at 4, 1.6e-6 at 3, on trajectories tumbling up to 25 rad/s
+#: before the tilt limit; benchmarks/substep_error.py measures it).
+DEFAULT_SUBSTEPS = 4
 
 RESET_OPTIONS = ("position", "velocity", "euler", "euler_rates", "body_rates")
 
@@ -265,7 +266,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     |-------------------------|----------------------|-------------------------------------------------------|
     | model                   | ``"crazyflie"``      | preset (``"crazyflie"``, ``"seed"``), YAML path, QuadParams |
     | control_hz              | 100.0                | control rate (Hz)                                     |
-    | substeps                | 2                    | RK4 steps per control period                          |
+    | substeps                | 4                    | RK4 steps per control period                          |
     | episode_seconds         | 10.0                 | episode length before truncation (s)                  |
     | target_N                | (0, 0, 1)            | target position (m, N)                                |
     | max_tilt_rad            | 1.0                  | tilt that terminates (rad), in (0, pi/2)              |

@@ -44,9 +44,7 @@ def time_scale(params: QuadParams) -> float:
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def reference_rhs(t, y, u2, m, L, g, k, kt):
@@ -111,9 +109,7 @@ def state_error(a: np.ndarray, b: np.ndarray) -> float:
     """Max abs difference over the 13 components; the quaternion is compared sign-consistently."""
     a, b = np.asarray(a), np.asarray(b)
     rest = np.abs(np.delete(a - b, range(6, 10), axis=-1)).max()
-    dq = np.minimum(
-        np.abs(a[..., 6:10] - b[..., 6:10]).max(-1), np.abs(a[..., 6:10] + b[..., 6:10]).max(-1)
-    )
+    dq = np.minimum(np.abs(a[..., 6:10] - b[..., 6:10]).max(-1), np.abs(a[..., 6:10] + b[..., 6:10]).max(-1))
     return float(max(rest, dq.max()))
 
 
@@ -156,9 +152,7 @@ def test_state_derivative_matches_reference_rhs(params):
         )
         # Same formulas, different arithmetic: agreement to a few ulps of the largest term.
         scale = np.abs(ref).max()
-        np.testing.assert_allclose(
-            state_derivative(x, omega, params), ref, rtol=0, atol=1e-13 * scale
-        )
+        np.testing.assert_allclose(state_derivative(x, omega, params), ref, rtol=0, atol=1e-13 * scale)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -187,9 +181,7 @@ def test_free_fall_is_analytic(params):
 
 @pytest.mark.parametrize("params", [SEED, CRAZYFLIE], ids=["seed", "crazyflie"])
 def test_hover_is_exactly_constant_at_any_yaw(params):
-    yaws = np.concatenate(
-        [np.linspace(-np.pi, np.pi, 41), np.random.default_rng(3).uniform(-4, 4, 60)]
-    )
+    yaws = np.concatenate([np.linspace(-np.pi, np.pi, 41), np.random.default_rng(3).uniform(-4, 4, 60)])
     x0 = make_state(p_N=[0.3, -0.2, 1.0], euler=np.stack([0 * yaws, 0 * yaws, yaws], axis=-1))
     omega = np.full(4, params.omega_hover)
     # The derivative is exactly zero: 4 k w_h^2 / m - g rounds to 0 and no term depends on yaw.
@@ -226,9 +218,7 @@ def test_constant_tilt_acceleration_is_analytic(params):
         np.testing.assert_allclose(
             traj[:, 0:3], x0[0:3] + x0[3:6] * t + 0.5 * acc * t**2, rtol=0, atol=1e-13 * max(1, g)
         )
-        np.testing.assert_allclose(
-            state_derivative(traj[-1], omega, params)[3:6], acc, atol=1e-13 * g
-        )
+        np.testing.assert_allclose(state_derivative(traj[-1], omega, params)[3:6], acc, atol=1e-13 * g)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -366,15 +356,11 @@ def test_euler_form_breaks_down_only_at_gimbal_lock():
 
 
 def test_rk4_error_ratio_is_16_per_halving():
-    x0 = make_state(
-        p_N=(0.1, 0.2, 1.0), v_N=(0.3, -0.2, 0.1), euler=(0.3, -0.4, 0.5), w_C=(1.5, -0.8, 2.0)
-    )
+    x0 = make_state(p_N=(0.1, 0.2, 1.0), v_N=(0.3, -0.2, 0.1), euler=(0.3, -0.4, 0.5), w_C=(1.5, -0.8, 2.0))
     omega = np.array([0.3, 0.6, 0.4, 0.5])
     T = 2.0
     ref = reference_trajectory(x0, [omega], SEED, T)[-1]
-    errors = np.array(
-        [state_error(rk4_step(x0, omega, SEED, T, n), ref) for n in (40, 80, 160, 320)]
-    )
+    errors = np.array([state_error(rk4_step(x0, omega, SEED, T, n), ref) for n in (40, 80, 160, 320)])
     # Smallest error (~6e-10) stays 500x above the reference's 1e-12 tolerance.
     assert errors[-1] > 500 * TOL
     ratios = errors[:-1] / errors[1:]
@@ -425,9 +411,7 @@ def _rotate_about_n_z(x, psi):
     y = np.array(x, copy=True)
     y[..., 0:3] = x[..., 0:3] @ Rz.T
     y[..., 3:6] = x[..., 3:6] @ Rz.T
-    y[..., 6:10] = quat_multiply(
-        np.array([np.cos(psi / 2), 0.0, 0.0, np.sin(psi / 2)]), x[..., 6:10]
-    )
+    y[..., 6:10] = quat_multiply(np.array([np.cos(psi / 2), 0.0, 0.0, np.sin(psi / 2)]), x[..., 6:10])
     return y  # w_C is in body axes: unchanged
 
 
@@ -440,9 +424,7 @@ def test_symmetry_rotation_about_n_z():
         dt = 0.02 * time_scale(params)
         tx = library_trajectory(x0, omegas, params, dt)
         ty = library_trajectory(_rotate_about_n_z(x0, 1.234), omegas, params, dt)
-        assert state_error(ty, _rotate_about_n_z(tx, 1.234)) < 1e-14 / time_scale(
-            params
-        )  # rounding (measured 6e-16)
+        assert state_error(ty, _rotate_about_n_z(tx, 1.234)) < 1e-14 / time_scale(params)  # rounding (measured 6e-16)
         assert state_error(ty, tx) > 0.1
 
 
@@ -546,9 +528,7 @@ def test_sign_table_initial_values(name, config):
     d = state_derivative(make_state(p_N=(0, 0, 1)), np.array(ratios) * params.omega_hover, params)
     assert d[5] / g == pytest.approx(zdd, abs=1e-12)
     np.testing.assert_allclose(d[3:5], 0.0, atol=1e-15 * g)  # no sideways push at rest
-    np.testing.assert_allclose(
-        d[10:13], np.array(wdot) * units, rtol=1e-12, atol=1e-12 * units.max()
-    )
+    np.testing.assert_allclose(d[10:13], np.array(wdot) * units, rtol=1e-12, atol=1e-12 * units.max())
     # The printed table, to half a unit of its last printed digit.
     printed = TABLE_ZDD[config] if not (name == "crazyflie" and config == "high") else 1.25
     assert d[5] / g == pytest.approx(printed, abs=5e-4)
@@ -576,9 +556,7 @@ def test_sign_table_growth_and_drift(name):
 
     def run(config):
         ratios = np.array(CONFIGS[config][0])
-        traj = library_trajectory(
-            make_state(p_N=(0, 0, 1)), np.tile(ratios * params.omega_hover, (n, 1)), params, dt
-        )
+        traj = library_trajectory(make_state(p_N=(0, 0, 1)), np.tile(ratios * params.omega_hover, (n, 1)), params, dt)
         end = paper_state_from_state(traj[-1])
         return end[0:3] - [0, 0, 1], end[3:6]
 
@@ -660,12 +638,8 @@ def _per_vehicle(n: int) -> tuple[QuadParams, list[QuadParams]]:
                 omega_max=rng.uniform(1, 3),
             )
         )
-    fields = {
-        f: np.array([getattr(r, f) for r in rows]) for f in ("mass", "arm_length", "g", "k_force")
-    }
-    fields |= {
-        f: np.array([getattr(r, f) for r in rows]) for f in ("k_torque", "omega_min", "omega_max")
-    }
+    fields = {f: np.array([getattr(r, f) for r in rows]) for f in ("mass", "arm_length", "g", "k_force")}
+    fields |= {f: np.array([getattr(r, f) for r in rows]) for f in ("k_torque", "omega_min", "omega_max")}
     return QuadParams(**fields), rows
 
 
@@ -675,9 +649,7 @@ def test_per_vehicle_params(n):
     assert batched.num_vehicles == n
     rng = np.random.default_rng(14)
     xs = np.array([random_state(rng, SEED, 1.0, 0.5) for _ in range(n)])
-    om = rng.uniform(
-        0.0, 4.0, (n, 4)
-    )  # many speeds outside [omega_min, omega_max]: clipping per vehicle
+    om = rng.uniform(0.0, 4.0, (n, 4))  # many speeds outside [omega_min, omega_max]: clipping per vehicle
     d = state_derivative(xs, om, batched)
     y = rk4_step(xs, om, batched, 0.02, 2)
     paper = paper_state_from_state(xs)
@@ -685,9 +657,7 @@ def test_per_vehicle_params(n):
     for i, p in enumerate(rows):
         assert np.array_equal(d[i], state_derivative(xs[i], om[i], p))
         assert np.array_equal(y[i], rk4_step(xs[i], om[i], p, 0.02, 2))
-        np.testing.assert_allclose(
-            e[i], euler_state_derivative(paper[i], om[i], p), rtol=1e-14, atol=1e-14
-        )
+        np.testing.assert_allclose(e[i], euler_state_derivative(paper[i], om[i], p), rtol=1e-14, atol=1e-14)
     # A (B, N, 13) batch broadcasts the per-vehicle axis.
     big = rk4_step(np.stack([xs, xs]), np.stack([om, om]), batched, 0.02, 2)
     assert np.array_equal(big[1], y)
@@ -711,9 +681,7 @@ def test_euler_form_matches_quaternion_form_pointwise():
             h = 1e-4 * time_scale(params)
             fwd = reference_trajectory(x, [om], params, h)[-1]
             bwd = reference_trajectory(x, [om], params, -h)[-1]
-            numeric = (reference_paper_state(fwd)[9:12] - reference_paper_state(bwd)[9:12]) / (
-                2 * h
-            )
+            numeric = (reference_paper_state(fwd)[9:12] - reference_paper_state(bwd)[9:12]) / (2 * h)
             scale = np.abs(d_euler[9:12]).max() + 1.0 / time_scale(params) ** 2
             np.testing.assert_allclose(d_euler[9:12], numeric, rtol=0, atol=1e-6 * scale)
 
@@ -762,9 +730,7 @@ def test_paper_state_round_trip_and_make_state():
     s = np.concatenate(
         [
             rng.uniform(-2, 2, (50, 3)),
-            np.stack(
-                [rng.uniform(-3, 3, 50), rng.uniform(-1.4, 1.4, 50), rng.uniform(-3, 3, 50)], -1
-            ),
+            np.stack([rng.uniform(-3, 3, 50), rng.uniform(-1.4, 1.4, 50), rng.uniform(-3, 3, 50)], -1),
             rng.uniform(-2, 2, (50, 6)),
         ],
         axis=-1,

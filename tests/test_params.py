@@ -114,9 +114,7 @@ def test_crazyflie_coefficients_follow_from_cf2p_urdf_units():
 @pytest.mark.parametrize("params", [SEED, CRAZYFLIE], ids=["seed", "crazyflie"])
 def test_derived_values(params):
     m, L, k = params.mass, params.arm_length, params.k_force
-    assert 4 * k * params.omega_hover**2 == pytest.approx(
-        m * params.g, rel=1e-15
-    )  # hover: 4 k w^2 = m g
+    assert 4 * k * params.omega_hover**2 == pytest.approx(m * params.g, rel=1e-15)  # hover: 4 k w^2 = m g
     assert params.inertia_t == pytest.approx(m * L**2 / 2, rel=1e-15)
     assert params.inertia_z == pytest.approx(m * L**2, rel=1e-15)
     assert params.num_vehicles is None
@@ -137,9 +135,7 @@ def test_params_are_frozen_and_replace_rederives():
 
 
 def test_per_vehicle_fields():
-    p = dataclasses.replace(
-        SEED, mass=np.array([1.0, 4.0, 9.0]), omega_max=np.array([1.0, 2.0, 3.0])
-    )
+    p = dataclasses.replace(SEED, mass=np.array([1.0, 4.0, 9.0]), omega_max=np.array([1.0, 2.0, 3.0]))
     assert p.num_vehicles == 3
     np.testing.assert_allclose(p.omega_hover, [0.5, 1.0, 1.5])
     np.testing.assert_allclose(p.inertia_z, [1.0, 4.0, 9.0])
@@ -255,8 +251,7 @@ _WITH_LIMITS = [
 
 @pytest.mark.parametrize(
     ("key", "value", "needle", "with_omega_max"),
-    [(*case, True) for case in _IN_ANY_FILE + _WITH_LIMITS]
-    + [(*case, False) for case in _IN_ANY_FILE],
+    [(*case, True) for case in _IN_ANY_FILE + _WITH_LIMITS] + [(*case, False) for case in _IN_ANY_FILE],
 )
 def test_out_of_range_values_name_key_and_file(tmp_path, key, value, needle, with_omega_max):
     values = {**OUR_KEYS, key: value}
@@ -288,9 +283,7 @@ def test_zero_drag_torque_and_zero_gravity_are_allowed(tmp_path):
     assert str(path) in str(err.value)
 
 
-@pytest.mark.parametrize(
-    "text", ["k_force: 1e-6", "k_force: one", "k_force: true", "k_force: [1, 2]"]
-)
+@pytest.mark.parametrize("text", ["k_force: 1e-6", "k_force: one", "k_force: true", "k_force: [1, 2]"])
 def test_non_numbers_name_key_and_file(tmp_path, text):
     path = tmp_path / "model.yaml"
     # PyYAML (YAML 1.1) reads 1e-6 without a dot as a string: the message says how to write it.
@@ -323,10 +316,7 @@ def test_invalid_yaml_names_file(tmp_path):
 def test_params_from_mapping_names_source():
     with pytest.raises(ValueError, match="unknown key 'Massa' in my-dict"):
         params_from_mapping({"Massa": 1.0}, source="my-dict")
-    assert (
-        params_from_mapping({"Mass": 1, "Radius": 1, "GAccel": 1, "kForce": 1, "kTorque": 1})
-        == SEED
-    )
+    assert params_from_mapping({"Mass": 1, "Radius": 1, "GAccel": 1, "kForce": 1, "kTorque": 1}) == SEED
 
 
 def test_resolve_params():

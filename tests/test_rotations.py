@@ -112,9 +112,7 @@ def test_rotmat_from_quat_matches_scipy():
     q = random_quat(200)
     R = rotmat_from_quat(q)
     np.testing.assert_allclose(R, Rotation.from_quat(quat_to_xyzw(q)).as_matrix(), rtol=0, atol=EPS)
-    np.testing.assert_allclose(
-        np.einsum("nji,njk->nik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=EPS
-    )
+    np.testing.assert_allclose(np.einsum("nji,njk->nik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=EPS)
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=EPS)
     np.testing.assert_allclose(rotmat_from_quat(-q), R, rtol=0, atol=0)  # q and -q: one attitude
 
@@ -123,9 +121,7 @@ def test_euler_extraction_matches_scipy_canonical_branch():
     q = random_quat(300)
     ours = euler_from_quat(q)
     theirs = Rotation.from_quat(quat_to_xyzw(q)).as_euler("XYZ")
-    np.testing.assert_allclose(
-        ours, theirs, rtol=0, atol=1e-12
-    )  # asin near |b| = pi/2 loses digits
+    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-12)  # asin near |b| = pi/2 loses digits
     np.testing.assert_allclose(euler_from_rotmat(rotmat_from_quat(q)), ours, rtol=0, atol=1e-12)
     assert np.all(np.abs(ours[:, [0, 2]]) <= np.pi) and np.all(np.abs(ours[:, 1]) <= np.pi / 2)
 
@@ -167,16 +163,10 @@ def test_quat_multiply_and_rotate_vector_match_scipy():
     pq = quat_multiply(p, q)
     scipy_pq = (Rotation.from_quat(quat_to_xyzw(p)) * Rotation.from_quat(quat_to_xyzw(q))).as_quat()
     assert same_rotation(pq, quat_from_xyzw(scipy_pq)).max() < EPS
-    np.testing.assert_allclose(
-        rotmat_from_quat(pq), rotmat_from_quat(p) @ rotmat_from_quat(q), atol=EPS
-    )
+    np.testing.assert_allclose(rotmat_from_quat(pq), rotmat_from_quat(p) @ rotmat_from_quat(q), atol=EPS)
     v = RNG.normal(size=(100, 3))
-    np.testing.assert_allclose(
-        rotate_vector(q, v), np.einsum("nij,nj->ni", rotmat_from_quat(q), v), atol=4 * EPS
-    )
-    np.testing.assert_allclose(
-        quat_multiply(q, quat_conjugate(q)), np.tile([1.0, 0, 0, 0], (100, 1)), atol=EPS
-    )
+    np.testing.assert_allclose(rotate_vector(q, v), np.einsum("nij,nj->ni", rotmat_from_quat(q), v), atol=4 * EPS)
+    np.testing.assert_allclose(quat_multiply(q, quat_conjugate(q)), np.tile([1.0, 0, 0, 0], (100, 1)), atol=EPS)
     # Hamilton basis: i j = k.
     assert quat_multiply([0, 1, 0, 0], [0, 0, 1, 0]).tolist() == [0, 0, 0, 1]
 
@@ -246,9 +236,7 @@ def test_euler_rates_body_rates_round_trip(e, w):
 def test_euler_rates_inverse_of_jacobian():
     e = random_euler(50, b_max=1.3)
     J = euler_jacobian(e)
-    inv = np.stack(
-        [euler_rates_from_body_rates(e, np.broadcast_to(col, e.shape)) for col in np.eye(3)], -1
-    )
+    inv = np.stack([euler_rates_from_body_rates(e, np.broadcast_to(col, e.shape)) for col in np.eye(3)], -1)
     np.testing.assert_allclose(inv, np.linalg.inv(J), rtol=0, atol=1e-13)
 
 
