@@ -273,7 +273,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | start_velocity_m_s      | 0.5                  | start velocity range (m/s), scalar or 3               |
     | start_body_rate_rad_s   | 1.0                  | start body-rate range (rad/s), scalar or 3            |
     | reward_weights          | see Rewards          | mapping of term name to weight, or ``RewardWeights``  |
-    | render_mode             | None                 | None                                                  |
+    | render_mode             | None                 | None, or ``"rgb_array"``: ``render()`` returns an RGB frame |
 
     Unknown keywords and bad values raise at construction.
 
@@ -282,7 +282,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     - v0: initial version.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "render_fps": 100}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 100}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         self.settings = EnvSettings.from_kwargs(**kwargs)
@@ -349,8 +349,13 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         info["termination"] = reason
         return info
 
-    def render(self) -> None:
-        return None
+    def render(self) -> np.ndarray | None:
+        """With ``render_mode="rgb_array"``: the current state drawn without a display, ``(H, W, 3)`` uint8."""
+        if self.render_mode != "rgb_array":
+            return None
+        from quadcopter_env.render import render_frame
+
+        return render_frame(self._x[0], self._omega[0], self.params, self.settings.task)
 
 
 _OBS_LOW = np.array([-np.pi, -np.pi / 2, -np.pi] + [-np.inf] * 9, dtype=np.float32)
