@@ -140,10 +140,7 @@ class PolicyController:
 
     def __init__(self, policy: Any, deterministic: bool = True) -> None:
         if not callable(getattr(policy, "predict", None)):
-            raise ValueError(
-                "policy must have a predict(obs, deterministic=...) method, "
-                f"got {type(policy).__name__}"
-            )
+            raise ValueError(f"policy must have a predict(obs, deterministic=...) method, got {type(policy).__name__}")
         self.policy = policy
         self.deterministic = deterministic
 
@@ -212,8 +209,7 @@ def _weight_matrix(weights: np.ndarray, n: int, name: str) -> np.ndarray:
         w = np.diag(w)
     if w.shape != (n, n) or not np.all(np.isfinite(w)) or not np.allclose(w, w.T):
         raise ValueError(
-            f"{name} must be a finite ({n},) diagonal or a symmetric ({n}, {n}) matrix, "
-            f"got shape {w.shape}"
+            f"{name} must be a finite ({n},) diagonal or a symmetric ({n}, {n}) matrix, got shape {w.shape}"
         )
     return w
 

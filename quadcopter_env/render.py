@@ -140,7 +140,10 @@ def render_frame(
         task: the task (target, ground height, flight volume).
         camera: the view; default :meth:`Camera.for_task`.
     """
-    from PIL import Image, ImageDraw
+    try:
+        from PIL import Image, ImageDraw
+    except ImportError as err:
+        raise ImportError("rgb_array rendering needs Pillow: pip install 'quadcopter_env[replay]' (or pillow)") from err
 
     camera = camera or Camera.for_task(task)
     image = Image.new("RGB", (camera.width, camera.height), SKY_RGB)
@@ -175,9 +178,10 @@ def render_frame(
         )
     tip = p_N + R_NC[:, 2] * arm_m * float(thrust_over_weight(motor_speeds_rad_s, params))
     parts.append((_depth(camera, tip), lambda: _draw_line(draw, camera, p_N, tip, THRUST_RGB, 3)))
-    parts.append((_depth(camera, p_N), lambda: _draw_disc(draw, camera, p_N, R_NC, 0.25 * arm_m, HUB_RGB, None)))
     for _, paint in sorted(parts, key=lambda item: -item[0]):
         paint()
+    # The hub goes last: it sits where the arms and the thrust axis meet.
+    _draw_disc(draw, camera, p_N, R_NC, 0.25 * arm_m, HUB_RGB, None)
     return np.asarray(image)
 
 

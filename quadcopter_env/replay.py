@@ -172,6 +172,11 @@ class Trajectory:
         return self.start_time_s + self.dt_s * np.arange(self.num_steps + 1)
 
     @property
+    def times_ns(self) -> np.ndarray:
+        """:attr:`times_s` rounded to the integer nanoseconds the recording stores."""
+        return np.round(self.times_s * 1e9).astype(np.int64)
+
+    @property
     def end_time_s(self) -> float:
         """Time (s) of the last state row."""
         return self.start_time_s + self.dt_s * self.num_steps
@@ -446,7 +451,7 @@ class ReplayWriter:
 def _log_trajectory_columns(rr: Any, rec: Any, tr: Trajectory) -> None:
     """One ``send_columns`` call per entity: states at ``t0 + k dt``, controls at the start of their period."""
     v, n = tr.vehicle, tr.num_steps
-    t_state = tr.times_s
+    t_state = tr.times_ns.astype("timedelta64[ns]")
     states = [rr.TimeColumn(TIMELINE, duration=t_state)]
     controls = [rr.TimeColumn(TIMELINE, duration=t_state[:-1])]
     rewards = [rr.TimeColumn(TIMELINE, duration=t_state[1:])]
@@ -477,7 +482,7 @@ def _log_trajectory_columns(rr: Any, rec: Any, tr: Trajectory) -> None:
     )
     send(
         f"events/{v}",
-        [rr.TimeColumn(TIMELINE, duration=np.array([tr.start_time_s, tr.end_time_s]))],
+        [rr.TimeColumn(TIMELINE, duration=t_state[[0, -1]])],
         rr.TextLog.columns(text=[start, end], level=["INFO", "WARN" if tr.termination else "INFO"]),
     )
 
@@ -548,7 +553,6 @@ class RecordReplay(gym.Wrapper):
         self._writer = ReplayWriter(path, [vehicle], trail_seconds=trail_seconds)
         self._builder: TrajectoryBuilder | None = None
         self._episode_index = -1
-        self._recorded = 0
         self._clock_s = 0.0
 
     @property
@@ -562,7 +566,7 @@ class RecordReplay(gym.Wrapper):
         self._episode_index += 1
         if self._trigger(self._episode_index):
             self._builder = TrajectoryBuilder(
-                self._dt_s, self._params, self._task, self._vehicle, self._recorded, self._clock_s
+                self._dt_s, self._params, self._task, self._vehicle, self._episode_index, self._clock_s
             )
             self._builder.reset(obs, info)
         return obs, info
@@ -581,7 +585,6 @@ class RecordReplay(gym.Wrapper):
         trajectory = self._builder.build()
         self._builder = None
         self._writer.log(trajectory)
-        self._recorded += 1
         self._clock_s = trajectory.end_time_s + self._dt_s
 
     def close(self) -> None:

@@ -50,10 +50,7 @@ NOISE_MODES: tuple[str, ...] = ("none", "datasheet", "author")
 
 INT16_MIN, INT16_MAX = -32768, 32767
 REGISTER_NAMES: tuple[str, ...] = tuple(
-    f"{sensor}_{axis}_{half}"
-    for sensor in ("ACCEL", "GYRO", "MAG")
-    for axis in "XYZ"
-    for half in "HL"
+    f"{sensor}_{axis}_{half}" for sensor in ("ACCEL", "GYRO", "MAG") for axis in "XYZ" for half in "HL"
 )
 NUM_REGISTERS = len(REGISTER_NAMES)  # 18
 
@@ -83,23 +80,16 @@ class SensorConfig:
             value = getattr(self, name)
             is_int = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
             if not (is_int and 0 <= value <= 3):
-                raise ValueError(
-                    f"SensorConfig.{name} must be an integer FS_SEL in 0..3, got {value!r}"
-                )
+                raise ValueError(f"SensorConfig.{name} must be an integer FS_SEL in 0..3, got {value!r}")
             object.__setattr__(self, name, int(value))
         if self.noise not in NOISE_MODES:
             raise ValueError(
-                f"SensorConfig.noise must be one of {', '.join(map(repr, NOISE_MODES))}, "
-                f"got {self.noise!r}"
+                f"SensorConfig.noise must be one of {', '.join(map(repr, NOISE_MODES))}, got {self.noise!r}"
             )
         bw = self.noise_bandwidth_hz
-        is_number = isinstance(bw, (int, float, np.integer, np.floating)) and not isinstance(
-            bw, bool
-        )
+        is_number = isinstance(bw, (int, float, np.integer, np.floating)) and not isinstance(bw, bool)
         if not (is_number and math.isfinite(bw) and bw > 0):
-            raise ValueError(
-                f"SensorConfig.noise_bandwidth_hz must be a finite number of Hz > 0, got {bw!r}"
-            )
+            raise ValueError(f"SensorConfig.noise_bandwidth_hz must be a finite number of Hz > 0, got {bw!r}")
         object.__setattr__(self, "noise_bandwidth_hz", float(bw))
 
     @property
@@ -158,9 +148,7 @@ def sensor_config_from_mapping(values: Mapping[str, Any], source: str = "mapping
             continue
         name = _AUTHOR_SELECTORS.get(key, key)
         if name not in own:
-            known = sorted(
-                own | set(_AUTHOR_SELECTORS) | set(_AUTHOR_TABLES) | set(_AUTHOR_IGNORED)
-            )
+            known = sorted(own | set(_AUTHOR_SELECTORS) | set(_AUTHOR_TABLES) | set(_AUTHOR_IGNORED))
             raise ValueError(f"unknown key {key!r} in {source}; known keys: {', '.join(known)}")
         if name in fields:
             raise ValueError(f"key {key!r} in {source} sets {name!r} a second time")
@@ -181,9 +169,7 @@ def load_sensor_config(path: str | Path) -> SensorConfig:
     except yaml.YAMLError as err:
         raise ValueError(f"{path} is not valid YAML: {err}") from err
     if not isinstance(data, Mapping):
-        raise ValueError(
-            f"{path} must hold a mapping of sensor settings, got {type(data).__name__}"
-        )
+        raise ValueError(f"{path} must hold a mapping of sensor settings, got {type(data).__name__}")
     return sensor_config_from_mapping(data, source=str(path))
 
 
@@ -197,9 +183,7 @@ def _g_column(params: QuadParams) -> np.ndarray:
     return g if g.ndim == 0 else g[:, None]
 
 
-def specific_force_C(
-    x: np.ndarray, omega: np.ndarray, params: QuadParams, *, in_g: bool = False
-) -> np.ndarray:
+def specific_force_C(x: np.ndarray, omega: np.ndarray, params: QuadParams, *, in_g: bool = False) -> np.ndarray:
     """Accelerometer truth ``f_C = R_NC^T (r'' + g n_z)``, body axes, ``(..., 3)``.
 
     ``x`` is ``(..., 13)``, ``omega`` ``(..., 4)`` motor speeds (rad/s). In m/s^2, or in units
@@ -274,10 +258,7 @@ def register_bytes(accel_counts: np.ndarray, gyro_counts: np.ndarray) -> np.ndar
     accel, gyro = np.asarray(accel_counts), np.asarray(gyro_counts)
     for name, arr in (("accel_counts", accel), ("gyro_counts", gyro)):
         if arr.dtype != np.int16 or arr.shape[-1:] != (3,):
-            raise ValueError(
-                f"{name} must be int16 of shape (..., 3) (see quantize), "
-                f"got {arr.dtype} {arr.shape}"
-            )
+            raise ValueError(f"{name} must be int16 of shape (..., 3) (see quantize), got {arr.dtype} {arr.shape}")
     lead = np.broadcast_shapes(accel.shape[:-1], gyro.shape[:-1])
     parts = [np.broadcast_to(accel, (*lead, 3)), np.broadcast_to(gyro, (*lead, 3))]
     n = np.concatenate([*parts, np.zeros((*lead, 3), np.int16)], axis=-1).astype(np.int32)
@@ -291,10 +272,7 @@ def counts_from_register_bytes(registers: np.ndarray) -> tuple[np.ndarray, np.nd
     """Inverse of :func:`register_bytes`: ``(accel_counts, gyro_counts)``, int16 ``(..., 3)``."""
     regs = np.asarray(registers)
     if regs.dtype != np.uint8 or regs.shape[-1:] != (NUM_REGISTERS,):
-        raise ValueError(
-            f"registers must be uint8 of shape (..., {NUM_REGISTERS}), "
-            f"got {regs.dtype} {regs.shape}"
-        )
+        raise ValueError(f"registers must be uint8 of shape (..., {NUM_REGISTERS}), got {regs.dtype} {regs.shape}")
     words = ((regs[..., 0::2].astype(np.uint16) << 8) | regs[..., 1::2]).view(np.int16)
     return words[..., 0:3].copy(), words[..., 3:6].copy()
 
@@ -332,9 +310,7 @@ def measure(
     gyro = np.broadcast_to(gyro_dps(x), accel_g.shape).copy()
     if config.noise != "none":
         if not isinstance(rng, np.random.Generator):
-            raise ValueError(
-                f"noise={config.noise!r} needs rng=np.random.default_rng(seed), got {rng!r}"
-            )
+            raise ValueError(f"noise={config.noise!r} needs rng=np.random.default_rng(seed), got {rng!r}")
         accel_sigma_g, gyro_sigma_dps = noise_sigmas(config, params)
         accel_g = accel_g + accel_sigma_g * rng.standard_normal(accel_g.shape)
         gyro = gyro + gyro_sigma_dps * rng.standard_normal(gyro.shape)

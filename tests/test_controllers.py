@@ -78,17 +78,13 @@ def test_constant_motor_speeds_seed_values() -> None:
 def test_constant_speeds_and_actions(preset: str, name: str) -> None:
     p = PRESETS[preset]
     speeds = ctl.constant_motor_speeds(name, p)
-    np.testing.assert_allclose(
-        speeds, np.array(EXPECTED_MULTIPLES[name]) * p.omega_hover, rtol=1e-15
-    )
+    np.testing.assert_allclose(speeds, np.array(EXPECTED_MULTIPLES[name]) * p.omega_hover, rtol=1e-15)
     action = ctl.constant_action(name, p)
     assert action.dtype == np.float32 and action.shape == (4,)
     assert np.all(np.abs(action) <= 1.0)
     # The env's mapping takes the action back to the speeds, clipped to the motor limits.
     back = ctl.motor_speeds_from_action(action, p)
-    np.testing.assert_allclose(
-        back, np.minimum(speeds, p.omega_max), rtol=1e-6, atol=1e-6 * p.omega_max
-    )
+    np.testing.assert_allclose(back, np.minimum(speeds, p.omega_max), rtol=1e-6, atol=1e-6 * p.omega_max)
 
 
 def test_constant_actions_at_the_limits() -> None:
@@ -132,9 +128,7 @@ def test_high_climbs_at_3g_or_clips_to_1_25g(preset: str) -> None:
 def test_unknown_constant_controller_lists_the_known_ones() -> None:
     known = "zero, low, balanced, high, roll, pitch, yaw"
     for func in (ctl.constant_motor_speeds, ctl.constant_action, ctl.ConstantController):
-        with pytest.raises(
-            ValueError, match=f"unknown constant controller 'hover'; known: {known}"
-        ):
+        with pytest.raises(ValueError, match=f"unknown constant controller 'hover'; known: {known}"):
             func("hover", PRESETS["seed"])
 
 
@@ -145,9 +139,7 @@ def test_constant_controller_is_a_controller_over_any_batch() -> None:
     actions = c(np.zeros((3, 2, 12), np.float32))
     assert actions.shape == (3, 2, 4) and actions.dtype == np.float32
     np.testing.assert_array_equal(actions[2, 1], ctl.constant_action("roll", p))
-    np.testing.assert_allclose(
-        c.motor_speeds(np.zeros(12)), ctl.constant_motor_speeds("roll", p), rtol=1e-6
-    )
+    np.testing.assert_allclose(c.motor_speeds(np.zeros(12)), ctl.constant_motor_speeds("roll", p), rtol=1e-6)
 
 
 def test_constant_speeds_for_per_vehicle_params() -> None:
@@ -161,9 +153,7 @@ def test_action_mapping_is_affine_and_clipped() -> None:
     p = dataclasses.replace(PRESETS["seed"], omega_min=0.2, omega_max=1.0)
     a = np.array([-1.0, 0.0, 1.0, 3.0])
     np.testing.assert_allclose(ctl.motor_speeds_from_action(a, p), [0.2, 0.6, 1.0, 1.0])
-    np.testing.assert_allclose(
-        ctl.action_from_motor_speeds([0.0, 0.6, 0.8, 2.0], p), [-1, 0, 0.5, 1], atol=1e-7
-    )
+    np.testing.assert_allclose(ctl.action_from_motor_speeds([0.0, 0.6, 0.8, 2.0], p), [-1, 0, 0.5, 1], atol=1e-7)
 
 
 # -------------------------------------------------------------------------------------------------
@@ -197,18 +187,12 @@ def test_linearisation_matches_finite_differences_of_the_dynamics(preset: str) -
     np.testing.assert_allclose(paper_state_rate(s0, u0, p), 0.0, atol=1e-15)  # an equilibrium
     eye12, eye4 = np.eye(12), np.eye(4)
     A_fd = np.stack(
-        [
-            _stencil(lambda t, j=j: paper_state_rate(s0 + t * eye12[j], u0, p), 1e-3)
-            for j in range(12)
-        ],
+        [_stencil(lambda t, j=j: paper_state_rate(s0 + t * eye12[j], u0, p), 1e-3) for j in range(12)],
         axis=-1,
     )
     # Inputs normalised by omega_hover^2 so both presets have O(1..100) entries.
     Bn_fd = np.stack(
-        [
-            _stencil(lambda t, j=j: paper_state_rate(s0, u0 + t * hover_sq * eye4[j], p), 1e-3)
-            for j in range(4)
-        ],
+        [_stencil(lambda t, j=j: paper_state_rate(s0, u0 + t * hover_sq * eye4[j], p), 1e-3) for j in range(4)],
         axis=-1,
     )
     np.testing.assert_allclose(A_fd, A, rtol=0, atol=1e-10 * np.abs(A).max())

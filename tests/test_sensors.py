@@ -191,9 +191,7 @@ def test_measure_is_batched() -> None:
         ("author", 0.5 / 9.81, 6.38),
     ],
 )
-def test_noise_statistics_with_seeded_generator(
-    noise: str, accel_sigma_g: float, gyro_sigma_dps: float
-) -> None:
+def test_noise_statistics_with_seeded_generator(noise: str, accel_sigma_g: float, gyro_sigma_dps: float) -> None:
     p = PRESETS["crazyflie"]
     n = 20_000
     x = np.broadcast_to(make_state(w_C=(0.5, -0.2, 0.1)), (n, 13))
@@ -213,9 +211,7 @@ def test_noise_statistics_with_seeded_generator(
 
 
 def test_author_accel_sigma_is_in_m_s2_of_the_model_g() -> None:
-    accel_s, gyro_s = sensors.noise_sigmas(
-        SensorConfig(gyro_fs_sel=3, accel_fs_sel=2, noise="author"), PRESETS["seed"]
-    )
+    accel_s, gyro_s = sensors.noise_sigmas(SensorConfig(gyro_fs_sel=3, accel_fs_sel=2, noise="author"), PRESETS["seed"])
     assert (accel_s, gyro_s) == (2.0, 51.0)  # seed g = 1 m/s^2
 
 

@@ -1,0 +1,131 @@
+"""Roll out episodes of a trained run or a baseline controller and write them as one Rerun recording.
+
+    python -m agents.replay runs/hover --output hover.rrd              # a run folder of agents.train
+    python -m agents.replay lqr --output lqr.rrd --episodes 8          # a baseline by name
+    python -m agents.replay balanced --output b.rrd --set episode_seconds=3
+    rerun hover.rrd                                                    # open it in the viewer
+
+By default the episodes fly side by side, one vehicle each (``vehicle_0``, ``vehicle_1``, ...), from the
+seeds ``seed, seed+1, ...``; ``--sequential`` puts them one after another on one vehicle. ``--spawn`` opens
+the viewer on the written file when a display exists.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import yaml
+
+import quadcopter_env  # noqa: F401  (registers Quadcopter-v0)
+from agents.policies import Controller, load_controller
+from quadcopter_env.replay import Trajectory, TrajectoryBuilder, chain_episodes, write_recording
+
+
+def rollout(controller: Controller, env_kwargs: dict[str, Any], episodes: int, seed: int = 0) -> list[Trajectory]:
+    """Fly ``episodes`` episodes of ``Quadcopter-v0`` (env ``i`` reset with ``seed + i``) under ``controller``.
+
+    The episodes step in lockstep, so the controller gets one batch ``(n_flying, 12)`` per control step.
+    Episode ``i`` is vehicle ``vehicle_{i}``, starting at time 0.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    envs = [gym.make("Quadcopter-v0", **env_kwargs) for _ in range(episodes)]
+    builders, obs = [], []
+    for i, env in enumerate(envs):
+        s = env.unwrapped.settings
+        builder = TrajectoryBuilder(s.dt, s.params, s.task, vehicle=f"vehicle_{i}")
+        o, info = env.reset(seed=seed + i)
+        builder.reset(o, info)
+        builders.append(builder)
+        obs.append(o)
+    flying = list(range(episodes))
+    while flying:
+        actions = np.asarray(controller(np.stack([obs[i] for i in flying])), dtype=np.float32)
+        still = []
+        for action, i in zip(actions, flying, strict=True):
+            o, reward, terminated, truncated, info = envs[i].step(action)
+            builders[i].step(o, reward, terminated, truncated, info)
+            obs[i] = o
+            if not (terminated or truncated):
+                still.append(i)
+        flying = still
+    for env in envs:
+        env.close()
+    return [b.build() for b in builders]
+
+
+def _parse_set(items: Sequence[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs as env keywords, each value read as YAML (numbers, lists, strings)."""
+    kwargs = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--set takes KEY=VALUE (an env keyword), got {item!r}")
+        kwargs[key] = yaml.safe_load(value)
+    return kwargs
+
+
+def has_display() -> bool:
+    """Whether a viewer window can open here (macOS and Windows always; Linux with X11 or Wayland)."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """Run the command line; returns the summary it prints (JSON)."""
+    parser = argparse.ArgumentParser(prog="python -m agents.replay", description=__doc__.split("\n\n")[0])
+    parser.add_argument("source", help="a run folder (from agents.train) or a baseline name such as lqr, balanced")
+    parser.add_argument("--output", "-o", required=True, type=Path, help="the .rrd file to write")
+    parser.add_argument("--episodes", "-n", type=int, default=4, help="episodes to roll out (default 4)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
+    parser.add_argument("--sequential", action="store_true", help="episodes one after another on one vehicle")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="env keyword, e.g. episode_seconds=5"
+    )
+    parser.add_argument("--spawn", action="store_true", help="open the Rerun viewer on the file (needs a display)")
+    args = parser.parse_args(argv)
+    if args.output.suffix != ".rrd":
+        parser.error(f"--output must end in .rrd, got {str(args.output)!r}")
+
+    controller, env_kwargs = load_controller(args.source, _parse_set(args.set) or None)
+    trajectories = rollout(controller, env_kwargs, args.episodes, args.seed)
+    if args.sequential:
+        trajectories = chain_episodes(trajectories)
+    start = time.perf_counter()
+    path = write_recording(args.output, trajectories, recording_name=f"{Path(args.source).name} replay")
+    write_s = time.perf_counter() - start
+
+    summary = {
+        "source": str(args.source),
+        "output": str(path),
+        "file_bytes": path.stat().st_size,
+        "write_seconds": round(write_s, 4),
+        "episodes": [
+            {"vehicle": t.vehicle, "steps": t.num_steps, "outcome": t.outcome, "return": round(t.episode_return, 3)}
+            for t in trajectories
+        ],
+    }
+    print(json.dumps(summary, indent=2))
+    if args.spawn:
+        if has_display():
+            subprocess.Popen([sys.executable, "-m", "rerun", str(path)])
+        else:
+            print(f"no display here: copy {path} to a machine with one and run `rerun {path.name}`", file=sys.stderr)
+    else:
+        print(f"open it with: rerun {path}", file=sys.stderr)
+    return summary
+
+
+if __name__ == "__main__":
+    main()

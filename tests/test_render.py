@@ -1,0 +1,113 @@
+"""``render_mode="rgb_array"``: frames drawn without a display."""
+
+from __future__ import annotations
+
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from gymnasium.wrappers import RenderCollection
+
+import quadcopter_env  # noqa: F401  (registers Quadcopter-v0)
+from quadcopter_env.env import QuadcopterEnv
+from quadcopter_env.params import PRESETS
+from quadcopter_env.render import (
+    _FAST_RGB,
+    _HOVER_RGB,
+    _SLOW_RGB,
+    HUB_RGB,
+    SKY_RGB,
+    Camera,
+    render_frame,
+    rotor_colors,
+    thrust_over_weight,
+)
+from quadcopter_env.tasks import HoverTask
+
+MOTORS_OFF = -np.ones(4, dtype=np.float32)
+
+
+def hub_pixel(frame: np.ndarray, camera: Camera, p_N: np.ndarray) -> tuple[int, int]:
+    """Pixel (row, column) where the vehicle's centre projects; asserts the hub colour is drawn there."""
+    (u, v), _ = camera.project(p_N)
+    row, col = round(float(v)), round(float(u))
+    patch = frame[row - 1 : row + 2, col - 1 : col + 2].reshape(-1, 3)
+    assert (patch == HUB_RGB).all(axis=1).any(), f"no hub colour around pixel {(row, col)}"
+    return row, col
+
+
+def test_frames_have_the_declared_shape_and_the_vehicle_falls_down_the_image():
+    env = gym.make("Quadcopter-v0", render_mode="rgb_array")
+    env.reset(seed=0, options={"position": [0.0, 0.0, 1.2], "euler": [0.2, -0.1, 0.3], "body_rates": [0, 0, 0]})
+    camera = Camera.for_task(env.unwrapped.settings.task)
+    first = env.render()
+    assert first.shape == (480, 480, 3) and first.dtype == np.uint8
+    start_px = hub_pixel(first, camera, env.unwrapped.state[:3])
+    for _ in range(25):
+        env.step(MOTORS_OFF)
+    later = env.render()
+    end_px = hub_pixel(later, camera, env.unwrapped.state[:3])
+    assert end_px[0] > start_px[0] + 10, "falling moves the vehicle down the image"
+    assert not np.array_equal(first, later)
+    # The frame is a function of the state: the same state draws the same pixels.
+    np.testing.assert_array_equal(later, env.render())
+
+
+def test_render_collection_gathers_one_frame_per_reset_and_step():
+    env = RenderCollection(gym.make("Quadcopter-v0", render_mode="rgb_array", episode_seconds=0.05))
+    env.reset(seed=1)
+    for _ in range(5):
+        env.step(env.action_space.sample())
+    frames = env.render()
+    assert len(frames) == 6 and all(f.shape == (480, 480, 3) for f in frames)
+    assert not np.array_equal(frames[0], frames[-1])
+
+
+def test_env_checker_accepts_rgb_array_rendering():
+    check_env(gym.make("Quadcopter-v0", render_mode="rgb_array").unwrapped, skip_render_check=False)
+
+
+def test_render_without_rgb_array_mode_returns_none_and_bad_modes_raise():
+    env = gym.make("Quadcopter-v0")
+    env.reset(seed=0)
+    assert env.unwrapped.render() is None
+    with pytest.raises(ValueError, match="render_mode must be one of"):
+        QuadcopterEnv(render_mode="ansi")
+
+
+def test_rotor_colours_and_thrust_follow_the_motor_speed():
+    params = PRESETS["crazyflie"]
+    omega = np.array([params.omega_min, params.omega_hover, params.omega_max, params.omega_hover])
+    colors = rotor_colors(omega, params)
+    assert colors.dtype == np.uint8
+    np.testing.assert_array_equal(colors[0], _SLOW_RGB.astype(np.uint8))
+    np.testing.assert_array_equal(colors[1], _HOVER_RGB.astype(np.uint8))
+    np.testing.assert_array_equal(colors[2], _FAST_RGB.astype(np.uint8))
+    np.testing.assert_allclose(thrust_over_weight(np.full(4, params.omega_hover), params), 1.0, rtol=1e-12)
+    np.testing.assert_allclose(thrust_over_weight(np.full(4, params.omega_max), params), 2.25, rtol=1e-12)
+
+
+def test_a_non_finite_state_draws_the_scene_without_the_vehicle():
+    task = HoverTask()
+    state = np.full(13, np.nan)
+    frame = render_frame(state, np.zeros(4), PRESETS["crazyflie"], task)
+    assert frame.shape == (480, 480, 3)
+    assert not (frame == HUB_RGB).all(axis=-1).any()
+    assert (frame == SKY_RGB).all(axis=-1).mean() > 0.3
+
+
+def test_camera_rejects_bad_settings():
+    with pytest.raises(ValueError, match="at least 16x16"):
+        Camera((1.0, 0.0, 0.0), (0.0, 0.0, 0.0), width=8)
+    with pytest.raises(ValueError, match="fov_deg"):
+        Camera((1.0, 0.0, 0.0), (0.0, 0.0, 0.0), fov_deg=180.0)
+    with pytest.raises(ValueError, match="straight up or down"):
+        Camera((0.0, 0.0, 3.0), (0.0, 0.0, 0.0))
+
+
+def test_missing_pillow_gives_an_install_hint(monkeypatch):
+    monkeypatch.setitem(sys.modules, "PIL", None)
+    with pytest.raises(ImportError, match=r"pip install 'quadcopter_env\[replay\]'"):
+        render_frame(np.zeros(13), np.zeros(4), PRESETS["crazyflie"], HoverTask())
