@@ -293,8 +293,14 @@ def _info_array(info: Mapping[str, Any], key: str, width: int) -> np.ndarray:
 # Writing.
 
 
-def default_blueprint(vehicles: Sequence[str], trail_seconds: float = DEFAULT_TRAIL_SECONDS) -> rrb.Blueprint:
-    """The 3D scene (left) beside one time-series panel per quantity and the episode log (right)."""
+def default_blueprint(
+    vehicles: Sequence[str], trail_seconds: float = DEFAULT_TRAIL_SECONDS, task: HoverTask | None = None
+) -> rrb.Blueprint:
+    """The 3D scene (left) beside one time-series panel per quantity and the episode log (right).
+
+    With ``task``, the 3D view's eye starts near the target (the vehicle is drawn true size, and a whole
+    flight volume around a 9 cm Crazyflie would make it a speck).
+    """
     import_rerun()
     import rerun.blueprint as rrb
 
@@ -303,10 +309,15 @@ def default_blueprint(vehicles: Sequence[str], trail_seconds: float = DEFAULT_TR
         start=rrb.TimeRangeBoundary.cursor_relative(seconds=-float(trail_seconds)),
         end=rrb.TimeRangeBoundary.cursor_relative(),
     )
+    eye = None
+    if task is not None:
+        hw = float(np.max(task.flight_half_width_m))
+        eye = rrb.EyeControls3D(position=task.target_N + hw * np.array([0.45, -0.6, 0.3]), look_target=task.target_N)
     scene = rrb.Spatial3DView(
         origin="/world",
         name="Scene (frame N, z up)",
         overrides={f"/world/trails/{v}": trail for v in vehicles},
+        eye_controls=eye,
     )
     panels = [rrb.TimeSeriesView(origin=f"/plots/{group}", name=title) for group, title, _ in PLOT_GROUPS]
     panels.append(rrb.TextLogView(origin="/events", name="Episodes"))
@@ -328,6 +339,7 @@ class ReplayWriter:
         application_id: Rerun application id (the viewer groups recordings by it).
         recording_name: name shown in the viewer; default the file name.
         trail_seconds: how much trail the 3D view shows behind each vehicle (s).
+        task: the task flown, to aim the 3D view at its target (see :func:`default_blueprint`).
     """
 
     def __init__(
@@ -338,6 +350,7 @@ class ReplayWriter:
         application_id: str = "quadcopter_env",
         recording_name: str | None = None,
         trail_seconds: float = DEFAULT_TRAIL_SECONDS,
+        task: HoverTask | None = None,
     ) -> None:
         rr = import_rerun()
         self.path = Path(path)
@@ -357,10 +370,15 @@ class ReplayWriter:
         self._static_done: set[str] = set()
         self._closed = False
         self._rec = rr.RecordingStream(application_id)
-        self._rec.save(self.partial_path, default_blueprint=default_blueprint(self._vehicles, trail_seconds))
+        self._rec.save(self.partial_path, default_blueprint=default_blueprint(self._vehicles, trail_seconds, task))
         self._rec.send_recording_name(recording_name or self.path.stem)
         self._rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, strict=True)
         self._scene_task: HoverTask | None = None
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` (or an exception in the ``with`` block) has ended the stream."""
+        return self._closed
 
     @property
     def recording(self) -> rr.RecordingStream:
@@ -441,9 +459,13 @@ class ReplayWriter:
             static=True,
             strict=True,
         )
-        rec.log(f"world/targets/{v}", rr.Points3D([tr.task.target_N], colors=[20, 150, 60], radii=0.02), static=True)
-        rec.log(f"world/trails/{v}", rr.LineStrips3D.from_fields(colors=[90, 90, 200], radii=0.004), static=True)
-        rec.log(f"world/{v}/thrust", rr.Arrows3D.from_fields(colors=[230, 140, 20], radii=0.05 * L), static=True)
+        hw = float(np.max(tr.task.flight_half_width_m))
+        target = rr.Points3D([tr.task.target_N], colors=[20, 150, 60], radii=0.01 * hw)
+        rec.log(f"world/targets/{v}", target, static=True, strict=True)
+        trail = rr.LineStrips3D.from_fields(colors=[90, 90, 200], radii=0.002 * hw)
+        rec.log(f"world/trails/{v}", trail, static=True, strict=True)
+        thrust = rr.Arrows3D.from_fields(colors=[230, 140, 20], radii=0.05 * L)
+        rec.log(f"world/{v}/thrust", thrust, static=True, strict=True)
         for group, _, names in PLOT_GROUPS:
             rec.log(f"plots/{group}/{v}", rr.SeriesLines(names=list(names)), static=True, strict=True)
 
@@ -498,7 +520,8 @@ def write_recording(
     if not trajectories:
         raise ValueError("write_recording needs at least one trajectory")
     vehicles = list(dict.fromkeys(tr.vehicle for tr in trajectories))
-    with ReplayWriter(path, vehicles, trail_seconds=trail_seconds, recording_name=recording_name) as writer:
+    task = trajectories[0].task
+    with ReplayWriter(path, vehicles, trail_seconds=trail_seconds, recording_name=recording_name, task=task) as writer:
         writer.log_all(trajectories)
     return writer.path
 
@@ -550,7 +573,7 @@ class RecordReplay(gym.Wrapper):
         self._dt_s, self._params, self._task = settings.dt, _vehicle_params(settings.params, 0), settings.task
         self._trigger = episode_trigger or (lambda _: True)
         self._vehicle = vehicle
-        self._writer = ReplayWriter(path, [vehicle], trail_seconds=trail_seconds)
+        self._writer = ReplayWriter(path, [vehicle], trail_seconds=trail_seconds, task=self._task)
         self._builder: TrajectoryBuilder | None = None
         self._episode_index = -1
         self._clock_s = 0.0
@@ -589,7 +612,7 @@ class RecordReplay(gym.Wrapper):
 
     def close(self) -> None:
         """Log an unfinished episode, finish the file, close the env."""
-        if not self._writer._closed:
+        if not self._writer.closed:
             self._flush_episode()
             self._writer.close()
         super().close()
@@ -610,7 +633,7 @@ class RecordReplayVector(gym.vector.VectorWrapper):
         n = env.num_envs
         self._meta = [(s.dt, s.params, s.task) for s in _vector_settings(env.unwrapped, n)]
         self._vehicles = [f"vehicle_{i}" for i in range(n)]
-        self._writer = ReplayWriter(path, self._vehicles, trail_seconds=trail_seconds)
+        self._writer = ReplayWriter(path, self._vehicles, trail_seconds=trail_seconds, task=self._meta[0][2])
         mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
         self._mode = mode if isinstance(mode, gym.vector.AutoresetMode) else gym.vector.AutoresetMode(mode)
         self._builders: list[TrajectoryBuilder | None] = [None] * n
@@ -675,7 +698,7 @@ class RecordReplayVector(gym.vector.VectorWrapper):
 
     def close(self, **kwargs: Any) -> None:
         """Log unfinished episodes, finish the file, close the env."""
-        if not self._writer._closed:
+        if not self._writer.closed:
             for i in range(self.num_envs):
                 self._flush(i)
             self._writer.close()

@@ -449,3 +449,24 @@ def test_bad_inputs_raise_clear_errors(tmp_path, lqr_episode, monkeypatch):
     monkeypatch.setitem(sys.modules, "rerun", None)
     with pytest.raises(ImportError, match=r"pip install 'quadcopter_env\[replay\]'"):
         import_rerun()
+
+
+def test_agents_replay_reads_a_run_folder_through_load_controller(tmp_path):
+    """The run-folder path: an (untrained) SB3 PPO saved in the run-folder layout of agents.policies."""
+    import torch
+    import yaml
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(1)
+    run = tmp_path / "run"
+    run.mkdir()
+    env_kwargs = {"episode_seconds": 0.2, "target_N": [0.0, 0.0, 1.5]}
+    model = PPO("MlpPolicy", gym.make("Quadcopter-v0", **env_kwargs), n_steps=64, batch_size=64, seed=0, device="cpu")
+    model.save(run / "model.zip")
+    (run / "config.yaml").write_text(yaml.safe_dump({"env": env_kwargs}))
+
+    summary = replay_cli.main([str(run), "--output", str(tmp_path / "run.rrd"), "-n", "2"])
+    assert all(e["steps"] <= 20 for e in summary["episodes"])
+    data = read_recording(tmp_path / "run.rrd")
+    _, target = data["/world/targets/vehicle_0"]["Points3D:positions"]
+    np.testing.assert_array_equal(target[0][0], np.float32([0.0, 0.0, 1.5]))
