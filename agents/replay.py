@@ -82,6 +82,39 @@ def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+def write_replay(
+    source: str | Path,
+    output: str | Path,
+    *,
+    episodes: int = 4,
+    seed: int = 0,
+    sequential: bool = False,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Roll out a run folder or a baseline (via :func:`agents.policies.load_controller`) and write one ``.rrd``.
+
+    Returns a summary: the file, its size, the write time, and each episode's steps, outcome and return.
+    ``agents.train`` can call this on its run folder after training.
+    """
+    controller, kwargs = load_controller(source, env_kwargs)
+    trajectories = rollout(controller, kwargs, episodes, seed)
+    if sequential:
+        trajectories = chain_episodes(trajectories)
+    start = time.perf_counter()
+    path = write_recording(output, trajectories, recording_name=f"{Path(source).name} replay")
+    write_s = time.perf_counter() - start
+    return {
+        "source": str(source),
+        "output": str(path),
+        "file_bytes": path.stat().st_size,
+        "write_seconds": round(write_s, 4),
+        "episodes": [
+            {"vehicle": t.vehicle, "steps": t.num_steps, "outcome": t.outcome, "return": round(t.episode_return, 3)}
+            for t in trajectories
+        ],
+    }
+
+
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the command line; returns the summary it prints (JSON)."""
     parser = argparse.ArgumentParser(prog="python -m agents.replay", description=__doc__.split("\n\n")[0])
@@ -98,30 +131,20 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if args.output.suffix != ".rrd":
         parser.error(f"--output must end in .rrd, got {str(args.output)!r}")
 
-    controller, env_kwargs = load_controller(args.source, _parse_set(args.set) or None)
-    trajectories = rollout(controller, env_kwargs, args.episodes, args.seed)
-    if args.sequential:
-        trajectories = chain_episodes(trajectories)
-    start = time.perf_counter()
-    path = write_recording(args.output, trajectories, recording_name=f"{Path(args.source).name} replay")
-    write_s = time.perf_counter() - start
-
-    summary = {
-        "source": str(args.source),
-        "output": str(path),
-        "file_bytes": path.stat().st_size,
-        "write_seconds": round(write_s, 4),
-        "episodes": [
-            {"vehicle": t.vehicle, "steps": t.num_steps, "outcome": t.outcome, "return": round(t.episode_return, 3)}
-            for t in trajectories
-        ],
-    }
+    summary = write_replay(
+        args.source,
+        args.output,
+        episodes=args.episodes,
+        seed=args.seed,
+        sequential=args.sequential,
+        env_kwargs=_parse_set(args.set) or None,
+    )
     print(json.dumps(summary, indent=2))
-    if args.spawn:
-        if has_display():
-            subprocess.Popen([sys.executable, "-m", "rerun", str(path)])
-        else:
-            print(f"no display here: copy {path} to a machine with one and run `rerun {path.name}`", file=sys.stderr)
+    path = summary["output"]
+    if args.spawn and has_display():
+        subprocess.Popen([sys.executable, "-m", "rerun", path])
+    elif args.spawn:
+        print(f"no display here: copy {path} to a machine with one and run `rerun {Path(path).name}`", file=sys.stderr)
     else:
         print(f"open it with: rerun {path}", file=sys.stderr)
     return summary

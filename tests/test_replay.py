@@ -390,7 +390,10 @@ def test_vector_recorder_agrees_across_autoreset_modes(tmp_path, next_step_file,
 # agents.replay
 
 
-def test_agents_replay_writes_side_by_side_and_sequential_replays(tmp_path, capsys):
+def test_agents_replay_writes_side_by_side_and_sequential_replays(tmp_path, capsys, monkeypatch):
+    launched = []
+    monkeypatch.setattr(replay_cli.subprocess, "Popen", lambda cmd: launched.append(cmd))
+    monkeypatch.setattr(replay_cli, "has_display", lambda: False)
     summary = replay_cli.main(["lqr", "--output", str(tmp_path / "lqr.rrd"), "-n", "3", "--set", "episode_seconds=0.4"])
     assert [e["vehicle"] for e in summary["episodes"]] == ["vehicle_0", "vehicle_1", "vehicle_2"]
     assert all(e["outcome"] == "truncated" and e["steps"] == 40 for e in summary["episodes"])
@@ -402,10 +405,20 @@ def test_agents_replay_writes_side_by_side_and_sequential_replays(tmp_path, caps
         ["zero", "--output", str(tmp_path / "seq.rrd"), "-n", "2", "--sequential", "--seed", "5", "--spawn"]
     )
     assert [e["outcome"] for e in summary["episodes"]] == ["terminated (ground)"] * 2
+    assert "no display here" in capsys.readouterr().err and not launched
     data = read_recording(tmp_path / "seq.rrd")
     assert not any("vehicle_1" in entity for entity in data)
     times, _ = temporal(data, "/world/vehicle_0", "Transform3D:translation")
     assert len(times) == sum(e["steps"] + 1 for e in summary["episodes"])
+
+
+def test_agents_replay_spawn_opens_the_viewer_on_the_file_where_a_display_exists(tmp_path, monkeypatch):
+    launched = []
+    monkeypatch.setattr(replay_cli.subprocess, "Popen", lambda cmd: launched.append(cmd))
+    monkeypatch.setattr(replay_cli, "has_display", lambda: True)
+    out = str(tmp_path / "h.rrd")
+    replay_cli.main(["balanced", "--output", out, "-n", "1", "--set", "episode_seconds=0.1", "--spawn"])
+    assert launched == [[sys.executable, "-m", "rerun", out]]
 
 
 def test_agents_replay_rollout_is_deterministic():
