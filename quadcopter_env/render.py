@@ -4,7 +4,7 @@ A fixed pinhole camera looks at the target from a corner of the flight volume. T
 grid, the target, the vehicle's shadow, its arms (the front arm red), the four rotors coloured by speed
 (blue below hover, green at hover, red above) and the thrust axis scaled by thrust over weight.
 
-The geometry and colour helpers here (:func:`rotor_positions_C`, :func:`rotor_colors`,
+The geometry and colour functions here (:func:`rotor_positions_C`, :func:`rotor_colors`,
 :func:`thrust_over_weight`) are shared with the Rerun replay, so both pictures of a flight agree.
 """
 

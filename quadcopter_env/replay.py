@@ -12,7 +12,7 @@ Layout of a recording, on the timeline ``sim_time`` (simulated seconds). An epis
 logged at ``t0 + k dt``, with the state it rewards.
 
 ====================================  =========  ==========================================================
-entity                                rows       content
+entity                                rows/ep    content
 ====================================  =========  ==========================================================
 ``/world``                            static     view coordinates: right-handed, z up (frame N)
 ``/world/ground``                     static     grid at ``ground_z_m`` under the flight volume
