@@ -8,6 +8,7 @@ from quadcopter_env.env import QuadcopterEnv
 from quadcopter_env.params import PRESETS, QuadParams, load_params
 from quadcopter_env.registration import ENV_IDS, register_envs
 from quadcopter_env.tasks import REWARD_TERMS, HoverTask, RewardWeights
+from quadcopter_env.vector_env import QuadcopterVectorEnv
 
 __version__ = "0.1.0"
 __all__ = [
@@ -17,6 +18,7 @@ __all__ = [
     "HoverTask",
     "QuadParams",
     "QuadcopterEnv",
+    "QuadcopterVectorEnv",
     "RewardWeights",
     "__version__",
     "load_params",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import Any, ClassVar, NamedTuple
 
@@ -12,7 +13,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from quadcopter_env.env import _OBS_LOW, EnvSettings, check_action_shape
-from quadcopter_env.params import QuadParams
+from quadcopter_env.params import FIELDS, QuadParams
 from quadcopter_env.simulator import (
     VectorFinal,
     VectorModel,
@@ -103,7 +104,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     """
 
     metadata: ClassVar[dict[str, Any]] = {
-        "render_modes": [],
+        "render_modes": ["rgb_array"],
         "render_fps": 100,
         "autoreset_mode": AutoresetMode.SAME_STEP,
     }
@@ -142,6 +143,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._h = s.dt / s.substeps
         self._action = np.zeros((n, 4))
         self._final = _final_buffers(n)  # written by the kernel only for episodes that end
+        self._last_omega = np.zeros((n, 4))  # motor speeds of the last step or reset, for render()
         self._reset_first = np.zeros(n, dtype=bool)  # next-step autoreset: ended on the previous step
         self._started = np.zeros(n, dtype=bool)  # reset at least once
         self._rngs: list[np.random.Generator | None] = [None] * n
@@ -209,6 +211,8 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         k = rows.shape[0]
         omega = np.repeat(self._model.omega_hover[rows, None], 4, axis=1)
         terms = np.zeros((k, len(REWARD_TERMS)))
+        self._last_omega = self._last_omega.copy()  # the old one may be a step's info array a caller keeps
+        self._last_omega[rows] = omega
         infos = _info_dict(terms, np.zeros(k, dtype=np.int8), self._state.x[rows], omega, rows, n)
         return obs, infos
 
@@ -252,6 +256,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
             same_step, self._reset_first, self._next_double, self._rng_states, *out, *self._final,
         )  # fmt: skip
+        self._last_omega = out.omega
         ended = out.terminated | out.truncated
         if same_step:
             rows = np.flatnonzero(ended)
@@ -260,8 +265,22 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             rows = np.zeros(0, dtype=np.int64)
         return VectorStep(out, rows, VectorFinal(*(buffer[rows] for buffer in self._final)))
 
-    def render(self) -> None:
-        return None
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """With ``render_mode="rgb_array"``: one frame per sub-env, as ``SyncVectorEnv`` returns them."""
+        if self.render_mode != "rgb_array":
+            return None
+        from quadcopter_env.render import render_frame
+
+        x, omega = self._state.x, self._last_omega
+        return tuple(render_frame(x[i], omega[i], self._vehicle_params(i), self.settings.task) for i in range(len(x)))
+
+    def _vehicle_params(self, i: int) -> QuadParams:
+        """The parameters of vehicle ``i`` as scalars."""
+        p = self.params
+        if p.num_vehicles is None:
+            return p
+        n = self.num_envs
+        return dataclasses.replace(p, **{name: float(np.broadcast_to(getattr(p, name), (n,))[i]) for name in FIELDS})
 
     # ------------------------------------------------------------------------------------------------
     # Generators and pickling
@@ -353,7 +372,7 @@ def _seed_list(seed: int | Sequence[int | None] | None, n: int) -> np.ndarray:
     elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
         seeds = [int(seed) + i for i in range(n)]
     else:
-        seeds = list(seed)
+        seeds = [int(s) if isinstance(s, np.integer) else s for s in seed]
         if len(seeds) != n:
             raise ValueError(f"a list of seeds must have one seed (or None) per sub-env: {n}, got {len(seeds)}")
     out = np.empty(n, dtype=object)

@@ -147,7 +147,7 @@ def test_parallel_kernel_equals_the_serial_one():
 
 def test_seeds_follow_sync_vector_env_and_repeat_exactly():
     a, b = QuadcopterVectorEnv(N), QuadcopterVectorEnv(N)
-    assert np.array_equal(a.reset(seed=10)[0], b.reset(seed=list(range(10, 10 + N)))[0])
+    assert np.array_equal(a.reset(seed=10)[0], b.reset(seed=np.arange(10, 10 + N))[0])
     assert a.np_random_seed == tuple(range(10, 10 + N))
     assert len(a.np_random) == N and all(isinstance(r, np.random.Generator) for r in a.np_random)
     actions = wild_actions(40)
@@ -233,7 +233,7 @@ def test_out_of_range_actions_are_clipped_as_in_the_single_env():
         ({"num_envs": 0}, "num_envs must be a positive integer"),
         ({"num_envs": 2.0}, "num_envs must be a positive integer"),
         ({"num_envs": True}, "num_envs must be a positive integer"),
-        ({"num_envs": 2, "render_mode": "human"}, "render_mode"),
+        ({"num_envs": 2, "render_mode": "human"}, "render_mode must be one of"),
         ({"num_envs": 2, "autoreset_mode": AutoresetMode.DISABLED}, "autoreset_mode must be"),
         ({"num_envs": 2, "autoreset_mode": "Sometimes"}, "autoreset_mode must be"),
         ({"num_envs": 2, "max_episode_steps": 0}, "max_episode_steps must be a positive integer"),
@@ -302,3 +302,27 @@ def test_step_arrays_holds_what_step_reports():
         for r, i in enumerate(rows):
             assert np.array_equal(final.obs[r], infos["final_obs"][i])
             assert np.array_equal(final.state[r], infos["final_info"]["state"][i])
+
+
+def test_rgb_array_frames_equal_the_single_envs():
+    pytest.importorskip("PIL")
+    fleet = dataclasses.replace(CF, mass=CF.mass * np.array([1.0, 1.2]))
+    native = gym.make_vec("Quadcopter-v0", num_envs=2, render_mode="rgb_array", model=fleet)
+    singles = [
+        gym.make("Quadcopter-v0", render_mode="rgb_array", model=dataclasses.replace(CF, mass=m)).unwrapped
+        for m in (CF.mass, 1.2 * CF.mass)
+    ]
+    native.reset(seed=0)
+    for i, env in enumerate(singles):
+        env.reset(seed=i)
+    actions = wild_actions(3, n=2)
+    for x in actions:
+        native.step(x)
+        for i, env in enumerate(singles):
+            env.step(x[i])
+    frames = native.render()
+    assert len(frames) == 2
+    for frame, env in zip(frames, singles, strict=True):
+        assert frame.dtype == np.uint8 and frame.ndim == 3
+        assert np.array_equal(frame, env.render())
+    assert QuadcopterVectorEnv(2).render() is None
