@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit
 
 from quadcopter_env._batch import apply_rows
+from quadcopter_env.params import QuadParams
 from quadcopter_env.rotations import (
     euler_from_quat_s,
     euler_rates_from_body_rates_s,
@@ -168,15 +169,17 @@ class HoverTask:
         """Packed termination limits for the compiled kernel: tilt, three half widths, ground height."""
         return np.array([self.max_tilt_rad, *self.flight_half_width_m, self.ground_z_m], dtype=np.float64)
 
+    def start_ranges(self) -> np.ndarray:
+        """Packed start ranges ``(4, 3)`` for the compiled kernels: position, Euler angles, velocity, body rates."""
+        return np.array(
+            [self.start_position_m, self.start_euler_rad, self.start_velocity_m_s, self.start_body_rate_rad_s],
+            dtype=np.float64,
+        )
+
     def sample_start(self, rng: np.random.Generator) -> np.ndarray:
         """Draw one 13-value start state: one ``rng.uniform(-1, 1, 12)`` call, scaled per component."""
-        u = rng.uniform(-1.0, 1.0, size=12)
-        euler = u[3:6] * self.start_euler_rad
         x = np.empty(13)
-        x[0:3] = self.target_N + u[0:3] * self.start_position_m
-        x[3:6] = u[6:9] * self.start_velocity_m_s
-        x[6:10] = quat_from_euler_s(euler[0], euler[1], euler[2])
-        x[10:13] = u[9:12] * self.start_body_rate_rad_s
+        start_state_s(rng.uniform(-1.0, 1.0, size=12), self.target_N, self.start_ranges(), x)
         return x
 
 
@@ -193,6 +196,21 @@ def observe_s(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> None:
     obs[3], obs[4], obs[5] = da, db, dc
     obs[6], obs[7], obs[8] = x[0] - target[0], x[1] - target[1], x[2] - target[2]
     obs[9], obs[10], obs[11] = x[3], x[4], x[5]
+
+
+@njit(cache=True, inline="always")
+def start_state_s(u: np.ndarray, target: np.ndarray, ranges: np.ndarray, x: np.ndarray) -> None:
+    """Write the start state of 12 uniform numbers ``u`` in [-1, 1) into ``x``: the start distribution.
+
+    ``u`` scales, in order, position (3), Euler angles (3), velocity (3) and body rates (3) by the rows of
+    :meth:`HoverTask.start_ranges`; the single env draws ``u`` with ``rng.uniform``, the vector env's
+    autoreset from the same generators inside the step kernel.
+    """
+    for j in range(3):
+        x[j] = target[j] + u[j] * ranges[0, j]
+        x[3 + j] = u[6 + j] * ranges[2, j]
+        x[10 + j] = u[9 + j] * ranges[3, j]
+    x[6], x[7], x[8], x[9] = quat_from_euler_s(u[3] * ranges[1, 0], u[4] * ranges[1, 1], u[5] * ranges[1, 2])
 
 
 @njit(cache=True, inline="always")
@@ -289,13 +307,23 @@ def hover_action(omega_hover: Any, omega_min: Any, omega_max: Any) -> Any:
     return 2.0 * (omega_hover - omega_min) / (omega_max - omega_min) - 1.0
 
 
-def motor_speeds_from_action(action: np.ndarray, omega_min: Any, omega_max: Any) -> np.ndarray:
-    """Motor speeds (rad/s) of actions in [-1, 1] (clipped first): the affine map of the action space."""
+def _motor_limits(params: QuadParams) -> tuple[np.ndarray, np.ndarray]:
+    """``omega_min``, ``omega_max`` (rad/s), shaped ``()`` or ``(N, 1)`` to broadcast over motors."""
+    return (
+        np.asarray(params.omega_min, dtype=np.float64)[..., None],
+        np.asarray(params.omega_max, dtype=np.float64)[..., None],
+    )
+
+
+def motor_speeds_from_action(action: np.ndarray, params: QuadParams) -> np.ndarray:
+    """Motor speeds (rad/s) ``(..., 4)`` of env actions (clipped to [-1, 1] first): the action map."""
+    lo, hi = _motor_limits(params)
     a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-    return omega_min + 0.5 * (a + 1.0) * (omega_max - omega_min)
+    return lo + (a + 1.0) * 0.5 * (hi - lo)
 
 
-def action_from_motor_speeds(omega_rad_s: np.ndarray, omega_min: Any, omega_max: Any) -> np.ndarray:
-    """Actions in [-1, 1] (clipped) that command motor speeds ``omega_rad_s``."""
-    a = 2.0 * (np.asarray(omega_rad_s, dtype=np.float64) - omega_min) / (omega_max - omega_min) - 1.0
-    return np.clip(a, -1.0, 1.0)
+def action_from_motor_speeds(omega_rad_s: np.ndarray, params: QuadParams) -> np.ndarray:
+    """Env actions ``(..., 4)`` float32 that command motor speeds ``omega_rad_s`` (rad/s), clipped."""
+    lo, hi = _motor_limits(params)
+    a = 2.0 * (np.asarray(omega_rad_s, dtype=np.float64) - lo) / (hi - lo) - 1.0
+    return np.clip(a, -1.0, 1.0).astype(np.float32)
