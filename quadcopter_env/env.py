@@ -225,13 +225,13 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     | Term        | Value per step                                    | Default weight |
     |-------------|---------------------------------------------------|----------------|
-    | alive       | ``+w`` while not terminated                       | 1.0            |
+    | alive       | ``+w`` while not terminated                       | 0.6            |
     | position    | ``-w |p - p*|`` (m)                               | 1.0            |
-    | velocity    | ``-w |v|`` (m/s)                                  | 0.1            |
-    | attitude    | ``-w tilt`` (rad, c_z against n_z)                | 0.2            |
+    | velocity    | ``-w |v|`` (m/s)                                  | 0.06           |
+    | attitude    | ``-w tilt`` (rad, c_z against n_z)                | 0.1            |
     | yaw         | ``-w |c|`` (rad)                                  | 0.1            |
     | body_rate   | ``-w |w_C|`` (rad/s)                              | 0.02           |
-    | effort      | ``-w |action - hover_action|^2``                  | 0.05           |
+    | effort      | ``-w |action - hover_action|^2``                  | 0.01           |
     | crash       | ``-w`` on the terminating step                    | 10.0           |
 
     ## Starting State

@@ -56,15 +56,19 @@ class RewardWeights:
     ========== ===================================================== ==========
 
     Norms (not squares) of the errors keep the reward sharp at the target, so precision pays until the end.
+    The defaults are what ``configs/ppo_hover.yaml`` trains with: position dominates; light penalties on
+    velocity, tilt and effort leave the policy free to fly to the target fast, which it learns sooner and
+    holds more precisely than under heavier ones; a large crash penalty keeps its transients inside the
+    tilt limit.
     """
 
-    alive: float = 1.0
+    alive: float = 0.6
     position: float = 1.0
-    velocity: float = 0.1
-    attitude: float = 0.2
+    velocity: float = 0.06
+    attitude: float = 0.1
     yaw: float = 0.1
     body_rate: float = 0.02
-    effort: float = 0.05
+    effort: float = 0.01
     crash: float = 10.0
 
     def __post_init__(self) -> None:

@@ -1,0 +1,281 @@
+"""Helpers shared by ``agents.train``, ``agents.evaluate`` and the benchmarks: the training config, the hover
+policy class, learning-rate schedules and atomic file writes.
+
+The training config (``configs/ppo_hover.yaml``) has the shape of an rl-zoo3 hyperparameter file: one flat
+mapping of SB3 PPO arguments plus ``n_envs``, ``n_timesteps``, ``policy``, ``policy_kwargs`` and ``normalize``,
+and ``env``, the keyword arguments of ``gym.make("Quadcopter-v0")``. A run folder's ``config.yaml`` is the same
+mapping after command-line overrides, so it both documents and reproduces the run.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import os
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from quadcopter_env.params import CONFIG_DIR
+
+#: The shipped training config: what ``python -m agents.train`` uses by default.
+DEFAULT_CONFIG = CONFIG_DIR / "ppo_hover.yaml"
+
+#: Every key a training config may hold, with the type its value must have. Nested mappings
+#: (``env``, ``policy_kwargs``, ``normalize``) are checked by the code that uses them.
+CONFIG_TYPES: dict[str, type | tuple[type, ...]] = {
+    "env_id": str,
+    "env": dict,
+    "seed": int,
+    "n_envs": int,
+    "n_timesteps": int,
+    "policy": str,
+    "policy_kwargs": dict,
+    "normalize": dict,
+    "n_steps": int,
+    "batch_size": int,
+    "n_epochs": int,
+    "learning_rate": (int, float),
+    "learning_rate_schedule": str,
+    "gamma": (int, float),
+    "gae_lambda": (int, float),
+    "clip_range": (int, float),
+    "ent_coef": (int, float),
+    "vf_coef": (int, float),
+    "max_grad_norm": (int, float),
+    "eval_freq": int,
+    "eval_episodes": int,
+}
+#: Keys of ``policy_kwargs`` and ``normalize`` (they become SB3 arguments, so typos must not pass silently).
+POLICY_KWARGS = ("net_arch", "activation_fn", "log_std_init", "ortho_init", "initial_action", "shared_log_std")
+NORMALIZE_KWARGS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward")
+ACTIVATIONS = ("tanh", "relu", "elu")
+POLICIES = ("HoverPolicy", "MlpPolicy")
+
+
+# ----------------------------------------------------------------------------------------------------
+# Training config
+
+
+def load_config(path: str | Path = DEFAULT_CONFIG) -> dict[str, Any]:
+    """Read and validate a training config (YAML); errors name the file and the bad key."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"training config {path} does not exist (the shipped one is {DEFAULT_CONFIG})")
+    try:
+        config = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise ValueError(f"{path} is not valid YAML: {err}") from err
+    if not isinstance(config, dict):
+        raise ValueError(f"{path} must hold a mapping of hyperparameters, got {type(config).__name__}")
+    return validate_config(config, source=str(path))
+
+
+def validate_config(config: Mapping[str, Any], source: str = "config") -> dict[str, Any]:
+    """Check every key and value type of a training config; return a deep copy with ``env`` defaulted."""
+    config = copy.deepcopy(dict(config))
+    config.setdefault("env", {})
+    for key, value in config.items():
+        if key not in CONFIG_TYPES:
+            raise ValueError(f"unknown key {key!r} in {source}; known keys: {', '.join(CONFIG_TYPES)}")
+        expected = CONFIG_TYPES[key]
+        if isinstance(value, bool) or not isinstance(value, expected):
+            names = " or ".join(t.__name__ for t in (expected if isinstance(expected, tuple) else (expected,)))
+            hint = " (write exponents with a dot, e.g. 2.0e-3, so YAML reads a float)" if isinstance(value, str) else ""
+            raise ValueError(f"{key!r} in {source} must be {names}, got {value!r}{hint}")
+    missing = [k for k in ("n_envs", "n_timesteps", "n_steps", "batch_size", "learning_rate") if k not in config]
+    if missing:
+        raise ValueError(f"{source} is missing the key(s) {', '.join(missing)}")
+    if config.get("env_id", "Quadcopter-v0") != "Quadcopter-v0":
+        raise ValueError(f"env_id in {source} must be 'Quadcopter-v0', got {config['env_id']!r}")
+    for key in ("n_envs", "n_timesteps", "n_steps", "batch_size", "n_epochs", "eval_freq", "eval_episodes"):
+        if key in config and config[key] < 1:
+            raise ValueError(f"{key!r} in {source} must be a positive integer, got {config[key]!r}")
+    _check_keys(config.get("policy_kwargs", {}), POLICY_KWARGS, f"policy_kwargs in {source}")
+    _check_keys(config.get("normalize", {}), NORMALIZE_KWARGS, f"normalize in {source}")
+    if config.get("policy", "HoverPolicy") not in POLICIES:
+        raise ValueError(f"policy in {source} must be one of {', '.join(POLICIES)}, got {config['policy']!r}")
+    activation = config.get("policy_kwargs", {}).get("activation_fn", "tanh")
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"policy_kwargs.activation_fn in {source} must be one of {', '.join(ACTIVATIONS)}")
+    schedule = config.get("learning_rate_schedule", "constant")
+    if schedule not in LearningRateSchedule.KINDS:
+        raise ValueError(
+            f"learning_rate_schedule in {source} must be one of {', '.join(LearningRateSchedule.KINDS)}, "
+            f"got {schedule!r}"
+        )
+    return config
+
+
+def _check_keys(mapping: Any, known: Sequence[str], where: str) -> None:
+    if not isinstance(mapping, Mapping):
+        raise ValueError(f"{where} must be a mapping, got {mapping!r}")
+    unknown = sorted(set(mapping) - set(known))
+    if unknown:
+        raise ValueError(f"unknown key(s) {unknown} in {where}; known keys: {', '.join(known)}")
+
+
+def apply_overrides(config: Mapping[str, Any], items: Sequence[str], source: str = "--set") -> dict[str, Any]:
+    """Apply ``KEY=VALUE`` overrides (dotted keys reach into mappings, values are read as YAML), then validate.
+
+    ``n_envs=256``, ``policy_kwargs.log_std_init=-2.0``, ``env.episode_seconds=5.0``, ``env={}``.
+    """
+    config = copy.deepcopy(dict(config))
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{source} takes KEY=VALUE, e.g. n_envs=256 or env.episode_seconds=5.0; got {item!r}")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as err:
+            raise ValueError(f"{source} {item!r}: the value is not valid YAML ({err})") from err
+        *parents, leaf = key.split(".")
+        node = config
+        for part in parents:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ValueError(f"{source} {item!r}: {part!r} is not a mapping, so it has no key {leaf!r}")
+            node = child
+        node[leaf] = value
+    return validate_config(config, source=f"the config after {source} overrides")
+
+
+# ----------------------------------------------------------------------------------------------------
+# Policy
+
+
+@dataclasses.dataclass(frozen=True)
+class LearningRateSchedule:
+    """SB3 learning-rate schedule: ``rate * progress_remaining ** power`` (progress runs from 1 to 0).
+
+    ``constant`` keeps the rate, ``linear`` and ``quadratic`` anneal it to 0 at the end of the budget, so the
+    last updates are small and the deterministic policy settles instead of wandering.
+    """
+
+    rate: float
+    kind: str = "constant"
+
+    KINDS = ("constant", "linear", "quadratic")
+
+    def __post_init__(self) -> None:
+        if self.kind not in self.KINDS:
+            raise ValueError(f"learning-rate schedule must be one of {', '.join(self.KINDS)}, got {self.kind!r}")
+        if not (math.isfinite(self.rate) and self.rate > 0):
+            raise ValueError(f"learning_rate must be a positive number, got {self.rate!r}")
+
+    def __call__(self, progress_remaining: float) -> float:
+        power = self.KINDS.index(self.kind)
+        return self.rate * max(0.0, progress_remaining) ** power
+
+
+def _policy_class() -> type:
+    """:class:`HoverPolicy`, defined on first use so that importing this module does not import torch."""
+    global HoverPolicy
+    if "HoverPolicy" in globals():
+        return HoverPolicy
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    class _HoverPolicy(ActorCriticPolicy):
+        """SB3's MLP actor-critic with two changes for motor-speed actions.
+
+        ``initial_action``: the action network's bias starts at this action (the hover action), so the first
+        policy hovers on average instead of commanding mid-range speeds and falling or climbing away.
+
+        ``shared_log_std``: one exploration std for all four motors. Thrust grows with omega^2, so noise of
+        unequal size on opposite motors has a non-zero mean torque; the stochastic policy would learn to
+        cancel it, and the deterministic policy, which has no noise, would then fly off target.
+        """
+
+        def __init__(
+            self,
+            *args: Any,
+            initial_action: float | Sequence[float] | None = None,
+            shared_log_std: bool = True,
+            **kwargs: Any,
+        ) -> None:
+            self.initial_action = initial_action
+            self.shared_log_std = shared_log_std
+            super().__init__(*args, **kwargs)
+
+        def _build(self, lr_schedule: Callable[[float], float]) -> None:
+            super()._build(lr_schedule)
+            if self.shared_log_std:
+                self.log_std = torch.nn.Parameter(torch.full((1,), float(self.log_std_init)))
+            if self.initial_action is not None:
+                bias = self.action_net.bias
+                with torch.no_grad():
+                    bias.copy_(torch.as_tensor(np.broadcast_to(self.initial_action, bias.shape).copy()))
+            # The parameters changed after super()._build made the optimizer: make it again.
+            self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+
+        def _get_constructor_parameters(self) -> dict[str, Any]:
+            data = super()._get_constructor_parameters()
+            data.update(initial_action=self.initial_action, shared_log_std=self.shared_log_std)
+            return data
+
+    _HoverPolicy.__name__ = _HoverPolicy.__qualname__ = "HoverPolicy"
+    HoverPolicy = _HoverPolicy
+    return HoverPolicy
+
+
+def __getattr__(name: str) -> Any:
+    # ``agents.common.HoverPolicy`` resolves lazily, also when a saved model is unpickled.
+    if name == "HoverPolicy":
+        return _policy_class()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def policy_arguments(config: Mapping[str, Any], hover_action: float) -> tuple[type | str, dict[str, Any]]:
+    """The SB3 policy (class or name) and its keyword arguments from a validated config."""
+    import torch
+
+    kwargs = dict(config.get("policy_kwargs", {}))
+    kwargs["activation_fn"] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU}[
+        kwargs.get("activation_fn", "tanh")
+    ]
+    if config.get("policy", "HoverPolicy") == "MlpPolicy":
+        for key in ("initial_action", "shared_log_std"):
+            if key in kwargs:
+                raise ValueError(f"policy_kwargs.{key} needs policy: HoverPolicy (MlpPolicy has no such option)")
+        return "MlpPolicy", kwargs
+    if kwargs.get("initial_action", "hover") == "hover":
+        kwargs["initial_action"] = float(hover_action)
+    return _policy_class(), kwargs
+
+
+# ----------------------------------------------------------------------------------------------------
+# Files
+
+
+def atomic_write(path: str | Path, write: Callable[[Path], Any]) -> Path:
+    """Have ``write(tmp)`` write a temporary file beside ``path``, then rename it onto ``path``.
+
+    The rename is atomic, so a run killed at any moment leaves either the old file or the new one, never a
+    torn one. The temporary name keeps the suffix (SB3 appends ``.zip`` to names without it).
+    """
+    path = Path(path)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        write(tmp)
+        with tmp.open("rb") as f:
+            os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        tmp.chmod(0o666 & ~umask)  # mkstemp makes the file private; give it the permissions of a new file
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically (see :func:`atomic_write`)."""
+    return atomic_write(path, lambda tmp: tmp.write_text(text))

@@ -1,0 +1,390 @@
+"""Evaluate a trained run or a baseline on the hover criterion, 100 episodes at once.
+
+    python -m agents.evaluate runs/ppo_hover-seed0 lqr balanced    # table; writes the run's metrics.json
+    python -m agents.evaluate lqr --plot lqr.png                    # ... and a PNG of a few episodes
+    python -m agents.evaluate lqr --set start_position_m=1.0        # env keywords, as for gym.make
+
+**The hover criterion.** The default ``Quadcopter-v0`` (or the run's env keywords), 10 s episodes from the
+seeded start distribution, the deterministic policy. An episode succeeds if it is not terminated and, over
+its last 5 s, the distance to the target stays under 0.10 m with a mean under 0.05 m and the tilt stays under
+10 degrees. A controller passes with at least 95 successes of 100 episodes.
+
+Episodes are seeded ``seed, seed + 1, ...``. The default :data:`EVAL_SEED` range is never used by training:
+training envs are seeded from the training seed (small numbers) and its periodic evaluation from
+:data:`VALIDATION_SEED`. All episodes fly in one :class:`~quadcopter_env.vector_env.QuadcopterVectorEnv`, so a
+controller sees one batch of observations per control step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from agents.common import atomic_write_text
+from agents.policies import Controller, load_controller
+from quadcopter_env.rotations import tilt_angle
+from quadcopter_env.tasks import TERMINATION_REASONS, hover_action
+from quadcopter_env.vector_env import QuadcopterVectorEnv
+
+#: First episode seed of the final evaluation (``seed, seed + 1, ...``); no training run uses this range.
+EVAL_SEED = 1_000_000
+#: First episode seed of the periodic evaluation during training (used to stop at the criterion).
+VALIDATION_SEED = 2_000_000
+
+
+@dataclasses.dataclass(frozen=True)
+class HoverCriterion:
+    """When an episode hovers, and how many must (the issue's definition; see the module docstring).
+
+    Attributes:
+        window_s: the final part of the episode that is judged (s).
+        max_error_m: the distance to the target must stay under this over the window (m).
+        mean_error_m: the mean distance over the window must stay under this (m).
+        max_tilt_deg: the tilt must stay under this over the window (degrees).
+        success_fraction: the share of episodes that must succeed (95 of 100).
+    """
+
+    window_s: float = 5.0
+    max_error_m: float = 0.10
+    mean_error_m: float = 0.05
+    max_tilt_deg: float = 10.0
+    success_fraction: float = 0.95
+
+    def required_successes(self, episodes: int) -> int:
+        """Successes needed to pass with ``episodes`` episodes (95 of 100)."""
+        return math.ceil(self.success_fraction * episodes - 1e-9)
+
+
+@dataclasses.dataclass(frozen=True)
+class Rollout:
+    """What ``n`` lockstep episodes of ``T`` control steps recorded (time-major arrays, SI units).
+
+    ``error_m`` is the distance to the target, ``tilt_rad`` the angle of c_z from n_z, ``euler_rad`` the
+    paper's roll, pitch, yaw, ``omega_rad_s`` the applied motor speeds, ``reward`` the per-step reward. Rows
+    after an episode's end (``steps_flown``) belong to no episode and are zero.
+    """
+
+    dt: float
+    omega_hover: float
+    error_m: np.ndarray  #: (T, n)
+    tilt_rad: np.ndarray  #: (T, n)
+    euler_rad: np.ndarray  #: (T, n, 3)
+    omega_rad_s: np.ndarray  #: (T, n, 4)
+    reward: np.ndarray  #: (T, n)
+    steps_flown: np.ndarray  #: (n,) int, the episode's length in control steps
+    terminated: np.ndarray  #: (n,) bool
+    termination: np.ndarray  #: (n,) str, the reason ("" when not terminated)
+
+    @property
+    def num_steps(self) -> int:
+        return self.error_m.shape[0]
+
+    @property
+    def time_s(self) -> np.ndarray:
+        """Time (s) at the end of each control step."""
+        return self.dt * np.arange(1, self.num_steps + 1)
+
+
+def rollout(
+    controller: Controller, env_kwargs: Mapping[str, Any] | None = None, episodes: int = 100, seed: int = EVAL_SEED
+) -> Rollout:
+    """Fly ``episodes`` full episodes of ``Quadcopter-v0`` at once (episode ``i`` seeded ``seed + i``).
+
+    The controller gets the observations of the episodes still flying, ``(n_flying, 12)`` float32, and
+    returns actions ``(n_flying, 4)``.
+    """
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    # Next-step autoreset: the observation of an episode's last step is the one returned, not a reset's.
+    env = QuadcopterVectorEnv(episodes, autoreset_mode="NextStep", **dict(env_kwargs or {}))
+    settings = env.settings
+    steps = env.max_episode_steps
+    p = settings.params
+    idle_action = np.float32(hover_action(p.omega_hover, p.omega_min, p.omega_max))
+    target = settings.task.target_N
+
+    error = np.zeros((steps, episodes))
+    tilt = np.zeros((steps, episodes))
+    euler = np.zeros((steps, episodes, 3))
+    omega = np.zeros((steps, episodes, 4))
+    reward = np.zeros((steps, episodes))
+    steps_flown = np.full(episodes, steps)
+    code = np.zeros(episodes, dtype=np.int64)
+    flying = np.ones(episodes, dtype=bool)
+    actions = np.empty((episodes, 4), dtype=np.float32)
+
+    obs, _ = env.reset(seed=seed)
+    for t in range(steps):
+        actions[:] = idle_action  # ended episodes: any finite action (the env resets them)
+        if flying.any():
+            actions[flying] = np.asarray(controller(obs[flying]), dtype=np.float32).reshape(-1, 4)
+        out, _, _ = env.step_arrays(actions)
+        rows = np.flatnonzero(flying)
+        state = out.state[rows]
+        error[t, rows] = np.linalg.norm(state[:, 0:3] - target, axis=1)
+        tilt[t, rows] = tilt_angle(state[:, 6:10])
+        euler[t, rows] = out.obs[rows, 0:3]
+        omega[t, rows] = out.omega[rows]
+        reward[t, rows] = out.reward[rows]
+        ended = flying & out.terminated
+        steps_flown[ended] = t + 1
+        code[ended] = out.termination[ended]
+        flying &= ~out.terminated
+        obs = out.obs
+    env.close()
+    return Rollout(
+        dt=settings.dt,
+        omega_hover=float(p.omega_hover),
+        error_m=error,
+        tilt_rad=tilt,
+        euler_rad=euler,
+        omega_rad_s=omega,
+        reward=reward,
+        steps_flown=steps_flown,
+        terminated=code != 0,
+        termination=np.asarray(TERMINATION_REASONS)[code],
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """The hover criterion applied to a :class:`Rollout`, per episode and in summary.
+
+    Steady-state figures are over the criterion's final window of the episodes that were not terminated
+    (NaN if none was). Motor effort is the mean over the steps flown, motors and episodes of
+    ``|omega - omega_hover| / omega_hover``: 0 for a vehicle that holds the hover speed.
+    """
+
+    name: str
+    episodes: int
+    seed: int
+    successes: int
+    required: int
+    passed: bool
+    crash_rate: float
+    ss_error_mean_m: float  #: mean over surviving episodes of their mean distance in the window
+    ss_error_max_m: float  #: largest distance in the window over surviving episodes
+    ss_tilt_max_deg: float  #: largest tilt in the window over surviving episodes
+    motor_effort: float
+    mean_return: float
+    terminations: dict[str, int]
+    success: np.ndarray = dataclasses.field(repr=False)  #: (n,) bool, per episode
+    episode_error_mean_m: np.ndarray = dataclasses.field(repr=False)  #: (n,) mean distance in the window
+
+    def to_dict(self) -> dict[str, Any]:
+        """The summary as plain JSON-ready values (per-episode arrays left out)."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.repr}
+        return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in out.items()}
+
+
+def judge(run: Rollout, name: str = "", seed: int = EVAL_SEED, criterion: HoverCriterion | None = None) -> Evaluation:
+    """Apply the hover criterion to every episode of ``run``."""
+    criterion = criterion or HoverCriterion()
+    window = round(criterion.window_s / run.dt)
+    if window < 1 or window > run.num_steps:
+        raise ValueError(
+            f"the criterion judges the last {criterion.window_s} s, but the episodes last "
+            f"{run.num_steps * run.dt:g} s: set episode_seconds to at least {criterion.window_s}"
+        )
+    last = slice(run.num_steps - window, run.num_steps)
+    survived = ~run.terminated
+    err_max = run.error_m[last].max(axis=0)
+    err_mean = run.error_m[last].mean(axis=0)
+    tilt_max_deg = np.degrees(run.tilt_rad[last].max(axis=0))
+    success = (
+        survived
+        & (err_max < criterion.max_error_m)
+        & (err_mean < criterion.mean_error_m)
+        & (tilt_max_deg < criterion.max_tilt_deg)
+    )
+    episodes = run.error_m.shape[1]
+    flown = np.arange(run.num_steps)[:, None] < run.steps_flown[None, :]
+    deviation = np.abs(run.omega_rad_s / run.omega_hover - 1.0).mean(axis=2)
+    effort = float(deviation[flown].mean())
+    reasons, counts = np.unique(run.termination[run.terminated], return_counts=True)
+    required = criterion.required_successes(episodes)
+
+    def over_survivors(values: np.ndarray, reduce: Any) -> float:
+        return float(reduce(values[survived])) if survived.any() else math.nan
+
+    return Evaluation(
+        name=name,
+        episodes=episodes,
+        seed=seed,
+        successes=int(success.sum()),
+        required=required,
+        passed=bool(success.sum() >= required),
+        crash_rate=float(run.terminated.mean()),
+        ss_error_mean_m=over_survivors(err_mean, np.mean),
+        ss_error_max_m=over_survivors(err_max, np.max),
+        ss_tilt_max_deg=over_survivors(tilt_max_deg, np.max),
+        motor_effort=effort,
+        mean_return=float(run.reward.sum(axis=0).mean()),
+        terminations={str(r): int(c) for r, c in zip(reasons, counts, strict=True)},
+        success=success,
+        episode_error_mean_m=np.where(survived, err_mean, np.nan),
+    )
+
+
+def evaluate_controller(
+    controller: Controller,
+    env_kwargs: Mapping[str, Any] | None = None,
+    *,
+    name: str = "",
+    episodes: int = 100,
+    seed: int = EVAL_SEED,
+    criterion: HoverCriterion | None = None,
+) -> Evaluation:
+    """Roll out ``episodes`` episodes under ``controller`` and judge them on the hover criterion."""
+    return judge(rollout(controller, env_kwargs, episodes, seed), name=name, seed=seed, criterion=criterion)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Reporting
+
+
+def format_table(results: Sequence[Evaluation]) -> str:
+    """A plain-text table of evaluations, one row each."""
+    header = (
+        f"{'controller':<14} {'hover':>9} {'pass':>4} {'crash':>6} {'ss error mean':>14} "
+        f"{'ss error max':>13} {'ss tilt max':>11} {'motor effort':>12}"
+    )
+    lines = [header, "-" * len(header)]
+    for r in results:
+
+        def metres(v: float) -> str:
+            return "-" if math.isnan(v) else f"{v:.3g} m"
+
+        tilt = "-" if math.isnan(r.ss_tilt_max_deg) else f"{r.ss_tilt_max_deg:.3g} deg"
+        lines.append(
+            f"{r.name:<14} {f'{r.successes}/{r.episodes}':>9} {'yes' if r.passed else 'no':>4} "
+            f"{r.crash_rate:>6.0%} {metres(r.ss_error_mean_m):>14} {metres(r.ss_error_max_m):>13} "
+            f"{tilt:>11} {r.motor_effort:>12.3g}"
+        )
+    criterion = HoverCriterion()
+    lines.append(
+        f"hover: episodes within {criterion.max_error_m} m (mean {criterion.mean_error_m} m) and "
+        f"{criterion.max_tilt_deg:g} deg over the last {criterion.window_s:g} s, not terminated; pass: "
+        f"{criterion.success_fraction:.0%}. motor effort: mean |omega - omega_hover| / omega_hover."
+    )
+    return "\n".join(lines)
+
+
+def metrics_document(results: Sequence[Evaluation], env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``evaluation`` section of ``metrics.json``: criterion, env keywords, seeds, one entry per controller."""
+    return {
+        "criterion": dataclasses.asdict(HoverCriterion()),
+        "env": dict(env_kwargs),
+        "results": {r.name: r.to_dict() for r in results},
+    }
+
+
+def write_metrics(path: str | Path, evaluation: Mapping[str, Any], **sections: Any) -> Path:
+    """Write ``metrics.json`` atomically: its ``evaluation`` section and any other sections given.
+
+    Sections already in the file and not given (such as ``training``, written by ``agents.train``) are kept.
+    """
+    path = Path(path)
+    document: dict[str, Any] = {}
+    if path.is_file():
+        document = json.loads(path.read_text())
+    document.update(sections)
+    document["evaluation"] = dict(evaluation)
+    return atomic_write_text(path, json.dumps(document, indent=2) + "\n")
+
+
+def plot_rollouts(rollouts: Mapping[str, Rollout], path: str | Path, episodes: int = 4) -> Path:
+    """A PNG with one column per controller: distance to the target, attitude and motor speeds over time."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as err:  # pragma: no cover - depends on the installed extras
+        raise ImportError("--plot needs matplotlib: pip install 'quadcopter_env[dev]' (or matplotlib)") from err
+    names = list(rollouts)
+    fig, axes = plt.subplots(3, len(names), figsize=(4.5 * len(names), 8), sharex=True, squeeze=False)
+    for col, name in enumerate(names):
+        run = rollouts[name]
+        t = run.time_s
+        for i in range(min(episodes, run.error_m.shape[1])):
+            flown = slice(0, run.steps_flown[i])
+            color = f"C{i}"
+            axes[0, col].semilogy(t[flown], np.maximum(run.error_m[flown, i], 1e-9), color=color, label=f"ep {i}")
+            for j, style in enumerate(("-", "--", ":")):
+                axes[1, col].plot(t[flown], np.degrees(run.euler_rad[flown, i, j]), style, color=color, lw=0.9)
+            for j, style in enumerate(("-", "--", ":", "-.")):
+                axes[2, col].plot(t[flown], run.omega_rad_s[flown, i, j], style, color=color, lw=0.8)
+        axes[0, col].set_title(name)
+        axes[0, col].axhline(HoverCriterion().max_error_m, color="k", lw=0.6, ls="--")
+        axes[2, col].axhline(run.omega_hover, color="k", lw=0.6, ls="--")
+        axes[2, col].set_xlabel("time (s)")
+    axes[0, 0].set_ylabel("distance to target (m)")
+    axes[1, 0].set_ylabel("roll -, pitch --, yaw : (deg)")
+    axes[2, 0].set_ylabel("motor speed (rad/s)\nfront -, left --, back :, right -.")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ----------------------------------------------------------------------------------------------------
+# Command line
+
+
+def _parse_set(items: Sequence[str]) -> dict[str, Any]:
+    kwargs = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--set takes KEY=VALUE (an env keyword), got {item!r}")
+        kwargs[key] = yaml.safe_load(value)
+    return kwargs
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
+    """Run the command line; returns the evaluations by controller name."""
+    parser = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0])
+    parser.add_argument("sources", nargs="+", help="run folders (from agents.train) and/or baselines: lqr, balanced")
+    parser.add_argument("--episodes", "-n", type=int, default=100, help="episodes per controller (default 100)")
+    parser.add_argument("--seed", type=int, default=EVAL_SEED, help=f"first episode seed (default {EVAL_SEED})")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="env keyword override")
+    parser.add_argument(
+        "--output", "-o", type=Path, help="metrics file (default: the first run folder's metrics.json, else ./)"
+    )
+    parser.add_argument("--plot", type=Path, metavar="PNG", help="also plot a few episodes of each controller")
+    parser.add_argument("--plot-episodes", type=int, default=4, help="episodes per controller in the plot")
+    args = parser.parse_args(argv)
+
+    overrides = _parse_set(args.set)
+    results, rollouts, env_used = [], {}, {}
+    for source in args.sources:
+        controller, env_kwargs = load_controller(source, overrides or None)
+        name = Path(source).name if Path(source).is_dir() else str(source)
+        run = rollout(controller, env_kwargs, args.episodes, args.seed)
+        results.append(judge(run, name=name, seed=args.seed))
+        rollouts[name] = run
+        env_used = env_used or env_kwargs
+    print(format_table(results))
+
+    run_dirs = [Path(s) for s in args.sources if Path(s).is_dir()]
+    output = args.output or (run_dirs[0] / "metrics.json" if run_dirs else Path("metrics.json"))
+    write_metrics(output, metrics_document(results, env_used))
+    print(f"wrote {output}")
+    if args.plot:
+        print(f"wrote {plot_rollouts(rollouts, args.plot, args.plot_episodes)}")
+    return {r.name: r for r in results}
+
+
+if __name__ == "__main__":
+    main()
