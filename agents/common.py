@@ -50,6 +50,7 @@ CONFIG_TYPES: dict[str, type | tuple[type, ...]] = {
     "max_grad_norm": (int, float),
     "eval_freq": int,
     "eval_episodes": int,
+    "stop_successes": int,
 }
 #: Keys of ``policy_kwargs`` and ``normalize`` (they become SB3 arguments, so typos must not pass silently).
 POLICY_KWARGS = ("net_arch", "activation_fn", "log_std_init", "ortho_init", "initial_action", "shared_log_std")

@@ -5,10 +5,14 @@ A run folder (written by ``python -m agents.train``) holds:
 ====================  ==============================================================================
 file                  content
 ====================  ==============================================================================
-``model.zip``         the SB3 PPO model (``PPO.save``)
-``vecnormalize.pkl``  observation-normalisation statistics (``VecNormalize.save``), if training used them
+``model.zip``         the SB3 PPO model (``PPO.save``); its policy class, ``agents.common.HoverPolicy``,
+                      is imported on load
+``vecnormalize.pkl``  ``VecNormalize`` statistics (``VecNormalize.save``); observations are normalised
+                      with them only if training normalised them
 ``config.yaml``       the resolved training config; its ``env`` mapping holds the env's keyword arguments
 ====================  ==============================================================================
+
+``agents.train`` also writes ``command.txt``, ``metrics.json`` and ``progress.csv`` there (see its docstring).
 
 Baselines are named: ``lqr`` and the paper's constant controllers (``balanced``, ``zero``, ...).
 Every controller takes a batch of observations ``(n, 12)`` and returns actions ``(n, 4)`` in [-1, 1].

@@ -2,15 +2,17 @@
 
     python -m agents.train                                   # the shipped config, configs/ppo_hover.yaml
     python -m agents.train --seed 3 --set n_envs=256         # any config value: --set KEY=VALUE (dotted keys)
-    python -m agents.train --stop-at-criterion               # stop at the first evaluation that hovers
+    python -m agents.train --stop-at-criterion               # stop as soon as an evaluation meets the criterion
     python -m agents.train --resume runs/ppo_hover-seed0-... # continue a run to its budget
     python -m agents.train --replay                          # also write the run's replay.rrd
 
 PPO steps the native vector env through the SB3 adapter (:mod:`quadcopter_env.sb3`). Every ``eval_freq`` env
 steps the deterministic policy flies the hover criterion (100 episodes, seeds from
 :data:`~agents.evaluate.VALIDATION_SEED`) and the run folder is checkpointed. With ``--stop-at-criterion``
-training ends at the first evaluation that passes; otherwise it uses the config's whole budget
-(``n_timesteps``), which buys precision. At the end the saved policy, the LQR baseline and the open-loop
+training ends at the first evaluation that meets the criterion with ``stop_successes`` hovering episodes (all
+100 in the shipped config, for a margin on fresh seeds) and says when the criterion was first met; otherwise
+it uses the config's whole budget (``n_timesteps``), which buys precision. At the end the saved policy, the
+LQR baseline and the open-loop
 ``balanced`` controller fly the criterion on fresh seeds (:data:`~agents.evaluate.EVAL_SEED`) and the table is
 printed. Ctrl-C saves the latest model; ``--resume`` continues from it.
 
@@ -36,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import shlex
 import sys
 import time
@@ -44,7 +47,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 import yaml
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from agents.common import (
     DEFAULT_CONFIG,
@@ -60,6 +69,7 @@ from agents.evaluate import (
     EVAL_SEED,
     VALIDATION_SEED,
     Evaluation,
+    HoverCriterion,
     evaluate_controller,
     format_table,
     metrics_document,
@@ -67,12 +77,13 @@ from agents.evaluate import (
 )
 from agents.policies import Controller, baseline_controller, load_controller
 from quadcopter_env.env import EnvSettings
+from quadcopter_env.sb3 import make_sb3_vec_env
 from quadcopter_env.tasks import hover_action
 
 #: Baselines flown beside the trained policy in the final table.
 BASELINES = ("lqr", "balanced")
 #: Env steps between periodic evaluations when the config does not say.
-DEFAULT_EVAL_FREQ = 65_536
+DEFAULT_EVAL_FREQ = 32_768
 #: PPO keyword arguments taken from the config as they are.
 PPO_KEYS = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef")
 
@@ -87,8 +98,10 @@ class TrainingSummary:
     num_timesteps: int = 0  #: env steps trained
     train_seconds: float = 0.0  #: training clock (evaluations and checkpoints excluded)
     status: str = "running"  #: running, finished, stopped_at_criterion or interrupted
-    criterion_timesteps: int | None = None  #: env steps when a periodic evaluation first passed
+    criterion_timesteps: int | None = None  #: env steps when a periodic evaluation first met the criterion
     criterion_seconds: float | None = None  #: training clock then
+    stop_timesteps: int | None = None  #: with stop_at_criterion: env steps when training stopped
+    stop_seconds: float | None = None  #: training clock then
     resumes: int = 0
     evaluations: list[dict[str, Any]] = dataclasses.field(default_factory=list)
 
@@ -125,22 +138,34 @@ def check_seed(seed: int, n_envs: int, eval_episodes: int) -> None:
         "EVAL_SEED": (EVAL_SEED, EVAL_SEED + 100),
         "VALIDATION_SEED": (VALIDATION_SEED, VALIDATION_SEED + max(100, eval_episodes)),
     }
+    if seed < 0:
+        raise ValueError(f"seed must be >= 0, got {seed}")
     for name, (lo, hi) in ranges.items():
         if seed < hi and lo < seed + n_envs:
             raise ValueError(
                 f"training seed {seed} seeds envs {seed}..{seed + n_envs - 1}, which overlaps the {name} "
                 f"episodes {lo}..{hi - 1}: choose a seed below {EVAL_SEED - n_envs}"
             )
-    if seed < 0:
-        raise ValueError(f"seed must be >= 0, got {seed}")
+
+
+def stop_successes(config: Mapping[str, Any]) -> int:
+    """Successes of a periodic evaluation at which ``--stop-at-criterion`` stops (``stop_successes``).
+
+    At least what the criterion asks (95 of 100). A margin above it pays: the first evaluation to reach 95
+    was partly lucky in its 100 start states, and the stopped policy must hover on fresh ones too.
+    """
+    episodes = int(config.get("eval_episodes", 100))
+    required = HoverCriterion().required_successes(episodes)
+    value = int(config.get("stop_successes", required))
+    if not required <= value <= episodes:
+        raise ValueError(
+            f"stop_successes must lie between the criterion's {required} and eval_episodes ({episodes}), got {value}"
+        )
+    return value
 
 
 def make_training_env(config: Mapping[str, Any], seed: int) -> Any:
     """The SB3 VecEnv PPO trains on: the native vector env, a monitor, and ``VecNormalize``."""
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
-
-    from quadcopter_env.sb3 import make_sb3_vec_env
-
     venv = VecMonitor(make_sb3_vec_env(config["n_envs"], seed=seed, **config["env"]))
     normalize = {"norm_obs": False, "norm_reward": False, **config.get("normalize", {})}
     return VecNormalize(venv, gamma=config.get("gamma", 0.99), **normalize)
@@ -148,8 +173,6 @@ def make_training_env(config: Mapping[str, Any], seed: int) -> Any:
 
 def build_model(config: Mapping[str, Any], venv: Any, seed: int) -> Any:
     """A new PPO model for ``venv`` from a validated config."""
-    from stable_baselines3 import PPO
-
     params = EnvSettings.from_kwargs(**config["env"]).params
     initial_action = hover_action(params.omega_hover, params.omega_min, params.omega_max)
     policy, policy_kwargs = policy_arguments(config, initial_action)
@@ -211,108 +234,111 @@ class RunFolder:
 
 
 def _read_json(path: Path) -> dict[str, Any]:
-    import json
-
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
 def _dump_json(document: Mapping[str, Any]) -> str:
-    import json
-
     return json.dumps(document, indent=2) + "\n"
 
 
-def _training_monitor(*args: Any, **kwargs: Any) -> Any:
-    """A :class:`TrainingMonitor` (defined on first use, so that importing this module needs no SB3)."""
-    from stable_baselines3.common.callbacks import BaseCallback
+class TrainingMonitor(BaseCallback):
+    """Periodic evaluation and checkpoints, stop at the criterion, and the training clock.
 
-    class TrainingMonitor(BaseCallback):
-        """Periodic evaluation and checkpoints, stop at the criterion, and the training clock.
+    An evaluation runs when the step count reaches a multiple of ``eval_freq``: with ``eval_freq`` a multiple
+    of ``n_envs * n_steps``, at the last step of a rollout, before the update. It judges the policy that
+    collected the rollout, which is also the one checkpointed (and kept, if training stops there). The time
+    evaluations and checkpoints take is kept off the clock.
+    """
 
-        Evaluations run every ``eval_freq`` env steps at the start of a rollout, so they judge the policy of
-        the last update; the time they and the checkpoints take is kept off the clock.
-        """
+    def __init__(
+        self,
+        summary: TrainingSummary,
+        run: RunFolder,
+        venv: Any,
+        config: Mapping[str, Any],
+        stop_at_criterion: bool,
+    ) -> None:
+        super().__init__()
+        self.summary, self.run, self.venv = summary, run, venv
+        self.env_kwargs = dict(config["env"])
+        self.eval_freq = int(config.get("eval_freq", DEFAULT_EVAL_FREQ))
+        self.eval_episodes = int(config.get("eval_episodes", 100))
+        self.stop_at_criterion = stop_at_criterion
+        self.stop_successes = stop_successes(config)
+        self._next_eval = 0
+        self._started = 0.0
+        self._paused = 0.0
+        self._stopped = False
+        self._seconds_before = summary.train_seconds
 
-        def __init__(
-            self,
-            summary: TrainingSummary,
-            run: RunFolder,
-            venv: Any,
-            config: Mapping[str, Any],
-            stop_at_criterion: bool,
-        ) -> None:
-            super().__init__()
-            self.summary, self.run, self.venv = summary, run, venv
-            self.env_kwargs = dict(config["env"])
-            self.eval_freq = int(config.get("eval_freq", DEFAULT_EVAL_FREQ))
-            self.eval_episodes = int(config.get("eval_episodes", 100))
-            self.stop_at_criterion = stop_at_criterion
-            self._next_eval = 0
-            self._started = 0.0
-            self._paused = 0.0
-            self._seconds_before = summary.train_seconds
+    def _on_training_start(self) -> None:
+        self._next_eval = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
+        self._started = time.perf_counter()
+        self._paused = 0.0
+        self._stopped = False
 
-        def _on_training_start(self) -> None:
-            self._next_eval = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
-            self._started = time.perf_counter()
-            self._paused = 0.0
+    def clock(self) -> float:
+        return self._seconds_before + time.perf_counter() - self._started - self._paused
 
-        def clock(self) -> float:
-            return self._seconds_before + time.perf_counter() - self._started - self._paused
+    def _on_step(self) -> bool:
+        if self.num_timesteps < self._next_eval:
+            return True
+        self._next_eval += self.eval_freq
+        pause = time.perf_counter()
+        self.summary.num_timesteps, self.summary.train_seconds = self.num_timesteps, self.clock()
+        result = evaluate_controller(
+            live_controller(self.model, self.venv),
+            self.env_kwargs,
+            name="ppo",
+            episodes=self.eval_episodes,
+            seed=VALIDATION_SEED,
+        )
+        self.record(result)
+        if result.passed and not self.summary.criterion_met:
+            self.summary.criterion_timesteps = self.num_timesteps
+            self.summary.criterion_seconds = self.summary.train_seconds
+        stop = self.stop_at_criterion and result.passed and result.successes >= self.stop_successes
+        if stop:
+            self.summary.status = "stopped_at_criterion"
+            self.summary.stop_timesteps = self.num_timesteps
+            self.summary.stop_seconds = self.summary.train_seconds
+        self.checkpoint()
+        self._paused += time.perf_counter() - pause
+        return not stop
 
-        def _on_step(self) -> bool:
-            if self.num_timesteps < self._next_eval:
-                return True
-            self._next_eval += self.eval_freq
-            pause = time.perf_counter()
-            self.summary.num_timesteps, self.summary.train_seconds = self.num_timesteps, self.clock()
-            result = evaluate_controller(
-                live_controller(self.model, self.venv),
-                self.env_kwargs,
-                name="ppo",
-                episodes=self.eval_episodes,
-                seed=VALIDATION_SEED,
-            )
-            self.record(result)
-            if result.passed and not self.summary.criterion_met:
-                self.summary.criterion_timesteps = self.num_timesteps
-                self.summary.criterion_seconds = self.summary.train_seconds
-            stop = result.passed and self.stop_at_criterion
-            if stop:
-                self.summary.status = "stopped_at_criterion"
-            self.checkpoint()
-            self._paused += time.perf_counter() - pause
-            return not stop
+    def _on_training_end(self) -> None:
+        self.stop_clock()
 
-        def _on_training_end(self) -> None:
-            self.summary.num_timesteps, self.summary.train_seconds = self.num_timesteps, self.clock()
+    def stop_clock(self) -> None:
+        """Write the steps and the clock into the summary, once per ``learn`` (Ctrl-C skips the training end)."""
+        if self._started and not self._stopped:
+            self._stopped = True
+            self.summary.num_timesteps, self.summary.train_seconds = self.model.num_timesteps, self.clock()
 
-        def record(self, result: Evaluation) -> None:
-            entry = {
-                "timesteps": self.num_timesteps,
-                "train_seconds": round(self.summary.train_seconds, 3),
-                "successes": result.successes,
-                "episodes": result.episodes,
-                "passed": result.passed,
-                "crash_rate": result.crash_rate,
-                "ss_error_mean_m": result.to_dict()["ss_error_mean_m"],
-            }
-            self.summary.evaluations.append(entry)
-            for key in ("successes", "crash_rate", "ss_error_mean_m"):
-                if entry[key] is not None:
-                    self.logger.record(f"eval/{key}", entry[key])
-            error = "-" if entry["ss_error_mean_m"] is None else f"{entry['ss_error_mean_m']:.4f} m"
-            print(
-                f"{self.num_timesteps:>10,} steps {self.summary.train_seconds:7.1f} s  hover "
-                f"{result.successes:>3}/{result.episodes}  crash {result.crash_rate:4.0%}  ss error {error}",
-                flush=True,
-            )
+    def record(self, result: Evaluation) -> None:
+        entry = {
+            "timesteps": self.num_timesteps,
+            "train_seconds": round(self.summary.train_seconds, 3),
+            "successes": result.successes,
+            "episodes": result.episodes,
+            "passed": result.passed,
+            "crash_rate": result.crash_rate,
+            "ss_error_mean_m": result.to_dict()["ss_error_mean_m"],
+        }
+        self.summary.evaluations.append(entry)
+        for key in ("successes", "crash_rate", "ss_error_mean_m"):
+            if entry[key] is not None:
+                self.logger.record(f"eval/{key}", entry[key])
+        error = "-" if entry["ss_error_mean_m"] is None else f"{entry['ss_error_mean_m']:.4f} m"
+        print(
+            f"{self.num_timesteps:>10,} steps {self.summary.train_seconds:7.1f} s  hover "
+            f"{result.successes:>3}/{result.episodes}  crash {result.crash_rate:4.0%}  ss error {error}",
+            flush=True,
+        )
 
-        def checkpoint(self) -> None:
-            self.run.save_policy(self.model, self.venv)
-            self.run.write_training(self.summary)
-
-    return TrainingMonitor(*args, **kwargs)
+    def checkpoint(self) -> None:
+        self.run.save_policy(self.model, self.venv)
+        self.run.write_training(self.summary)
 
 
 def _new_run_dir(output_dir: Path, name: str | None, config_name: str, seed: int) -> Path:
@@ -348,14 +374,11 @@ def train(
     ``config`` is a validated training config (:func:`agents.common.load_config`); for a resumed run it is the
     run's own ``config.yaml`` with any overrides applied.
     """
-    import torch
-    from stable_baselines3.common.logger import configure
-    from stable_baselines3.common.utils import set_random_seed
-
     torch.set_num_threads(1)  # 2.5-4x faster than 2 threads for this small network on 2 cores
     config = validate_config(config)
     seed = int(config.get("seed", 0))
     check_seed(seed, config["n_envs"], config.get("eval_episodes", 100))
+    stop_successes(config)  # fail before training if it is out of range
 
     if resume is None:
         run = RunFolder(_new_run_dir(Path(output_dir), run_name, config_name, seed))
@@ -376,17 +399,16 @@ def train(
     model.set_logger(configure(str(run.path), ["csv", "tensorboard"] if tensorboard else ["csv"]))
 
     remaining = config["n_timesteps"] - model.num_timesteps
-    monitor = _training_monitor(summary, run, venv, config, stop_at_criterion)
+    monitor = TrainingMonitor(summary, run, venv, config, stop_at_criterion)
     print(f"training {run.path} for {remaining:,} env steps ({config['n_envs']} envs, seed {seed})", flush=True)
     try:
         if remaining > 0:
             model.learn(remaining, callback=monitor, reset_num_timesteps=False, progress_bar=progress_bar)
-        summary.num_timesteps, summary.train_seconds = model.num_timesteps, monitor.clock()
         if summary.status == "running":
             summary.status = "finished"
     except KeyboardInterrupt:
-        summary.num_timesteps, summary.train_seconds = model.num_timesteps, monitor.clock()
         summary.status = "interrupted"
+    monitor.stop_clock()
     run.save_policy(model, venv)
     run.write_training(summary)
     venv.close()
@@ -405,11 +427,6 @@ def _resume_summary(run: RunFolder, config: Mapping[str, Any]) -> TrainingSummar
 
 
 def _load_for_resume(run: RunFolder, config: Mapping[str, Any], env_seed: int) -> tuple[Any, Any]:
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    import agents.common  # noqa: F401  (the saved policy class lives there)
-
     fresh = make_training_env(config, env_seed)
     stats = run.path / "vecnormalize.pkl"
     venv = VecNormalize.load(str(stats), fresh.venv) if stats.is_file() else fresh
@@ -500,12 +517,15 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
 def _summary_line(summary: TrainingSummary) -> str:
     done = f"trained {summary.num_timesteps:,} env steps in {summary.train_seconds:.1f} s"
     rate = f" ({summary.steps_per_second:,.0f} steps/s)"
-    if summary.criterion_met:
-        return (
-            f"{done}{rate}; hover criterion first met after {summary.criterion_timesteps:,} steps "
-            f"and {summary.criterion_seconds:.1f} s of training"
-        )
-    return f"{done}{rate}; the hover criterion was not met"
+    if not summary.criterion_met:
+        return f"{done}{rate}; the hover criterion was not met"
+    line = (
+        f"{done}{rate}; hover criterion first met after {summary.criterion_timesteps:,} steps "
+        f"and {summary.criterion_seconds:.1f} s of training"
+    )
+    if summary.stop_timesteps is not None:
+        line += f"; stopped after {summary.stop_timesteps:,} steps and {summary.stop_seconds:.1f} s (stop_successes)"
+    return line
 
 
 if __name__ == "__main__":

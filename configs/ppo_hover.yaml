@@ -27,3 +27,4 @@ vf_coef: 0.5
 max_grad_norm: 0.5
 eval_freq: 32768           # env steps between periodic evaluations (100 episodes each) and checkpoints
 eval_episodes: 100
+stop_successes: 100       # --stop-at-criterion stops when all 100 hover (the criterion asks 95): a margin for fresh seeds

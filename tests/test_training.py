@@ -1,0 +1,247 @@
+"""Training: the shipped config learns to hover; configs, run folders, resume, Ctrl-C and determinism."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+import agents.train as train_module
+from agents.common import (
+    DEFAULT_CONFIG,
+    LearningRateSchedule,
+    apply_overrides,
+    atomic_write_text,
+    load_config,
+    validate_config,
+)
+from agents.evaluate import EVAL_SEED, VALIDATION_SEED
+from agents.policies import load_controller
+from agents.train import build_model, check_seed, main, make_training_env, stop_successes, train
+from quadcopter_env.params import PRESETS
+from quadcopter_env.tasks import RewardWeights, hover_action
+
+CRAZYFLIE = PRESETS["crazyflie"]
+HOVER_ACTION = hover_action(CRAZYFLIE.omega_hover, CRAZYFLIE.omega_min, CRAZYFLIE.omega_max)
+#: A few seconds of everything the trainer does: two rollouts, evaluations of 10 short episodes.
+TINY = [
+    "n_envs=16",
+    "n_steps=64",
+    "batch_size=256",
+    "n_epochs=2",
+    "n_timesteps=2048",
+    "eval_freq=1024",
+    "eval_episodes=10",
+    "stop_successes=10",
+    "env.episode_seconds=5.0",
+]
+
+
+def tiny_config(*extra: str) -> dict:
+    return apply_overrides(load_config(), [*TINY, *extra])
+
+
+def tiny_argv(tmp_path, *extra: str) -> list[str]:
+    sets = [arg for item in TINY for arg in ("--set", item)]
+    return [*sets, "--output-dir", str(tmp_path), "--no-progress-bar", *extra]
+
+
+# ----------------------------------------------------------------------------------------------------
+# The learning test
+
+
+@pytest.mark.slow
+def test_shipped_config_learns_to_hover_from_a_fixed_seed(tmp_path, capsys):
+    """The README's recipe with --stop-at-criterion: it stops at the criterion and passes on fresh seeds."""
+    summary = main(["--seed", "0", "--stop-at-criterion", "--output-dir", str(tmp_path), "--no-progress-bar"])
+    out = capsys.readouterr().out
+    assert summary.status == "stopped_at_criterion", out
+    assert summary.criterion_met and summary.num_timesteps <= load_config()["n_timesteps"]
+    assert "hover criterion first met after" in out
+    fresh = json.loads((summary.run_dir / "metrics.json").read_text())["evaluation"]["results"]
+    assert fresh["ppo"]["seed"] == EVAL_SEED  # seeds neither training nor its evaluations used
+    assert fresh["ppo"]["successes"] >= 95 and fresh["ppo"]["passed"], out
+    assert fresh["lqr"]["passed"] and not fresh["balanced"]["passed"]
+
+
+# ----------------------------------------------------------------------------------------------------
+# Config
+
+
+def test_shipped_config_trains_with_the_env_defaults():
+    config = load_config(DEFAULT_CONFIG)
+    assert config["env"] == {}  # so the env's default reward weights are the ones training uses
+    assert config["policy"] == "HoverPolicy" and config["policy_kwargs"]["initial_action"] == "hover"
+    assert config["n_timesteps"] % (config["n_envs"] * config["n_steps"]) < config["n_envs"] * config["n_steps"]
+    assert config["eval_freq"] % (config["n_envs"] * config["n_steps"]) == 0  # evaluations end rollouts
+    assert RewardWeights().position == 1.0
+
+
+@pytest.mark.parametrize(
+    ("items", "match"),
+    [
+        (["n_env=64"], r"unknown key 'n_env'.*known keys: env_id, env, seed, n_envs"),
+        (["n_envs=many"], r"'n_envs' in .* must be int, got 'many'"),
+        (["learning_rate=5e-3"], r"write exponents with a dot, e.g. 2.0e-3"),
+        (["n_steps=0"], r"'n_steps' .* must be a positive integer"),
+        (["policy_kwargs.log_std=-1.0"], r"unknown key\(s\) \['log_std'\] in policy_kwargs"),
+        (["policy_kwargs.activation_fn=sigmoid"], r"activation_fn .* must be one of tanh, relu, elu"),
+        (["learning_rate_schedule=cosine"], r"learning_rate_schedule .* must be one of constant, linear"),
+        (["env_id=CartPole-v1"], r"env_id .* must be 'Quadcopter-v0'"),
+        (["n_envs"], r"--set takes KEY=VALUE"),
+        (["seed.x=1"], r"'seed' is not a mapping"),
+    ],
+)
+def test_bad_config_values_name_the_key_and_the_fix(items, match):
+    with pytest.raises(ValueError, match=match):
+        apply_overrides(load_config(), items)
+
+
+def test_overrides_reach_nested_values_and_keep_the_rest():
+    base = load_config()
+    config = apply_overrides(base, ["policy_kwargs.log_std_init=-2.0", "env.episode_seconds=5.0", "n_envs=64"])
+    assert config["policy_kwargs"]["log_std_init"] == -2.0
+    assert config["policy_kwargs"]["net_arch"] == base["policy_kwargs"]["net_arch"]
+    assert config["env"] == {"episode_seconds": 5.0} and config["n_envs"] == 64
+    assert base["n_envs"] == 128  # the original is untouched
+
+
+def test_a_config_file_with_an_unknown_key_names_the_file(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump({**load_config(), "n_epoch": 3}))
+    with pytest.raises(ValueError, match=rf"unknown key 'n_epoch' in {re.escape(str(path))}"):
+        load_config(path)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_config(tmp_path / "missing.yaml")
+
+
+def test_learning_rate_schedules_anneal_as_named():
+    assert LearningRateSchedule(1e-3)(0.25) == 1e-3
+    assert LearningRateSchedule(1e-3, "linear")(0.25) == pytest.approx(2.5e-4)
+    assert LearningRateSchedule(1e-3, "quadratic")(0.5) == pytest.approx(2.5e-4)
+    assert LearningRateSchedule(1e-3, "quadratic")(0.0) == 0.0
+    with pytest.raises(ValueError, match="positive"):
+        LearningRateSchedule(0.0)
+
+
+def test_training_seeds_stay_clear_of_the_evaluation_seeds():
+    check_seed(0, 128, 100)
+    check_seed(EVAL_SEED - 128, 128, 100)
+    for seed in (EVAL_SEED - 100, EVAL_SEED + 50, VALIDATION_SEED - 1):
+        with pytest.raises(ValueError, match=r"overlaps the .*_SEED episodes"):
+            check_seed(seed, 128, 100)
+    with pytest.raises(ValueError, match="seed must be >= 0"):
+        check_seed(-1, 128, 100)
+
+
+def test_stop_successes_lies_between_the_criterion_and_the_episodes():
+    assert stop_successes(load_config()) == 100
+    assert stop_successes(validate_config({**load_config(), "stop_successes": 95})) == 95
+    for bad in (94, 101):
+        with pytest.raises(ValueError, match="stop_successes must lie between the criterion's 95"):
+            stop_successes(validate_config({**load_config(), "stop_successes": bad}))
+
+
+# ----------------------------------------------------------------------------------------------------
+# Policy, determinism and files
+
+
+def test_hover_policy_starts_at_the_hover_action_with_one_std_for_all_motors():
+    torch.set_num_threads(1)
+    config = tiny_config()
+    venv = make_training_env(config, seed=0)
+    model = build_model(config, venv, seed=0)
+    policy = model.policy
+    np.testing.assert_array_equal(policy.action_net.bias.detach().numpy(), np.float32(HOVER_ACTION))
+    assert policy.log_std.shape == (1,) and policy.log_std.item() == config["policy_kwargs"]["log_std_init"]
+    actions, _ = model.predict(np.zeros((8, 12), dtype=np.float32), deterministic=True)
+    np.testing.assert_allclose(actions, HOVER_ACTION, atol=0.05)
+    optimized = {id(p) for group in policy.optimizer.param_groups for p in group["params"]}
+    assert optimized == {id(p) for p in policy.parameters()}  # the replaced log_std is trained too
+    venv.close()
+
+
+def test_same_seed_same_policy_bit_for_bit_and_another_seed_differs(tmp_path):
+    def parameters(seed: int, name: str) -> dict:
+        summary = train(tiny_config(f"seed={seed}"), output_dir=tmp_path, run_name=name)
+        controller, _ = load_controller(summary.run_dir)
+        return {k: v.clone() for k, v in controller.model.policy.state_dict().items()}
+
+    a, b, c = parameters(5, "a"), parameters(5, "b"), parameters(6, "c")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+
+
+def test_main_writes_a_complete_run_folder_and_prints_ppo_lqr_and_balanced(tmp_path, capsys):
+    summary = main(tiny_argv(tmp_path, "--run-name", "tiny", "--seed", "2"))
+    out = capsys.readouterr().out
+    run = tmp_path / "tiny"
+    assert summary.run_dir == run and summary.status == "finished"
+    assert {p.name for p in run.iterdir()} >= {
+        "model.zip",
+        "vecnormalize.pkl",
+        "config.yaml",
+        "command.txt",
+        "metrics.json",
+        "progress.csv",
+    }
+    assert not [p for p in run.iterdir() if p.name.startswith(".")]  # no temporary files left behind
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    assert config == tiny_config("seed=2")
+    assert (run / "command.txt").read_text().startswith("python -m agents.train --set n_envs=16")
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["training"]["num_timesteps"] == summary.num_timesteps >= 2048
+    assert len(metrics["training"]["evaluations"]) == 2  # at 1024 and 2048 env steps
+    assert set(metrics["evaluation"]["results"]) == {"ppo", "lqr", "balanced"}
+    for name in ("ppo", "lqr", "balanced"):
+        assert re.search(rf"^{name}\s+\d+/100", out, re.MULTILINE)
+    controller, env_kwargs = load_controller(run)
+    assert env_kwargs == {"episode_seconds": 5.0}
+    actions = controller(np.zeros((3, 12), dtype=np.float32))
+    assert actions.shape == (3, 4) and np.all(np.abs(actions) <= 1.0)
+
+
+def test_resume_continues_the_run_to_its_new_budget(tmp_path, capsys):
+    first = main(tiny_argv(tmp_path, "--run-name", "r", "--no-eval"))
+    second = main(["--resume", str(first.run_dir), "--set", "n_timesteps=4096", "--no-eval", "--no-progress-bar"])
+    assert second.run_dir == first.run_dir and second.resumes == 1 and second.status == "finished"
+    assert second.num_timesteps >= 4096 > first.num_timesteps
+    assert second.train_seconds > first.train_seconds
+    assert [e["timesteps"] for e in second.evaluations] == [1024, 2048, 3072, 4096]
+    commands = (first.run_dir / "command.txt").read_text().splitlines()
+    assert len(commands) == 2 and "--resume" in commands[1]
+    assert yaml.safe_load((first.run_dir / "config.yaml").read_text())["n_timesteps"] == 4096
+
+
+def test_ctrl_c_saves_the_latest_model_and_exits_with_130(tmp_path, monkeypatch, capsys):
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_module, "evaluate_controller", interrupt)  # Ctrl-C at the first evaluation
+    with pytest.raises(SystemExit) as exit_info:
+        main(tiny_argv(tmp_path, "--run-name", "c"))
+    assert exit_info.value.code == 130
+    err = capsys.readouterr().err
+    assert f"python -m agents.train --resume {tmp_path / 'c'}" in err
+    metrics = json.loads((tmp_path / "c" / "metrics.json").read_text())
+    assert metrics["training"]["status"] == "interrupted" and metrics["training"]["num_timesteps"] == 1024
+    controller, _ = load_controller(tmp_path / "c")
+    assert controller(np.zeros((1, 12), dtype=np.float32)).shape == (1, 4)
+
+
+def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
+    from agents.common import atomic_write
+
+    path = atomic_write_text(tmp_path / "config.yaml", "old\n")
+
+    def failing(tmp):
+        tmp.write_text("half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        atomic_write(path, failing)
+    assert path.read_text() == "old\n" and [p.name for p in tmp_path.iterdir()] == ["config.yaml"]
