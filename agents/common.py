@@ -174,15 +174,32 @@ class LearningRateSchedule:
         return self.rate * max(0.0, progress_remaining) ** power
 
 
-def _policy_class() -> type:
-    """:class:`HoverPolicy`, defined on first use so that importing this module does not import torch."""
-    global HoverPolicy
-    if "HoverPolicy" in globals():
-        return HoverPolicy
+_HOVER_POLICY: type | None = None
+
+
+def hover_policy_class() -> type:
+    """The ``HoverPolicy`` class, built on first use so that importing this module does not import torch.
+
+    It is reachable as ``agents.common.HoverPolicy`` (a module ``__getattr__``), which is the name saved
+    models refer to.
+    """
+    global _HOVER_POLICY
+    if _HOVER_POLICY is None:
+        _HOVER_POLICY = _define_hover_policy()
+    return _HOVER_POLICY
+
+
+def __getattr__(name: str) -> Any:
+    if name == "HoverPolicy":
+        return hover_policy_class()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _define_hover_policy() -> type:
     import torch
     from stable_baselines3.common.policies import ActorCriticPolicy
 
-    class _HoverPolicy(ActorCriticPolicy):
+    class HoverPolicy(ActorCriticPolicy):
         """SB3's MLP actor-critic with two changes for motor-speed actions.
 
         ``initial_action``: the action network's bias starts at this action (the hover action), so the first
@@ -220,16 +237,8 @@ def _policy_class() -> type:
             data.update(initial_action=self.initial_action, shared_log_std=self.shared_log_std)
             return data
 
-    _HoverPolicy.__name__ = _HoverPolicy.__qualname__ = "HoverPolicy"
-    HoverPolicy = _HoverPolicy
+    HoverPolicy.__qualname__ = "HoverPolicy"  # pickled by reference as agents.common.HoverPolicy
     return HoverPolicy
-
-
-def __getattr__(name: str) -> Any:
-    # ``agents.common.HoverPolicy`` resolves lazily, also when a saved model is unpickled.
-    if name == "HoverPolicy":
-        return _policy_class()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def policy_arguments(config: Mapping[str, Any], hover_action: float) -> tuple[type | str, dict[str, Any]]:
@@ -247,7 +256,7 @@ def policy_arguments(config: Mapping[str, Any], hover_action: float) -> tuple[ty
         return "MlpPolicy", kwargs
     if kwargs.get("initial_action", "hover") == "hover":
         kwargs["initial_action"] = float(hover_action)
-    return _policy_class(), kwargs
+    return hover_policy_class(), kwargs
 
 
 # ----------------------------------------------------------------------------------------------------
