@@ -253,27 +253,29 @@ def evaluate_controller(
 
 def format_table(results: Sequence[Evaluation]) -> str:
     """A plain-text table of evaluations, one row each."""
+
+    def metres(v: float) -> str:
+        return "-" if math.isnan(v) else f"{v:.3g} m"
+
+    width = max(10, *(len(r.name) for r in results))
     header = (
-        f"{'controller':<14} {'hover':>9} {'pass':>4} {'crash':>6} {'ss error mean':>14} "
+        f"{'controller':<{width}} {'hover':>9} {'pass':>4} {'crash':>6} {'ss error mean':>14} "
         f"{'ss error max':>13} {'ss tilt max':>11} {'motor effort':>12}"
     )
     lines = [header, "-" * len(header)]
     for r in results:
-
-        def metres(v: float) -> str:
-            return "-" if math.isnan(v) else f"{v:.3g} m"
-
         tilt = "-" if math.isnan(r.ss_tilt_max_deg) else f"{r.ss_tilt_max_deg:.3g} deg"
         lines.append(
-            f"{r.name:<14} {f'{r.successes}/{r.episodes}':>9} {'yes' if r.passed else 'no':>4} "
+            f"{r.name:<{width}} {f'{r.successes}/{r.episodes}':>9} {'yes' if r.passed else 'no':>4} "
             f"{r.crash_rate:>6.0%} {metres(r.ss_error_mean_m):>14} {metres(r.ss_error_max_m):>13} "
             f"{tilt:>11} {r.motor_effort:>12.3g}"
         )
     criterion = HoverCriterion()
     lines.append(
-        f"hover: episodes within {criterion.max_error_m} m (mean {criterion.mean_error_m} m) and "
-        f"{criterion.max_tilt_deg:g} deg over the last {criterion.window_s:g} s, not terminated; pass: "
-        f"{criterion.success_fraction:.0%}. motor effort: mean |omega - omega_hover| / omega_hover."
+        f"hover: not terminated, and over the last {criterion.window_s:g} s within {criterion.max_error_m} m of "
+        f"the target (mean {criterion.mean_error_m} m) and {criterion.max_tilt_deg:g} deg of level; pass: "
+        f"{criterion.success_fraction:.0%} of episodes. ss: over that window, episodes not terminated. "
+        "motor effort: mean |omega - omega_hover| / omega_hover."
     )
     return "\n".join(lines)
 
