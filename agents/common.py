@@ -87,7 +87,7 @@ def validate_config(config: Mapping[str, Any], source: str = "config") -> dict[s
         expected = CONFIG_TYPES[key]
         if isinstance(value, bool) or not isinstance(value, expected):
             names = " or ".join(t.__name__ for t in (expected if isinstance(expected, tuple) else (expected,)))
-            hint = " (write exponents with a dot, e.g. 2.0e-3, so YAML reads a float)" if isinstance(value, str) else ""
+            hint = " (write exponents with a dot, e.g. 2.0e-3, so YAML reads a float)" if _is_number(value) else ""
             raise ValueError(f"{key!r} in {source} must be {names}, got {value!r}{hint}")
     missing = [k for k in ("n_envs", "n_timesteps", "n_steps", "batch_size", "learning_rate") if k not in config]
     if missing:
@@ -111,6 +111,15 @@ def validate_config(config: Mapping[str, Any], source: str = "config") -> dict[s
             f"got {schedule!r}"
         )
     return config
+
+
+def _is_number(text: Any) -> bool:
+    """Whether ``text`` is a string that Python reads as a number (YAML 1.1 reads ``5e-3`` as a string)."""
+    try:
+        float(text)
+    except (TypeError, ValueError):
+        return False
+    return isinstance(text, str)
 
 
 def _check_keys(mapping: Any, known: Sequence[str], where: str) -> None:

@@ -42,7 +42,7 @@ VALIDATION_SEED = 2_000_000
 
 @dataclasses.dataclass(frozen=True)
 class HoverCriterion:
-    """When an episode hovers, and how many must (the issue's definition; see the module docstring).
+    """When an episode hovers, and how many must (the project's definition; see the module docstring).
 
     Attributes:
         window_s: the final part of the episode that is judged (s).

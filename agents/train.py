@@ -148,6 +148,13 @@ def check_seed(seed: int, n_envs: int, eval_episodes: int) -> None:
             )
 
 
+def check_config(config: Mapping[str, Any]) -> None:
+    """Fail before training on what only shows at run time: the env keywords, seeds and stop threshold."""
+    EnvSettings.from_kwargs(**config["env"])
+    check_seed(int(config.get("seed", 0)), config["n_envs"], config.get("eval_episodes", 100))
+    stop_successes(config)
+
+
 def stop_successes(config: Mapping[str, Any]) -> int:
     """Successes of a periodic evaluation at which ``--stop-at-criterion`` stops (``stop_successes``).
 
@@ -376,9 +383,8 @@ def train(
     """
     torch.set_num_threads(1)  # 2.5-4x faster than 2 threads for this small network on 2 cores
     config = validate_config(config)
+    check_config(config)
     seed = int(config.get("seed", 0))
-    check_seed(seed, config["n_envs"], config.get("eval_episodes", 100))
-    stop_successes(config)  # fail before training if it is out of range
 
     if resume is None:
         run = RunFolder(_new_run_dir(Path(output_dir), run_name, config_name, seed))
@@ -463,11 +469,13 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
     parser.add_argument("--output-dir", type=Path, default=Path("runs"), help="parent of the run folder (runs/)")
     parser.add_argument("--run-name", help="name of the run folder (default: config-seed-time)")
-    parser.add_argument("--stop-at-criterion", action="store_true", help="stop when an evaluation passes")
+    parser.add_argument(
+        "--stop-at-criterion", action="store_true", help="stop at the first evaluation with stop_successes hovering"
+    )
     parser.add_argument("--resume", type=Path, metavar="RUN", help="continue the run in this folder")
     parser.add_argument("--no-eval", action="store_true", help="skip the final evaluation table")
     parser.add_argument("--replay", action="store_true", help="write replay.rrd of a few evaluation episodes")
-    parser.add_argument("--tensorboard", action="store_true", help="also log for TensorBoard")
+    parser.add_argument("--tensorboard", action="store_true", help="also log for TensorBoard (needs tensorboard)")
     parser.add_argument(
         "--progress-bar",
         action=argparse.BooleanOptionalAction,
@@ -476,11 +484,14 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
     )
     args = parser.parse_args(argv)
 
+    if args.resume is not None and not (args.resume / "config.yaml").is_file():
+        parser.error(f"--resume {args.resume}: not a run folder of agents.train (it has no config.yaml)")
     try:
         base = load_config(args.resume / "config.yaml" if args.resume else args.config)
         overrides = [*args.set, *([f"seed={args.seed}"] if args.seed is not None else [])]
         config = apply_overrides(base, overrides)
-    except (ValueError, FileNotFoundError) as err:
+        check_config(config)
+    except (ValueError, TypeError, FileNotFoundError) as err:
         parser.error(str(err))
     summary = train(
         config,
@@ -515,17 +526,24 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
 
 
 def _summary_line(summary: TrainingSummary) -> str:
-    done = f"trained {summary.num_timesteps:,} env steps in {summary.train_seconds:.1f} s"
-    rate = f" ({summary.steps_per_second:,.0f} steps/s)"
+    lines = [
+        f"trained {summary.num_timesteps:,} env steps in {summary.train_seconds:.1f} s of training "
+        f"({summary.steps_per_second:,.0f} env steps/s)"
+    ]
     if not summary.criterion_met:
-        return f"{done}{rate}; the hover criterion was not met"
-    line = (
-        f"{done}{rate}; hover criterion first met after {summary.criterion_timesteps:,} steps "
-        f"and {summary.criterion_seconds:.1f} s of training"
-    )
+        lines.append("the hover criterion was not met")
+    else:
+        lines.append(
+            f"hover criterion first met after {summary.criterion_timesteps:,} env steps and "
+            f"{summary.criterion_seconds:.1f} s of training"
+        )
     if summary.stop_timesteps is not None:
-        line += f"; stopped after {summary.stop_timesteps:,} steps and {summary.stop_seconds:.1f} s (stop_successes)"
-    return line
+        last = summary.evaluations[-1]
+        lines.append(
+            f"stopped at the first evaluation with {last['successes']} of {last['episodes']} hovering: "
+            f"{summary.stop_timesteps:,} env steps, {summary.stop_seconds:.1f} s of training"
+        )
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
