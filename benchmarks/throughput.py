@@ -14,8 +14,8 @@ checks, autoreset and infos. Actions are uniform random in [-1, 1] (drawn before
 often, as early in training. Absolute times drift on a shared machine; the ratios drift less, since the C
 limit runs interleaved with the env in the same process lifetime.
 
-    python benchmarks/throughput.py            # a few minutes
-    python benchmarks/throughput.py --quick    # under a minute
+    python benchmarks/throughput.py            # about 70 s on 2 cores
+    python benchmarks/throughput.py --quick    # about 30 s
 """
 
 from __future__ import annotations
@@ -61,13 +61,18 @@ def main() -> None:
     substeps = DEFAULT_SUBSTEPS
 
     c_rates: dict[int, list[float]] = {n: [] for n in SIZES}
-    vec_rates: dict[str, dict[int, list[float]]] = {"serial": {n: [] for n in SIZES}, "parallel": {}}
-    vec_rates["parallel"] = {n: [] for n in SIZES if n >= 256}
+    # "step_arrays": the same step without building Gymnasium's infos dict (the SB3 adapter's path).
+    vec_rates: dict[str, dict[int, list[float]]] = {
+        "serial": {n: [] for n in SIZES},
+        "parallel": {n: [] for n in SIZES if n >= 256},
+        "step_arrays": {n: [] for n in SIZES if n >= 4096},
+    }
     rk4_rates: dict[int, list[float]] = {n: [] for n in SIZES if n != 16}
     single_rates: list[float] = []
     ends_per_step: dict[int, list[float]] = {n: [] for n in SIZES}
 
     vec_envs = {(mode, n): make_vec(n, parallel=(mode == "parallel")) for mode in vec_rates for n in vec_rates[mode]}
+    step_functions = {mode: "step_arrays" if mode == "step_arrays" else "step" for mode in vec_rates}
     single = make_single()
     for _ in range(repeats):
         # Interleave the C limit with the env figures so both see the same machine load.
@@ -75,7 +80,7 @@ def main() -> None:
             c_rates[n].append(run_c_limit(limit, n, substeps, seconds))
             for mode in vec_rates:
                 if n in vec_rates[mode]:
-                    rate, ends = time_vector_env(vec_envs[(mode, n)], seconds)
+                    rate, ends = time_vector_env(vec_envs[(mode, n)], seconds, step_functions[mode])
                     vec_rates[mode][n].append(rate)
                     if mode == "serial":
                         ends_per_step[n].append(ends)
@@ -217,20 +222,26 @@ def time_single_env(env: gym.Env, seconds: float) -> float:
 
 
 def make_vec(n: int, parallel: bool) -> gym.vector.VectorEnv:
+    """A vector env past its first episodes: ends spread over steps, buffers and allocator warm."""
     env = gym.make_vec("Quadcopter-v0", num_envs=n, parallel=parallel)
     env.reset(seed=0)
+    for actions in random_actions(n, seed=1):
+        env.step(actions)
     return env
 
 
-def time_vector_env(env: gym.vector.VectorEnv, seconds: float) -> tuple[float, float]:
-    """agent-steps/s of ``env.step`` (same-step autoreset) and the episodes ended per step."""
+def time_vector_env(env: gym.vector.VectorEnv, seconds: float, method: str = "step") -> tuple[float, float]:
+    """agent-steps/s of ``env.step`` (or ``env.step_arrays``), same-step autoreset, and episodes ended per step."""
     n = env.num_envs
     actions = random_actions(n)
+    step = getattr(env, method)
     ends = [0, 0]
 
     def run(calls: int) -> None:
         for k in range(calls):
-            _, _, terminated, truncated, _ = env.step(actions[k % ACTION_BATCHES])
+            result = step(actions[k % ACTION_BATCHES])
+            out = result.out if method == "step_arrays" else None
+            terminated, truncated = (out.terminated, out.truncated) if out is not None else result[2:4]
             ends[0] += int(np.count_nonzero(terminated | truncated))
         ends[1] += calls
 
@@ -259,6 +270,7 @@ def time_rk4_step(n: int, substeps: int, seconds: float) -> float:
 def ppo_settings(path: Path) -> dict[str, int]:
     """Batch sizes of the training config (n_envs, n_steps, batch_size, n_epochs), or defaults."""
     settings = {"n_envs": 256, "n_steps": 64, "batch_size": 4096, "n_epochs": 4}
+    aliases = {"n_envs": ("n_envs", "num_envs")}
     if path.is_file():
         import yaml
 
@@ -274,7 +286,7 @@ def ppo_settings(path: Path) -> dict[str, int]:
 
         config = yaml.safe_load(path.read_text())
         for key in settings:
-            value = find(config, key)
+            value = next((v for k in aliases.get(key, (key,)) if (v := find(config, k)) is not None), None)
             if isinstance(value, int) and not isinstance(value, bool):
                 settings[key] = value
     return settings

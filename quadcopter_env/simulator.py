@@ -223,8 +223,8 @@ def draw_start_kernel(
 def _make_vector_step_kernel(parallel: bool) -> Any:
     """Compile the vector step over ``range`` (serial) or ``prange`` (parallel); one body for both.
 
-    The arguments are flat: named tuples cost about 1 us each to unbox per call, and the body sits in the
-    loop itself, since behind an inlined per-vehicle function taking named tuples it ran about 40% slower.
+    The arguments are flat, since named tuples cost about 1 us each to unbox per call; the body sits in the
+    loop itself, since behind an inlined per-vehicle function taking named tuples it measured 40% slower.
     """
     loop = prange if parallel else range
 
