@@ -14,7 +14,7 @@ checks, autoreset and infos. Actions are uniform random in [-1, 1] (drawn before
 often, as early in training. Absolute times drift on a shared machine; the ratios drift less, since the C
 limit runs interleaved with the env in the same process lifetime.
 
-    python benchmarks/throughput.py            # about 70 s on 2 cores
+    python benchmarks/throughput.py            # about 90 s on 2 cores
     python benchmarks/throughput.py --quick    # about 30 s
 """
 
