@@ -273,34 +273,23 @@ def test_motors_off_conserves_energy_and_angular_momentum(params, with_g):
 # 5. Euler form vs quaternion form.
 
 
-def _integrate_euler_form(s0, omegas, params, dt):
-    out = [np.asarray(s0, dtype=float)]
+def _integrate_held(rhs, y0, omegas, params, dt):
+    """DOP853 at TOL through each control period, motor speeds held: ``rhs(y, omega, params)``."""
+    out = [np.asarray(y0, dtype=float)]
     for omega in omegas:
         sol = solve_ivp(
-            lambda t, s, u=omega: euler_state_derivative(s, u, params),
-            (0.0, dt),
-            out[-1],
-            method="DOP853",
-            rtol=TOL,
-            atol=TOL,
+            lambda t, y, u=omega: rhs(y, u, params), (0.0, dt), out[-1], method="DOP853", rtol=TOL, atol=TOL
         )
         out.append(sol.y[:, -1])
     return np.array(out)
+
+
+def _integrate_euler_form(s0, omegas, params, dt):
+    return _integrate_held(euler_state_derivative, s0, omegas, params, dt)
 
 
 def _integrate_quaternion_form(x0, omegas, params, dt):
-    out = [np.asarray(x0, dtype=float)]
-    for omega in omegas:
-        sol = solve_ivp(
-            lambda t, x, u=omega: state_derivative(x, u, params),
-            (0.0, dt),
-            out[-1],
-            method="DOP853",
-            rtol=TOL,
-            atol=TOL,
-        )
-        out.append(sol.y[:, -1])
-    return np.array(out)
+    return _integrate_held(state_derivative, x0, omegas, params, dt)
 
 
 def _paper_error(a: np.ndarray, b: np.ndarray) -> float:

@@ -13,22 +13,11 @@ pytest.importorskip("stable_baselines3")
 
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import DummyVecEnv, VecCheckNan, VecMonitor, VecNormalize
+from vector_helpers import SHORT, N, wild_actions
 
 import quadcopter_env  # noqa: F401 (registers the ids)
-from quadcopter_env.params import PRESETS
 from quadcopter_env.sb3 import QuadcopterSB3VecEnv, make_sb3_vec_env
-from quadcopter_env.tasks import hover_action
 from quadcopter_env.vector_env import QuadcopterVectorEnv
-
-CF = PRESETS["crazyflie"]
-HOVER_ACTION = hover_action(CF.omega_hover, CF.omega_min, CF.omega_max)
-N = 5
-SHORT = {"episode_seconds": 0.2}
-
-
-def wild_actions(steps: int, n: int = N, seed: int = 0) -> list[np.ndarray]:
-    rng = np.random.default_rng(seed)
-    return [(HOVER_ACTION + 0.7 * rng.uniform(-1, 1, (n, 4))).astype(np.float32) for _ in range(steps)]
 
 
 def test_equals_dummy_vec_env_over_single_envs_including_bootstrapping_keys():

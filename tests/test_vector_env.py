@@ -10,22 +10,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
+from vector_helpers import CF, HOVER_ACTION, SHORT, N, wild_actions
 
 import quadcopter_env  # noqa: F401 (registers the ids)
-from quadcopter_env.params import PRESETS
-from quadcopter_env.tasks import REWARD_TERMS, hover_action
+from quadcopter_env.tasks import REWARD_TERMS
 from quadcopter_env.vector_env import QuadcopterVectorEnv
-
-CF = PRESETS["crazyflie"]
-HOVER_ACTION = hover_action(CF.omega_hover, CF.omega_min, CF.omega_max)
-N = 5
-# Short episodes and wild actions: both crashes (terminated) and time-outs (truncated) within 120 steps.
-SHORT = {"episode_seconds": 0.2}
-
-
-def wild_actions(steps: int, n: int = N, seed: int = 0) -> list[np.ndarray]:
-    rng = np.random.default_rng(seed)
-    return [(HOVER_ACTION + 0.7 * rng.uniform(-1, 1, (n, 4))).astype(np.float32) for _ in range(steps)]
 
 
 def assert_same(a: Any, b: Any, path: str = "") -> None:
