@@ -27,9 +27,10 @@ from quadcopter_env.tasks import (
     hover_action,
 )
 
-#: RK4 steps per 100 Hz control period: the fewest that keep one control step within 1e-6 of a
-#: DOP853 reference integration (benchmarks/substep_error.py measures it).
-DEFAULT_SUBSTEPS = 2
+#: RK4 steps per 100 Hz control period: the fewest that keep every control step of the crazyflie within
+#: 1e-6 of a DOP853 reference (worst 5.2e-7 at 4, 1.6e-6 at 3, on trajectories tumbling up to 25 rad/s
+#: before the tilt limit; benchmarks/substep_error.py measures it).
+DEFAULT_SUBSTEPS = 4
 
 RESET_OPTIONS = ("position", "velocity", "euler", "euler_rates", "body_rates")
 
@@ -265,7 +266,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     |-------------------------|----------------------|-------------------------------------------------------|
     | model                   | ``"crazyflie"``      | preset (``"crazyflie"``, ``"seed"``), YAML path, QuadParams |
     | control_hz              | 100.0                | control rate (Hz)                                     |
-    | substeps                | 2                    | RK4 steps per control period                          |
+    | substeps                | 4                    | RK4 steps per control period                          |
     | episode_seconds         | 10.0                 | episode length before truncation (s)                  |
     | target_N                | (0, 0, 1)            | target position (m, N)                                |
     | max_tilt_rad            | 1.0                  | tilt that terminates (rad), in (0, pi/2)              |
@@ -276,7 +277,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | start_velocity_m_s      | 0.5                  | start velocity range (m/s), scalar or 3               |
     | start_body_rate_rad_s   | 1.0                  | start body-rate range (rad/s), scalar or 3            |
     | reward_weights          | see Rewards          | mapping of term name to weight, or ``RewardWeights``  |
-    | render_mode             | None                 | None                                                  |
+    | render_mode             | None                 | None, or ``"rgb_array"``: ``render()`` returns an RGB frame |
 
     Unknown keywords and bad values raise at construction.
 
@@ -285,7 +286,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     - v0: initial version.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "render_fps": 100}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 100}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         self.settings = EnvSettings.from_kwargs(**kwargs)
@@ -352,8 +353,13 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         info["termination"] = reason
         return info
 
-    def render(self) -> None:
-        return None
+    def render(self) -> np.ndarray | None:
+        """With ``render_mode="rgb_array"``: the current state drawn without a display, ``(H, W, 3)`` uint8."""
+        if self.render_mode != "rgb_array":
+            return None
+        from quadcopter_env.render import render_frame
+
+        return render_frame(self._x[0], self._omega[0], self.params, self.settings.task)
 
 
 _OBS_LOW = np.array([-np.pi, -np.pi / 2, -np.pi] + [-np.inf] * 9, dtype=np.float32)

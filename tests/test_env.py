@@ -268,7 +268,7 @@ def test_bad_actions_raise_value_error_and_leave_the_state_alone(action, message
         ({"start_position_m": 3.0}, ValueError, "flight_half_width_m"),
         ({"reward_weights": {"positon": 1.0}}, ValueError, "unknown reward term"),
         ({"reward_weights": {"position": float("nan")}}, ValueError, "position"),
-        ({"render_mode": "human"}, ValueError, "render_mode"),
+        ({"render_mode": "ansi"}, ValueError, "render_mode"),
     ],
 )
 def test_bad_constructor_arguments_raise_at_construction(kwargs, error, message):
