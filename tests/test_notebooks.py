@@ -16,6 +16,7 @@ NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 EXPECTED = ("01_model.ipynb", "02_env.ipynb", "03_train_and_replay.ipynb")
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 # Paths that exist only on the machine that executed the notebook.
+WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"
 MACHINE_PATH = re.compile(r"(/home/|/Users/|/tmp/|/work/|[A-Z]:\\\\)")
 
 
@@ -64,9 +65,13 @@ def test_no_volatile_or_machine_metadata(path: Path):
     """Timings and machine paths change on every run; they would make every re-execution a diff."""
     nb = _load(path)
     assert nb["metadata"]["kernelspec"]["name"] == "python3"
+    # Widget state (the inline Rerun viewer) holds random ids; a code host cannot show it anyway.
+    assert "widgets" not in nb["metadata"], f"{path.name} stores widget state"
     for cell in nb["cells"]:
         assert "execution" not in cell.get("metadata", {}), f"{path.name}: cell {cell.get('id')} has timings"
     for cell in _code_cells(nb):
+        for out in cell.get("outputs", []):
+            assert WIDGET_VIEW not in out.get("data", {}), f"{path.name}: cell {cell.get('id')} stores a widget view"
         match = MACHINE_PATH.search(_output_text(cell))
         assert match is None, f"{path.name}: cell {cell.get('id')} prints a machine path ({match.group(0)}...)"
 
