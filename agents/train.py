@@ -14,7 +14,9 @@ training ends at the first evaluation that meets the criterion with ``stop_succe
 it uses the config's whole budget (``n_timesteps``), which buys precision. At the end the saved policy, the
 LQR baseline and the open-loop
 ``balanced`` controller fly the criterion on fresh seeds (:data:`~agents.evaluate.EVAL_SEED`) and the table is
-printed. Ctrl-C saves the latest model; ``--resume`` continues from it.
+printed. Ctrl-C saves the latest model; ``--resume`` continues from it, with the next block of env seeds (so a
+resumed run is reproducible, but not bit-for-bit the run it would have been uninterrupted). The same seed and
+config give the same policy bit for bit.
 
 The run folder (``runs/<name>`` or ``--output-dir DIR``); every file is written atomically:
 
