@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from quadcopter_env.params import CONFIG_DIR
+from quadcopter_env.params import CONFIG_DIR, read_yaml_mapping
 
 #: The shipped training config: what ``python -m agents.train`` uses by default.
 DEFAULT_CONFIG = CONFIG_DIR / "ppo_hover.yaml"
@@ -68,12 +68,7 @@ def load_config(path: str | Path = DEFAULT_CONFIG) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"training config {path} does not exist (the shipped one is {DEFAULT_CONFIG})")
-    try:
-        config = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise ValueError(f"{path} is not valid YAML: {err}") from err
-    if not isinstance(config, dict):
-        raise ValueError(f"{path} must hold a mapping of hyperparameters, got {type(config).__name__}")
+    config = dict(read_yaml_mapping(path, "hyperparameters"))
     return validate_config(config, source=str(path))
 
 
@@ -128,6 +123,17 @@ def _check_keys(mapping: Any, known: Sequence[str], where: str) -> None:
     unknown = sorted(set(mapping) - set(known))
     if unknown:
         raise ValueError(f"unknown key(s) {unknown} in {where}; known keys: {', '.join(known)}")
+
+
+def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs as env keywords, each value read as YAML (numbers, lists, strings)."""
+    kwargs = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--set takes KEY=VALUE (an env keyword), got {item!r}")
+        kwargs[key] = yaml.safe_load(value)
+    return kwargs
 
 
 def apply_overrides(config: Mapping[str, Any], items: Sequence[str], source: str = "--set") -> dict[str, Any]:

@@ -26,9 +26,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from agents.common import atomic_write_text
+from agents.common import atomic_write_text, parse_env_overrides
 from agents.policies import Controller, load_controller
 from quadcopter_env.rotations import tilt_angle
 from quadcopter_env.tasks import TERMINATION_REASONS, hover_action
@@ -344,16 +343,6 @@ def plot_rollouts(rollouts: Mapping[str, Rollout], path: str | Path, episodes: i
 # Command line
 
 
-def _parse_set(items: Sequence[str]) -> dict[str, Any]:
-    kwargs = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"--set takes KEY=VALUE (an env keyword), got {item!r}")
-        kwargs[key] = yaml.safe_load(value)
-    return kwargs
-
-
 def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     """Run the command line; returns the evaluations by controller name."""
     parser = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0])
@@ -368,7 +357,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     parser.add_argument("--plot-episodes", type=int, default=4, help="episodes per controller in the plot")
     args = parser.parse_args(argv)
 
-    overrides = _parse_set(args.set)
+    overrides = parse_env_overrides(args.set)
     results, rollouts, env_used = [], {}, {}
     for source in args.sources:
         controller, env_kwargs = load_controller(source, overrides or None)

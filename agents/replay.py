@@ -24,9 +24,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import yaml
 
 import quadcopter_env  # noqa: F401  (registers Quadcopter-v0)
+from agents.common import parse_env_overrides
 from agents.policies import Controller, load_controller
 from quadcopter_env.replay import Trajectory, TrajectoryBuilder, chain_episodes, write_recording
 
@@ -62,17 +62,6 @@ def rollout(controller: Controller, env_kwargs: dict[str, Any], episodes: int, s
     for env in envs:
         env.close()
     return [b.build() for b in builders]
-
-
-def _parse_set(items: Sequence[str]) -> dict[str, Any]:
-    """``KEY=VALUE`` pairs as env keywords, each value read as YAML (numbers, lists, strings)."""
-    kwargs = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"--set takes KEY=VALUE (an env keyword), got {item!r}")
-        kwargs[key] = yaml.safe_load(value)
-    return kwargs
 
 
 def has_display() -> bool:
@@ -137,7 +126,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         episodes=args.episodes,
         seed=args.seed,
         sequential=args.sequential,
-        env_kwargs=_parse_set(args.set) or None,
+        env_kwargs=parse_env_overrides(args.set) or None,
     )
     print(json.dumps(summary, indent=2))
     path = summary["output"]
