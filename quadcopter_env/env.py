@@ -347,7 +347,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _info(self, reason: str) -> dict[str, Any]:
         terms = self._terms[0]
-        info: dict[str, Any] = {f"reward_{name}": float(terms[j]) for j, name in enumerate(REWARD_TERMS)}
+        info: dict[str, Any] = dict(zip(_REWARD_KEYS, terms.tolist(), strict=True))
         info["state"] = self._x[0].copy()
         info["motor_speeds_rad_s"] = self._omega[0].copy()
         info["termination"] = reason
@@ -362,4 +362,5 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         return render_frame(self._x[0], self._omega[0], self.params, self.settings.task)
 
 
+_REWARD_KEYS = tuple(f"reward_{name}" for name in REWARD_TERMS)  # info keys, built once
 _OBS_LOW = np.array([-np.pi, -np.pi / 2, -np.pi] + [-np.inf] * 9, dtype=np.float32)
