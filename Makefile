@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: train test lint format setup clean
+.PHONY: train test notebooks format setup clean
 
 setup: $(STAMP)
 
@@ -24,6 +24,10 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest
+
+# Re-execute the notebooks and save them with their outputs, in the form tests/test_notebooks.py checks.
+notebooks: $(STAMP)
+	$(BIN)/python tests/test_notebooks.py
 
 format: $(STAMP)
 	$(BIN)/ruff check --fix .
