@@ -22,7 +22,7 @@ from quadcopter_env.params import (
 SEED = PRESETS["seed"]
 CRAZYFLIE = PRESETS["crazyflie"]
 
-# The author's /work/shared/seed/model.yaml, verbatim (tests do not read files outside the repo).
+# The original author's model.yaml, verbatim (tests do not read files outside the repo).
 AUTHOR_MODEL_YAML = """\
 Mass: 1 # kg
 Radius: 1 # m

@@ -3,18 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from quadcopter_env import sensors
 from quadcopter_env.dynamics import make_state
-from quadcopter_env.params import PRESETS, QuadParams
+from quadcopter_env.params import CONFIG_DIR, PRESETS, QuadParams
 from quadcopter_env.sensors import SensorConfig
 
 PRESET_NAMES = ("seed", "crazyflie")
-AUTHOR_SENSOR_YAML = Path("/work/shared/seed/sensor.yaml")
+AUTHOR_SENSOR_YAML = CONFIG_DIR / "author_sensor.yaml"  # the author's sensor.yaml, verbatim
 
 
 def random_states(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
@@ -282,7 +281,6 @@ def test_config_is_frozen() -> None:
         SensorConfig().noise = "author"  # type: ignore[misc]
 
 
-@pytest.mark.skipif(not AUTHOR_SENSOR_YAML.is_file(), reason="author's sensor.yaml not present")
 def test_loads_the_authors_sensor_yaml() -> None:
     assert sensors.load_sensor_config(AUTHOR_SENSOR_YAML) == SensorConfig()
 
