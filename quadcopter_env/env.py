@@ -295,7 +295,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": self.settings.control_hz}
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
-        self.observation_space = gym.spaces.Box(_OBS_LOW, -_OBS_LOW, dtype=np.float32)
+        self.observation_space = observation_space()
 
         s = self.settings
         self._kernel = s.kernel_arrays(1)
@@ -364,3 +364,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
 _REWARD_KEYS = tuple(f"reward_{name}" for name in REWARD_TERMS)  # info keys, built once
 _OBS_LOW = np.array([-np.pi, -np.pi / 2, -np.pi] + [-np.inf] * 9, dtype=np.float32)
+
+
+def observation_space() -> gym.spaces.Box:
+    """The observation space of one vehicle: Euler angles bounded by their branch, the rest unbounded."""
+    return gym.spaces.Box(_OBS_LOW, -_OBS_LOW, dtype=np.float32)

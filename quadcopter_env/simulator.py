@@ -22,7 +22,7 @@ from numba import njit, prange
 
 from quadcopter_env.dynamics import rk4_s, wrench_s
 from quadcopter_env.params import P_WMAX, P_WMIN
-from quadcopter_env.tasks import motor_speed_s, observe_s, reward_s, start_state_s, termination_code_s
+from quadcopter_env.tasks import motor_speed_s, observe_s, reward_s, start_state_s, termination_code_s, tilt_s
 
 
 @njit(cache=True)
@@ -59,10 +59,11 @@ def step_vehicle_s(
         a[j] = min(1.0, max(-1.0, a[j]))
         omega_i[j] = motor_speed_s(a[j], p[P_WMIN], p[P_WMAX])
     rk4_s(x_i, wrench_s(omega_i, p), h, substeps)
-    observe_s(x_i, target_i, obs[i])
-    code = termination_code_s(x_i, target_i, limits)
+    yaw = observe_s(x_i, target_i, obs[i])
+    tilt = tilt_s(x_i)
+    code = termination_code_s(x_i, target_i, limits, tilt)
     termination[i] = code
-    reward[i] = reward_s(x_i, a, hover_action[i], target_i, code != 0, weights, terms[i])
+    reward[i] = reward_s(x_i, a, hover_action[i], target_i, code != 0, weights, terms[i], yaw, tilt)
 
 
 def _kernel(**options: Any) -> Any:

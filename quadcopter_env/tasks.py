@@ -192,14 +192,16 @@ class HoverTask:
 
 
 @njit(cache=True, inline="always")
-def observe_s(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> None:
-    """Write the 12-value observation of state ``x`` relative to ``target`` into ``obs``."""
+def observe_s(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> float:
+    """Write the 12-value observation of state ``x`` relative to ``target`` into ``obs``; return the yaw
+    ``c`` (rad) in float64, for the reward."""
     a, b, c = euler_from_quat_s(x[6], x[7], x[8], x[9])
     da, db, dc = euler_rates_from_body_rates_s(a, b, c, x[10], x[11], x[12])
     obs[0], obs[1], obs[2] = a, b, c
     obs[3], obs[4], obs[5] = da, db, dc
     obs[6], obs[7], obs[8] = x[0] - target[0], x[1] - target[1], x[2] - target[2]
     obs[9], obs[10], obs[11] = x[3], x[4], x[5]
+    return c
 
 
 @njit(cache=True, inline="always")
@@ -234,8 +236,11 @@ TERMINATION_REASONS: tuple[str, ...] = ("", "non_finite", "ground", "flight_volu
 
 
 @njit(cache=True, inline="always")
-def termination_code_s(x: np.ndarray, target: np.ndarray, limits: np.ndarray) -> int:
-    """0 while flying, else the index in :data:`TERMINATION_REASONS` of the first failure found."""
+def termination_code_s(x: np.ndarray, target: np.ndarray, limits: np.ndarray, tilt: float) -> int:
+    """0 while flying, else the index in :data:`TERMINATION_REASONS` of the first failure found.
+
+    ``tilt`` is :func:`tilt_s` of ``x``, computed once per step for termination and reward.
+    """
     for j in range(13):
         if not math.isfinite(x[j]):
             return 1
@@ -244,7 +249,7 @@ def termination_code_s(x: np.ndarray, target: np.ndarray, limits: np.ndarray) ->
     for j in range(3):
         if abs(x[j] - target[j]) > limits[1 + j]:
             return 3
-    return 4 if tilt_s(x) > limits[0] else 0
+    return 4 if tilt > limits[0] else 0
 
 
 @njit(cache=True, inline="always")
@@ -256,18 +261,22 @@ def reward_s(
     terminated: bool,
     weights: np.ndarray,
     terms: np.ndarray,
+    yaw: float,
+    tilt: float,
 ) -> float:
-    """Write each weighted reward term (order :data:`REWARD_TERMS`) into ``terms``; return their sum."""
+    """Write each weighted reward term (order :data:`REWARD_TERMS`) into ``terms``; return their sum.
+
+    ``yaw`` (from :func:`observe_s`) and ``tilt`` (:func:`tilt_s`) of ``x`` come from the step, which computes
+    each once.
+    """
     ex, ey, ez = x[0] - target[0], x[1] - target[1], x[2] - target[2]
-    qw, qz = x[6], x[9]
-    yaw = math.atan2(2.0 * (qw * qz - x[7] * x[8]), 1.0 - 2.0 * (x[8] * x[8] + qz * qz))
     effort = 0.0
     for j in range(4):
         effort += (action[j] - hover_action) ** 2
     terms[0] = 0.0 if terminated else weights[0]
     terms[1] = -weights[1] * math.sqrt(ex * ex + ey * ey + ez * ez)
     terms[2] = -weights[2] * math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5])
-    terms[3] = -weights[3] * tilt_s(x)
+    terms[3] = -weights[3] * tilt
     terms[4] = -weights[4] * abs(yaw)
     terms[5] = -weights[5] * math.sqrt(x[10] * x[10] + x[11] * x[11] + x[12] * x[12])
     terms[6] = -weights[6] * effort
@@ -291,7 +300,7 @@ def _observe_rows(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> None:
 @njit(cache=True)
 def _termination_rows(x: np.ndarray, target: np.ndarray, limits: np.ndarray, out: np.ndarray) -> None:
     for i in range(x.shape[0]):
-        out[i, 0] = termination_code_s(x[i], target[i], limits)
+        out[i, 0] = termination_code_s(x[i], target[i], limits, tilt_s(x[i]))
 
 
 def termination_reason(x: np.ndarray, task: HoverTask) -> np.ndarray:

@@ -12,7 +12,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from quadcopter_env.env import _OBS_LOW, EnvSettings, check_action_shape
+from quadcopter_env.env import EnvSettings, check_action_shape, observation_space
 from quadcopter_env.params import FIELDS, QuadParams
 from quadcopter_env.simulator import (
     VectorFinal,
@@ -133,7 +133,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self.parallel = bool(parallel)
         self.metadata = {**self.metadata, "render_fps": s.control_hz, "autoreset_mode": self.autoreset_mode}
 
-        self.single_observation_space = gym.spaces.Box(_OBS_LOW, -_OBS_LOW, dtype=np.float32)
+        self.single_observation_space = observation_space()
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
