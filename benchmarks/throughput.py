@@ -104,6 +104,7 @@ def main() -> None:
     }
     if not args.skip_ppo:
         result["sb3_ppo"] = time_ppo(args, repeats=1 if args.quick else 3, c_rates=c)
+    result["realism_options"] = time_realism_options(seconds, repeats)
     print(json.dumps(result, indent=2))
 
 
@@ -261,6 +262,54 @@ def time_rk4_step(n: int, substeps: int, seconds: float) -> float:
             x = dynamics.rk4_step(x, omega, params, dt, substeps)
 
     return timed(run, n, seconds)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Realism options: every option on against every option off
+
+
+#: Every realism option on (model.md section 11): the cf2x airframe with motor lag, a constant and a gust
+#: disturbance, rotation-matrix observations with noise, a 2-step delay and a 32-action history,
+#: per-episode randomisation.
+REALISM_ALL_ON: dict[str, Any] = {
+    "model": "cf2x",
+    "disturbance": {"force_sigma_N": 0.0132, "torque_sigma_Nm": 2.65e-5, "gust_sigma_N": 0.005, "gust_tau_s": 0.3},
+    "observation": "rotation_matrix",
+    "action_history": 32,
+    "observation_noise": "l2f",
+    "observation_delay_steps": 2,
+    "randomize": "cf2x",
+}
+
+
+def time_realism_options(seconds: float, repeats: int, sizes: tuple[int, ...] = (1, 128, 4096)) -> dict[str, Any]:
+    """Serial vector env agent-steps/s with every realism option off (the defaults) and on, interleaved
+    per repeat so both see the same load; with the ratio on/off per N."""
+    rates: dict[str, dict[int, list[float]]] = {"off": {n: [] for n in sizes}, "on": {n: [] for n in sizes}}
+    envs = {}
+    for n in sizes:
+        for mode, kwargs in (("off", {}), ("on", REALISM_ALL_ON)):
+            env = gym.make_vec("Quadcopter-v0", num_envs=n, autoreset_mode="SameStep", **kwargs)
+            env.reset(seed=0)
+            for actions in random_actions(n, seed=1):
+                env.step(actions)
+            envs[(mode, n)] = env
+    for _ in range(repeats):
+        for n in sizes:
+            for mode in ("off", "on"):
+                rates[mode][n].append(time_vector_env(envs[(mode, n)], seconds)[0])
+    return {
+        "options_on": {k: v for k, v in REALISM_ALL_ON.items()},
+        "load_average_1min": round(os.getloadavg()[0], 2),
+        **{
+            str(n): {
+                "off_agent_steps_per_s": round(median(rates["off"][n])),
+                "on_agent_steps_per_s": round(median(rates["on"][n])),
+                "on_over_off": round(median(rates["on"][n]) / median(rates["off"][n]), 3),
+            }
+            for n in sizes
+        },
+    }
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -10,7 +10,7 @@ Observation layout (the env's default, float32)::
     name   a  b  c  a_dot  b_dot  c_dot  x-x*   y-y*   z-z*   vx  vy  vz
     unit   rad        rad/s               m (frame N)          m/s (frame N)
 
-Action mapping (affine, per motor, order front, left, back, right)::
+Action mapping (affine, per motor, order front, left, back, right for the '+' layout, M1..M4 for 'x')::
 
     omega_rad_s = omega_min + (action + 1) / 2 * (omega_max - omega_min)
 """
@@ -124,26 +124,40 @@ class PolicyController:
 # LQR hover controller.
 
 
+def moment_matrix(params: QuadParams) -> np.ndarray:
+    """``(3, 4)`` body moments (N m) per squared motor speed (rad/s)^2, in action order, for the layout.
+
+    '+' (front, left, back, right): ``k L (u_l - u_r)``, ``k L (u_b - u_f)``, ``k_tau (u_f + u_b - u_l - u_r)``.
+    'x' (M1 front-right, M2 back-right, M3 back-left, M4 front-left, each ``L / sqrt 2`` off both axes; M1,
+    M3 counter-clockwise): ``d (u3 + u4 - u1 - u2)``, ``d (u2 + u3 - u1 - u4)``, ``k_tau (u2 + u4 - u1 - u3)``,
+    ``d = k L / sqrt 2``.
+    """
+    k, L, kt = float(params.k_force), float(params.arm_length), float(params.k_torque)
+    if params.layout == "plus":
+        return np.array([[0.0, k * L, 0.0, -k * L], [-k * L, 0.0, k * L, 0.0], [kt, -kt, kt, -kt]])
+    d = k * L / np.sqrt(2.0)
+    return np.array([[-d, -d, d, d], [-d, d, d, -d], [-kt, kt, -kt, kt]])
+
+
 def hover_linearization(params: QuadParams) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous ``(A, B)`` of the paper state about hover at yaw 0 (model.md sections 2, 3).
+    """Continuous ``(A, B)`` of the paper state about hover at yaw 0 (model.md sections 2, 3 and 11).
 
     State, paper order: ``(x, y, z, a, b, c, x', y', z', a', b', c')``. Inputs:
-    ``u_i = omega_i^2 - omega_hover^2`` in (rad/s)^2, order (front, left, back, right).
-    ``A`` is ``(12, 12)``, ``B`` is ``(12, 4)``.
+    ``u_i = omega_i^2 - omega_hover^2`` in (rad/s)^2, in action order. ``A`` is ``(12, 12)``, ``B`` is
+    ``(12, 4)``. At hover the Euler rates are the body rates and the gyroscopic terms are of second order,
+    so the angular rows are the moments per inertia of :func:`moment_matrix`. The motor lag is not in the
+    model (the controller is designed for the nominal, instant motors).
     """
     if params.num_vehicles is not None:
         raise ValueError("hover_linearization needs scalar QuadParams; linearise each vehicle")
-    m, L, g, k, kt = params.mass, params.arm_length, params.g, params.k_force, params.k_torque
+    m, g, k = params.mass, params.g, params.k_force
     A = np.zeros((12, 12))
     A[0:6, 6:12] = np.eye(6)
     A[6, 4] = g  # x'' = (T/m) sin b
     A[7, 3] = -g  # y'' = -(T/m) sin a cos b
     B = np.zeros((12, 4))
     B[8, :] = k / m  # z'' = (T/m) cos a cos b - g
-    roll = 2.0 * k / (m * L)
-    B[9, 1], B[9, 3] = roll, -roll  # a'' = 2k(l - r)/(mL)
-    B[10, 2], B[10, 0] = roll, -roll  # b'' = 2k(b - f)/(mL)
-    B[11, :] = kt / (m * L**2) * np.array([1.0, -1.0, 1.0, -1.0])  # c'' = k_tau(f+b-l-r)/(mL^2)
+    B[9:12] = moment_matrix(params) / np.array(params.inertia_diag, dtype=np.float64)[:, None]
     return A, B
 
 

@@ -21,12 +21,28 @@ here and the environments' step kernels call them.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
 
 from quadcopter_env._batch import apply_rows
-from quadcopter_env.params import P_ARM, P_G, P_K, P_KT, P_MASS, P_WMAX, P_WMIN, QuadParams
+from quadcopter_env.params import (
+    P_ARM,
+    P_G,
+    P_IXX,
+    P_IYY,
+    P_IZZ,
+    P_K,
+    P_KT,
+    P_LAYOUT_X,
+    P_MASS,
+    P_TAU_DOWN,
+    P_TAU_UP,
+    P_WMAX,
+    P_WMIN,
+    QuadParams,
+)
 from quadcopter_env.rotations import (
     body_rates_from_euler_rates,
     euler_from_quat,
@@ -38,25 +54,59 @@ STATE_SIZE = 13
 P_N, V_N, Q_NC, W_C = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
 
 
-@njit(cache=True, inline="always")
-def wrench_s(omega: np.ndarray, p: np.ndarray) -> tuple[float, float, float, float, float, float]:
-    """Accelerations that stay constant over a control period (zero-order hold on motor speeds).
+#: Columns of a disturbance row: force (N, frame N), then torque (N m, frame C).
+DISTURBANCE_SIZE = 6
+_SQRT_HALF = math.sqrt(0.5)
 
-    Returns ``(T/m, M_x/I_t, M_y/I_t, M_z/I_z, (I_z - I_t)/I_t, g)`` from motor speeds (rad/s) and one
-    packed parameter row; speeds are clipped to the motor limits first.
+
+@njit(cache=True, inline="always")
+def wrench_s(omega: Any, p: np.ndarray, dist: np.ndarray) -> tuple:
+    """Accelerations of the motor speeds ``omega`` (rad/s, an array or a 4-tuple) and one packed parameter
+    row ``p``, with the disturbance row ``dist`` (:data:`DISTURBANCE_SIZE` values; zeros for none).
+
+    Returns ``(T/m, alpha_x, alpha_y, alpha_z, gyro_x, gyro_y, gyro_z, g, a_x, a_y, a_z)``: thrust per mass,
+    the angular accelerations of the moments ``M / I`` per body axis, Euler's gyroscopic coefficients
+    ``((I_z - I_y)/I_x, (I_z - I_x)/I_y, (I_y - I_x)/I_z)``, gravity, and the disturbance force per mass
+    (frame N). Speeds are clipped to the motor limits first. The inertia columns are 0 for the paper's point
+    mass, derived here from m and L.
     """
     lo, hi = p[P_WMIN], p[P_WMAX]
-    f = min(hi, max(lo, omega[0])) ** 2
-    l = min(hi, max(lo, omega[1])) ** 2  # noqa: E741 (the paper's name for the left motor)
-    b = min(hi, max(lo, omega[2])) ** 2
-    r = min(hi, max(lo, omega[3])) ** 2
+    u0 = min(hi, max(lo, omega[0])) ** 2
+    u1 = min(hi, max(lo, omega[1])) ** 2
+    u2 = min(hi, max(lo, omega[2])) ** 2
+    u3 = min(hi, max(lo, omega[3])) ** 2
     m, L, k, kt = p[P_MASS], p[P_ARM], p[P_K], p[P_KT]
-    i_t, i_z = 0.5 * m * L * L, m * L * L
-    thrust = k * (f + l + b + r)
-    m_x = k * L * (l - r)  # more left thrust rolls +a
-    m_y = k * L * (b - f)  # more back thrust pitches +b (nose down)
-    m_z = kt * (f + b - l - r)  # drag reaction opposes each rotor's spin
-    return thrust / m, m_x / i_t, m_y / i_t, m_z / i_z, (i_z - i_t) / i_t, p[P_G]
+    if p[P_IXX] == 0.0:
+        i_x = i_y = 0.5 * m * L * L
+        i_z = m * L * L
+    else:
+        i_x, i_y, i_z = p[P_IXX], p[P_IYY], p[P_IZZ]
+    thrust = k * (u0 + u1 + u2 + u3)
+    if p[P_LAYOUT_X] == 0.0:
+        # '+': u0..u3 = front, left, back, right; front and back spin clockwise seen from above.
+        m_x = k * L * (u1 - u3)  # more left thrust rolls +a
+        m_y = k * L * (u2 - u0)  # more back thrust pitches +b (nose down)
+        m_z = kt * (u0 + u2 - u1 - u3)  # drag reaction opposes each rotor's spin
+    else:
+        # 'x': M1 front-right, M2 back-right, M3 back-left, M4 front-left, each L/sqrt(2) off both axes;
+        # M1 and M3 spin counter-clockwise seen from above, M2 and M4 clockwise (Bitcraze firmware).
+        d = k * L * _SQRT_HALF
+        m_x = d * (u2 + u3 - u0 - u1)  # the left pair (M3, M4) rolls +a
+        m_y = d * (u1 + u2 - u0 - u3)  # the back pair (M2, M3) pitches +b
+        m_z = kt * (u1 + u3 - u0 - u2)
+    return (
+        thrust / m,
+        (m_x + dist[3]) / i_x,
+        (m_y + dist[4]) / i_y,
+        (m_z + dist[5]) / i_z,
+        (i_z - i_y) / i_x,
+        (i_z - i_x) / i_y,
+        (i_y - i_x) / i_z,
+        p[P_G],
+        dist[0] / m,
+        dist[1] / m,
+        dist[2] / m,
+    )
 
 
 @njit(cache=True, inline="always")
@@ -66,26 +116,26 @@ def derivative_t(s: tuple, wr: tuple) -> tuple:
     The one formula of the equations of motion. Tuples keep the RK4 stages in registers, which made the
     step about twice as fast as stages in work arrays.
     """
-    t_m, al_x, al_y, al_z, gyro, g = wr
+    t_m, al_x, al_y, al_z, g_x, g_y, g_z, g, a_x, a_y, a_z = wr
     w, qx, qy, qz = s[6], s[7], s[8], s[9]
     wx, wy, wz = s[10], s[11], s[12]
     return (
         s[3],
         s[4],
         s[5],
-        # m r'' = T c_z - m g n_z, with c_z = R(q) e_z.
-        t_m * 2.0 * (qx * qz + w * qy),
-        t_m * 2.0 * (qy * qz - w * qx),
-        t_m * (1.0 - 2.0 * (qx * qx + qy * qy)) - g,
+        # m r'' = T c_z - m g n_z + F, with c_z = R(q) e_z.
+        t_m * 2.0 * (qx * qz + w * qy) + a_x,
+        t_m * 2.0 * (qy * qz - w * qx) + a_y,
+        t_m * (1.0 - 2.0 * (qx * qx + qy * qy)) - g + a_z,
         # q' = q (x) (0, w_C) / 2.
         -0.5 * (qx * wx + qy * wy + qz * wz),
         0.5 * (w * wx + qy * wz - qz * wy),
         0.5 * (w * wy + qz * wx - qx * wz),
         0.5 * (w * wz + qx * wy - qy * wx),
-        # Euler's equations for the axisymmetric body I = diag(I_t, I_t, I_z).
-        al_x - gyro * wy * wz,
-        al_y + gyro * wx * wz,
-        al_z,
+        # Euler's equations for a diagonal inertia: I w' = M - w x (I w).
+        al_x - g_x * wy * wz,
+        al_y + g_y * wx * wz,
+        al_z - g_z * wx * wy,
     )
 
 
@@ -121,55 +171,154 @@ def rk4_s(x: np.ndarray, wr: tuple, h: float, substeps: int) -> None:
         k2 = derivative_t(_axpy(s, 0.5 * h, k1), wr)
         k3 = derivative_t(_axpy(s, 0.5 * h, k2), wr)
         k4 = derivative_t(_axpy(s, h, k3), wr)
-        for j in range(STATE_SIZE):
-            x[j] = s[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        norm = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-        for j in range(6, 10):
-            x[j] /= norm
+        _rk4_stage_update(x, s, h, k1, k2, k3, k4)
+
+
+@njit(cache=True, inline="always")
+def _rk4_stage_update(x: np.ndarray, s: tuple, h: float, k1: tuple, k2: tuple, k3: tuple, k4: tuple) -> None:
+    for j in range(STATE_SIZE):
+        x[j] = s[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    norm = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    for j in range(6, 10):
+        x[j] /= norm
+
+
+@njit(cache=True, inline="always")
+def rk4_motor_s(
+    x: np.ndarray, omega: np.ndarray, cmd: np.ndarray, p: np.ndarray, dist: np.ndarray, h: float, substeps: int
+) -> None:
+    """Advance one state and its motor speeds ``omega`` (rad/s, in place) by ``substeps`` RK4 steps of ``h``
+    s, the motors following the commands ``cmd`` with first-order lag (model.md section 11.3).
+
+    Under a held command each motor's speed has the closed form ``cmd + (omega_0 - cmd) exp(-t / tau)``, and
+    it never crosses ``cmd``, so its time constant (``tau_up`` or ``tau_down``) is fixed over the period.
+    The motor speeds are therefore evaluated exactly at the RK4 stage times, and the body is RK4 of the
+    augmented ODE with that time-varying wrench.
+    """
+    up, down = p[P_TAU_UP], p[P_TAU_DOWN]
+    c0, c1, c2, c3 = cmd[0], cmd[1], cmd[2], cmd[3]
+    # exp(-(h/2) / tau) per motor: the decay over half an RK4 step.
+    r0 = math.exp(-0.5 * h / (up if c0 > omega[0] else down))
+    r1 = math.exp(-0.5 * h / (up if c1 > omega[1] else down))
+    r2 = math.exp(-0.5 * h / (up if c2 > omega[2] else down))
+    r3 = math.exp(-0.5 * h / (up if c3 > omega[3] else down))
+    e0, e1, e2, e3 = omega[0] - c0, omega[1] - c1, omega[2] - c2, omega[3] - c3
+    wr_start = wrench_s((c0 + e0, c1 + e1, c2 + e2, c3 + e3), p, dist)
+    for _ in range(substeps):
+        e0, e1, e2, e3 = e0 * r0, e1 * r1, e2 * r2, e3 * r3
+        wr_half = wrench_s((c0 + e0, c1 + e1, c2 + e2, c3 + e3), p, dist)
+        e0, e1, e2, e3 = e0 * r0, e1 * r1, e2 * r2, e3 * r3
+        wr_end = wrench_s((c0 + e0, c1 + e1, c2 + e2, c3 + e3), p, dist)
+        s = _load(x)
+        k1 = derivative_t(s, wr_start)
+        k2 = derivative_t(_axpy(s, 0.5 * h, k1), wr_half)
+        k3 = derivative_t(_axpy(s, 0.5 * h, k2), wr_half)
+        k4 = derivative_t(_axpy(s, h, k3), wr_end)
+        _rk4_stage_update(x, s, h, k1, k2, k3, k4)
+        wr_start = wr_end
+    omega[0], omega[1], omega[2], omega[3] = c0 + e0, c1 + e1, c2 + e2, c3 + e3
 
 
 @njit(cache=True)
-def _derivative_rows(x: np.ndarray, omega: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
+def _derivative_rows(x: np.ndarray, omega: np.ndarray, p: np.ndarray, dist: np.ndarray, out: np.ndarray) -> None:
     for i in range(x.shape[0]):
-        derivative_s(x[i], wrench_s(omega[i], p[i]), out[i])
+        derivative_s(x[i], wrench_s(omega[i], p[i], dist[i]), out[i])
 
 
 @njit(cache=True)
-def _rk4_rows(x: np.ndarray, omega: np.ndarray, p: np.ndarray, h: float, substeps: int, out: np.ndarray) -> None:
+def _rk4_rows(
+    x: np.ndarray, omega: np.ndarray, p: np.ndarray, dist: np.ndarray, h: float, substeps: int, out: np.ndarray
+) -> None:
     for i in range(x.shape[0]):
         out[i] = x[i]
-        rk4_s(out[i], wrench_s(omega[i], p[i]), h, substeps)
+        rk4_s(out[i], wrench_s(omega[i], p[i], dist[i]), h, substeps)
+
+
+@njit(cache=True)
+def _rk4_motor_rows(
+    x: np.ndarray, omega: np.ndarray, cmd: np.ndarray, p: np.ndarray, h: float, substeps: int, out: np.ndarray
+) -> None:
+    dist = np.zeros(DISTURBANCE_SIZE)
+    for i in range(x.shape[0]):
+        out[i, :STATE_SIZE] = x[i]
+        out[i, STATE_SIZE:] = omega[i]
+        rk4_motor_s(out[i, :STATE_SIZE], out[i, STATE_SIZE:], cmd[i], p[i], dist, h, substeps)
 
 
 def _param_rows(params: QuadParams) -> np.ndarray:
-    """Packed parameters: ``(7,)`` for scalar fields, ``(N, 7)`` for per-vehicle fields (broadcasts)."""
+    """Packed parameters: ``(C,)`` for scalar fields, ``(N, C)`` for per-vehicle fields (broadcasts)."""
     packed = params.as_array()
     return packed[0] if params.num_vehicles is None else packed
 
 
-def state_derivative(x: np.ndarray, omega: np.ndarray, params: QuadParams) -> np.ndarray:
-    """``dx/dt`` of states ``x`` ``(..., 13)`` under motor speeds ``omega`` ``(..., 4)`` (rad/s)."""
-    return apply_rows(_derivative_rows, STATE_SIZE, x, omega, _param_rows(params))
+def _disturbance(disturbance: Any) -> np.ndarray:
+    if disturbance is None:
+        return np.zeros(DISTURBANCE_SIZE)
+    return np.asarray(disturbance, dtype=np.float64)
 
 
-def rk4_step(x: np.ndarray, omega: np.ndarray, params: QuadParams, dt: float, substeps: int = 1) -> np.ndarray:
-    """Advance states ``x`` ``(..., 13)`` by ``dt`` seconds in ``substeps`` equal RK4 steps.
+def state_derivative(
+    x: np.ndarray, omega: np.ndarray, params: QuadParams, disturbance: np.ndarray | None = None
+) -> np.ndarray:
+    """``dx/dt`` of states ``x`` ``(..., 13)`` under motor speeds ``omega`` ``(..., 4)`` (rad/s).
 
-    Motor speeds ``omega`` ``(..., 4)`` (rad/s) are held over ``dt``; the quaternion is renormalised after
-    every RK4 step. Leading axes of ``x``, ``omega`` and per-vehicle ``params`` broadcast.
+    ``disturbance`` ``(..., 6)``: an external force (N, frame N) and torque (N m, frame C); None for none.
     """
+    return apply_rows(_derivative_rows, STATE_SIZE, x, omega, _param_rows(params), _disturbance(disturbance))
+
+
+def _check_step(dt: float, substeps: int) -> tuple[float, int]:
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
     if int(substeps) != substeps or substeps < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
-    h, n = float(dt) / int(substeps), int(substeps)
+    return float(dt) / int(substeps), int(substeps)
+
+
+def rk4_step(
+    x: np.ndarray,
+    omega: np.ndarray,
+    params: QuadParams,
+    dt: float,
+    substeps: int = 1,
+    disturbance: np.ndarray | None = None,
+) -> np.ndarray:
+    """Advance states ``x`` ``(..., 13)`` by ``dt`` seconds in ``substeps`` equal RK4 steps.
+
+    Motor speeds ``omega`` ``(..., 4)`` (rad/s) are held over ``dt`` (the motor time constants are not
+    used: see :func:`rk4_motor_step`); the quaternion is renormalised after every RK4 step. Leading axes of
+    ``x``, ``omega``, ``disturbance`` and per-vehicle ``params`` broadcast.
+    """
+    h, n = _check_step(dt, substeps)
     return apply_rows(
-        lambda a, b, c, out: _rk4_rows(a, b, c, h, n, out),
+        lambda a, b, c, d, out: _rk4_rows(a, b, c, d, h, n, out),
         STATE_SIZE,
         x,
         omega,
         _param_rows(params),
+        _disturbance(disturbance),
     )
+
+
+def rk4_motor_step(
+    x: np.ndarray, omega: np.ndarray, cmd: np.ndarray, params: QuadParams, dt: float, substeps: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """Advance states ``x`` ``(..., 13)`` and motor speeds ``omega`` ``(..., 4)`` by ``dt`` seconds, the
+    motors following the held commands ``cmd`` ``(..., 4)`` (rad/s) with the first-order lag of ``params``
+    (which must have motor time constants). Returns the new ``(x, omega)``.
+    """
+    if not params.has_motor_lag or np.any(np.asarray(params.motor_tau_up_s) <= 0):
+        raise ValueError("rk4_motor_step needs params with motor_tau_up_s and motor_tau_down_s > 0")
+    h, n = _check_step(dt, substeps)
+    out = apply_rows(
+        lambda a, b, c, d, o: _rk4_motor_rows(a, b, c, d, h, n, o),
+        STATE_SIZE + 4,
+        x,
+        omega,
+        cmd,
+        _param_rows(params),
+    )
+    return out[..., :STATE_SIZE], out[..., STATE_SIZE:]
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -211,6 +360,8 @@ def euler_state_derivative(s: np.ndarray, omega: np.ndarray, params: QuadParams)
     ``s`` is the paper state ``(..., 12)``; returns its time derivative. Singular at ``cos b = 0``. The
     environments integrate the quaternion form; this one exists to cross-check it.
     """
+    if params.layout != "plus" or params.inertia is not None:
+        raise ValueError("euler_state_derivative is the paper's '+' point-mass model: layout 'plus', inertia None")
     s = np.asarray(s, dtype=np.float64)
     # Per-vehicle limits are (N,): add the motor axis so they broadcast over (N, 4), not (4,).
     lo, hi = np.asarray(params.omega_min)[..., None], np.asarray(params.omega_max)[..., None]

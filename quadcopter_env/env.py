@@ -11,15 +11,16 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from quadcopter_env.params import QuadParams, resolve_params
+from quadcopter_env.params import COLUMNS, FIELDS, P_IXX, P_IYY, P_IZZ, QuadParams, resolve_params
+from quadcopter_env.realism import KEYWORDS as REALISM_KEYWORDS
+from quadcopter_env.realism import V_DIST, V_HOVER_ACTION, V_MOTOR, V_OMEGA_HOVER, RealismSettings
 from quadcopter_env.rotations import (
     body_rates_from_euler_rates_s,
     euler_from_quat_s,
     quat_from_euler_s,
 )
-from quadcopter_env.simulator import first_bad_action, observe_kernel, step_kernel
+from quadcopter_env.simulator import begin_episode_kernel, first_bad_action, step_kernel
 from quadcopter_env.tasks import (
-    OBS_SIZE,
     REWARD_TERMS,
     TERMINATION_REASONS,
     HoverTask,
@@ -49,6 +50,7 @@ class EnvSettings:
     episode_seconds: float = 10.0
     task: HoverTask = dataclasses.field(default_factory=HoverTask)
     reward_weights: RewardWeights = dataclasses.field(default_factory=RewardWeights)
+    realism: RealismSettings = dataclasses.field(default_factory=RealismSettings)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.control_hz, (int, float)) and math.isfinite(self.control_hz) and self.control_hz > 0):
@@ -69,7 +71,9 @@ class EnvSettings:
         reward_weights: RewardWeights | Mapping[str, float] | None = None,
         **task_kwargs: Any,
     ) -> EnvSettings:
-        """Build settings from the env's constructor keywords (task keywords go to :class:`HoverTask`)."""
+        """Build settings from the env's constructor keywords (task keywords go to :class:`HoverTask`, realism
+        keywords to :class:`~quadcopter_env.realism.RealismSettings`)."""
+        realism = {key: task_kwargs.pop(key) for key in REALISM_KEYWORDS if key in task_kwargs}
         fields = {f.name for f in dataclasses.fields(HoverTask)}
         unknown = sorted(set(task_kwargs) - fields)
         if unknown:
@@ -81,6 +85,7 @@ class EnvSettings:
                     "episode_seconds",
                     "reward_weights",
                     *sorted(fields),
+                    *REALISM_KEYWORDS,
                 ]
             )
             raise TypeError(f"unknown Quadcopter-v0 keyword(s) {unknown}; known keywords: {known}, render_mode")
@@ -91,6 +96,7 @@ class EnvSettings:
             episode_seconds=float(episode_seconds),
             task=HoverTask(**task_kwargs),
             reward_weights=RewardWeights.from_any(reward_weights),
+            realism=RealismSettings.from_kwargs(**realism),
         )
 
     @property
@@ -105,16 +111,28 @@ class EnvSettings:
 
     def kernel_arrays(self, n: int) -> dict[str, np.ndarray]:
         """The read-only arrays the step kernel takes for ``n`` vehicles."""
-        p = self.params
         return {
-            "params": p.as_array(n),
-            "hover_action": np.broadcast_to(hover_action(p.omega_hover, p.omega_min, p.omega_max), (n,)).astype(
-                np.float64
-            ),
+            "params": self.params.as_array(n),
+            "options": self.realism.options_array(self.params, self.dt),
             "target": np.tile(self.task.target_N, (n, 1)),
             "weights": self.reward_weights.as_array(),
             "limits": self.task.limits(),
         }
+
+    def vehicle_rows(self, n: int) -> np.ndarray:
+        """The ``(n, W)`` vehicle rows of the kernels (``V_*`` columns) for the nominal model, motors at hover."""
+        p = self.params
+        rows = np.zeros((n, self.realism.vehicle_width))
+        rows[:, : len(COLUMNS)] = p.as_array(n)
+        rows[:, V_HOVER_ACTION] = hover_action(p.omega_hover, p.omega_min, p.omega_max)
+        rows[:, V_OMEGA_HOVER] = p.omega_hover
+        rows[:, V_MOTOR : V_MOTOR + 4] = rows[:, V_OMEGA_HOVER, None]
+        return rows
+
+    @property
+    def obs_size(self) -> int:
+        """Length of one observation."""
+        return self.realism.obs_size
 
     def start_state(self, rng: np.random.Generator, options: Mapping[str, Any] | None) -> np.ndarray:
         """A start state: drawn from the task's start distribution, then overridden by ``reset`` options.
@@ -290,29 +308,39 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         self.settings = EnvSettings.from_kwargs(**kwargs)
+        self.settings.realism.check_params(self.settings.params)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": self.settings.control_hz}
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(self.settings.realism)
 
         s = self.settings
         self._kernel = s.kernel_arrays(1)
+        self._vehicle = s.vehicle_rows(1)
         self._h = s.dt / s.substeps
         self._x = np.zeros((1, 13))
         self._action = np.zeros((1, 4))
-        self._obs = np.zeros((1, OBS_SIZE), dtype=np.float32)
+        self._obs = np.zeros((1, s.obs_size), dtype=np.float32)
         self._terms = np.zeros((1, len(REWARD_TERMS)))
         self._reward = np.zeros(1)
         self._termination = np.zeros(1, dtype=np.int8)
         self._omega = np.zeros((1, 4))
         self._steps = 0
+        self._rows = np.zeros(1, dtype=np.int64)
+        self._rng_states = np.zeros(1, dtype=np.uintp)
+        self._next_double: Any = None
 
     @property
     def params(self) -> QuadParams:
-        """The model's parameters."""
+        """The model's nominal parameters."""
         return self.settings.params
+
+    @property
+    def episode_params(self) -> QuadParams:
+        """The parameters of the current episode: the nominal ones, or those ``randomize`` drew."""
+        return params_from_row(self._vehicle[0], self.params)
 
     @property
     def state(self) -> np.ndarray:
@@ -324,20 +352,28 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         self._x[0] = self.settings.start_state(self.np_random, options)
+        self._bind_rng()
         self._steps = 0
-        self._omega[0] = self.params.omega_hover
+        k = self._kernel
+        begin_episode_kernel(
+            self._rows, self._x, k["params"], self._vehicle, k["options"], k["target"], self._next_double,
+            self._rng_states, self._obs,
+        )  # fmt: skip
+        self._omega[0] = self._vehicle[0, V_MOTOR : V_MOTOR + 4]
         self._terms[:] = 0.0
-        observe_kernel(self._x, self._kernel["target"], self._obs)
         return self._obs[0].copy(), self._info("")
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         self._action[0] = check_action_shape(action, (4,))
         if first_bad_action(self._action) >= 0:
             raise ValueError(f"action must be finite, got {action!r}")
+        if self._next_double is None:
+            self._bind_rng()
         k = self._kernel
         step_kernel(
-            self._x, self._action, k["params"], k["hover_action"], k["target"], self._h, self.settings.substeps,
-            k["weights"], k["limits"], self._obs, self._terms, self._reward, self._termination, self._omega,
+            self._x, self._action, self._vehicle, k["options"], k["target"], self._h, self.settings.substeps,
+            k["weights"], k["limits"], self._next_double, self._rng_states, self._obs, self._terms, self._reward,
+            self._termination, self._omega,
         )  # fmt: skip
         self._steps += 1
         code = int(self._termination[0])
@@ -351,7 +387,23 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         info["state"] = self._x[0].copy()
         info["motor_speeds_rad_s"] = self._omega[0].copy()
         info["termination"] = reason
+        realism = self.settings.realism
+        if realism.disturbance is not None:
+            info["disturbance"] = self._vehicle[0, V_DIST : V_DIST + 6].copy()
+        if realism.randomize is not None:
+            info["episode_params"] = self._vehicle[0, : len(COLUMNS)].copy()
         return info
+
+    def _bind_rng(self) -> None:
+        """Point the kernel at the generator's C interface (the realism draws come from ``np_random``)."""
+        bit_generator = self.np_random.bit_generator
+        self._rng_states[0] = bit_generator.ctypes.state_address
+        self._next_double = bit_generator.ctypes.next_double
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_next_double"] = None  # C addresses are per process: bound again on the next reset or step
+        return state
 
     def render(self) -> np.ndarray | None:
         """With ``render_mode="rgb_array"``: the current state drawn without a display, ``(H, W, 3)`` uint8."""
@@ -366,6 +418,25 @@ _REWARD_KEYS = tuple(f"reward_{name}" for name in REWARD_TERMS)  # info keys, bu
 _OBS_LOW = np.array([-np.pi, -np.pi / 2, -np.pi] + [-np.inf] * 9, dtype=np.float32)
 
 
-def observation_space() -> gym.spaces.Box:
-    """The observation space of one vehicle: Euler angles bounded by their branch, the rest unbounded."""
-    return gym.spaces.Box(_OBS_LOW, -_OBS_LOW, dtype=np.float32)
+def observation_space(realism: RealismSettings | None = None) -> gym.spaces.Box:
+    """The observation space of one vehicle.
+
+    Euler angles are bounded by their branch and rotation-matrix entries by 1 (without noise, which may
+    push them beyond), the action history by the action space; the rest is unbounded.
+    """
+    realism = realism or RealismSettings()
+    low = np.full(realism.obs_size, -np.inf, dtype=np.float32)
+    noisy = realism.observation_noise is not None
+    if realism.observation == "euler" and not noisy:
+        low[:12] = _OBS_LOW
+    elif realism.observation == "rotation_matrix" and not noisy:
+        low[:9] = -1.0
+    low[realism.measurement_size :] = -1.0
+    return gym.spaces.Box(low, -low, dtype=np.float32)
+
+
+def params_from_row(row: np.ndarray, nominal: QuadParams) -> QuadParams:
+    """The :class:`QuadParams` of one packed row (``COLUMNS``), layout from ``nominal``."""
+    fields = {name: float(row[j]) for j, name in enumerate(FIELDS)}
+    inertia = None if row[P_IXX] == 0.0 else (float(row[P_IXX]), float(row[P_IYY]), float(row[P_IZZ]))
+    return QuadParams(**fields, layout=nominal.layout, inertia=inertia, source=nominal.source)

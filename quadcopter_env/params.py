@@ -1,8 +1,9 @@
-"""Physical parameters of the quadcopter: one frozen dataclass, two presets, YAML loading.
+"""Physical parameters of the quadcopter: one frozen dataclass, three presets, YAML loading.
 
-Every field is in SI units. Inertia and hover speed are derived, never stored, so a variant made with
-``dataclasses.replace`` can never disagree with itself. Fields may be scalars or ``(N,)`` arrays (one
-value per vehicle of a vector env); every check and derived value broadcasts.
+Every field is in SI units. The hover speed is derived, never stored, and so is the inertia unless it is
+given, so a variant made with ``dataclasses.replace`` can never disagree with itself. Numeric fields may
+be scalars or ``(N,)`` arrays (one value per vehicle of a vector env); every check and derived value
+broadcasts.
 """
 
 from __future__ import annotations
@@ -24,9 +25,17 @@ FIELDS: tuple[str, ...] = (
     "k_torque",
     "omega_min",
     "omega_max",
+    "motor_tau_up_s",
+    "motor_tau_down_s",
 )
+#: Columns of a packed row: the fields, then the inertia (0: the point mass of m and L) and the layout.
+COLUMNS: tuple[str, ...] = (*FIELDS, "inertia_xx", "inertia_yy", "inertia_zz", "layout_x")
 #: Column of each field in a packed row.
-P_MASS, P_ARM, P_G, P_K, P_KT, P_WMIN, P_WMAX = range(len(FIELDS))
+P_MASS, P_ARM, P_G, P_K, P_KT, P_WMIN, P_WMAX, P_TAU_UP, P_TAU_DOWN, P_IXX, P_IYY, P_IZZ, P_LAYOUT_X = range(
+    len(COLUMNS)
+)
+#: Airframe layouts: '+' (motors front, left, back, right) and 'x' (the Crazyflie's M1..M4).
+LAYOUTS: tuple[str, ...] = ("plus", "x")
 
 #: Key names of the original author's ``model.yaml`` and the field each one means.
 AUTHOR_KEYS: dict[str, str] = {
@@ -45,7 +54,7 @@ CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class QuadParams:
-    """Parameters of the '+'-layout quadcopter of model.md sections 2 and 6.
+    """Parameters of the quadcopter of model.md sections 2, 6 and 11.
 
     Attributes:
         mass: total mass m (kg).
@@ -55,6 +64,13 @@ class QuadParams:
         k_torque: drag-torque coefficient k_tau, yaw torque = k_tau * omega^2 (N m/(rad/s)^2).
         omega_min: lowest motor speed (rad/s); actions are clipped to it.
         omega_max: highest motor speed (rad/s); actions are clipped to it.
+        motor_tau_up_s: time constant of the first-order motor response while speeding up (s); 0 with
+            ``motor_tau_down_s`` 0: the motors reach each command at once (the paper).
+        motor_tau_down_s: the same while slowing down (s).
+        layout: ``"plus"`` (rotors on the body axes, order front, left, back, right) or ``"x"`` (rotors
+            at 45 degrees, the Bitcraze order M1 front-right, M2 back-right, M3 back-left, M4 front-left).
+        inertia: None for the paper's point mass (``I_xx = I_yy = m L^2 / 2``, ``I_zz = m L^2``), or the
+            diagonal body inertia ``(I_xx, I_yy, I_zz)`` (kg m^2).
     """
 
     mass: float
@@ -64,6 +80,10 @@ class QuadParams:
     k_torque: float
     omega_min: float
     omega_max: float
+    motor_tau_up_s: float = 0.0
+    motor_tau_down_s: float = 0.0
+    layout: str = "plus"
+    inertia: Any = None
     source: str = dataclasses.field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -88,17 +108,49 @@ class QuadParams:
         sizes = {np.size(getattr(self, n)) for n in FIELDS if np.ndim(getattr(self, n)) == 1}
         if len(sizes) > 1:
             raise ValueError(f"QuadParams{where}: per-vehicle arrays must share one length, got {sorted(sizes)}")
+        if np.any((np.asarray(self.motor_tau_up_s) > 0) != (np.asarray(self.motor_tau_down_s) > 0)):
+            raise ValueError(
+                f"QuadParams.motor_tau_up_s and motor_tau_down_s{where} must both be > 0 (motor lag) or both 0 "
+                f"(instant motors), got {self.motor_tau_up_s!r}, {self.motor_tau_down_s!r}"
+            )
+        if self.layout not in LAYOUTS:
+            raise ValueError(
+                f"QuadParams.layout{where} must be one of {', '.join(map(repr, LAYOUTS))}, got {self.layout!r}"
+            )
+        if self.inertia is not None:
+            try:
+                inertia = np.asarray(self.inertia, dtype=np.float64)
+            except (TypeError, ValueError):
+                inertia = np.full(1, np.nan)
+            if inertia.shape != (3,) or not np.all(np.isfinite(inertia)) or np.any(inertia <= 0):
+                raise ValueError(
+                    f"QuadParams.inertia{where} must be None or 3 positive numbers (I_xx, I_yy, I_zz) in kg m^2, "
+                    f"got {self.inertia!r}"
+                )
+            object.__setattr__(self, "inertia", tuple(float(v) for v in inertia))
 
     # Derived values (model.md sections 2 and 5).
     @property
     def inertia_t(self) -> float | np.ndarray:
-        """Transverse moment of inertia I_t = m L^2 / 2 (kg m^2), about c_x and c_y."""
-        return self.mass * self.arm_length**2 / 2.0
+        """Transverse moment of inertia about c_x (kg m^2): I_t = m L^2 / 2 for the point mass, else I_xx."""
+        return self.mass * self.arm_length**2 / 2.0 if self.inertia is None else self.inertia[0]
 
     @property
     def inertia_z(self) -> float | np.ndarray:
-        """Axial moment of inertia I_z = m L^2 (kg m^2), about the thrust axis c_z."""
-        return self.mass * self.arm_length**2
+        """Axial moment of inertia about the thrust axis c_z (kg m^2): I_z = m L^2 for the point mass."""
+        return self.mass * self.arm_length**2 if self.inertia is None else self.inertia[2]
+
+    @property
+    def inertia_diag(self) -> tuple[Any, Any, Any]:
+        """``(I_xx, I_yy, I_zz)`` (kg m^2): the given inertia, or the point mass's."""
+        if self.inertia is None:
+            return self.inertia_t, self.inertia_t, self.inertia_z
+        return self.inertia
+
+    @property
+    def has_motor_lag(self) -> bool:
+        """Whether the motors follow their commands with a first-order lag."""
+        return bool(np.any(np.asarray(self.motor_tau_up_s) > 0))
 
     @property
     def omega_hover(self) -> float | np.ndarray:
@@ -114,31 +166,46 @@ class QuadParams:
         return None
 
     def as_array(self, n: int | None = None) -> np.ndarray:
-        """Pack the fields (order :data:`FIELDS`) into a C-contiguous float64 ``(n, 7)`` array."""
+        """Pack the model (column order :data:`COLUMNS`) into a C-contiguous float64 ``(n, 13)`` array.
+
+        The inertia columns are 0 for the point mass: the kernel derives it from the row's m and L, so a
+        row whose mass or arm is drawn anew stays consistent.
+        """
         rows = self.num_vehicles if n is None else n
         rows = 1 if rows is None else rows
         if self.num_vehicles not in (None, rows):
             raise ValueError(f"QuadParams holds {self.num_vehicles} vehicles, but {rows} were asked for")
-        packed = np.empty((rows, len(FIELDS)), dtype=np.float64)
+        packed = np.zeros((rows, len(COLUMNS)), dtype=np.float64)
         for j, name in enumerate(FIELDS):
             packed[:, j] = getattr(self, name)
+        if self.inertia is not None:
+            packed[:, P_IXX : P_IZZ + 1] = self.inertia
+        packed[:, P_LAYOUT_X] = 1.0 if self.layout == "x" else 0.0
         return packed
 
     def to_dict(self) -> dict[str, Any]:
-        """The physical fields as plain Python values (lists for per-vehicle arrays)."""
+        """The physical fields as plain Python values (lists for per-vehicle arrays and the inertia); the
+        airframe and motor fields only where they differ from the paper's defaults."""
         out: dict[str, Any] = {}
         for name in FIELDS:
             value = getattr(self, name)
+            if name.startswith("motor_tau") and not self.has_motor_lag:
+                continue
             out[name] = value.tolist() if isinstance(value, np.ndarray) else value
+        if self.layout != "plus":
+            out["layout"] = self.layout
+        if self.inertia is not None:
+            out["inertia"] = list(self.inertia)
         return out
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, QuadParams):
             return NotImplemented
-        return all(np.array_equal(getattr(self, n), getattr(other, n)) for n in FIELDS)
+        same = all(np.array_equal(getattr(self, n), getattr(other, n)) for n in FIELDS)
+        return same and self.layout == other.layout and self.inertia == other.inertia
 
     def __hash__(self) -> int:
-        return hash(tuple(np.asarray(getattr(self, n)).tobytes() for n in FIELDS))
+        return hash((*(np.asarray(getattr(self, n)).tobytes() for n in FIELDS), self.layout, self.inertia))
 
 
 # Preset values and their sources: model.md section 6.
@@ -164,9 +231,27 @@ _CRAZYFLIE = {
 # omega_max = sqrt(2.25) w_h: cf2p.urdf thrust-to-weight ratio 2.25.
 _CRAZYFLIE["omega_max"] = 1.5 * 0.5 * math.sqrt(_CRAZYFLIE["mass"] * _CRAZYFLIE["g"] / _CRAZYFLIE["k_force"])
 
+# The Crazyflie 2.x as flown (model.md section 11.1, each value with its source).
+_RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
+_CF2X = {
+    "mass": 0.027,  # Bitcraze spec 27 g; learning-to-fly and gym-pybullet-drones cf2x.urdf use 0.027
+    "arm_length": 0.046,  # Bitcraze firmware ARM_LENGTH (centre to rotor), 92 mm motor-to-motor diagonal
+    "g": 9.81,
+    "k_force": 3.16e-10 / _RPM**2,  # 3.16e-10 N/rpm^2 (Foerster 2015 via gym-pybullet-drones, learning-to-fly)
+    "omega_min": 0.0,
+    "omega_max": 21702.0 * _RPM,  # 21,702 rpm (learning-to-fly, gym-pybullet-drones): T/W 2.25
+    "motor_tau_up_s": 0.0555,  # rl-tools crazyflie parameters (2025 identification), rising
+    "motor_tau_down_s": 0.2494,  # the same, falling
+    "layout": "x",  # Bitcraze motor numbering, power_distribution_quadrotor.c
+    "inertia": (16.571710e-6, 16.655602e-6, 29.261652e-6),  # Foerster 2015, firmware controller_lee.c
+}
+_CF2X["k_torque"] = 0.005965 * _CF2X["k_force"]  # torque/thrust ratio 0.005965 m (Foerster via learning-to-fly)
+
 PRESETS: dict[str, QuadParams] = {
     "seed": QuadParams(**_SEED, source="preset 'seed'"),
+    # The '+' variant of the Crazyflie with the paper's point-mass inertia and instant motors.
     "crazyflie": QuadParams(**_CRAZYFLIE, source="preset 'crazyflie'"),
+    "cf2x": QuadParams(**_CF2X, source="preset 'cf2x'"),
 }
 
 
@@ -176,14 +261,17 @@ def params_from_mapping(values: Mapping[str, Any], source: str = "mapping") -> Q
     Unknown keys, missing keys and non-numeric values raise ``ValueError`` naming the key and ``source``.
     Without ``omega_max`` the motors may spin up to twice the hover speed (as for the author's file).
     """
-    fields: dict[str, float] = {}
+    fields: dict[str, Any] = {}
     for key, value in values.items():
         name = AUTHOR_KEYS.get(key, key)
-        if name not in FIELDS:
-            known = ", ".join(FIELDS + tuple(AUTHOR_KEYS))
+        if name not in (*FIELDS, "layout", "inertia"):
+            known = ", ".join((*FIELDS, "layout", "inertia", *AUTHOR_KEYS))
             raise ValueError(f"unknown key {key!r} in {source}; known keys: {known}")
         if name in fields:
             raise ValueError(f"key {key!r} in {source} sets {name!r} a second time")
+        if name in ("layout", "inertia"):
+            fields[name] = value  # QuadParams checks them and names the source
+            continue
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(
                 f"key {key!r} in {source} must be a number, got {value!r} "

@@ -11,18 +11,77 @@ Autoreset draws each new start state inside the kernel from the sub-env's own ``
 through the bit generator's C interface (``bit_generator.ctypes``: ``next_double`` and ``state_address``,
 NumPy's documented route for Numba). ``-1 + 2 * next_double()`` is exactly what ``rng.uniform(-1, 1)``
 computes, so the draws equal those of N single envs, and each generator's state advances as theirs would.
+The single env steps through the same interface with its own generator, so its realism draws (Gaussians
+by Box-Muller on those doubles: :func:`gauss_s`) are the same numbers too.
+
+Each vehicle carries one float64 row ``vehicle[i]`` (columns ``V_*`` of :mod:`quadcopter_env.realism`):
+its episode's packed model (the nominal ``params[i]``, or the draws of ``randomize``) with the ``P_*``
+columns of :mod:`quadcopter_env.params`, then its motor speeds, disturbance and observation buffers. The
+env-wide realism options are one packed array ``options`` (columns ``O_*``). With every option off the
+step is the paper's, bit for bit as before the options existed.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
-from quadcopter_env.dynamics import rk4_s, wrench_s
-from quadcopter_env.params import P_WMAX, P_WMIN
+from quadcopter_env.dynamics import rk4_motor_s, rk4_s, wrench_s
+from quadcopter_env.params import (
+    COLUMNS,
+    P_ARM,
+    P_G,
+    P_IXX,
+    P_IYY,
+    P_IZZ,
+    P_K,
+    P_KT,
+    P_MASS,
+    P_TAU_DOWN,
+    P_TAU_UP,
+    P_WMAX,
+    P_WMIN,
+)
+from quadcopter_env.realism import (
+    O_ACCEL_LSB,
+    O_ACCEL_SIGMA,
+    O_DELAY,
+    O_DISTURB,
+    O_FLAGS_ANY,
+    O_FORCE_SIGMA,
+    O_GUST_DECAY,
+    O_GUST_DRIVE,
+    O_GUST_SIGMA,
+    O_GYRO_LSB,
+    O_GYRO_SIGMA,
+    O_HISTORY,
+    O_MEASURE_SIZE,
+    O_MODE,
+    O_NOISE,
+    O_NOISE_ORI,
+    O_NOISE_POS,
+    O_NOISE_RATE,
+    O_NOISE_VEL,
+    O_RANDOMIZE,
+    O_RANGES,
+    O_TORQUE_SIGMA,
+    V_DIST,
+    V_DIST_CONST,
+    V_GUST,
+    V_HOVER_ACTION,
+    V_MOTOR,
+    V_OMEGA_HOVER,
+    V_RING,
+    V_RING_POS,
+)
+from quadcopter_env.rotations import euler_from_quat_s
 from quadcopter_env.tasks import motor_speed_s, observe_s, reward_s, start_state_s, termination_code_s, tilt_s
+
+_NUM_COLUMNS = len(COLUMNS)
+_DEG_PER_RAD = 180.0 / math.pi  # as quadcopter_env.sensors
 
 
 @njit(cache=True)
@@ -36,17 +95,244 @@ def first_bad_action(action: np.ndarray) -> int:
 
 
 @njit(cache=True, inline="always")
+def gauss_s(next_double: Any, state: Any) -> float:
+    """One standard normal draw from two doubles of the generator (Box-Muller; ``1 - u`` lies in (0, 1])."""
+    u1 = 1.0 - next_double(state)
+    u2 = next_double(state)
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+@njit(cache=True, inline="always")
+def _quantized_s(value: float, lsb: float) -> float:
+    """``value`` through an int16 register of ``lsb`` counts per unit: rounded (ties away from 0), clamped."""
+    scaled = value * lsb
+    t = math.trunc(scaled)
+    counts = t + math.copysign(1.0, scaled) if abs(scaled - t) == 0.5 else np.rint(scaled)
+    return min(32767.0, max(-32768.0, counts)) / lsb
+
+
+@njit(cache=True, inline="always")
+def measure_s(
+    x: np.ndarray,
+    target: np.ndarray,
+    v: np.ndarray,
+    options: np.ndarray,
+    next_double: Any,
+    rng_state: Any,
+    out: np.ndarray,
+) -> None:
+    """Write one measurement of the true state ``x`` (mode and noise of ``options``) into ``out``."""
+    mode, noisy = options[O_MODE], options[O_NOISE] != 0.0
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    if mode == 0.0:
+        observe_s(x, target, out)
+        first, n_ori, n_rate = 6, 3, 3
+    elif mode == 1.0:
+        out[0] = 1.0 - 2.0 * (qy * qy + qz * qz)
+        out[1] = 2.0 * (qx * qy - qw * qz)
+        out[2] = 2.0 * (qx * qz + qw * qy)
+        out[3] = 2.0 * (qx * qy + qw * qz)
+        out[4] = 1.0 - 2.0 * (qx * qx + qz * qz)
+        out[5] = 2.0 * (qy * qz - qw * qx)
+        out[6] = 2.0 * (qx * qz - qw * qy)
+        out[7] = 2.0 * (qy * qz + qw * qx)
+        out[8] = 1.0 - 2.0 * (qx * qx + qy * qy)
+        out[9], out[10], out[11] = x[10], x[11], x[12]
+        for j in range(3):
+            out[12 + j] = x[j] - target[j]
+            out[15 + j] = x[3 + j]
+        first, n_ori, n_rate = 12, 9, 3
+    else:
+        # Accelerometer: f_C = (0, 0, T/m) + R_NC^T F / m in this drag-free model; gyro: w_C. Both pass
+        # the sensor's noise (g, dps) and int16 registers, reported in m/s^2 and rad/s.
+        u = 0.0
+        for j in range(4):
+            w = min(v[P_WMAX], max(v[P_WMIN], v[V_MOTOR + j]))
+            u += w * w
+        m, g = v[P_MASS], v[P_G]
+        fx, fy, fz = v[V_DIST] / m, v[V_DIST + 1] / m, v[V_DIST + 2] / m
+        acc = (
+            (1.0 - 2.0 * (qy * qy + qz * qz)) * fx + 2.0 * (qx * qy + qw * qz) * fy + 2.0 * (qx * qz - qw * qy) * fz,
+            2.0 * (qx * qy - qw * qz) * fx + (1.0 - 2.0 * (qx * qx + qz * qz)) * fy + 2.0 * (qy * qz + qw * qx) * fz,
+            v[P_K] * u / m
+            + 2.0 * (qx * qz + qw * qy) * fx
+            + 2.0 * (qy * qz - qw * qx) * fy
+            + (1.0 - 2.0 * (qx * qx + qy * qy)) * fz,
+        )
+        a_lsb, a_sigma = options[O_ACCEL_LSB], options[O_ACCEL_SIGMA]
+        g_lsb, g_sigma = options[O_GYRO_LSB], options[O_GYRO_SIGMA]
+        for j in range(3):
+            a_g = acc[j] / g
+            if a_sigma > 0.0:
+                a_g += a_sigma * gauss_s(next_double, rng_state)
+            out[j] = _quantized_s(a_g, a_lsb) * g
+        for j in range(3):
+            dps = x[10 + j] * _DEG_PER_RAD
+            if g_sigma > 0.0:
+                dps += g_sigma * gauss_s(next_double, rng_state)
+            out[3 + j] = _quantized_s(dps, g_lsb) / _DEG_PER_RAD
+        for j in range(3):
+            out[6 + j] = x[j] - target[j]
+            out[9 + j] = x[3 + j]
+        first, n_ori, n_rate = 6, 0, 0
+    if noisy:
+        # Entry order: orientation, angular velocity, position, velocity (the layout of every mode).
+        for j in range(n_ori):
+            out[j] += options[O_NOISE_ORI] * gauss_s(next_double, rng_state)
+        for j in range(n_ori, n_ori + n_rate):
+            out[j] += options[O_NOISE_RATE] * gauss_s(next_double, rng_state)
+        for j in range(first, first + 3):
+            out[j] += options[O_NOISE_POS] * gauss_s(next_double, rng_state)
+        for j in range(first + 3, first + 6):
+            out[j] += options[O_NOISE_VEL] * gauss_s(next_double, rng_state)
+
+
+@njit(cache=True, inline="always")
+def _observe_realism_s(
+    x: np.ndarray,
+    target: np.ndarray,
+    v: np.ndarray,
+    options: np.ndarray,
+    next_double: Any,
+    rng_state: Any,
+    obs: np.ndarray,
+    start: bool,
+) -> None:
+    """Measure, push the measurement into the delay ring, and write the delayed one into ``obs``.
+
+    At the start of an episode (``start``) every ring slot holds the first measurement.
+    """
+    size, slots = int(options[O_MEASURE_SIZE]), int(options[O_DELAY]) + 1
+    pos = 0 if start else (int(v[V_RING_POS]) + 1) % slots
+    v[V_RING_POS] = pos
+    newest = V_RING + pos * size
+    measure_s(x, target, v, options, next_double, rng_state, v[newest : newest + size])
+    if start:
+        for slot in range(slots):
+            for j in range(size):
+                v[V_RING + slot * size + j] = v[newest + j]
+    oldest = V_RING + ((pos + 1) % slots) * size
+    for j in range(size):
+        obs[j] = v[oldest + j]
+
+
+@njit(cache=True, inline="always")
+def _push_history_s(
+    v: np.ndarray, options: np.ndarray, obs: np.ndarray, a0: float, a1: float, a2: float, a3: float, start: bool
+) -> None:
+    """Append the action ``(a0..a3)`` to the history (at the start: fill it) and copy it after the measurement."""
+    size, history = int(options[O_MEASURE_SIZE]), int(options[O_HISTORY])
+    if history == 0:
+        return
+    hist = V_RING + (int(options[O_DELAY]) + 1) * size
+    if start:
+        for k in range(history - 1):
+            v[hist + 4 * k], v[hist + 4 * k + 1], v[hist + 4 * k + 2], v[hist + 4 * k + 3] = a0, a1, a2, a3
+    else:
+        for j in range(4 * (history - 1)):
+            v[hist + j] = v[hist + 4 + j]
+    last = hist + 4 * (history - 1)
+    v[last], v[last + 1], v[last + 2], v[last + 3] = a0, a1, a2, a3
+    for j in range(4 * history):
+        obs[size + j] = v[hist + j]
+
+
+@njit(cache=True, inline="always")
+def _uniform_in_s(options: np.ndarray, j: int, next_double: Any, rng_state: Any) -> float:
+    lo, hi = options[O_RANGES + 2 * j], options[O_RANGES + 2 * j + 1]
+    return lo + (hi - lo) * next_double(rng_state)
+
+
+@njit(cache=True, inline="always")
+def begin_episode_s(
+    i: int,
+    x: np.ndarray,
+    params: np.ndarray,
+    vehicle: np.ndarray,
+    options: np.ndarray,
+    target: np.ndarray,
+    next_double: Any,
+    rng_states: np.ndarray,
+    obs: np.ndarray,
+) -> None:
+    """Start vehicle ``i``'s episode after its start state ``x[i]`` is set: draw its model (``randomize``)
+    and disturbance, set its motors to the hover speed, write its first observation into ``obs[i]``.
+
+    Draw order (the same in every env): the model's quantities in RANDOMIZABLE order, the constant force
+    and torque, the gust, then the measurement noise.
+    """
+    v, p, rng = vehicle[i], params[i], rng_states[i]
+    if options[O_RANDOMIZE] != 0.0:
+        for j in range(_NUM_COLUMNS):
+            v[j] = p[j]
+        scale, twr = 1.0, 0.0
+        for j in range(8):
+            if not math.isnan(options[O_RANGES + 2 * j]):
+                value = _uniform_in_s(options, j, next_double, rng)
+                if j == 0:
+                    v[P_MASS] = value
+                elif j == 1:
+                    scale = value
+                elif j == 2:
+                    v[P_ARM] = value
+                elif j == 3:
+                    v[P_K] = value
+                elif j == 4:
+                    v[P_KT] = value
+                elif j == 5:
+                    v[P_TAU_UP] = value
+                elif j == 6:
+                    v[P_TAU_DOWN] = value
+                else:
+                    twr = value
+        if scale != 1.0:
+            m, L = v[P_MASS], v[P_ARM]
+            if v[P_IXX] == 0.0:
+                v[P_IXX] = v[P_IYY] = 0.5 * m * L * L
+                v[P_IZZ] = m * L * L
+            v[P_IXX] *= scale
+            v[P_IYY] *= scale
+            v[P_IZZ] *= scale
+        if twr > 0.0:
+            v[P_WMAX] = math.sqrt(twr * v[P_MASS] * v[P_G] / (4.0 * v[P_K]))
+        lo, hi = v[P_WMIN], v[P_WMAX]
+        w_h = 0.5 * math.sqrt(v[P_MASS] * v[P_G] / v[P_K])
+        v[V_OMEGA_HOVER] = w_h
+        v[V_HOVER_ACTION] = 2.0 * (w_h - lo) / (hi - lo) - 1.0
+    for j in range(4):
+        v[V_MOTOR + j] = v[V_OMEGA_HOVER]
+    if options[O_DISTURB] != 0.0:
+        for j in range(3):
+            v[V_DIST_CONST + j] = options[O_FORCE_SIGMA] * gauss_s(next_double, rng)
+        for j in range(3):
+            v[V_DIST_CONST + 3 + j] = options[O_TORQUE_SIGMA] * gauss_s(next_double, rng)
+        for j in range(3):
+            # The gust starts in its stationary distribution.
+            v[V_GUST + j] = options[O_GUST_SIGMA] * gauss_s(next_double, rng) if options[O_GUST_SIGMA] > 0 else 0.0
+        for j in range(6):
+            v[V_DIST + j] = v[V_DIST_CONST + j] + (v[V_GUST + j] if j < 3 else 0.0)
+    if options[O_FLAGS_ANY] == 0.0:
+        observe_s(x[i], target[i], obs[i])
+    else:
+        _observe_realism_s(x[i], target[i], v, options, next_double, rng, obs[i], True)
+        a_h = v[V_HOVER_ACTION]  # the motors start at the hover speed: so does the action history
+        _push_history_s(v, options, obs[i], a_h, a_h, a_h, a_h, True)
+
+
+@njit(cache=True, inline="always")
 def step_vehicle_s(
     i: int,
     x: np.ndarray,
     action: np.ndarray,
-    params: np.ndarray,
-    hover_action: np.ndarray,
+    vehicle: np.ndarray,
+    options: np.ndarray,
     target: np.ndarray,
     h: float,
     substeps: int,
     weights: np.ndarray,
     limits: np.ndarray,
+    next_double: Any,
+    rng_states: np.ndarray,
     obs: np.ndarray,
     terms: np.ndarray,
     reward: np.ndarray,
@@ -54,16 +340,37 @@ def step_vehicle_s(
     omega: np.ndarray,
 ) -> None:
     """Advance vehicle ``i`` by one control period in place; the arguments are those of :func:`step_kernel`."""
-    p, a, x_i, target_i, omega_i = params[i], action[i], x[i], target[i], omega[i]
+    p, a, x_i, target_i, omega_i = vehicle[i], action[i], x[i], target[i], omega[i]
     for j in range(4):
         a[j] = min(1.0, max(-1.0, a[j]))
         omega_i[j] = motor_speed_s(a[j], p[P_WMIN], p[P_WMAX])
-    rk4_s(x_i, wrench_s(omega_i, p), h, substeps)
-    yaw = observe_s(x_i, target_i, obs[i])
+    if options[O_DISTURB] != 0.0:
+        # The gust: the exact discretisation of its OU process, held over the period.
+        rng = rng_states[i]
+        for j in range(3):
+            g = p[V_GUST + j] * options[O_GUST_DECAY] + options[O_GUST_DRIVE] * gauss_s(next_double, rng)
+            p[V_GUST + j] = g
+            p[V_DIST + j] = p[V_DIST_CONST + j] + g
+    dist = p[V_DIST : V_DIST + 6]
+    if p[P_TAU_UP] > 0.0:
+        motor = p[V_MOTOR : V_MOTOR + 4]
+        rk4_motor_s(x_i, motor, omega_i, p, dist, h, substeps)
+        for j in range(4):
+            omega_i[j] = motor[j]
+    else:
+        rk4_s(x_i, wrench_s(omega_i, p, dist), h, substeps)
+        for j in range(4):
+            p[V_MOTOR + j] = omega_i[j]
+    if options[O_FLAGS_ANY] == 0.0:
+        yaw = observe_s(x_i, target_i, obs[i])
+    else:
+        yaw = euler_from_quat_s(x_i[6], x_i[7], x_i[8], x_i[9])[2]
+        _observe_realism_s(x_i, target_i, p, options, next_double, rng_states[i], obs[i], False)
+        _push_history_s(p, options, obs[i], a[0], a[1], a[2], a[3], False)
     tilt = tilt_s(x_i)
     code = termination_code_s(x_i, target_i, limits, tilt)
     termination[i] = code
-    reward[i] = reward_s(x_i, a, hover_action[i], target_i, code != 0, weights, terms[i], yaw, tilt)
+    reward[i] = reward_s(x_i, a, p[V_HOVER_ACTION], target_i, code != 0, weights, terms[i], yaw, tilt)
 
 
 def _kernel(**options: Any) -> Any:
@@ -81,13 +388,15 @@ def _kernel(**options: Any) -> Any:
 def step_kernel(
     x: np.ndarray,
     action: np.ndarray,
-    params: np.ndarray,
-    hover_action: np.ndarray,
+    vehicle: np.ndarray,
+    options: np.ndarray,
     target: np.ndarray,
     h: float,
     substeps: int,
     weights: np.ndarray,
     limits: np.ndarray,
+    next_double: Any,
+    rng_states: np.ndarray,
     obs: np.ndarray,
     terms: np.ndarray,
     reward: np.ndarray,
@@ -99,28 +408,46 @@ def step_kernel(
     Args:
         x: ``(N, 13)`` states, updated in place.
         action: ``(N, 4)`` finite actions, clipped to [-1, 1] in place, then mapped to motor speeds.
-        params: ``(N, 7)`` packed :class:`~quadcopter_env.params.QuadParams` rows.
-        hover_action: ``(N,)`` action that commands the hover speed (for the effort term).
+        vehicle: ``(N, W)`` vehicle rows (``V_*`` columns: the episode's packed model first), updated in place.
+        options: the packed realism options (``O_*`` columns of :mod:`quadcopter_env.realism`).
         target: ``(N, 3)`` target positions (m, frame N).
         h: RK4 step (s); ``substeps * h`` is the control period.
         weights: reward weights, :data:`~quadcopter_env.tasks.REWARD_TERMS` order.
         limits: :meth:`~quadcopter_env.tasks.HoverTask.limits`.
-        obs, terms, reward, termination, omega: outputs, ``(N, 12)``, ``(N, K)``, ``(N,)``, the
+        next_double, rng_states: the C interface of the vehicles' generators (one state address each).
+        obs, terms, reward, termination, omega: outputs, ``(N, obs_size)``, ``(N, K)``, ``(N,)``, the
             termination code ``(N,)`` (0 while flying, :data:`~quadcopter_env.tasks.TERMINATION_REASONS`)
-            and the applied motor speeds ``(N, 4)`` (rad/s).
+            and the motor speeds at the end of the period ``(N, 4)`` (rad/s).
     """
     for i in range(x.shape[0]):
         step_vehicle_s(
-            i, x, action, params, hover_action, target, h, substeps, weights, limits, obs, terms, reward, termination,
-            omega,
+            i, x, action, vehicle, options, target, h, substeps, weights, limits, next_double, rng_states, obs,
+            terms, reward, termination, omega,
         )  # fmt: skip
 
 
 @njit(cache=True)
 def observe_kernel(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> None:
-    """Observations ``(N, 12)`` of states ``(N, 13)``; the same function the step uses."""
+    """Euler observations ``(N, 12)`` of states ``(N, 13)``; the same function the step uses."""
     for i in range(x.shape[0]):
         observe_s(x[i], target[i], obs[i])
+
+
+@njit(cache=True)
+def begin_episode_kernel(
+    rows: np.ndarray,
+    x: np.ndarray,
+    params: np.ndarray,
+    vehicle: np.ndarray,
+    options: np.ndarray,
+    target: np.ndarray,
+    next_double: Any,
+    rng_states: np.ndarray,
+    obs: np.ndarray,
+) -> None:
+    """:func:`begin_episode_s` for the vehicles ``rows`` (int indices) whose start states are set."""
+    for r in range(rows.shape[0]):
+        begin_episode_s(rows[r], x, params, vehicle, options, target, next_double, rng_states, obs)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -130,9 +457,8 @@ def observe_kernel(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> None:
 class VectorModel(NamedTuple):
     """The read-only arrays of N vehicles that the vector kernels take (built once per env)."""
 
-    params: np.ndarray  #: (N, 7) packed QuadParams rows
-    hover_action: np.ndarray  #: (N,) action of the hover speed
-    omega_hover: np.ndarray  #: (N,) hover speed (rad/s), the motor speed reported after a reset
+    params: np.ndarray  #: (N, C) nominal packed QuadParams rows (the start of each episode's model)
+    options: np.ndarray  #: packed realism options (O_* columns)
     target: np.ndarray  #: (N, 3) target positions (m, N)
     weights: np.ndarray  #: reward weights, REWARD_TERMS order
     limits: np.ndarray  #: HoverTask.limits()
@@ -145,26 +471,27 @@ class VectorState(NamedTuple):
     x: np.ndarray  #: (N, 13) float64 states
     steps: np.ndarray  #: (N,) int64 control steps since the episode began
     uniform: np.ndarray  #: (N, 12) float64 work rows for the start-state draws
+    vehicle: np.ndarray  #: (N, W) float64 vehicle rows (V_* columns: episode model, motors, buffers)
 
 
 class VectorStepOut(NamedTuple):
     """What one vector step writes for every vehicle, in new arrays each step (callers may keep them)."""
 
-    obs: np.ndarray  #: (N, 12) float32 observations (after an autoreset: of the new episode)
+    obs: np.ndarray  #: (N, obs_size) float32 observations (after an autoreset: of the new episode)
     reward: np.ndarray  #: (N,) float64 rewards
     terminated: np.ndarray  #: (N,) bool, the physics failed on this step
     truncated: np.ndarray  #: (N,) bool, the step budget ran out on this step
     terms: np.ndarray  #: (N, K) float64 weighted reward terms (zeros after a reset)
     termination: np.ndarray  #: (N,) int8 termination codes (0 after a reset)
     state: np.ndarray  #: (N, 13) float64 states (after an autoreset: the new start state)
-    omega: np.ndarray  #: (N, 4) float64 motor speeds applied (rad/s; the hover speed after a reset)
+    omega: np.ndarray  #: (N, 4) float64 motor speeds at the end of the step (rad/s; the hover speed after a reset)
 
 
 class VectorFinal(NamedTuple):
     """How episodes ended, before their same-step autoreset: one row per vehicle (kernel buffers, reused) or
     one row per ended episode (what the vector env returns)."""
 
-    obs: np.ndarray  #: (., 12) float32 last observation
+    obs: np.ndarray  #: (., obs_size) float32 last observation
     terms: np.ndarray  #: (., K) weighted reward terms of the last step
     termination: np.ndarray  #: (.,) int8 termination code
     state: np.ndarray  #: (., 13) last state
@@ -200,8 +527,7 @@ def draw_start_s(
 @njit(cache=True)
 def draw_start_kernel(
     params: np.ndarray,
-    hover_action: np.ndarray,
-    omega_hover: np.ndarray,
+    options: np.ndarray,
     target: np.ndarray,
     weights: np.ndarray,
     limits: np.ndarray,
@@ -209,16 +535,20 @@ def draw_start_kernel(
     x: np.ndarray,
     steps: np.ndarray,
     uniform: np.ndarray,
+    vehicle: np.ndarray,
     rows: np.ndarray,
     next_double: Any,
     rng_states: np.ndarray,
+    obs: np.ndarray,
 ) -> None:
-    """Draw start states of the vehicles ``rows`` (int indices) from their generators; zero their counters.
+    """Start new episodes of the vehicles ``rows`` (int indices): draw their start states from their
+    generators, zero their counters, begin their episodes (:func:`begin_episode_s`), observe into ``obs``.
 
-    Called as ``draw_start_kernel(*model, *state, rows, next_double, rng_states)``.
+    Called as ``draw_start_kernel(*model, *state, rows, next_double, rng_states, obs)``.
     """
     for r in range(rows.shape[0]):
         draw_start_s(rows[r], x, steps, uniform, target, start_ranges, next_double, rng_states)
+        begin_episode_s(rows[r], x, params, vehicle, options, target, next_double, rng_states, obs)
 
 
 def _make_vector_step_kernel(parallel: bool) -> Any:
@@ -232,8 +562,7 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
     @_kernel(parallel=parallel)
     def vector_step(
         params: np.ndarray,
-        hover_action: np.ndarray,
-        omega_hover: np.ndarray,
+        options: np.ndarray,
         target: np.ndarray,
         weights: np.ndarray,
         limits: np.ndarray,
@@ -241,6 +570,7 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
         x: np.ndarray,
         steps: np.ndarray,
         uniform: np.ndarray,
+        vehicle: np.ndarray,
         action: np.ndarray,
         h: float,
         substeps: int,
@@ -267,8 +597,8 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
             reset = reset_first[i]
             if not reset:
                 step_vehicle_s(
-                    i, x, action, params, hover_action, target, h, substeps, weights, limits, obs, terms, reward,
-                    termination, omega,
+                    i, x, action, vehicle, options, target, h, substeps, weights, limits, next_double, rng_states,
+                    obs, terms, reward, termination, omega,
                 )  # fmt: skip
                 steps[i] += 1
                 terminated[i] = termination[i] != 0
@@ -288,11 +618,11 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
             if reset:
                 # What the single env's reset reports: the new start, zero terms, hover speeds.
                 draw_start_s(i, x, steps, uniform, target, start_ranges, next_double, rng_states)
-                observe_s(x[i], target[i], obs[i])
+                begin_episode_s(i, x, params, vehicle, options, target, next_double, rng_states, obs)
                 for j in range(terms.shape[1]):
                     terms[i, j] = 0.0
                 for j in range(4):
-                    omega[i, j] = omega_hover[i]
+                    omega[i, j] = vehicle[i, V_MOTOR + j]
                 termination[i] = 0
             _copy_row(x, state_out, i)
 

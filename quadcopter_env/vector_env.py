@@ -12,20 +12,22 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from quadcopter_env.env import EnvSettings, check_action_shape, observation_space
-from quadcopter_env.params import FIELDS, QuadParams
+from quadcopter_env.env import EnvSettings, check_action_shape, observation_space, params_from_row
+from quadcopter_env.params import COLUMNS, FIELDS, QuadParams
+from quadcopter_env.realism import V_DIST, V_MOTOR
 from quadcopter_env.simulator import (
     VectorFinal,
     VectorModel,
     VectorState,
     VectorStepOut,
+    begin_episode_kernel,
     draw_start_kernel,
     first_bad_action,
     observe_kernel,
     vector_step_kernel,
     vector_step_kernel_parallel,
 )
-from quadcopter_env.tasks import OBS_SIZE, REWARD_TERMS, TERMINATION_REASONS
+from quadcopter_env.tasks import REWARD_TERMS, TERMINATION_REASONS
 
 _REASONS = np.array(TERMINATION_REASONS, dtype=object)
 
@@ -123,6 +125,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.num_envs = n = int(num_envs)
         self.settings = s = EnvSettings.from_kwargs(**kwargs)
+        s.realism.check_params(s.params)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
@@ -133,16 +136,23 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self.parallel = bool(parallel)
         self.metadata = {**self.metadata, "render_fps": s.control_hz, "autoreset_mode": self.autoreset_mode}
 
-        self.single_observation_space = observation_space()
+        self.single_observation_space = observation_space(s.realism)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
 
         self._model = _vector_model(s, n)
-        self._state = VectorState(x=np.zeros((n, 13)), steps=np.zeros(n, dtype=np.int64), uniform=np.zeros((n, 12)))
+        self._state = VectorState(
+            x=np.zeros((n, 13)), steps=np.zeros(n, dtype=np.int64), uniform=np.zeros((n, 12)), vehicle=s.vehicle_rows(n)
+        )
         self._h = s.dt / s.substeps
         self._action = np.zeros((n, 4))
-        self._final = _final_buffers(n)  # written by the kernel only for episodes that end
+        self._obs_size = s.obs_size
+        self._final = _final_buffers(n, s.obs_size)  # written by the kernel only for episodes that end
+        # The last observation of every sub-env (a reset returns it for the sub-envs it does not reset).
+        self._last_obs = np.zeros((n, s.obs_size), dtype=np.float32)
+        if not s.realism.any:
+            observe_kernel(self._state.x, self._model.target, self._last_obs)
         self._last_omega = np.zeros((n, 4))  # motor speeds of the last step or reset, for render()
         self._reset_first = np.zeros(n, dtype=bool)  # next-step autoreset: ended on the previous step
         self._started = np.zeros(n, dtype=bool)  # reset at least once
@@ -158,6 +168,14 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     def params(self) -> QuadParams:
         """The model's parameters (fields are scalars, or ``(N,)`` arrays for per-vehicle values)."""
         return self.settings.params
+
+    @property
+    def episode_params(self) -> QuadParams:
+        """The parameters of the current episodes, ``(N,)`` arrays: nominal, or those ``randomize`` drew."""
+        rows = self._state.vehicle[:, : len(COLUMNS)]
+        fields = {name: rows[:, j].copy() for j, name in enumerate(FIELDS)}
+        one = params_from_row(rows[0], self.params)
+        return dataclasses.replace(one, **fields) if self.settings.realism.randomize is not None else self.params
 
     @property
     def states(self) -> np.ndarray:
@@ -197,23 +215,29 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         for i, row_seed in zip(rows, _seed_list(seed, n)[rows], strict=True):
             if row_seed is not None or self._rngs[i] is None:
                 self._seed_row(i, row_seed)
+        self._last_obs = self._last_obs.copy()  # the old one may be a step's observation a caller keeps
+        m, st = self._model, self._state
         if options:
             # Exact start states: the single env's own option handling, once per reset sub-env.
             for i in rows:
-                self._state.x[i] = self.settings.start_state(self._rngs[i], options)
-            self._state.steps[rows] = 0
+                st.x[i] = self.settings.start_state(self._rngs[i], options)
+            st.steps[rows] = 0
+            begin_episode_kernel(
+                rows, st.x, m.params, st.vehicle, m.options, m.target, self._next_double, self._rng_states,
+                self._last_obs,
+            )  # fmt: skip
         else:
-            draw_start_kernel(*self._model, *self._state, rows, self._next_double, self._rng_states)
+            draw_start_kernel(*m, *st, rows, self._next_double, self._rng_states, self._last_obs)
         self._started[rows] = True
         self._reset_first[rows] = False
-        obs = np.empty((n, OBS_SIZE), dtype=np.float32)
-        observe_kernel(self._state.x, self._model.target, obs)
+        obs = self._last_obs.copy()
         k = rows.shape[0]
-        omega = np.repeat(self._model.omega_hover[rows, None], 4, axis=1)
+        omega = st.vehicle[rows, V_MOTOR : V_MOTOR + 4].copy()
         terms = np.zeros((k, len(REWARD_TERMS)))
         self._last_omega = self._last_omega.copy()  # the old one may be a step's info array a caller keeps
         self._last_omega[rows] = omega
         infos = _info_dict(terms, np.zeros(k, dtype=np.int8), self._state.x[rows], omega, rows, n)
+        self._realism_infos(infos, rows)
         return obs, infos
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
@@ -221,6 +245,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         out, rows, final = self.step_arrays(actions)
         n = self.num_envs
         infos = _info_dict(out.terms, out.termination, out.state, out.omega, None, n)
+        self._realism_infos(infos, None)
         if rows.shape[0]:
             ended = np.zeros(n, dtype=bool)
             ended[rows] = True
@@ -249,7 +274,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         bad = first_bad_action(self._action)
         if bad >= 0:
             raise ValueError(f"actions must be finite, got {np.asarray(actions)[bad]!r} for sub-env {bad}")
-        out = _new_out(self.num_envs)
+        out = _new_out(self.num_envs, self._obs_size)
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         kernel = vector_step_kernel_parallel if self.parallel else vector_step_kernel
         kernel(
@@ -257,6 +282,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             same_step, self._reset_first, self._next_double, self._rng_states, *out, *self._final,
         )  # fmt: skip
         self._last_omega = out.omega
+        self._last_obs = out.obs
         ended = out.terminated | out.truncated
         if same_step:
             rows = np.flatnonzero(ended)
@@ -264,6 +290,19 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             self._reset_first = ended
             rows = np.zeros(0, dtype=np.int64)
         return VectorStep(out, rows, VectorFinal(*(buffer[rows] for buffer in self._final)))
+
+    def _realism_infos(self, infos: dict[str, Any], rows: np.ndarray | None) -> None:
+        """Add the disturbance and the drawn parameters (when those options are on) to ``infos``."""
+        realism, n, vehicle = self.settings.realism, self.num_envs, self._state.vehicle
+        extra = {}
+        if realism.disturbance is not None:
+            extra["disturbance"] = vehicle[:, V_DIST : V_DIST + 6]
+        if realism.randomize is not None:
+            extra["episode_params"] = vehicle[:, : len(COLUMNS)]
+        for key, values in extra.items():
+            mask = np.ones(n, dtype=bool) if rows is None else np.isin(np.arange(n), rows)
+            infos[key] = np.where(mask[:, None], values, 0.0)
+            infos[f"_{key}"] = mask
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """With ``render_mode="rgb_array"``: one frame per sub-env, as ``SyncVectorEnv`` returns them."""
@@ -345,8 +384,7 @@ def _vector_model(settings: EnvSettings, n: int) -> VectorModel:
     k = settings.kernel_arrays(n)
     return VectorModel(
         params=k["params"],
-        hover_action=k["hover_action"],
-        omega_hover=np.broadcast_to(np.asarray(p.omega_hover, dtype=np.float64), (n,)).copy(),
+        options=k["options"],
         target=k["target"],
         weights=k["weights"],
         limits=k["limits"],
@@ -380,10 +418,10 @@ def _seed_list(seed: int | Sequence[int | None] | None, n: int) -> np.ndarray:
     return out
 
 
-def _new_out(n: int) -> VectorStepOut:
+def _new_out(n: int, obs_size: int) -> VectorStepOut:
     e = np.empty
     return VectorStepOut(
-        obs=e((n, OBS_SIZE), dtype=np.float32),
+        obs=e((n, obs_size), dtype=np.float32),
         reward=e(n),
         terminated=e(n, dtype=bool),
         truncated=e(n, dtype=bool),
@@ -394,9 +432,9 @@ def _new_out(n: int) -> VectorStepOut:
     )
 
 
-def _final_buffers(n: int) -> VectorFinal:
+def _final_buffers(n: int, obs_size: int) -> VectorFinal:
     return VectorFinal(
-        obs=np.zeros((n, OBS_SIZE), dtype=np.float32),
+        obs=np.zeros((n, obs_size), dtype=np.float32),
         terms=np.zeros((n, len(REWARD_TERMS))),
         termination=np.zeros(n, dtype=np.int8),
         state=np.zeros((n, 13)),

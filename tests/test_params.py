@@ -11,6 +11,7 @@ import pytest
 
 from quadcopter_env.params import (
     AUTHOR_KEYS,
+    COLUMNS,
     FIELDS,
     PRESETS,
     QuadParams,
@@ -118,9 +119,10 @@ def test_derived_values(params):
     assert params.inertia_t == pytest.approx(m * L**2 / 2, rel=1e-15)
     assert params.inertia_z == pytest.approx(m * L**2, rel=1e-15)
     assert params.num_vehicles is None
-    assert params.as_array().shape == (1, len(FIELDS))
-    assert params.as_array(3).shape == (3, len(FIELDS))
-    assert params.as_array()[0].tolist() == [getattr(params, f) for f in FIELDS]
+    assert params.as_array().shape == (1, len(COLUMNS))
+    assert params.as_array(3).shape == (3, len(COLUMNS))
+    assert params.as_array()[0, : len(FIELDS)].tolist() == [getattr(params, f) for f in FIELDS]
+    assert params.as_array()[0, len(FIELDS) :].tolist() == [0.0, 0.0, 0.0, 0.0]  # point mass, '+' layout
 
 
 def test_params_are_frozen_and_replace_rederives():
@@ -140,7 +142,7 @@ def test_per_vehicle_fields():
     np.testing.assert_allclose(p.omega_hover, [0.5, 1.0, 1.5])
     np.testing.assert_allclose(p.inertia_z, [1.0, 4.0, 9.0])
     packed = p.as_array()
-    assert packed.shape == (3, 7) and packed.flags.c_contiguous
+    assert packed.shape == (3, len(COLUMNS)) and packed.flags.c_contiguous
     np.testing.assert_array_equal(packed[:, FIELDS.index("mass")], [1.0, 4.0, 9.0])
     np.testing.assert_array_equal(packed[:, FIELDS.index("g")], [1.0, 1.0, 1.0])
     assert p.to_dict()["mass"] == [1.0, 4.0, 9.0]

@@ -1,0 +1,356 @@
+"""The realism options of ``Quadcopter-v0``: parsing, validation and packing for the compiled step.
+
+Each option is off by default, and with all of them off the env is exactly the paper's ideal vehicle.
+The options are read once at construction into frozen dataclasses (bad values raise one ``ValueError``
+line naming the option and what it allows), then packed into one float64 array with the named columns
+``O_*`` that the step kernel (:mod:`quadcopter_env.simulator`) reads. The kernel keeps each vehicle's
+realism state (the episode's drawn parameters, its disturbance, its motor speeds, its observation
+buffers) in one float64 row with the named columns ``V_*``; model.md section 11 gives the equations.
+
+============================  ===========================================================================
+keyword                       meaning
+============================  ===========================================================================
+``disturbance``               None, ``"l2f"`` or a mapping of :class:`Disturbance` fields: a constant
+                              force (N, frame N) and torque (N m, frame C) drawn per episode, plus an
+                              optional Ornstein-Uhlenbeck gust force
+``observation``               ``"euler"`` (default), ``"rotation_matrix"`` or ``"imu"``
+``action_history``            K >= 0: the last K actions appended to the observation, oldest first
+``observation_noise``         None, ``"l2f"`` or a mapping of :class:`ObservationNoise` fields
+``observation_delay_steps``   k >= 0: the policy sees the measurement of k control steps ago
+``randomize``                 None, ``"cf2x"`` or a mapping of parameter name to ``(low, high)``
+``imu``                       :class:`~quadcopter_env.sensors.SensorConfig` of the ``"imu"`` observation
+============================  ===========================================================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from quadcopter_env.params import COLUMNS, QuadParams
+from quadcopter_env.sensors import SensorConfig, noise_sigmas
+
+OBSERVATION_MODES: tuple[str, ...] = ("euler", "rotation_matrix", "imu")
+#: Size of one measurement (before the action history) in each observation mode.
+MEASUREMENT_SIZES: dict[str, int] = {"euler": 12, "rotation_matrix": 18, "imu": 12}
+#: Names of the measurement entries per mode (units in the names), the env docstring repeats them.
+MEASUREMENT_NAMES: dict[str, tuple[str, ...]] = {
+    "euler": (
+        "roll_a_rad", "pitch_b_rad", "yaw_c_rad",
+        "roll_rate_a_dot_rad_s", "pitch_rate_b_dot_rad_s", "yaw_rate_c_dot_rad_s",
+        "x_error_m", "y_error_m", "z_error_m", "vx_m_s", "vy_m_s", "vz_m_s",
+    ),
+    "rotation_matrix": (
+        *(f"R_NC_{r}{c}" for r in range(3) for c in range(3)),
+        "wx_C_rad_s", "wy_C_rad_s", "wz_C_rad_s",
+        "x_error_m", "y_error_m", "z_error_m", "vx_m_s", "vy_m_s", "vz_m_s",
+    ),
+    "imu": (
+        "accel_x_C_m_s2", "accel_y_C_m_s2", "accel_z_C_m_s2",
+        "gyro_x_C_rad_s", "gyro_y_C_rad_s", "gyro_z_C_rad_s",
+        "x_error_m", "y_error_m", "z_error_m", "vx_m_s", "vy_m_s", "vz_m_s",
+    ),
+}  # fmt: skip
+
+#: Quantities ``randomize`` can draw, each uniformly in its ``(low, high)`` per episode, in draw order.
+#: ``inertia_scale`` multiplies the nominal inertia; ``thrust_to_weight`` sets ``omega_max`` so that four
+#: motors at full speed lift that multiple of the drawn weight.
+RANDOMIZABLE: tuple[str, ...] = (
+    "mass",
+    "inertia_scale",
+    "arm_length",
+    "k_force",
+    "k_torque",
+    "motor_tau_up_s",
+    "motor_tau_down_s",
+    "thrust_to_weight",
+)
+
+# ------------------------------------------------------------------------------------------------
+# Packed columns. Options (one array per env):
+O_FLAGS_ANY = 0  # 1 when any option below is on (else the kernel takes the paper's path)
+O_DISTURB = 1  # 1 with a disturbance
+O_FORCE_SIGMA, O_TORQUE_SIGMA = 2, 3  # N, N m: per-axis sigma of the episode's constant force and torque
+O_GUST_SIGMA, O_GUST_DECAY, O_GUST_DRIVE = 4, 5, 6  # N; exp(-dt/tau); sigma sqrt(1 - decay^2)
+O_MODE = 7  # index in OBSERVATION_MODES
+O_MEASURE_SIZE, O_DELAY, O_HISTORY = 8, 9, 10
+O_NOISE = 11  # 1 with observation noise
+O_NOISE_POS, O_NOISE_ORI, O_NOISE_VEL, O_NOISE_RATE = 12, 13, 14, 15
+O_ACCEL_LSB, O_GYRO_LSB = 16, 17  # LSB per g, LSB per dps
+O_ACCEL_SIGMA, O_GYRO_SIGMA = 18, 19  # g, dps
+O_RANDOMIZE = 20  # 1 with randomisation
+O_RANGES = 21  # (low, high) pairs in RANDOMIZABLE order; NaN pairs are not drawn
+OPTIONS_SIZE = O_RANGES + 2 * len(RANDOMIZABLE)
+
+# Vehicle rows (one per vehicle): the episode's packed QuadParams row first, so that the physics reads it
+# with the P_* columns of params.py, then the realism state; the observation buffers close the row.
+V_HOVER_ACTION = len(COLUMNS)  # action of the episode's hover speed
+V_OMEGA_HOVER = V_HOVER_ACTION + 1  # rad/s
+V_MOTOR = V_OMEGA_HOVER + 1  # 4 motor speeds (rad/s): the state of the motor lag
+V_DIST = V_MOTOR + 4  # 6 applied disturbance: force (N, frame N), torque (N m, frame C)
+V_DIST_CONST = V_DIST + 6  # 6 the episode's constant part
+V_GUST = V_DIST_CONST + 6  # 3 the gust force (N, frame N)
+V_RING_POS = V_GUST + 3  # slot of the newest measurement in the delay ring
+V_RING = V_RING_POS + 1  # (delay + 1) measurements, then the action history (K x 4)
+
+
+def _number(value: Any, name: str, what: str, lower: float = 0.0, strict: bool = False) -> float:
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if ok:
+        value = float(value)
+        ok = math.isfinite(value) and (value > lower if strict else value >= lower)
+    if not ok:
+        bound = ">" if strict else ">="
+        raise ValueError(f"{name} must be a finite number {bound} {lower:g} ({what}), got {value!r}")
+    return value
+
+
+def _count(value: Any, name: str, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} must be an integer >= 0 ({what}), got {value!r}")
+    return int(value)
+
+
+def _fields_from(cls: type, value: Any, name: str, profiles: Mapping[str, Any]) -> Any:
+    """None, a profile name, an instance of ``cls`` or a mapping of its fields -> an instance or None."""
+    if value is None or isinstance(value, cls):
+        return value
+    if isinstance(value, str):
+        if value not in profiles:
+            raise ValueError(
+                f"{name} must be None, one of {', '.join(map(repr, profiles))} or a mapping, got {value!r}"
+            )
+        return profiles[value]
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{name} must be None, one of {', '.join(map(repr, profiles))} or a mapping, got {value!r}")
+    known = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(value) - set(known))
+    if unknown:
+        raise ValueError(f"unknown {name} key(s) {unknown}; known keys: {', '.join(known)}")
+    return cls(**value)
+
+
+@dataclasses.dataclass(frozen=True)
+class Disturbance:
+    """External force and torque (model.md section 11.4).
+
+    Attributes:
+        force_sigma_N: sigma of each axis of the constant force (N, frame N), drawn at each reset.
+        torque_sigma_Nm: sigma of each axis of the constant torque (N m, frame C), drawn at each reset.
+        gust_sigma_N: stationary sigma of the Ornstein-Uhlenbeck gust force per axis (N, frame N); 0: none.
+        gust_tau_s: correlation time of the gust (s).
+        relative_force: if True, ``force_sigma_N`` is a fraction of the nominal weight ``m g``.
+    """
+
+    force_sigma_N: float = 0.0
+    torque_sigma_Nm: float = 0.0
+    gust_sigma_N: float = 0.0
+    gust_tau_s: float = 1.0
+    relative_force: bool = False
+
+    def __post_init__(self) -> None:
+        for name, what in (("force_sigma_N", "N"), ("torque_sigma_Nm", "N m"), ("gust_sigma_N", "N")):
+            object.__setattr__(self, name, _number(getattr(self, name), f"disturbance {name}", what))
+        object.__setattr__(self, "gust_tau_s", _number(self.gust_tau_s, "disturbance gust_tau_s", "s", strict=True))
+        if not isinstance(self.relative_force, bool):
+            raise ValueError(f"disturbance relative_force must be True or False, got {self.relative_force!r}")
+
+
+#: Learning-to-Fly's disturbance: force sigma 5% of the weight (0.027 * 9.81 / 20 N for its 27 g
+#: vehicle), torque sigma 2.65e-5 N m, both constant per episode; no gust.
+DISTURBANCE_PROFILES: dict[str, Disturbance] = {
+    "l2f": Disturbance(force_sigma_N=0.05, torque_sigma_Nm=2.65e-5, relative_force=True),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class ObservationNoise:
+    """Gaussian measurement noise added each step (sigma per entry; model.md section 11.5).
+
+    Attributes:
+        position_m: position error entries (m).
+        orientation: Euler angles (rad) or rotation-matrix entries (unitless); unused by ``"imu"``.
+        velocity_m_s: velocity entries (m/s).
+        angular_velocity_rad_s: Euler rates or body rates (rad/s); the ``"imu"`` gyro has its own noise.
+    """
+
+    position_m: float = 0.0
+    orientation: float = 0.0
+    velocity_m_s: float = 0.0
+    angular_velocity_rad_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, _number(getattr(self, f.name), f"observation_noise {f.name}", "sigma"))
+
+
+#: Learning-to-Fly's observation noise (its parameters.h): 1 mm, 1e-3, 2 mm/s, 2e-3 rad/s.
+NOISE_PROFILES: dict[str, ObservationNoise] = {
+    "l2f": ObservationNoise(position_m=1e-3, orientation=1e-3, velocity_m_s=2e-3, angular_velocity_rad_s=2e-3),
+}
+
+#: Crazyflie-scale ranges of rl-tools' l2f ``parameters/default.h`` comments (mass, motor time
+#: constants, thrust-to-weight) and RotorPy's k_eta range (+-8.7% around its nominal) applied to k_force.
+RANDOMIZE_PROFILES: dict[str, dict[str, tuple[float, float]]] = {
+    "cf2x": {
+        "mass": (0.027, 0.031),
+        "k_force": (2.8816e-8 * 2.1 / 2.3, 2.8816e-8 * 2.5 / 2.3),
+        "motor_tau_up_s": (0.05, 0.09),
+        "motor_tau_down_s": (0.07, 0.3),
+        "thrust_to_weight": (1.5, 2.0),
+    },
+}
+
+
+def _randomize(value: Any) -> dict[str, tuple[float, float]] | None:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        if value not in RANDOMIZE_PROFILES:
+            raise ValueError(f"randomize must be None, one of {', '.join(map(repr, RANDOMIZE_PROFILES))} or a mapping")
+        return dict(RANDOMIZE_PROFILES[value])
+    if not isinstance(value, Mapping) or not value:
+        raise ValueError(
+            f"randomize must be None, a profile name or a non-empty mapping of name to (low, high), got {value!r}"
+        )
+    out: dict[str, tuple[float, float]] = {}
+    for key, pair in value.items():
+        if key not in RANDOMIZABLE:
+            raise ValueError(f"unknown randomize key {key!r}; known keys: {', '.join(RANDOMIZABLE)}")
+        try:
+            lo, hi = (float(v) for v in pair)
+        except (TypeError, ValueError):
+            lo, hi = math.nan, math.nan
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+            raise ValueError(f"randomize {key!r} must be a pair (low, high) with 0 < low <= high, got {pair!r}")
+        out[key] = (lo, hi)
+    return out
+
+
+#: The ``"imu"`` observation's sensor: +-2000 dps and +-8 g full scale (what a flying vehicle needs;
+#: the Crazyflie's firmware runs its gyro at 2000 dps), datasheet noise at the 100 Hz Nyquist band.
+DEFAULT_IMU = SensorConfig(gyro_fs_sel=3, accel_fs_sel=2, noise="datasheet")
+
+#: The realism keywords of the env and their defaults.
+KEYWORDS: tuple[str, ...] = (
+    "disturbance",
+    "observation",
+    "action_history",
+    "observation_noise",
+    "observation_delay_steps",
+    "randomize",
+    "imu",
+)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RealismSettings:
+    """The validated realism options of one env (all off by default)."""
+
+    disturbance: Disturbance | None = None
+    observation: str = "euler"
+    action_history: int = 0
+    observation_noise: ObservationNoise | None = None
+    observation_delay_steps: int = 0
+    randomize: dict[str, tuple[float, float]] | None = None
+    imu: SensorConfig = DEFAULT_IMU
+
+    @classmethod
+    def from_kwargs(
+        cls,
+        disturbance: Any = None,
+        observation: Any = "euler",
+        action_history: Any = 0,
+        observation_noise: Any = None,
+        observation_delay_steps: Any = 0,
+        randomize: Any = None,
+        imu: Any = DEFAULT_IMU,
+    ) -> RealismSettings:
+        if observation not in OBSERVATION_MODES:
+            raise ValueError(
+                f"observation must be one of {', '.join(map(repr, OBSERVATION_MODES))}, got {observation!r}"
+            )
+        if not isinstance(imu, SensorConfig):
+            raise ValueError(f"imu must be a quadcopter_env.sensors.SensorConfig, got {imu!r}")
+        return cls(
+            disturbance=_fields_from(Disturbance, disturbance, "disturbance", DISTURBANCE_PROFILES),
+            observation=observation,
+            action_history=_count(action_history, "action_history", "the number of past actions observed"),
+            observation_noise=_fields_from(ObservationNoise, observation_noise, "observation_noise", NOISE_PROFILES),
+            observation_delay_steps=_count(observation_delay_steps, "observation_delay_steps", "control steps"),
+            randomize=_randomize(randomize),
+            imu=imu,
+        )
+
+    @property
+    def any(self) -> bool:
+        """Whether any option is on (else the kernel runs the paper's path, bit for bit as before)."""
+        return (
+            self.disturbance is not None
+            or self.observation != "euler"
+            or self.action_history > 0
+            or self.observation_noise is not None
+            or self.observation_delay_steps > 0
+            or self.randomize is not None
+        )
+
+    @property
+    def measurement_size(self) -> int:
+        return MEASUREMENT_SIZES[self.observation]
+
+    @property
+    def obs_size(self) -> int:
+        """Observation length: one measurement plus the action history."""
+        return self.measurement_size + 4 * self.action_history
+
+    @property
+    def vehicle_width(self) -> int:
+        """Columns of a vehicle row (``V_*`` and the buffers)."""
+        return V_RING + (self.observation_delay_steps + 1) * self.measurement_size + 4 * self.action_history
+
+    def check_params(self, params: QuadParams) -> None:
+        """Reject combinations the options cannot apply to (at construction)."""
+        if self.randomize is None:
+            return
+        taus = {"motor_tau_up_s", "motor_tau_down_s"} & set(self.randomize)
+        if taus and len(taus) == 1:
+            raise ValueError("randomize: give both motor_tau_up_s and motor_tau_down_s, or neither")
+
+    def options_array(self, params: QuadParams, dt: float) -> np.ndarray:
+        """The packed options (columns ``O_*``) for the kernel."""
+        o = np.zeros(OPTIONS_SIZE)
+        o[O_FLAGS_ANY] = 1.0 if self.any else 0.0
+        d = self.disturbance
+        if d is not None:
+            weight = float(np.mean(np.asarray(params.mass) * np.asarray(params.g)))
+            o[O_DISTURB] = 1.0
+            o[O_FORCE_SIGMA] = d.force_sigma_N * (weight if d.relative_force else 1.0)
+            o[O_TORQUE_SIGMA] = d.torque_sigma_Nm
+            decay = math.exp(-dt / d.gust_tau_s)
+            o[O_GUST_SIGMA] = d.gust_sigma_N
+            o[O_GUST_DECAY] = decay
+            o[O_GUST_DRIVE] = d.gust_sigma_N * math.sqrt(1.0 - decay * decay)
+        o[O_MODE] = OBSERVATION_MODES.index(self.observation)
+        o[O_MEASURE_SIZE] = self.measurement_size
+        o[O_DELAY] = self.observation_delay_steps
+        o[O_HISTORY] = self.action_history
+        n = self.observation_noise
+        if n is not None:
+            o[O_NOISE] = 1.0
+            o[O_NOISE_POS], o[O_NOISE_ORI] = n.position_m, n.orientation
+            o[O_NOISE_VEL], o[O_NOISE_RATE] = n.velocity_m_s, n.angular_velocity_rad_s
+        o[O_ACCEL_LSB] = self.imu.accel_lsb_per_g
+        o[O_GYRO_LSB] = self.imu.gyro_lsb_per_dps
+        accel_sigma_g, gyro_sigma_dps = noise_sigmas(self.imu, dataclasses.replace(params, g=9.81))
+        o[O_ACCEL_SIGMA], o[O_GYRO_SIGMA] = float(np.max(accel_sigma_g)), float(np.max(gyro_sigma_dps))
+        o[O_RANGES:] = np.nan
+        if self.randomize is not None:
+            o[O_RANDOMIZE] = 1.0
+            for j, name in enumerate(RANDOMIZABLE):
+                if name in self.randomize:
+                    o[O_RANGES + 2 * j], o[O_RANGES + 2 * j + 1] = self.randomize[name]
+        return o
