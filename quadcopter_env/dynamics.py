@@ -54,6 +54,58 @@ STATE_SIZE = 13
 P_N, V_N, Q_NC, W_C = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
 
 
+@njit(cache=True, inline="always")
+def wrench_plain_s(omega: Any, p: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """:func:`wrench_s` of an axisymmetric vehicle (``I_x = I_y``) without disturbance: the paper's case.
+
+    Returns ``(T/m, M_x/I_t, M_y/I_t, M_z/I_z, (I_z - I_t)/I_t, g)``; speeds are clipped to the motor limits.
+    """
+    lo, hi = p[P_WMIN], p[P_WMAX]
+    f = min(hi, max(lo, omega[0])) ** 2
+    l = min(hi, max(lo, omega[1])) ** 2  # noqa: E741 (the paper's name for the left motor)
+    b = min(hi, max(lo, omega[2])) ** 2
+    r = min(hi, max(lo, omega[3])) ** 2
+    m, L, k, kt = p[P_MASS], p[P_ARM], p[P_K], p[P_KT]
+    if p[P_IXX] == 0.0:
+        i_t, i_z = 0.5 * m * L * L, m * L * L
+    else:
+        i_t, i_z = p[P_IXX], p[P_IZZ]
+    thrust = k * (f + l + b + r)
+    if p[P_LAYOUT_X] == 0.0:
+        m_x = k * L * (l - r)  # more left thrust rolls +a
+        m_y = k * L * (b - f)  # more back thrust pitches +b (nose down)
+        m_z = kt * (f + b - l - r)  # drag reaction opposes each rotor's spin
+    else:  # the 'x' mixer of wrench_s, on M1..M4 = f, l, b, r
+        d = k * L * _SQRT_HALF
+        m_x = d * (b + r - f - l)
+        m_y = d * (l + b - f - r)
+        m_z = kt * (l + r - f - b)
+    return thrust / m, m_x / i_t, m_y / i_t, m_z / i_z, (i_z - i_t) / i_t, p[P_G]
+
+
+@njit(cache=True, inline="always")
+def derivative_plain_t(s: tuple, wr: tuple) -> tuple:
+    """:func:`derivative_t` for the wrench of :func:`wrench_plain_s` (axisymmetric, undisturbed)."""
+    t_m, al_x, al_y, al_z, gyro, g = wr
+    w, qx, qy, qz = s[6], s[7], s[8], s[9]
+    wx, wy, wz = s[10], s[11], s[12]
+    return (
+        s[3],
+        s[4],
+        s[5],
+        t_m * 2.0 * (qx * qz + w * qy),
+        t_m * 2.0 * (qy * qz - w * qx),
+        t_m * (1.0 - 2.0 * (qx * qx + qy * qy)) - g,
+        -0.5 * (qx * wx + qy * wy + qz * wz),
+        0.5 * (w * wx + qy * wz - qz * wy),
+        0.5 * (w * wy + qz * wx - qx * wz),
+        0.5 * (w * wz + qx * wy - qy * wx),
+        al_x - gyro * wy * wz,
+        al_y + gyro * wx * wz,
+        al_z,
+    )
+
+
 #: Columns of a disturbance row: force (N, frame N), then torque (N m, frame C).
 DISTURBANCE_SIZE = 6
 _SQRT_HALF = math.sqrt(0.5)
@@ -164,7 +216,8 @@ def derivative_s(x: np.ndarray, wr: tuple, out: np.ndarray) -> None:
 
 @njit(cache=True, inline="always")
 def rk4_s(x: np.ndarray, wr: tuple, h: float, substeps: int) -> None:
-    """Advance one state array in place by ``substeps`` classical RK4 steps of ``h`` s, renormalising ``q``."""
+    """Advance one state array in place by ``substeps`` classical RK4 steps of ``h`` s under the wrench ``wr``
+    of :func:`wrench_s`, renormalising ``q``."""
     for _ in range(substeps):
         s = _load(x)
         k1 = derivative_t(s, wr)
@@ -175,12 +228,68 @@ def rk4_s(x: np.ndarray, wr: tuple, h: float, substeps: int) -> None:
 
 
 @njit(cache=True, inline="always")
+def rk4_plain_s(x: np.ndarray, wr: tuple, h: float, substeps: int) -> None:
+    """:func:`rk4_s` under the wrench of :func:`wrench_plain_s`."""
+    for _ in range(substeps):
+        s = _load(x)
+        k1 = derivative_plain_t(s, wr)
+        k2 = derivative_plain_t(_axpy(s, 0.5 * h, k1), wr)
+        k3 = derivative_plain_t(_axpy(s, 0.5 * h, k2), wr)
+        k4 = derivative_plain_t(_axpy(s, h, k3), wr)
+        _rk4_stage_update(x, s, h, k1, k2, k3, k4)
+
+
+@njit(cache=True, inline="always")
+def advance_s(x: np.ndarray, omega: np.ndarray, p: np.ndarray, dist: np.ndarray, disturbed: bool, h: float, n: int):
+    """Advance one state by ``n`` RK4 steps of ``h`` s under held motor speeds ``omega``.
+
+    An axisymmetric, undisturbed vehicle (the paper's case) takes the plain equations, which skip the terms
+    that are zero for it; every other one the general equations (``disturbed``: ``dist`` is not all zero).
+    """
+    if not disturbed and (p[P_IXX] == 0.0 or p[P_IXX] == p[P_IYY]):
+        rk4_plain_s(x, wrench_plain_s(omega, p), h, n)
+    else:
+        rk4_s(x, wrench_s(omega, p, dist), h, n)
+
+
+@njit(cache=True, inline="always")
 def _rk4_stage_update(x: np.ndarray, s: tuple, h: float, k1: tuple, k2: tuple, k3: tuple, k4: tuple) -> None:
     for j in range(STATE_SIZE):
         x[j] = s[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
     norm = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
     for j in range(6, 10):
         x[j] /= norm
+
+
+@njit(cache=True, inline="always")
+def _lag_wrench_t(u0: float, u1: float, u2: float, u3: float, c: tuple) -> tuple:
+    """:func:`wrench_s` of motor speeds ``u0..u3`` with the per-period constants ``c`` of :func:`rk4_motor_s`."""
+    lo, hi, k, kt, arm, x_layout, inv_m, inv_x, inv_y, inv_z, g_x, g_y, g_z, g, tx, ty, tz, a_x, a_y, a_z = c
+    u0 = min(hi, max(lo, u0)) ** 2
+    u1 = min(hi, max(lo, u1)) ** 2
+    u2 = min(hi, max(lo, u2)) ** 2
+    u3 = min(hi, max(lo, u3)) ** 2
+    if x_layout:
+        m_x = arm * (u2 + u3 - u0 - u1)
+        m_y = arm * (u1 + u2 - u0 - u3)
+        m_z = kt * (u1 + u3 - u0 - u2)
+    else:
+        m_x = arm * (u1 - u3)
+        m_y = arm * (u2 - u0)
+        m_z = kt * (u0 + u2 - u1 - u3)
+    return (
+        k * (u0 + u1 + u2 + u3) * inv_m,
+        (m_x + tx) * inv_x,
+        (m_y + ty) * inv_y,
+        (m_z + tz) * inv_z,
+        g_x,
+        g_y,
+        g_z,
+        g,
+        a_x,
+        a_y,
+        a_z,
+    )
 
 
 @njit(cache=True, inline="always")
@@ -195,20 +304,34 @@ def rk4_motor_s(
     The motor speeds are therefore evaluated exactly at the RK4 stage times, and the body is RK4 of the
     augmented ODE with that time-varying wrench.
     """
-    up, down = p[P_TAU_UP], p[P_TAU_DOWN]
+    m, L = p[P_MASS], p[P_ARM]
+    if p[P_IXX] == 0.0:
+        i_x = i_y = 0.5 * m * L * L
+        i_z = m * L * L
+    else:
+        i_x, i_y, i_z = p[P_IXX], p[P_IYY], p[P_IZZ]
+    x_layout = p[P_LAYOUT_X] != 0.0
+    k = p[P_K]
+    c = (
+        p[P_WMIN], p[P_WMAX], k, p[P_KT], k * L * (_SQRT_HALF if x_layout else 1.0), x_layout,
+        1.0 / m, 1.0 / i_x, 1.0 / i_y, 1.0 / i_z,
+        (i_z - i_y) / i_x, (i_z - i_x) / i_y, (i_y - i_x) / i_z, p[P_G],
+        dist[3], dist[4], dist[5], dist[0] / m, dist[1] / m, dist[2] / m,
+    )  # fmt: skip
     c0, c1, c2, c3 = cmd[0], cmd[1], cmd[2], cmd[3]
-    # exp(-(h/2) / tau) per motor: the decay over half an RK4 step.
-    r0 = math.exp(-0.5 * h / (up if c0 > omega[0] else down))
-    r1 = math.exp(-0.5 * h / (up if c1 > omega[1] else down))
-    r2 = math.exp(-0.5 * h / (up if c2 > omega[2] else down))
-    r3 = math.exp(-0.5 * h / (up if c3 > omega[3] else down))
+    # exp(-(h/2) / tau): the decay over half an RK4 step, rising or falling per motor.
+    r_up, r_down = math.exp(-0.5 * h / p[P_TAU_UP]), math.exp(-0.5 * h / p[P_TAU_DOWN])
+    r0 = r_up if c0 > omega[0] else r_down
+    r1 = r_up if c1 > omega[1] else r_down
+    r2 = r_up if c2 > omega[2] else r_down
+    r3 = r_up if c3 > omega[3] else r_down
     e0, e1, e2, e3 = omega[0] - c0, omega[1] - c1, omega[2] - c2, omega[3] - c3
-    wr_start = wrench_s((c0 + e0, c1 + e1, c2 + e2, c3 + e3), p, dist)
+    wr_start = _lag_wrench_t(c0 + e0, c1 + e1, c2 + e2, c3 + e3, c)
     for _ in range(substeps):
         e0, e1, e2, e3 = e0 * r0, e1 * r1, e2 * r2, e3 * r3
-        wr_half = wrench_s((c0 + e0, c1 + e1, c2 + e2, c3 + e3), p, dist)
+        wr_half = _lag_wrench_t(c0 + e0, c1 + e1, c2 + e2, c3 + e3, c)
         e0, e1, e2, e3 = e0 * r0, e1 * r1, e2 * r2, e3 * r3
-        wr_end = wrench_s((c0 + e0, c1 + e1, c2 + e2, c3 + e3), p, dist)
+        wr_end = _lag_wrench_t(c0 + e0, c1 + e1, c2 + e2, c3 + e3, c)
         s = _load(x)
         k1 = derivative_t(s, wr_start)
         k2 = derivative_t(_axpy(s, 0.5 * h, k1), wr_half)
@@ -231,7 +354,10 @@ def _rk4_rows(
 ) -> None:
     for i in range(x.shape[0]):
         out[i] = x[i]
-        rk4_s(out[i], wrench_s(omega[i], p[i], dist[i]), h, substeps)
+        disturbed = False
+        for j in range(DISTURBANCE_SIZE):
+            disturbed = disturbed or dist[i, j] != 0.0
+        advance_s(out[i], omega[i], p[i], dist[i], disturbed, h, substeps)
 
 
 @njit(cache=True)

@@ -296,12 +296,25 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | start_body_rate_rad_s   | 1.0                  | start body-rate range (rad/s), scalar or 3            |
     | reward_weights          | see Rewards          | mapping of term name to weight, or ``RewardWeights``  |
     | render_mode             | None                 | None, or ``"rgb_array"``: ``render()`` returns an RGB frame |
+    | disturbance             | None                 | None, ``"l2f"``, mapping: constant force, torque, OU gust |
+    | observation             | ``"euler"``          | ``"euler"`` (12), ``"rotation_matrix"`` (18) or ``"imu"`` (12) |
+    | action_history          | 0                    | the last K actions appended to the observation, oldest first |
+    | observation_noise       | None                 | None, ``"l2f"`` or a mapping of Gaussian sigmas per component |
+    | observation_delay_steps | 0                    | the policy sees the measurement of k control steps ago |
+    | randomize               | None                 | None, ``"cf2x"``, mapping name -> (low, high) |
+    | imu                     | ±2000 dps, ±8 g      | ``SensorConfig`` of the ``"imu"`` observation          |
+
+    The realism keywords (docs/model.md section 11, :mod:`quadcopter_env.realism`) are off by default. With
+    ``model="cf2x"`` (X layout) the actions are the Bitcraze motors M1 front-right, M2 back-right, M3
+    back-left, M4 front-left. With them, ``info`` also holds ``disturbance`` (force N, frame N; torque N m,
+    frame C) and ``episode_params`` (the drawn model, ``params.COLUMNS`` order); ``state`` stays the truth.
 
     Unknown keywords and bad values raise at construction.
 
     ## Version History
 
-    - v0: initial version.
+    - v0: initial version. Realism options added later as keywords, off by default: the default
+      trajectories are bit for bit unchanged (tests/test_regression.py).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 100}

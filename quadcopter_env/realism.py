@@ -95,7 +95,8 @@ V_DIST = V_MOTOR + 4  # 6 applied disturbance: force (N, frame N), torque (N m, 
 V_DIST_CONST = V_DIST + 6  # 6 the episode's constant part
 V_GUST = V_DIST_CONST + 6  # 3 the gust force (N, frame N)
 V_RING_POS = V_GUST + 3  # slot of the newest measurement in the delay ring
-V_RING = V_RING_POS + 1  # (delay + 1) measurements, then the action history (K x 4)
+V_HIST_POS = V_RING_POS + 1  # slot of the newest action in the history ring
+V_RING = V_HIST_POS + 1  # (delay + 1) measurements, then the action history ring (K x 4)
 
 
 def _number(value: Any, name: str, what: str, lower: float = 0.0, strict: bool = False) -> float:

@@ -12,7 +12,7 @@ through the bit generator's C interface (``bit_generator.ctypes``: ``next_double
 NumPy's documented route for Numba). ``-1 + 2 * next_double()`` is exactly what ``rng.uniform(-1, 1)``
 computes, so the draws equal those of N single envs, and each generator's state advances as theirs would.
 The single env steps through the same interface with its own generator, so its realism draws (Gaussians
-by Box-Muller on those doubles: :func:`gauss_s`) are the same numbers too.
+by Marsaglia's polar method on those doubles: :func:`gauss_pair_s`) are the same numbers too.
 
 Each vehicle carries one float64 row ``vehicle[i]`` (columns ``V_*`` of :mod:`quadcopter_env.realism`):
 its episode's packed model (the nominal ``params[i]``, or the draws of ``randomize``) with the ``P_*``
@@ -29,7 +29,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from quadcopter_env.dynamics import rk4_motor_s, rk4_s, wrench_s
+from quadcopter_env.dynamics import advance_s, rk4_motor_s
 from quadcopter_env.params import (
     COLUMNS,
     P_ARM,
@@ -71,6 +71,7 @@ from quadcopter_env.realism import (
     V_DIST,
     V_DIST_CONST,
     V_GUST,
+    V_HIST_POS,
     V_HOVER_ACTION,
     V_MOTOR,
     V_OMEGA_HOVER,
@@ -95,11 +96,16 @@ def first_bad_action(action: np.ndarray) -> int:
 
 
 @njit(cache=True, inline="always")
-def gauss_s(next_double: Any, state: Any) -> float:
-    """One standard normal draw from two doubles of the generator (Box-Muller; ``1 - u`` lies in (0, 1])."""
-    u1 = 1.0 - next_double(state)
-    u2 = next_double(state)
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+def gauss_pair_s(next_double: Any, state: Any) -> tuple[float, float]:
+    """Two independent standard normal draws from the generator's doubles (Marsaglia's polar method)."""
+    while True:
+        u = 2.0 * next_double(state) - 1.0
+        v = 2.0 * next_double(state) - 1.0
+        s = u * u + v * v
+        if 0.0 < s < 1.0:
+            break
+    f = math.sqrt(-2.0 * math.log(s) / s)
+    return u * f, v * f
 
 
 @njit(cache=True, inline="always")
@@ -161,30 +167,40 @@ def measure_s(
         )
         a_lsb, a_sigma = options[O_ACCEL_LSB], options[O_ACCEL_SIGMA]
         g_lsb, g_sigma = options[O_GYRO_LSB], options[O_GYRO_SIGMA]
-        for j in range(3):
-            a_g = acc[j] / g
-            if a_sigma > 0.0:
-                a_g += a_sigma * gauss_s(next_double, rng_state)
-            out[j] = _quantized_s(a_g, a_lsb) * g
-        for j in range(3):
-            dps = x[10 + j] * _DEG_PER_RAD
-            if g_sigma > 0.0:
-                dps += g_sigma * gauss_s(next_double, rng_state)
-            out[3 + j] = _quantized_s(dps, g_lsb) / _DEG_PER_RAD
+        n0 = n1 = n2 = n3 = n4 = n5 = 0.0
+        if a_sigma > 0.0 or g_sigma > 0.0:
+            n0, n1 = gauss_pair_s(next_double, rng_state)
+            n2, n3 = gauss_pair_s(next_double, rng_state)
+            n4, n5 = gauss_pair_s(next_double, rng_state)
+        out[0] = _quantized_s(acc[0] / g + a_sigma * n0, a_lsb) * g
+        out[1] = _quantized_s(acc[1] / g + a_sigma * n1, a_lsb) * g
+        out[2] = _quantized_s(acc[2] / g + a_sigma * n2, a_lsb) * g
+        out[3] = _quantized_s(x[10] * _DEG_PER_RAD + g_sigma * n3, g_lsb) / _DEG_PER_RAD
+        out[4] = _quantized_s(x[11] * _DEG_PER_RAD + g_sigma * n4, g_lsb) / _DEG_PER_RAD
+        out[5] = _quantized_s(x[12] * _DEG_PER_RAD + g_sigma * n5, g_lsb) / _DEG_PER_RAD
         for j in range(3):
             out[6 + j] = x[j] - target[j]
             out[9 + j] = x[3 + j]
         first, n_ori, n_rate = 6, 0, 0
     if noisy:
-        # Entry order: orientation, angular velocity, position, velocity (the layout of every mode).
-        for j in range(n_ori):
-            out[j] += options[O_NOISE_ORI] * gauss_s(next_double, rng_state)
-        for j in range(n_ori, n_ori + n_rate):
-            out[j] += options[O_NOISE_RATE] * gauss_s(next_double, rng_state)
-        for j in range(first, first + 3):
-            out[j] += options[O_NOISE_POS] * gauss_s(next_double, rng_state)
-        for j in range(first + 3, first + 6):
-            out[j] += options[O_NOISE_VEL] * gauss_s(next_double, rng_state)
+        # Entry order: orientation, angular velocity, position, velocity (the layout of every mode), one
+        # normal each, drawn in pairs.
+        start = first - n_ori - n_rate
+        spare = 0.0
+        for j in range(start, first + 6):
+            if (j - start) % 2 == 0:
+                z, spare = gauss_pair_s(next_double, rng_state)
+            else:
+                z = spare
+            if j < n_ori:
+                sigma = options[O_NOISE_ORI]
+            elif j < first:
+                sigma = options[O_NOISE_RATE]
+            elif j < first + 3:
+                sigma = options[O_NOISE_POS]
+            else:
+                sigma = options[O_NOISE_VEL]
+            out[j] += sigma * z
 
 
 @njit(cache=True, inline="always")
@@ -220,21 +236,22 @@ def _observe_realism_s(
 def _push_history_s(
     v: np.ndarray, options: np.ndarray, obs: np.ndarray, a0: float, a1: float, a2: float, a3: float, start: bool
 ) -> None:
-    """Append the action ``(a0..a3)`` to the history (at the start: fill it) and copy it after the measurement."""
+    """Push the action ``(a0..a3)`` into the history ring (at the start: fill it) and copy the history,
+    oldest first, after the measurement in ``obs``."""
     size, history = int(options[O_MEASURE_SIZE]), int(options[O_HISTORY])
     if history == 0:
         return
     hist = V_RING + (int(options[O_DELAY]) + 1) * size
-    if start:
-        for k in range(history - 1):
-            v[hist + 4 * k], v[hist + 4 * k + 1], v[hist + 4 * k + 2], v[hist + 4 * k + 3] = a0, a1, a2, a3
-    else:
-        for j in range(4 * (history - 1)):
-            v[hist + j] = v[hist + 4 + j]
-    last = hist + 4 * (history - 1)
-    v[last], v[last + 1], v[last + 2], v[last + 3] = a0, a1, a2, a3
-    for j in range(4 * history):
-        obs[size + j] = v[hist + j]
+    pos = 0 if start else (int(v[V_HIST_POS]) + 1) % history
+    v[V_HIST_POS] = pos
+    first, last = (0, history) if start else (pos, pos + 1)
+    for k in range(first, last):
+        v[hist + 4 * k], v[hist + 4 * k + 1], v[hist + 4 * k + 2], v[hist + 4 * k + 3] = a0, a1, a2, a3
+    out = size
+    for k in range(pos + 1, pos + 1 + history):
+        slot = hist + 4 * (k % history)
+        obs[out], obs[out + 1], obs[out + 2], obs[out + 3] = v[slot], v[slot + 1], v[slot + 2], v[slot + 3]
+        out += 4
 
 
 @njit(cache=True, inline="always")
@@ -302,13 +319,18 @@ def begin_episode_s(
     for j in range(4):
         v[V_MOTOR + j] = v[V_OMEGA_HOVER]
     if options[O_DISTURB] != 0.0:
-        for j in range(3):
-            v[V_DIST_CONST + j] = options[O_FORCE_SIGMA] * gauss_s(next_double, rng)
-        for j in range(3):
-            v[V_DIST_CONST + 3 + j] = options[O_TORQUE_SIGMA] * gauss_s(next_double, rng)
-        for j in range(3):
-            # The gust starts in its stationary distribution.
-            v[V_GUST + j] = options[O_GUST_SIGMA] * gauss_s(next_double, rng) if options[O_GUST_SIGMA] > 0 else 0.0
+        sf, st, sg = options[O_FORCE_SIGMA], options[O_TORQUE_SIGMA], options[O_GUST_SIGMA]
+        z0, z1 = gauss_pair_s(next_double, rng)
+        z2, z3 = gauss_pair_s(next_double, rng)
+        z4, z5 = gauss_pair_s(next_double, rng)
+        v[V_DIST_CONST], v[V_DIST_CONST + 1], v[V_DIST_CONST + 2] = sf * z0, sf * z1, sf * z2
+        v[V_DIST_CONST + 3], v[V_DIST_CONST + 4], v[V_DIST_CONST + 5] = st * z3, st * z4, st * z5
+        # The gust starts in its stationary distribution.
+        g0 = g1 = g2 = 0.0
+        if sg > 0.0:
+            g0, g1 = gauss_pair_s(next_double, rng)
+            g2, _ = gauss_pair_s(next_double, rng)
+        v[V_GUST], v[V_GUST + 1], v[V_GUST + 2] = sg * g0, sg * g1, sg * g2
         for j in range(6):
             v[V_DIST + j] = v[V_DIST_CONST + j] + (v[V_GUST + j] if j < 3 else 0.0)
     if options[O_FLAGS_ANY] == 0.0:
@@ -344,13 +366,16 @@ def step_vehicle_s(
     for j in range(4):
         a[j] = min(1.0, max(-1.0, a[j]))
         omega_i[j] = motor_speed_s(a[j], p[P_WMIN], p[P_WMAX])
-    if options[O_DISTURB] != 0.0:
+    if options[O_DISTURB] != 0.0 and options[O_GUST_SIGMA] > 0.0:
         # The gust: the exact discretisation of its OU process, held over the period.
-        rng = rng_states[i]
+        z0, z1 = gauss_pair_s(next_double, rng_states[i])
+        z2, _ = gauss_pair_s(next_double, rng_states[i])
+        decay, drive = options[O_GUST_DECAY], options[O_GUST_DRIVE]
+        p[V_GUST] = p[V_GUST] * decay + drive * z0
+        p[V_GUST + 1] = p[V_GUST + 1] * decay + drive * z1
+        p[V_GUST + 2] = p[V_GUST + 2] * decay + drive * z2
         for j in range(3):
-            g = p[V_GUST + j] * options[O_GUST_DECAY] + options[O_GUST_DRIVE] * gauss_s(next_double, rng)
-            p[V_GUST + j] = g
-            p[V_DIST + j] = p[V_DIST_CONST + j] + g
+            p[V_DIST + j] = p[V_DIST_CONST + j] + p[V_GUST + j]
     dist = p[V_DIST : V_DIST + 6]
     if p[P_TAU_UP] > 0.0:
         motor = p[V_MOTOR : V_MOTOR + 4]
@@ -358,9 +383,10 @@ def step_vehicle_s(
         for j in range(4):
             omega_i[j] = motor[j]
     else:
-        rk4_s(x_i, wrench_s(omega_i, p, dist), h, substeps)
-        for j in range(4):
-            p[V_MOTOR + j] = omega_i[j]
+        advance_s(x_i, omega_i, p, dist, options[O_DISTURB] != 0.0, h, substeps)
+        if options[O_FLAGS_ANY] != 0.0:  # the motor state (the IMU's thrust); untouched on the paper's path
+            for j in range(4):
+                p[V_MOTOR + j] = omega_i[j]
     if options[O_FLAGS_ANY] == 0.0:
         yaw = observe_s(x_i, target_i, obs[i])
     else:

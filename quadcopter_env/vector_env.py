@@ -56,8 +56,9 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     ## Spaces
 
-    ``single_observation_space`` is ``Box(float32, (12,))``, ``single_action_space`` ``Box(-1, 1, (4,),
-    float32)``; ``observation_space`` and ``action_space`` batch them to ``(N, 12)`` and ``(N, 4)``.
+    ``single_observation_space`` is ``Box(float32, (12,))`` (other sizes with the realism observation keywords),
+    ``single_action_space`` ``Box(-1, 1, (4,), float32)``; ``observation_space`` and ``action_space`` batch
+    them to ``(N, 12)`` and ``(N, 4)``.
     ``step`` takes actions of shape ``(N, 4)``; a wrong shape or a NaN/inf raises ``ValueError`` (naming the
     sub-env) before any vehicle moves.
 
@@ -100,6 +101,12 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     an idle machine. On a machine shared with busy processes, Numba's default OpenMP layer spins while it
     waits and can run several times slower than serial: set ``OMP_WAIT_POLICY=passive`` (or
     ``NUMBA_THREADING_LAYER=workqueue``) before the first step.
+
+    The realism keywords (``disturbance``, ``observation``, ``action_history``, ``observation_noise``,
+    ``observation_delay_steps``, ``randomize``, ``imu``) apply to every sub-env; each sub-env draws its
+    disturbance, noise and parameters from its own generator inside the step kernel, so it still equals the
+    single env seeded ``seed + i``. ``infos`` then also hold ``disturbance`` ``(N, 6)`` and
+    ``episode_params`` ``(N, C)`` (``final_info`` does not: after an autoreset they describe the new episode).
 
     ``reset(options=...)`` takes the single env's options (applied to every reset sub-env) and
     ``reset_mask``, a ``(N,)`` bool array choosing which sub-envs to reset.
@@ -171,7 +178,11 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     @property
     def episode_params(self) -> QuadParams:
-        """The parameters of the current episodes, ``(N,)`` arrays: nominal, or those ``randomize`` drew."""
+        """The parameters of the current episodes, ``(N,)`` arrays: nominal, or those ``randomize`` drew.
+
+        ``QuadParams.inertia`` holds one vehicle's values, so with a randomised inertia scale it is sub-env 0's;
+        every sub-env's inertia is in the ``inertia_*`` columns of ``infos["episode_params"]``.
+        """
         rows = self._state.vehicle[:, : len(COLUMNS)]
         fields = {name: rows[:, j].copy() for j, name in enumerate(FIELDS)}
         one = params_from_row(rows[0], self.params)
@@ -300,9 +311,10 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         if realism.randomize is not None:
             extra["episode_params"] = vehicle[:, : len(COLUMNS)]
         for key, values in extra.items():
-            mask = np.ones(n, dtype=bool) if rows is None else np.isin(np.arange(n), rows)
-            infos[key] = np.where(mask[:, None], values, 0.0)
-            infos[f"_{key}"] = mask
+            if rows is None:
+                infos[key], infos[f"_{key}"] = values.copy(), np.ones(n, dtype=bool)
+            else:
+                infos[key], infos[f"_{key}"] = _spread(values[rows], rows, n), np.isin(np.arange(n), rows)
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """With ``render_mode="rgb_array"``: one frame per sub-env, as ``SyncVectorEnv`` returns them."""
