@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Sequence
 from typing import Any, ClassVar, NamedTuple
 
 import gymnasium as gym
+import numba
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
@@ -94,10 +96,14 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     Per-vehicle parameter arrays give each vehicle its own model (domain randomisation as a broadcast).
     ``max_episode_steps`` acts like the ``TimeLimit`` that ``gym.make`` adds to the single env: the budget
-    is ``min(K, episode_seconds * control_hz)`` steps. ``parallel`` pays from about a thousand vehicles on
-    an idle machine. On a machine shared with busy processes, Numba's default OpenMP layer spins while it
-    waits and can run several times slower than serial: set ``OMP_WAIT_POLICY=passive`` (or
-    ``NUMBA_THREADING_LAYER=workqueue``) before the first step.
+    is ``min(K, episode_seconds * control_hz)`` steps. ``parallel=True`` uses Numba's threads only when each
+    gets at least :data:`PARALLEL_MIN_VEHICLES_PER_THREAD` vehicles (decided at construction, from
+    ``numba.get_num_threads()``); smaller batches step on one thread, where waking the others would cost more
+    than it saves. It also sets ``OMP_WAIT_POLICY=passive`` unless the variable is set already: Numba's
+    OpenMP threads otherwise spin while they wait, which on a machine shared with busy processes made
+    ``parallel=True`` up to 100 times slower than serial. The variable acts only if Numba's OpenMP runtime
+    has not started yet in the process; export it (or ``NUMBA_THREADING_LAYER=workqueue``) before Python
+    starts to be sure.
 
     ``reset(options=...)`` takes the single env's options (applied to every reset sub-env) and
     ``reset_mask``, a ``(N,)`` bool array choosing which sub-envs to reset.
@@ -131,6 +137,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         if not isinstance(parallel, (bool, np.bool_)):
             raise ValueError(f"parallel must be True or False, got {parallel!r}")
         self.parallel = bool(parallel)
+        self._threaded = _threads_pay(n, self.parallel)  # parallel=True and a batch large enough
         self.metadata = {**self.metadata, "render_fps": s.control_hz, "autoreset_mode": self.autoreset_mode}
 
         self.single_observation_space = observation_space()
@@ -251,7 +258,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             raise ValueError(f"actions must be finite, got {np.asarray(actions)[bad]!r} for sub-env {bad}")
         out = _new_out(self.num_envs)
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
-        kernel = vector_step_kernel_parallel if self.parallel else vector_step_kernel
+        kernel = vector_step_kernel_parallel if self._threaded else vector_step_kernel
         kernel(
             *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
             same_step, self._reset_first, self._next_double, self._rng_states, *out, *self._final,
@@ -313,6 +320,24 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
 # ----------------------------------------------------------------------------------------------------
 # Helpers
+
+#: ``parallel=True`` spreads a step over Numba's threads only from this many vehicles per thread: waking a
+#: thread and joining it costs about as much as stepping a few hundred vehicles on a busy 2-core machine
+#: (``python benchmarks/throughput.py`` prints both kernels side by side, idle and beside a CPU hog).
+PARALLEL_MIN_VEHICLES_PER_THREAD = 512
+
+
+def _threads_pay(n: int, parallel: bool) -> bool:
+    """Whether ``n`` vehicles step on Numba's threads: only if asked for and worth their cost.
+
+    Both vector kernels give the same results bit for bit, so the choice changes only the speed.
+    """
+    threads = numba.get_num_threads()
+    if not parallel or threads < 2 or n < PARALLEL_MIN_VEHICLES_PER_THREAD * threads:
+        return False
+    # Must precede the start of Numba's OpenMP runtime, which reads it once (at the first threaded step).
+    os.environ.setdefault("OMP_WAIT_POLICY", "passive")
+    return True
 
 
 def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
