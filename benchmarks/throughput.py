@@ -1,41 +1,47 @@
-"""Throughput of Quadcopter-v0, each figure also as a ratio to the C limit measured in the same run.
+"""Throughput of Quadcopter-v0, each figure also as a ratio to the C limit at the same N, measured in one run.
 
-Prints one JSON object of medians over repeated runs:
+Prints a Markdown table (``--json PATH`` also writes every figure as JSON), medians over repeated runs:
 
-- ``c_limit``: ``limit_rk4.c`` (the same model and RK4 integrator in plain C, one thread, no observation,
-  reward or checks), built here with ``gcc -O3 -march=native`` and run with the env's substep count;
-- ``single_env``: ``gym.make("Quadcopter-v0")`` with its default wrappers, steps/s;
+- ``c_limit``: ``benchmarks/c_limit.c`` (the same model and classical RK4 in plain C, one thread, held motor
+  speeds, no observation, reward, checks or resets), built here with the system C compiler into
+  ``benchmarks/_build/`` and called through ctypes; N vehicles, the env's substep count (and 1);
+- ``single_env``: ``gym.make("Quadcopter-v0")`` with its default wrappers, steps/s, beside a trivial Gymnasium
+  env through ``gym.make`` (a float32 Box observation, an info dict, same wrappers): the wrapper ceiling;
+- ``vector_env``: ``gym.make_vec("Quadcopter-v0", num_envs=N)``, serial, ``step`` (infos included) and
+  ``step_arrays`` (the SB3 adapter's path), agent-steps/s;
+- ``substeps_1``: the same with one RK4 step per 10 ms control period (what Learning-to-Fly's simulator
+  integrates), against the C limit at one substep;
 - ``rk4_step``: the public batched ``dynamics.rk4_step`` (one control period), agent-steps/s;
-- ``vector_env``: ``gym.make_vec("Quadcopter-v0", num_envs=N)`` (serial, and ``parallel=True``), agent-steps/s;
+- ``threads``: serial against ``parallel=True`` (as shipped: threads only for batches that pay for them) and
+  the threaded kernel itself, at N = 128, 1024, 4096, on the machine as it is and beside a CPU hog
+  (``python -c 'while 1: pass'``, started and ended here);
 - ``sb3_ppo``: SB3 PPO's whole loop (rollouts and updates) through the adapter, env-steps/s.
 
-Every env figure does all the work the env promises: substeps, observation, reward terms, termination
-checks, autoreset and infos. Actions are uniform random in [-1, 1] (drawn before timing), so episodes end
-often, as early in training. Absolute times drift on a shared machine; the ratios drift less, since the C
-limit runs interleaved with the env in the same process lifetime.
+Every env figure does all the work the env promises: substeps, observation, reward terms, termination checks,
+autoreset (same-step, as SB3 uses) and infos. Actions are uniform random in [-1, 1] (drawn before timing), so
+episodes end often, as early in training. Absolute times drift on a shared machine; the ratios drift less,
+since every section measures the C limit interleaved with its own figures.
 
-    python benchmarks/throughput.py            # about 90 s on 2 cores
-    python benchmarks/throughput.py --quick    # about 30 s
+    python benchmarks/throughput.py            # about 3 min on 2 cores
+    python benchmarks/throughput.py --quick    # about 1 min
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
 import platform
-import re
 import shutil
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-# Numba's OpenMP workers spin while they wait; on a shared machine that starves them (see the vector env's
-# ``parallel`` keyword). Must be set before the OpenMP runtime loads; recorded in the output.
-os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 import gymnasium as gym
 import numpy as np
@@ -46,104 +52,85 @@ from quadcopter_env.env import DEFAULT_SUBSTEPS
 from quadcopter_env.params import PRESETS
 
 ROOT = Path(__file__).resolve().parents[1]
-C_SOURCE = ROOT.parent / "shared" / "bench" / "limit_rk4.c"
+C_SOURCE = ROOT / "benchmarks" / "c_limit.c"
 BUILD_DIR = ROOT / "benchmarks" / "_build"
 PPO_CONFIG = ROOT / "configs" / "ppo_hover.yaml"
-SIZES = (1, 16, 256, 4096, 65536)
+SIZES = (1, 16, 128, 1024, 4096)
+THREAD_SIZES = (128, 1024, 4096)
+DT = 0.01  # s, the env's default 100 Hz control period
 ACTION_BATCHES = 64  # distinct pre-drawn action batches, cycled
+SAME_STEP = "SameStep"  # gymnasium.vector.AutoresetMode.SAME_STEP: what SB3 steps with
 
 
 def main() -> None:
     args = parse_args()
-    seconds = 0.15 if args.quick else 0.4  # target length of one timed run
-    repeats = args.repeats or (3 if args.quick else 5)
-    limit = build_c_limit(args.c_source)
-    substeps = DEFAULT_SUBSTEPS
-
-    c_rates: dict[int, list[float]] = {n: [] for n in SIZES}
-    # "step_arrays": the same step without building Gymnasium's infos dict (the SB3 adapter's path).
-    vec_rates: dict[str, dict[int, list[float]]] = {
-        "serial": {n: [] for n in SIZES},
-        "parallel": {n: [] for n in SIZES if n >= 256},
-        "step_arrays": {n: [] for n in SIZES if n >= 4096},
+    run = Run(seconds=0.1 if args.quick else 0.3, repeats=args.repeats or (3 if args.quick else 5))
+    c = CLimit.build()
+    sections: dict[str, Callable[[], Any]] = {
+        "single_env": lambda: single_env_figures(run, c),
+        "vector_env": lambda: vector_env_figures(run, c, DEFAULT_SUBSTEPS),
+        "substeps_1": lambda: substeps_1_figures(run, c),
+        "rk4_step": lambda: rk4_step_figures(run, c),
+        "threads": lambda: thread_figures(run, c),
+        "sb3_ppo": lambda: ppo_figures(args, run, c),
     }
-    rk4_rates: dict[int, list[float]] = {n: [] for n in SIZES if n != 16}
-    single_rates: list[float] = []
-    ends_per_step: dict[int, list[float]] = {n: [] for n in SIZES}
-
-    vec_envs = {(mode, n): make_vec(n, parallel=(mode == "parallel")) for mode in vec_rates for n in vec_rates[mode]}
-    step_functions = {mode: "step_arrays" if mode == "step_arrays" else "step" for mode in vec_rates}
-    single = make_single()
-    for _ in range(repeats):
-        # Interleave the C limit with the env figures so both see the same machine load.
-        for n in SIZES:
-            c_rates[n].append(run_c_limit(limit, n, substeps, seconds))
-            for mode in vec_rates:
-                if n in vec_rates[mode]:
-                    rate, ends = time_vector_env(vec_envs[(mode, n)], seconds, step_functions[mode])
-                    vec_rates[mode][n].append(rate)
-                    if mode == "serial":
-                        ends_per_step[n].append(ends)
-            if n in rk4_rates:
-                rk4_rates[n].append(time_rk4_step(n, substeps, seconds))
-        single_rates.append(time_single_env(single, seconds))
-
-    c = {n: median(c_rates[n]) for n in SIZES}
-    result: dict[str, Any] = {
+    chosen = args.only or [name for name in sections if not (name == "sb3_ppo" and args.skip_ppo)]
+    unknown = sorted(set(chosen) - set(sections))
+    if unknown:
+        sys.exit(f"--only: unknown section(s) {', '.join(unknown)}; choose from {', '.join(sections)}")
+    figures = {name: measure() for name, measure in sections.items() if name in chosen}
+    report = {
         "command": "python benchmarks/throughput.py" + (" --quick" if args.quick else ""),
         "machine": machine_info(),
-        "repeats": repeats,
-        "substeps": substeps,
-        "c_limit": {str(n): {"agent_steps_per_s": round(c[n])} for n in SIZES},
-        "single_env": figure(median(single_rates), c[1], "steps_per_s"),
-        "rk4_step": {str(n): figure(median(r), c[n]) for n, r in rk4_rates.items()},
-        "vector_env": {
-            mode: {str(n): figure(median(r), c[n]) for n, r in rates.items()} for mode, rates in vec_rates.items()
-        },
-        "vector_env_episode_ends_per_step": {str(n): round(median(e), 2) for n, e in ends_per_step.items()},
+        "repeats": run.repeats,
+        "c_limit": c.table(),
+        **resolve(figures, c),
     }
-    if not args.skip_ppo:
-        result["sb3_ppo"] = time_ppo(args, repeats=1 if args.quick else 3, c_rates=c)
-    print(json.dumps(result, indent=2))
+    print_table(report)
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+        print(f"\nwrote {args.json}")
 
 
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="shorter runs and fewer repeats")
     parser.add_argument("--repeats", type=int, default=None, help="timed runs per figure (default 5, quick 3)")
-    parser.add_argument("--c-source", type=Path, default=C_SOURCE, help="limit_rk4.c")
+    parser.add_argument("--json", type=Path, default=None, help="also write every figure as JSON to this file")
     parser.add_argument("--skip-ppo", action="store_true", help="leave out the SB3 PPO figure")
+    parser.add_argument("--only", action="append", metavar="SECTION", help="measure only this section (repeatable)")
     parser.add_argument(
         "--ppo-config", type=Path, default=PPO_CONFIG, help="YAML with n_envs, n_steps, batch_size, n_epochs"
     )
-    return parser.parse_args()
+    args = parser.parse_args()
+    if args.repeats is not None and args.repeats < 1:
+        parser.error(f"--repeats must be a positive integer, got {args.repeats}")
+    if args.json is not None and not args.json.parent.is_dir():
+        parser.error(f"--json: folder {args.json.parent} does not exist")
+    return args
 
 
-def median(values: list[float]) -> float:
-    return float(np.median(values))
+# ----------------------------------------------------------------------------------------------------
+# Timing
 
 
-def figure(rate: float, c_rate: float, key: str = "agent_steps_per_s") -> dict[str, float]:
-    return {key: round(rate), "ratio_to_c_limit": round(rate / c_rate, 4)}
+@dataclass
+class Run:
+    """How long each timed run lasts and how many of each figure are taken (their median is reported)."""
+
+    seconds: float
+    repeats: int
 
 
-def machine_info() -> dict[str, Any]:
-    import numba
+@dataclass
+class Rate:
+    """Measured rates of one figure, and the C limit figure it is set against."""
 
-    info: dict[str, Any] = {
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "numba": numba.__version__,
-        "numba_threads": numba.get_num_threads(),
-        "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY"),
-        "cpus": os.cpu_count(),
-        "load_average_1min": round(os.getloadavg()[0], 2),
-    }
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.is_file():
-        names = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines() if "model name" in line]
-        info["cpu"] = names[0] if names else None
-    return info
+    n: int  #: vehicles, for the C limit at the same N
+    substeps: int  #: RK4 steps per control period, for the C limit
+    unit: str = "agent_steps_per_s"
+    rates: list[float] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def timed(run: Callable[[int], None], count_per_call: int, seconds: float) -> float:
@@ -163,39 +150,8 @@ def timed(run: Callable[[int], None], count_per_call: int, seconds: float) -> fl
     return calls * count_per_call / (time.perf_counter() - start)
 
 
-# ----------------------------------------------------------------------------------------------------
-# The C limit
-
-
-def build_c_limit(source: Path) -> Path:
-    if not source.is_file():
-        sys.exit(f"C limit source not found: {source} (pass --c-source PATH to limit_rk4.c)")
-    if shutil.which("gcc") is None:
-        sys.exit("gcc not found: it builds the C limit (install gcc, e.g. apt-get install gcc)")
-    BUILD_DIR.mkdir(parents=True, exist_ok=True)
-    binary = BUILD_DIR / "limit_rk4"
-    cmd = ["gcc", "-O3", "-march=native", str(source), "-o", str(binary), "-lm"]
-    subprocess.run(cmd, check=True)
-    return binary
-
-
-def run_c_limit(binary: Path, n: int, substeps: int, seconds: float) -> float:
-    """agent-steps/s of the C limit for ``n`` vehicles; the step count is calibrated like :func:`timed`."""
-
-    def run(steps: int) -> dict[str, Any]:
-        stdout = subprocess.run([str(binary), str(n), str(substeps), str(steps)], capture_output=True, text=True,
-                                check=True).stdout  # fmt: skip
-        # Its checksum prints as nan once an uncontrolled vehicle has tumbled long enough: not JSON.
-        return json.loads(re.sub(r"-?\b(nan|inf)\b", "null", stdout))
-
-    steps = max(4, round(20_000 / n))
-    while (out := run(steps))["seconds"] < seconds / 4:
-        steps *= 4
-    return float(run(max(4, round(steps * seconds / out["seconds"])))["agent_steps_per_s"])
-
-
-# ----------------------------------------------------------------------------------------------------
-# The environment figures
+def median(values: list[float]) -> float:
+    return float(np.median(values))
 
 
 def random_actions(n: int, seed: int = 0) -> list[np.ndarray]:
@@ -203,27 +159,180 @@ def random_actions(n: int, seed: int = 0) -> list[np.ndarray]:
     return [rng.uniform(-1.0, 1.0, (n, 4)).astype(np.float32) for _ in range(ACTION_BATCHES)]
 
 
-def make_single() -> gym.Env:
-    env = gym.make("Quadcopter-v0")
-    env.reset(seed=0)
-    return env
+# ----------------------------------------------------------------------------------------------------
+# The C limit
 
 
-def time_single_env(env: gym.Env, seconds: float) -> float:
+class CLimit:
+    """``c_limit.c`` built as a shared library; collects its rates at each (N, substeps) over the run."""
+
+    def __init__(self, library: ctypes.CDLL | None, compiler: str) -> None:
+        self.library, self.compiler = library, compiler
+        self.samples: dict[tuple[int, int], list[float]] = {}
+        if library is not None:
+            run = library.c_limit_run
+            run.restype = None
+            run.argtypes = [ctypes.c_long, *[ctypes.c_void_p] * 3, ctypes.c_double, ctypes.c_int, ctypes.c_long]
+            self.params = PRESETS["crazyflie"].as_array()[0]
+
+    @classmethod
+    def build(cls, source: Path = C_SOURCE, build_dir: Path = BUILD_DIR) -> CLimit:
+        """Compile ``source`` with the first C compiler found ($CC, cc, gcc, clang); without one, say so."""
+        library, how = build_c_library(source, build_dir)
+        if library is None:
+            print(f"C limit not built: {how}; the figures below have no ratio to it", file=sys.stderr)
+            return cls(None, how)
+        return cls(ctypes.CDLL(str(library)), how)
+
+    def run(self, x: np.ndarray, omega: np.ndarray, h: float, substeps: int, steps: int) -> None:
+        """Advance the ``(n, 13)`` states ``x`` in place by ``steps`` control periods under ``omega``."""
+        assert x.flags.c_contiguous and omega.flags.c_contiguous and x.dtype == omega.dtype == np.float64
+        self.library.c_limit_run(
+            x.shape[0], x.ctypes.data, omega.ctypes.data, self.params.ctypes.data, h, substeps, steps
+        )
+
+    def sample(self, n: int, substeps: int, seconds: float) -> None:
+        """Time ``n`` vehicles once (agent-steps/s), interleaved by callers with the figures set against it."""
+        if self.library is None:
+            return
+        rng = np.random.default_rng(n)
+        # Hovering vehicles, slightly tilted and spinning, each with its own held speed near hover: a bounded
+        # flight (no torque, |w_C| constant), so no value grows to inf within a timed run.
+        start = dynamics.make_state(
+            p_N=(0.0, 0.0, 1.0), euler=rng.uniform(-0.2, 0.2, (n, 3)), w_C=rng.uniform(-1.0, 1.0, (n, 3))
+        )
+        p = PRESETS["crazyflie"]
+        omega = np.repeat(p.omega_hover * (1.0 + rng.uniform(-0.01, 0.01, (n, 1))), 4, axis=1)
+        x = start.copy()
+
+        def run(steps: int) -> None:
+            np.copyto(x, start)
+            self.run(x, omega, DT / substeps, substeps, steps)
+
+        self.samples.setdefault((n, substeps), []).append(timed(run, n, seconds))
+
+    def rate(self, n: int, substeps: int) -> float | None:
+        samples = self.samples.get((n, substeps))
+        return median(samples) if samples else None
+
+    def table(self) -> dict[str, Any]:
+        rates = {f"N={n}, substeps={s}": round(median(r)) for (n, s), r in sorted(self.samples.items())}
+        return {"compiler": self.compiler, "agent_steps_per_s": rates}
+
+
+def build_c_library(source: Path, build_dir: Path) -> tuple[Path | None, str]:
+    """``(library, "command")`` built from ``source``, or ``(None, reason)``; ``-march=native`` where it works."""
+    names = [os.environ.get("CC"), "cc", "gcc", "clang"]
+    compilers = [path for name in names if name and (path := shutil.which(name))]
+    if not compilers:
+        return None, "no C compiler found (set CC, or install one: e.g. apt-get install gcc)"
+    build_dir.mkdir(parents=True, exist_ok=True)
+    library = build_dir / "c_limit.so"
+    errors = []
+    for compiler in dict.fromkeys(compilers):
+        for flags in (["-O3", "-march=native"], ["-O3"]):
+            cmd = [compiler, *flags, "-shared", "-fPIC", str(source), "-o", str(library), "-lm"]
+            result = subprocess.run(cmd, capture_output=True, text=True)
+            if result.returncode == 0:
+                return library, " ".join([Path(compiler).name, *flags])
+            errors.append(f"{Path(compiler).name} {' '.join(flags)}: {result.stderr.strip().splitlines()[-1:]}")
+    return None, "the C compiler failed (" + "; ".join(errors) + ")"
+
+
+def resolve(tree: Any, c: CLimit) -> Any:
+    """Replace every :class:`Rate` in ``tree`` by its median and its ratio to the C limit at the same N."""
+    if isinstance(tree, dict):
+        return {key: resolve(value, c) for key, value in tree.items()}
+    if not isinstance(tree, Rate):
+        return tree
+    rate, c_rate = median(tree.rates), c.rate(tree.n, tree.substeps)
+    ratio = round(rate / c_rate, 4) if c_rate else None
+    return {tree.unit: round(rate), "ratio_to_c_limit": ratio, "n": tree.n, "substeps": tree.substeps, **tree.extra}
+
+
+# ----------------------------------------------------------------------------------------------------
+# The single env
+
+
+class TrivialEnv(gym.Env):
+    """The least a Gymnasium env can do per step: a float32 Box observation and an info dict.
+
+    Its episodes last :attr:`EPISODE_STEPS` steps, about as long as Quadcopter-v0's under uniform random
+    actions (the benchmark prints those), so both reset about as often.
+    """
+
+    EPISODE_STEPS = 25
+    observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(12,), dtype=np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self._steps = 0
+        return np.zeros(12, dtype=np.float32), {}
+
+    def step(self, action: np.ndarray):
+        self._steps += 1
+        obs = np.zeros(12, dtype=np.float32)
+        return obs, 0.0, False, self._steps >= self.EPISODE_STEPS, {"steps": self._steps}
+
+
+TRIVIAL_ENV_ID = "TrivialBenchmark-v0"
+
+
+def make_trivial_env() -> gym.Env:
+    if TRIVIAL_ENV_ID not in gym.registry:
+        # No TimeLimit, as Quadcopter-v0 (which truncates itself): the same default wrappers for both.
+        gym.register(id=TRIVIAL_ENV_ID, entry_point=TrivialEnv, max_episode_steps=None)
+    return gym.make(TRIVIAL_ENV_ID)
+
+
+def time_single_env(env: gym.Env, seconds: float) -> tuple[float, float]:
+    """steps/s with random actions and resets, and episode ends per step."""
     actions = [a[0] for a in random_actions(1)]
+    env.reset(seed=0)
+    ends = [0, 0]
 
     def run(calls: int) -> None:
         for k in range(calls):
             _, _, terminated, truncated, _ = env.step(actions[k % ACTION_BATCHES])
             if terminated or truncated:
                 env.reset()
+                ends[0] += 1
+        ends[1] += calls
 
-    return timed(run, 1, seconds)
+    return timed(run, 1, seconds), ends[0] / ends[1]
 
 
-def make_vec(n: int, parallel: bool) -> gym.vector.VectorEnv:
+def single_env_figures(run: Run, c: CLimit) -> dict[str, Any]:
+    """``gym.make("Quadcopter-v0")`` (4 substeps and 1) beside the trivial env, all through ``gym.make``."""
+    envs = {
+        "trivial_env": (make_trivial_env(), DEFAULT_SUBSTEPS),
+        "quadcopter": (gym.make("Quadcopter-v0"), DEFAULT_SUBSTEPS),
+        "quadcopter_substeps_1": (gym.make("Quadcopter-v0", substeps=1), 1),
+    }
+    rates = {name: Rate(1, substeps, unit="steps_per_s") for name, (_, substeps) in envs.items()}
+    ends: dict[str, list[float]] = {name: [] for name in envs}
+    for _ in range(run.repeats):
+        for substeps in (DEFAULT_SUBSTEPS, 1):
+            c.sample(1, substeps, run.seconds)
+        for name, (env, _) in envs.items():
+            rate, end = time_single_env(env, run.seconds)
+            rates[name].rates.append(rate)
+            ends[name].append(end)
+    trivial = median(rates["trivial_env"].rates)
+    for name, figure in rates.items():
+        figure.extra = {"ratio_to_trivial_env": round(median(figure.rates) / trivial, 4)}
+        figure.extra["episode_ends_per_step"] = round(median(ends[name]), 3)
+    return rates
+
+
+# ----------------------------------------------------------------------------------------------------
+# The vector env
+
+
+def make_vec(n: int, parallel: bool = False, **kwargs: Any) -> gym.vector.VectorEnv:
     """A vector env past its first episodes: ends spread over steps, buffers and allocator warm."""
-    env = gym.make_vec("Quadcopter-v0", num_envs=n, parallel=parallel)
+    env = gym.make_vec("Quadcopter-v0", num_envs=n, parallel=parallel, autoreset_mode=SAME_STEP, **kwargs)
     env.reset(seed=0)
     for actions in random_actions(n, seed=1):
         env.step(actions)
@@ -231,7 +340,7 @@ def make_vec(n: int, parallel: bool) -> gym.vector.VectorEnv:
 
 
 def time_vector_env(env: gym.vector.VectorEnv, seconds: float, method: str = "step") -> tuple[float, float]:
-    """agent-steps/s of ``env.step`` (or ``env.step_arrays``), same-step autoreset, and episodes ended per step."""
+    """agent-steps/s of ``env.step`` (or ``env.step_arrays``), and episodes ended per step."""
     n = env.num_envs
     actions = random_actions(n)
     step = getattr(env, method)
@@ -240,8 +349,7 @@ def time_vector_env(env: gym.vector.VectorEnv, seconds: float, method: str = "st
     def run(calls: int) -> None:
         for k in range(calls):
             result = step(actions[k % ACTION_BATCHES])
-            out = result.out if method == "step_arrays" else None
-            terminated, truncated = (out.terminated, out.truncated) if out is not None else result[2:4]
+            terminated, truncated = (result.out.terminated, result.out.truncated) if method != "step" else result[2:4]
             ends[0] += int(np.count_nonzero(terminated | truncated))
         ends[1] += calls
 
@@ -249,18 +357,105 @@ def time_vector_env(env: gym.vector.VectorEnv, seconds: float, method: str = "st
     return rate, ends[0] / ends[1]
 
 
-def time_rk4_step(n: int, substeps: int, seconds: float) -> float:
+def vector_env_figures(run: Run, c: CLimit, substeps: int) -> dict[str, Any]:
+    """Serial ``step`` and ``step_arrays`` at every N in :data:`SIZES`, with ``substeps`` RK4 steps."""
+    kwargs = {} if substeps == DEFAULT_SUBSTEPS else {"substeps": substeps}
+    methods = ("step", "step_arrays")
+    envs = {n: make_vec(n, **kwargs) for n in SIZES}
+    rates = {m: {n: Rate(n, substeps) for n in SIZES} for m in methods}
+    ends: dict[int, list[float]] = {n: [] for n in SIZES}
+    for _ in range(run.repeats):
+        for n in SIZES:
+            c.sample(n, substeps, run.seconds)
+            for method in methods:
+                rate, end = time_vector_env(envs[n], run.seconds, method)
+                rates[method][n].rates.append(rate)
+                if method == "step":
+                    ends[n].append(end)
+    for n in SIZES:
+        rates["step"][n].extra = {"episode_ends_per_step": round(median(ends[n]), 2)}
+    return {method: {f"N={n}": r for n, r in by_n.items()} for method, by_n in rates.items()}
+
+
+def substeps_1_figures(run: Run, c: CLimit) -> dict[str, Any]:
+    """The vector env with one RK4 step per control period (the single env's is in ``single_env``)."""
+    return vector_env_figures(run, c, substeps=1)
+
+
+def rk4_step_figures(run: Run, c: CLimit) -> dict[str, Any]:
+    """``dynamics.rk4_step`` over one control period at every N: the physics alone, through the public API."""
     params = PRESETS["crazyflie"]
-    x = np.tile(dynamics.make_state(p_N=(0.0, 0.0, 1.0)), (n, 1))
-    omega = np.full((n, 4), params.omega_hover)
-    dt = 0.01
+    rates = {n: Rate(n, DEFAULT_SUBSTEPS) for n in SIZES}
+    for _ in range(run.repeats):
+        for n in SIZES:
+            c.sample(n, DEFAULT_SUBSTEPS, run.seconds)
+            x = np.tile(dynamics.make_state(p_N=(0.0, 0.0, 1.0)), (n, 1))
+            omega = np.full((n, 4), params.omega_hover)
 
-    def run(calls: int) -> None:
-        nonlocal x
-        for _ in range(calls):
-            x = dynamics.rk4_step(x, omega, params, dt, substeps)
+            def steps(calls: int, x: np.ndarray = x, omega: np.ndarray = omega) -> None:
+                for _ in range(calls):
+                    x = dynamics.rk4_step(x, omega, params, DT, DEFAULT_SUBSTEPS)
 
-    return timed(run, n, seconds)
+            rates[n].rates.append(timed(steps, n, run.seconds))
+    return {f"N={n}": r for n, r in rates.items()}
+
+
+# ----------------------------------------------------------------------------------------------------
+# Threads
+
+
+@contextmanager
+def cpu_hog(active: bool) -> Iterator[None]:
+    """One busy process (``python -c 'while 1: pass'``) for the duration, if ``active``."""
+    hog = subprocess.Popen([sys.executable, "-c", "while 1: pass"]) if active else None
+    try:
+        time.sleep(0.2 if active else 0.0)  # let it take its core
+        yield
+    finally:
+        if hog is not None:
+            hog.kill()
+            hog.wait()
+
+
+def thread_figures(run: Run, c: CLimit) -> dict[str, Any]:
+    """Serial, ``parallel=True`` and the threaded kernel itself at :data:`THREAD_SIZES`, idle and beside a hog.
+
+    ``parallel=True`` steps batches below ``PARALLEL_MIN_VEHICLES_PER_THREAD`` per thread on one thread;
+    "threaded_kernel" forces Numba's threads at every N, to show what that choice avoids.
+    """
+    variants = ("serial", "parallel", "threaded_kernel")
+    envs: dict[tuple[str, int], gym.vector.VectorEnv] = {}
+    for n in THREAD_SIZES:
+        for variant in variants:
+            env = gym.make_vec("Quadcopter-v0", num_envs=n, parallel=variant != "serial", autoreset_mode=SAME_STEP)
+            if variant == "threaded_kernel":
+                env.unwrapped._threaded = True
+            envs[variant, n] = env
+    for env in envs.values():  # the first steps after construction: the passive wait policy is in place
+        env.reset(seed=0)
+        for actions in random_actions(env.num_envs, seed=1)[:8]:
+            env.step(actions)
+    figures: dict[str, Any] = {}
+    for condition in ("machine_as_is", "with_cpu_hog"):
+        rates = {v: {n: Rate(n, DEFAULT_SUBSTEPS) for n in THREAD_SIZES} for v in variants}
+        with cpu_hog(condition == "with_cpu_hog"):
+            loads = [os.getloadavg()[0]]
+            for _ in range(run.repeats):
+                for n in THREAD_SIZES:
+                    c.sample(n, DEFAULT_SUBSTEPS, run.seconds)
+                    for variant in variants:
+                        rates[variant][n].rates.append(time_vector_env(envs[variant, n], run.seconds)[0])
+            loads.append(os.getloadavg()[0])
+        for n in THREAD_SIZES:
+            serial = median(rates["serial"][n].rates)
+            for variant in ("parallel", "threaded_kernel"):
+                rates[variant][n].extra = {"ratio_to_serial": round(median(rates[variant][n].rates) / serial, 3)}
+            rates["parallel"][n].extra["uses_threads"] = bool(envs["parallel", n].unwrapped._threaded)
+        figures[condition] = {
+            "load_average_1min": [round(v, 2) for v in loads],
+            **{v: {f"N={n}": r for n, r in by_n.items()} for v, by_n in rates.items()},
+        }
+    return figures
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -292,7 +487,7 @@ def ppo_settings(path: Path) -> dict[str, int]:
     return settings
 
 
-def time_ppo(args: argparse.Namespace, repeats: int, c_rates: dict[int, float]) -> dict[str, Any]:
+def ppo_figures(args: argparse.Namespace, run: Run, c: CLimit) -> Rate:
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
@@ -303,8 +498,9 @@ def time_ppo(args: argparse.Namespace, repeats: int, c_rates: dict[int, float]) 
     settings = ppo_settings(args.ppo_config)
     rollout = settings["n_envs"] * settings["n_steps"]
     total = rollout * (2 if args.quick else 4)
-    rates = []
-    for r in range(repeats):
+    figure = Rate(min(SIZES, key=lambda n: abs(n - settings["n_envs"])), DEFAULT_SUBSTEPS, unit="env_steps_per_s")
+    for r in range(1 if args.quick else 3):
+        c.sample(figure.n, DEFAULT_SUBSTEPS, run.seconds)
         env = VecNormalize(VecMonitor(make_sb3_vec_env(settings["n_envs"], seed=r)))
         model = PPO(
             "MlpPolicy", env, n_steps=settings["n_steps"], batch_size=settings["batch_size"],
@@ -312,18 +508,69 @@ def time_ppo(args: argparse.Namespace, repeats: int, c_rates: dict[int, float]) 
         )  # fmt: skip
         start = time.perf_counter()
         model.learn(total_timesteps=total)
-        rates.append(model.num_timesteps / (time.perf_counter() - start))
+        figure.rates.append(model.num_timesteps / (time.perf_counter() - start))
         env.close()
-    c_n = min(c_rates, key=lambda n: abs(n - settings["n_envs"]))
-    return {
+    figure.extra = {
         **settings,
-        "config": str(args.ppo_config) if args.ppo_config.is_file() else "defaults (no config file)",
+        "config": str(args.ppo_config.relative_to(ROOT) if args.ppo_config.is_relative_to(ROOT) else args.ppo_config),
         "wrappers": "VecNormalize(VecMonitor(QuadcopterSB3VecEnv))",
         "total_timesteps": total,
-        "env_steps_per_s": round(median(rates)),
-        "ratio_to_c_limit": round(median(rates) / c_rates[c_n], 4),
-        "c_limit_n": c_n,
     }
+    return figure
+
+
+# ----------------------------------------------------------------------------------------------------
+# Output
+
+
+def machine_info() -> dict[str, Any]:
+    import numba
+
+    info: dict[str, Any] = {
+        "cpu": None,
+        "cpus": os.cpu_count(),
+        "load_average_1min": round(os.getloadavg()[0], 2),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "numba_threads": numba.get_num_threads(),
+        "numba_threading_layer": numba.threading_layer(),
+        "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY"),
+    }
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        names = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines() if "model name" in line]
+        info["cpu"] = names[0] if names else None
+    return info
+
+
+NOTE_KEYS = ("ratio_to_trivial_env", "ratio_to_serial", "uses_threads", "episode_ends_per_step")
+
+
+def print_table(report: dict[str, Any]) -> None:
+    """Every figure as one Markdown row: where it comes from, steps/s, ratio to the C limit, notes."""
+    m = report["machine"]
+    print(f"{report['command']}: {m['cpu']}, {m['cpus']} cpus, load {m['load_average_1min']} at the end, "
+          f"median of {report['repeats']}; C limit built with {report['c_limit']['compiler']}")  # fmt: skip
+    print()
+    print("| figure | steps/s | of the C limit | notes |")
+    print("|---|---:|---:|---|")
+    for key, rate in report["c_limit"]["agent_steps_per_s"].items():
+        print(f"| c_limit {key} | {rate:,} | 1 | |")
+
+    def rows(tree: dict[str, Any], path: str) -> None:
+        for key, value in tree.items():
+            if isinstance(value, dict) and "ratio_to_c_limit" in value:
+                unit = next(k for k in value if k.endswith("_per_s"))
+                ratio = "-" if value["ratio_to_c_limit"] is None else f"{value['ratio_to_c_limit']:.1%}"
+                notes = ", ".join(f"{k} {v}" for k, v in value.items() if k in NOTE_KEYS)
+                print(f"| {path}{key} (substeps {value['substeps']}) | {value[unit]:,} | {ratio} | {notes} |")
+            elif isinstance(value, dict):
+                rows(value, f"{path}{key} ")
+            elif key == "load_average_1min":
+                print(f"| {path}load average (start, end) | {value} | | |")
+
+    rows({k: v for k, v in report.items() if k not in ("command", "machine", "repeats", "c_limit")}, "")
 
 
 if __name__ == "__main__":

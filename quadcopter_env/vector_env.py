@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, ClassVar, NamedTuple
 
 import gymnasium as gym
@@ -99,11 +100,12 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     is ``min(K, episode_seconds * control_hz)`` steps. ``parallel=True`` uses Numba's threads only when each
     gets at least :data:`PARALLEL_MIN_VEHICLES_PER_THREAD` vehicles (decided at construction, from
     ``numba.get_num_threads()``); smaller batches step on one thread, where waking the others would cost more
-    than it saves. It also sets ``OMP_WAIT_POLICY=passive`` unless the variable is set already: Numba's
-    OpenMP threads otherwise spin while they wait, which on a machine shared with busy processes made
-    ``parallel=True`` up to 100 times slower than serial. The variable acts only if Numba's OpenMP runtime
-    has not started yet in the process; export it (or ``NUMBA_THREADING_LAYER=workqueue``) before Python
-    starts to be sure.
+    than it saves. Numba's default OpenMP threads spin while they wait, which on a machine shared with busy
+    processes made ``parallel=True`` up to 100 times slower than serial; so, unless ``OMP_WAIT_POLICY`` or a
+    Numba threading layer was chosen, and if Numba's threads have not started yet, the first parallel env
+    sets ``OMP_WAIT_POLICY=passive`` (or, when an OpenMP runtime is loaded already, as after ``import torch``,
+    puts Numba's workqueue layer before OpenMP). Exporting ``OMP_WAIT_POLICY=passive`` before Python starts
+    works in every case.
 
     ``reset(options=...)`` takes the single env's options (applied to every reset sub-env) and
     ``reset_mask``, a ``(N,)`` bool array choosing which sub-envs to reset.
@@ -332,12 +334,45 @@ def _threads_pay(n: int, parallel: bool) -> bool:
 
     Both vector kernels give the same results bit for bit, so the choice changes only the speed.
     """
-    threads = numba.get_num_threads()
-    if not parallel or threads < 2 or n < PARALLEL_MIN_VEHICLES_PER_THREAD * threads:
+    if not parallel:
         return False
-    # Must precede the start of Numba's OpenMP runtime, which reads it once (at the first threaded step).
-    os.environ.setdefault("OMP_WAIT_POLICY", "passive")
-    return True
+    _prefer_sleeping_threads()  # before get_num_threads, which starts the threads
+    threads = numba.get_num_threads()
+    return threads > 1 and n >= PARALLEL_MIN_VEHICLES_PER_THREAD * threads
+
+
+def _prefer_sleeping_threads() -> None:
+    """Before Numba's threads start, unless the user chose how they run: make them sleep while they wait.
+
+    Numba's default OpenMP threads spin, which on a busy machine made ``parallel=True`` up to 100x slower
+    than serial. ``OMP_WAIT_POLICY=passive`` stops that, but the OpenMP runtime reads it once, when loaded;
+    if one is loaded already (PyTorch brings its own, which Numba's OpenMP layer then uses), Numba's
+    workqueue layer, whose threads always sleep, goes before OpenMP instead (TBB stays first, if installed).
+    """
+    try:
+        numba.threading_layer()
+        return  # the threads run already: nothing can change now
+    except ValueError:
+        pass
+    user_chose = numba.config.THREADING_LAYER != "default" or any(
+        key in os.environ for key in ("OMP_WAIT_POLICY", "NUMBA_THREADING_LAYER_PRIORITY")
+    )
+    if user_chose:
+        return
+    if _openmp_loaded():
+        # Both: Numba re-reads its settings from the environment when that changes.
+        os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = "tbb workqueue omp"
+        numba.config.THREADING_LAYER_PRIORITY = ["tbb", "workqueue", "omp"]
+    else:
+        os.environ["OMP_WAIT_POLICY"] = "passive"
+
+
+def _openmp_loaded() -> bool:
+    """Whether a GNU OpenMP runtime is loaded in this process already (Linux; elsewhere False)."""
+    try:
+        return "libgomp" in Path("/proc/self/maps").read_text()
+    except OSError:
+        return False
 
 
 def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:

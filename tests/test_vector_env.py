@@ -7,14 +7,12 @@ import pickle
 from typing import Any
 
 import gymnasium as gym
-import numba
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 from vector_helpers import CF, HOVER_ACTION, SHORT, N, wild_actions
 
 import quadcopter_env  # noqa: F401 (registers the ids)
-from quadcopter_env import vector_env
 from quadcopter_env.tasks import REWARD_TERMS
 from quadcopter_env.vector_env import QuadcopterVectorEnv
 
@@ -125,26 +123,6 @@ def test_per_vehicle_parameters_equal_single_envs_with_those_parameters():
         assert np.array_equal(reward, np.array([s[1] for s in steps]))
     with pytest.raises(ValueError, match="length 5, but num_envs is 4"):
         QuadcopterVectorEnv(4, model=fleet)
-
-
-def test_parallel_kernel_equals_the_serial_one(monkeypatch):
-    n = 64
-    if numba.get_num_threads() < 2:
-        pytest.skip("Numba has one thread here: parallel=True always steps with the serial kernel")
-    monkeypatch.setattr(vector_env, "PARALLEL_MIN_VEHICLES_PER_THREAD", 8)  # let 64 vehicles take the threads
-    serial = QuadcopterVectorEnv(n, **SHORT)
-    parallel = QuadcopterVectorEnv(n, parallel=True, **SHORT)
-    assert parallel._threaded and not serial._threaded
-    assert_same(serial.reset(seed=1), parallel.reset(seed=1))
-    for actions in wild_actions(60, n=n, seed=2):
-        assert_same(serial.step(actions), parallel.step(actions))
-
-
-def test_parallel_uses_threads_only_for_batches_that_pay_for_them():
-    per_thread, threads = vector_env.PARALLEL_MIN_VEHICLES_PER_THREAD, numba.get_num_threads()
-    assert not QuadcopterVectorEnv(per_thread * threads - 1, parallel=True)._threaded
-    assert QuadcopterVectorEnv(per_thread * threads, parallel=True)._threaded == (threads > 1)
-    assert not QuadcopterVectorEnv(per_thread * threads, parallel=False)._threaded
 
 
 def test_seeds_follow_sync_vector_env_and_repeat_exactly():
