@@ -11,7 +11,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[train,replay,notebooks,dev]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[train,replay,notebooks,export,dev]'
 	$(BIN)/python -m ipykernel install --sys-prefix --name python3 >/dev/null
 	touch $(STAMP)
 
@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml constraints.txt
 train: $(STAMP)
 	$(BIN)/python -m agents.train --config configs/ppo_hover.yaml --replay
 
-# Lint, then every test (physics, env, vector env, training, replay, notebooks).
+# Lint, then every test (physics, env, vector env, training, export, replay, notebooks).
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .

@@ -68,6 +68,13 @@ class PPOController:
                 self._obs_std = np.sqrt(vecnorm.obs_rms.var + vecnorm.epsilon).astype(np.float32)
                 self._clip_obs = np.float32(vecnorm.clip_obs)
 
+    @property
+    def obs_normalization(self) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """``(mean, std, clip)`` (float32) of the observation normalisation, or None if training had none."""
+        if self._obs_mean is None:
+            return None
+        return self._obs_mean.copy(), self._obs_std.copy(), float(self._clip_obs)
+
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         """Observations as the policy saw them in training."""
         obs = np.asarray(obs, dtype=np.float32)
