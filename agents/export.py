@@ -305,7 +305,8 @@ def c_header(policy: ExportedPolicy) -> str:
     norm = policy.obs_mean is not None
     activation = _C_ACTIVATION[policy.activation].format(alpha=_c_float(policy.elu_alpha))
     parts = [
-        f"""/* policy.h: the hover policy of {Path(policy.source).name}, exported by python -m agents.export (quadcopter_env).
+        f"""/* policy.h: the hover policy of {Path(policy.source).name}
+ * (quadcopter_env, exported by python -m agents.export).
  *
  * quad_policy_action(obs, action): the deterministic action of the trained SB3 PPO policy
  *   obs     float[QUAD_POLICY_OBS_SIZE], the env's observation (layout and units: docs/export.md);
@@ -313,7 +314,8 @@ def c_header(policy: ExportedPolicy) -> str:
  * quad_policy_motor_speeds(action, omega_rad_s): the env's action map to motor speeds (rad/s).
  * quad_policy_step(obs, omega_rad_s): both.
  *
- * Network: {arch}, {policy.activation.lower()} after each hidden layer; observation normalisation: {"yes" if norm else "none"}.
+ * Network: {arch}, {policy.activation.lower()} after each hidden layer.
+ * Observation normalisation: {"the training statistics, in the header" if norm else "none"}.
  * Trained at {policy.control_hz:g} Hz. C99; no allocation ({scratch} floats of scratch on the stack); from libm only
  * tanhf and expf. Every function is static inline, so the header can be included where it is used.
  */
