@@ -621,7 +621,7 @@ def export(run_dir: str | Path, fmt: str, output_dir: str | Path | None = None, 
     Every argument is checked before anything is loaded or written.
     """
     if fmt not in FORMATS:
-        raise ExportError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+        raise ExportError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     run_dir = check_run_folder(run_dir)
     output_dir = check_output_dir(run_dir if output_dir is None else output_dir)
     if fmt == "onnx":
@@ -665,7 +665,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the command line; returns the export summary."""
     parser = argparse.ArgumentParser(prog="python -m agents.export", description=__doc__.split("\n\n")[0])
     parser.add_argument("run", type=Path, help="run folder written by python -m agents.train")
-    parser.add_argument("--format", "-f", required=True, choices=FORMATS, help="c (a C99 header) or onnx")
+    # Not argparse choices: a bad format gets the same one-line error as every other bad argument.
+    parser.add_argument("--format", "-f", required=True, metavar="{c,onnx}", help="c (a C99 header) or onnx")
     parser.add_argument("--output", "-o", type=Path, metavar="DIR", help="output folder (default: the run folder)")
     parser.add_argument("--no-check", action="store_true", help="skip the comparison with SB3's predict")
     args = parser.parse_args(argv)

@@ -1,0 +1,319 @@
+"""Policy export: the C header and the ONNX file act as SB3's deterministic predict; the C policy flies."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+import zipfile
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from agents.common import apply_overrides, load_config
+from agents.evaluate import evaluate_controller
+from agents.export import (
+    C_FLAGS,
+    CPolicyController,
+    OnnxPolicyController,
+    c_compiler,
+    c_header,
+    load_policy,
+    main,
+    record_observations,
+    reference_actions,
+)
+from agents.policies import load_controller
+from agents.train import train
+from quadcopter_env.params import PRESETS
+from quadcopter_env.tasks import motor_speeds_from_action
+
+pytestmark = pytest.mark.skipif(c_compiler() is None, reason="the C export is compiled with gcc (or $CC)")
+
+#: A few seconds of training: real run folders (model.zip, vecnormalize.pkl, config.yaml), barely trained.
+TINY = [
+    "n_envs=16",
+    "n_steps=64",
+    "batch_size=256",
+    "n_epochs=2",
+    "n_timesteps=1024",
+    "eval_freq=1024",
+    "eval_episodes=10",
+    "stop_successes=10",
+    "env.episode_seconds=5.0",
+]
+#: Policies the export must handle: both policy classes, every activation, several widths and depths, with
+#: and without observation normalisation.
+VARIANTS = {
+    "hover_tanh": [],  # the shipped config's policy: HoverPolicy, tanh, pi [32, 32], no normalisation
+    "mlp_relu_norm": [
+        "policy=MlpPolicy",
+        "policy_kwargs={activation_fn: relu, net_arch: [16]}",
+        "normalize.norm_obs=true",
+    ],
+    "hover_elu_norm": [
+        "policy_kwargs.activation_fn=elu",
+        "policy_kwargs.net_arch={pi: [24, 16, 8], vf: [8]}",
+        "normalize.norm_obs=true",
+    ],
+}
+#: hover_tanh with the action biases moved by +-1.5 (saved as a run of its own): its actions hit both bounds.
+SATURATED = "hover_tanh_saturated"
+CRAZYFLIE = PRESETS["crazyflie"]
+#: Motor speeds of the exports may differ from the float64 action map by float32 rounding (rad/s).
+OMEGA_ATOL = 1e-6 * CRAZYFLIE.omega_max
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("runs")
+    out = {}
+    for name, extra in VARIANTS.items():
+        config = apply_overrides(load_config(), [*TINY, *extra])
+        out[name] = train(config, output_dir=root, run_name=name).run_dir
+    from stable_baselines3 import PPO
+
+    out[SATURATED] = shutil.copytree(out["hover_tanh"], root / SATURATED)
+    model = PPO.load(out[SATURATED] / "model.zip", device="cpu")
+    with torch.no_grad():
+        model.policy.action_net.bias += torch.tensor([1.5, -1.5, 1.5, -1.5])
+    model.save(out[SATURATED] / "model.zip")
+    return out
+
+
+@pytest.fixture(scope="module")
+def observations(runs):
+    """1,000 observations recorded from each run's own flights, and 200 far outside them (saturating)."""
+    out = {}
+    for name, run in runs.items():
+        controller, env_kwargs = load_controller(run)
+        recorded = record_observations(controller, env_kwargs, episodes=20, steps=50, seed=7)
+        out[name] = (recorded, 30.0 * recorded[:200])
+    return out
+
+
+def compile_object(header, tmp_path, body: str, optimize: str = "-O0"):
+    source = tmp_path / "use_policy.c"
+    source.write_text(f'#include "{header.name}"\n\n{body}\n')
+    obj = tmp_path / "use_policy.o"
+    result = subprocess.run(
+        [c_compiler(), *C_FLAGS, optimize, "-c", "-o", str(obj), str(source)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    return obj
+
+
+# ----------------------------------------------------------------------------------------------------
+# The C header
+
+
+@pytest.mark.parametrize("variant", [*VARIANTS, SATURATED])
+def test_c_header_equals_predict_on_1000_recorded_observations(variant, runs, observations, tmp_path):
+    summary = main([str(runs[variant]), "--format", "c", "--output", str(tmp_path), "--no-check"])
+    header = tmp_path / "policy.h"
+    assert summary["file"] == str(header)
+    policy = load_policy(runs[variant])
+    controller = CPolicyController(header)
+    assert controller.obs_size == policy.obs_size == 12 and controller.action_size == 4
+    recorded, far = observations[variant]
+    assert recorded.shape == (1000, 12)
+    for obs in (recorded, far):
+        expected = reference_actions(policy, obs)
+        actual = controller(obs)
+        assert actual.dtype == np.float32 and actual.shape == expected.shape
+        np.testing.assert_allclose(actual, expected, rtol=0, atol=1e-5)
+        omega = motor_speeds_from_action(expected, CRAZYFLIE)
+        np.testing.assert_allclose(controller.motor_speeds(actual), omega, rtol=0, atol=OMEGA_ATOL)
+    if variant == SATURATED:  # the clipping to the action space is exercised
+        assert np.any(expected == 1.0) and np.any(expected == -1.0)
+
+
+@pytest.mark.parametrize(
+    ("variant", "libm"), [("hover_tanh", {"tanhf"}), ("mlp_relu_norm", set()), ("hover_elu_norm", {"expf"})]
+)
+def test_c_header_compiles_strictly_and_needs_nothing_but_tanhf_or_expf(variant, libm, runs, tmp_path):
+    policy = load_policy(runs[variant])
+    header = tmp_path / "policy.h"
+    header.write_text(c_header(policy))
+    text = header.read_text()
+    assert "static const float quad_policy_w0[" in text and "malloc" not in text
+    assert ("quad_policy_obs_mean" in text) == variant.endswith("_norm")
+    # One function used, the rest unused: still no warning under -Wall -Wextra -Werror -pedantic.
+    body = "void fly(const float *obs, float *omega) { quad_policy_step(obs, omega); }"
+    obj = compile_object(header, tmp_path, body)
+    undefined = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True, check=True).stdout.split()
+    assert {s for s in undefined if s != "U"} == libm
+    compile_object(header, tmp_path, "int unused_header_only;", optimize="-O2")
+
+
+def test_the_observation_size_is_the_models(tmp_path):
+    """A policy for another observation size (the env will have observation modes of 18 or 146 values)."""
+
+    class Env18(gym.Env):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (18,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(18, np.float32), {}
+
+        def step(self, action):
+            return np.zeros(18, np.float32), 0.0, False, False, {}
+
+    from stable_baselines3 import PPO
+
+    run = tmp_path / "run18"
+    run.mkdir()
+    model = PPO("MlpPolicy", Env18(), policy_kwargs={"net_arch": [20, 12]}, seed=3, device="cpu", n_steps=64)
+    model.save(run / "model.zip")
+    (run / "config.yaml").write_text(yaml.safe_dump({"env": {}}))
+    policy = load_policy(run)
+    assert policy.obs_size == 18 and policy.widths == (20, 12, 4)
+    (tmp_path / "policy.h").write_text(c_header(policy))
+    controller = CPolicyController(tmp_path / "policy.h")
+    obs = np.random.default_rng(0).normal(size=(500, 18)).astype(np.float32)
+    expected, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(controller(obs), np.clip(expected, -1, 1), rtol=0, atol=1e-5)
+    with pytest.raises(ValueError, match=r"shape \(\.\.\., 18\)"):
+        controller(np.zeros((2, 12), np.float32))
+
+
+# ----------------------------------------------------------------------------------------------------
+# ONNX
+
+
+@pytest.mark.parametrize("variant", [*VARIANTS, SATURATED])
+def test_onnx_equals_predict_on_1000_recorded_observations(variant, runs, observations, tmp_path, capsys):
+    main([str(runs[variant]), "--format", "onnx", "--output", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert f"wrote {tmp_path / 'policy.onnx'}" in out and "largest action difference" in out
+    import onnx
+
+    graph = onnx.load(str(tmp_path / "policy.onnx")).graph
+    assert [i.name for i in graph.input] == ["obs"]
+    assert [o.name for o in graph.output] == ["action", "motor_speeds_rad_s"]
+    policy = load_policy(runs[variant])
+    session = OnnxPolicyController(tmp_path / "policy.onnx")
+    for obs in observations[variant]:
+        expected = reference_actions(policy, obs)
+        action, omega = session.outputs(obs)
+        np.testing.assert_allclose(action, expected, rtol=0, atol=1e-5)
+        np.testing.assert_allclose(omega, motor_speeds_from_action(expected, CRAZYFLIE), rtol=0, atol=OMEGA_ATOL)
+    assert session(observations[variant][0][:1]).shape == (1, 4)  # the batch size is free
+
+
+# ----------------------------------------------------------------------------------------------------
+# The command line
+
+
+def test_export_writes_into_the_run_folder_by_default_and_checks_itself(runs, capsys):
+    summary = main([str(runs["hover_elu_norm"]), "--format", "c"])
+    out = capsys.readouterr().out
+    header = runs["hover_elu_norm"] / "policy.h"
+    assert summary["file"] == str(header) and summary["bytes"] == header.stat().st_size
+    assert summary["network"] == [12, 24, 16, 8, 4] and summary["normalized_obs"]
+    assert summary["checked"] and summary["observations"] == 1000 and summary["max_abs_error"] < 1e-5
+    assert "checked against SB3's predict on 1000 recorded observations" in out
+
+
+def damaged_copies(run, tmp_path):
+    """Run folders with one file damaged each (name -> folder)."""
+    out = {}
+    for name, damage in {
+        "model_not_zip": lambda r: (r / "model.zip").write_bytes(b"not a zip"),
+        "model_bad_zip": lambda r: zipfile.ZipFile(r / "model.zip", "w").writestr("data", "{"),
+        "stats_garbage": lambda r: (r / "vecnormalize.pkl").write_bytes(b"\x80\x04garbage"),
+        "no_model": lambda r: (r / "model.zip").unlink(),
+    }.items():
+        copy = tmp_path / name
+        shutil.copytree(run, copy)
+        damage(copy)
+        out[name] = copy
+    return out
+
+
+@pytest.mark.parametrize(
+    ("case", "match"),
+    [
+        ("missing", r"run folder .*missing does not exist: train one with python -m agents\.train"),
+        ("no_model", r"is not a run folder of agents\.train: it has no model\.zip"),
+        ("model_not_zip", r"model\.zip is not a zip archive \(truncated or corrupt\): retrain the run"),
+        ("model_bad_zip", r"cannot load the policy of .*: model\.zip or vecnormalize\.pkl is damaged"),
+        ("stats_garbage", r"cannot load the policy of .*: model\.zip or vecnormalize\.pkl is damaged"),
+        ("output_is_file", r"output .* exists and is not a folder"),
+        ("output_under_file", r"output .* cannot be made: .* is not a folder"),
+    ],
+)
+def test_bad_runs_and_outputs_give_one_line_before_any_work(case, match, runs, tmp_path, capsys, monkeypatch):
+    run = runs["mlp_relu_norm"]
+    copies = damaged_copies(run, tmp_path)
+    source = copies.get(case, tmp_path / "missing" if case == "missing" else run)
+    output = tmp_path / "out"
+    if case == "output_is_file":
+        output.write_text("")
+    elif case == "output_under_file":
+        (tmp_path / "file").write_text("")
+        output = tmp_path / "file" / "out"
+    if case.startswith("output"):  # the output is checked before the policy is loaded
+        monkeypatch.setattr("agents.export.load_policy", lambda *a: pytest.fail("loaded before checking the output"))
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(source), "--format", "c", "--output", str(output)])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("python -m agents.export: error: ")
+    assert re.search(match, err), err
+    assert case == "output_is_file" or not output.exists()  # nothing written
+
+
+def test_a_bad_format_gives_one_line_naming_the_formats(runs, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(runs["hover_tanh"]), "--format", "tflite", "--output", str(tmp_path / "out")])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err == "python -m agents.export: error: --format must be one of c, onnx, got 'tflite'\n"
+    assert not (tmp_path / "out").exists()
+
+
+def test_onnx_without_the_export_extra_names_the_extra(runs, tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "onnxruntime", None)  # import onnxruntime raises ImportError
+    with pytest.raises(SystemExit):
+        main([str(runs["hover_tanh"]), "--format", "onnx", "--output", str(tmp_path / "out")])
+    assert "--format onnx needs onnxruntime: pip install 'quadcopter_env[export]'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+# ----------------------------------------------------------------------------------------------------
+# The exported C policy flies
+
+
+@pytest.fixture(scope="module")
+def hover_run(tmp_path_factory):
+    """The shipped config trained to the criterion (as the learning test does)."""
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("hover")
+    summary = train(load_config(), output_dir=root, run_name="ppo_hover", stop_at_criterion=True)
+    assert summary.status == "stopped_at_criterion"
+    return summary.run_dir
+
+
+@pytest.mark.slow
+def test_the_c_policy_flies_the_hover_criterion_as_the_torch_policy_does(hover_run, tmp_path):
+    main([str(hover_run), "--format", "c", "--output", str(tmp_path), "--no-check"])
+    c_policy = CPolicyController(tmp_path / "policy.h")
+    torch_policy, env_kwargs = load_controller(hover_run)
+    obs = record_observations(torch_policy, env_kwargs, episodes=20, steps=50, seed=11)
+    np.testing.assert_allclose(c_policy(obs), torch_policy(obs), rtol=0, atol=1e-5)
+    torch_result = evaluate_controller(torch_policy, env_kwargs, name="torch")
+    c_result = evaluate_controller(c_policy, env_kwargs, name="c")
+    assert torch_result.passed, torch_result  # a policy that hovers, so the comparison means something
+    assert c_result.successes == torch_result.successes
+    np.testing.assert_array_equal(c_result.success, torch_result.success)
+    assert c_result.ss_error_mean_m == pytest.approx(torch_result.ss_error_mean_m, abs=1e-5)
