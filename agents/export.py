@@ -53,7 +53,7 @@ FORMATS = ("c", "onnx")
 FILE_NAMES = {"c": "policy.h", "onnx": "policy.onnx"}
 #: Flags the C header is checked with (the tests and :class:`CPolicyController` compile with them).
 C_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
-#: ONNX opset of the export (the dynamo-based exporter's own default in torch 2.9+).
+#: ONNX opset of the export: the one the dynamo-based exporter builds in (torch 2.13), so no conversion runs.
 ONNX_OPSET = 18
 #: Activation modules the exports understand, by SB3/torch class name.
 ACTIVATIONS = ("Tanh", "ReLU", "ELU")
