@@ -145,12 +145,18 @@ def load_policy(run_dir: str | Path) -> ExportedPolicy:
 
     run_dir = check_run_folder(run_dir)
     try:
-        controller, env_kwargs = load_controller(run_dir)
-    except ImportError:
-        raise
-    except Exception as err:  # a damaged file shows as any error of zipfile, pickle, torch or SB3
+        import stable_baselines3  # noqa: F401
+    except ImportError as err:  # pragma: no cover - depends on the installed extras
         raise ExportError(
-            f"cannot load the policy of {run_dir}: model.zip or vecnormalize.pkl is damaged "
+            "loading a trained policy needs the train extra: pip install 'quadcopter_env[train]'"
+        ) from err
+    try:
+        controller, env_kwargs = load_controller(run_dir)
+        if not isinstance(env_kwargs, dict):
+            raise TypeError(f"config.yaml's env is {env_kwargs!r}, not a mapping")
+    except Exception as err:  # a damaged file shows as any error of yaml, zipfile, pickle, torch or SB3
+        raise ExportError(
+            f"cannot load the policy of {run_dir}: model.zip, vecnormalize.pkl or config.yaml is damaged "
             f"({type(err).__name__}: {_first_line(err)}); retrain the run"
         ) from err
     try:

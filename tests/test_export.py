@@ -231,6 +231,7 @@ def damaged_copies(run, tmp_path):
         "model_not_zip": lambda r: (r / "model.zip").write_bytes(b"not a zip"),
         "model_bad_zip": lambda r: zipfile.ZipFile(r / "model.zip", "w").writestr("data", "{"),
         "stats_garbage": lambda r: (r / "vecnormalize.pkl").write_bytes(b"\x80\x04garbage"),
+        "config_garbage": lambda r: (r / "config.yaml").write_text("env: [unclosed"),
         "no_model": lambda r: (r / "model.zip").unlink(),
     }.items():
         copy = tmp_path / name
@@ -246,8 +247,9 @@ def damaged_copies(run, tmp_path):
         ("missing", r"run folder .*missing does not exist: train one with python -m agents\.train"),
         ("no_model", r"is not a run folder of agents\.train: it has no model\.zip"),
         ("model_not_zip", r"model\.zip is not a zip archive \(truncated or corrupt\): retrain the run"),
-        ("model_bad_zip", r"cannot load the policy of .*: model\.zip or vecnormalize\.pkl is damaged"),
-        ("stats_garbage", r"cannot load the policy of .*: model\.zip or vecnormalize\.pkl is damaged"),
+        ("model_bad_zip", r"cannot load the policy of .*: model\.zip, vecnormalize\.pkl or config\.yaml is damaged"),
+        ("stats_garbage", r"cannot load the policy of .*: model\.zip, vecnormalize\.pkl or config\.yaml is damaged"),
+        ("config_garbage", r"is damaged \(.*Error: while parsing a flow sequence"),
         ("output_is_file", r"output .* exists and is not a folder"),
         ("output_under_file", r"output .* cannot be made: .* is not a folder"),
     ],
