@@ -22,7 +22,7 @@ autoreset (same-step, as SB3 uses) and infos. Actions are uniform random in [-1,
 episodes end often, as early in training. Absolute times drift on a shared machine; the ratios drift less,
 since every section measures the C limit interleaved with its own figures.
 
-    python benchmarks/throughput.py            # about 3 min on 2 cores
+    python benchmarks/throughput.py            # about 4 min on a busy 2-core machine
     python benchmarks/throughput.py --quick    # about 1 min
 """
 
