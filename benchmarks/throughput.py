@@ -50,6 +50,7 @@ import quadcopter_env  # noqa: F401 (registers the ids)
 from quadcopter_env import dynamics
 from quadcopter_env.env import DEFAULT_SUBSTEPS
 from quadcopter_env.params import PRESETS
+from quadcopter_env.vector_env import FasterKernel
 
 ROOT = Path(__file__).resolve().parents[1]
 C_SOURCE = ROOT / "benchmarks" / "c_limit.c"
@@ -420,8 +421,9 @@ def cpu_hog(active: bool) -> Iterator[None]:
 def thread_figures(run: Run, c: CLimit) -> dict[str, Any]:
     """Serial, ``parallel=True`` and the threaded kernel itself at :data:`THREAD_SIZES`, idle and beside a hog.
 
-    ``parallel=True`` steps batches below ``PARALLEL_MIN_VEHICLES_PER_THREAD`` per thread on one thread;
-    "threaded_kernel" forces Numba's threads at every N, to show what that choice avoids.
+    ``parallel=True`` steps batches below ``PARALLEL_MIN_VEHICLES_PER_THREAD`` per thread on one thread, and
+    larger ones with whichever kernel measured faster ("threaded_share": how often that was the threaded
+    one); "threaded_kernel" forces Numba's threads at every N, to show what those choices avoid.
     """
     variants = ("serial", "parallel", "threaded_kernel")
     envs: dict[tuple[str, int], gym.vector.VectorEnv] = {}
@@ -429,7 +431,7 @@ def thread_figures(run: Run, c: CLimit) -> dict[str, Any]:
         for variant in variants:
             env = gym.make_vec("Quadcopter-v0", num_envs=n, parallel=variant != "serial", autoreset_mode=SAME_STEP)
             if variant == "threaded_kernel":
-                env.unwrapped._threaded = True
+                env.unwrapped._kernels = FasterKernel(candidates=(1,))
             envs[variant, n] = env
     for env in envs.values():  # the first steps after construction: the passive wait policy is in place
         env.reset(seed=0)
@@ -450,7 +452,9 @@ def thread_figures(run: Run, c: CLimit) -> dict[str, Any]:
             serial = median(rates["serial"][n].rates)
             for variant in ("parallel", "threaded_kernel"):
                 rates[variant][n].extra = {"ratio_to_serial": round(median(rates[variant][n].rates) / serial, 3)}
-            rates["parallel"][n].extra["uses_threads"] = bool(envs["parallel", n].unwrapped._threaded)
+            choice = envs["parallel", n].unwrapped._kernels
+            threaded = 0.0 if choice is None else choice.calls[1] / sum(choice.calls)
+            rates["parallel"][n].extra["threaded_share"] = round(threaded, 3)  # of all its steps so far
         figures[condition] = {
             "load_average_1min": [round(v, 2) for v in loads],
             **{v: {f"N={n}": r for n, r in by_n.items()} for v, by_n in rates.items()},
@@ -544,7 +548,7 @@ def machine_info() -> dict[str, Any]:
     return info
 
 
-NOTE_KEYS = ("ratio_to_trivial_env", "ratio_to_serial", "uses_threads", "episode_ends_per_step")
+NOTE_KEYS = ("ratio_to_trivial_env", "ratio_to_serial", "threaded_share", "episode_ends_per_step")
 
 
 def print_table(report: dict[str, Any]) -> None:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar, NamedTuple
@@ -97,15 +99,18 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     Per-vehicle parameter arrays give each vehicle its own model (domain randomisation as a broadcast).
     ``max_episode_steps`` acts like the ``TimeLimit`` that ``gym.make`` adds to the single env: the budget
-    is ``min(K, episode_seconds * control_hz)`` steps. ``parallel=True`` uses Numba's threads only when each
-    gets at least :data:`PARALLEL_MIN_VEHICLES_PER_THREAD` vehicles (decided at construction, from
-    ``numba.get_num_threads()``); smaller batches step on one thread, where waking the others would cost more
-    than it saves. Numba's default OpenMP threads spin while they wait, which on a machine shared with busy
-    processes made ``parallel=True`` up to 100 times slower than serial; so, unless ``OMP_WAIT_POLICY`` or a
-    Numba threading layer was chosen, and if Numba's threads have not started yet, the first parallel env
-    sets ``OMP_WAIT_POLICY=passive`` (or, when an OpenMP runtime is loaded already, as after ``import torch``,
-    puts Numba's workqueue layer before OpenMP). Exporting ``OMP_WAIT_POLICY=passive`` before Python starts
-    works in every case.
+    is ``min(K, episode_seconds * control_hz)`` steps.
+
+    ``parallel=True`` considers Numba's threads only when each gets at least
+    :data:`PARALLEL_MIN_VEHICLES_PER_THREAD` vehicles (decided at construction, from
+    ``numba.get_num_threads()``); smaller batches step on one thread, where waking the others costs more than
+    it saves. Larger ones step with the serial or the threaded kernel, whichever measured faster lately
+    (:class:`FasterKernel`), so that on a machine whose cores are busy they are not slower than serial.
+    Numba's default OpenMP threads spin while they wait, which on a shared machine made ``parallel=True`` up
+    to 100 times slower than serial; so, unless ``OMP_WAIT_POLICY`` or a Numba threading layer was chosen and
+    if Numba's threads have not started yet, the first parallel env sets ``OMP_WAIT_POLICY=passive`` (or,
+    when an OpenMP runtime is loaded already, as after ``import torch``, puts Numba's workqueue layer before
+    OpenMP). Exporting ``OMP_WAIT_POLICY=passive`` before Python starts works in every case.
 
     ``reset(options=...)`` takes the single env's options (applied to every reset sub-env) and
     ``reset_mask``, a ``(N,)`` bool array choosing which sub-envs to reset.
@@ -139,7 +144,8 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         if not isinstance(parallel, (bool, np.bool_)):
             raise ValueError(f"parallel must be True or False, got {parallel!r}")
         self.parallel = bool(parallel)
-        self._threaded = _threads_pay(n, self.parallel)  # parallel=True and a batch large enough
+        # parallel=True and a batch large enough: choose between the two kernels while stepping.
+        self._kernels = FasterKernel() if _threads_pay(n, self.parallel) else None
         self.metadata = {**self.metadata, "render_fps": s.control_hz, "autoreset_mode": self.autoreset_mode}
 
         self.single_observation_space = observation_space()
@@ -260,11 +266,15 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             raise ValueError(f"actions must be finite, got {np.asarray(actions)[bad]!r} for sub-env {bad}")
         out = _new_out(self.num_envs)
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
-        kernel = vector_step_kernel_parallel if self._threaded else vector_step_kernel
+        choice = self._kernels
+        kernel = vector_step_kernel if choice is None else choice.next()
+        start = time.perf_counter()
         kernel(
             *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
             same_step, self._reset_first, self._next_double, self._rng_states, *out, *self._final,
         )  # fmt: skip
+        if choice is not None:
+            choice.record(time.perf_counter() - start)
         self._last_omega = out.omega
         ended = out.terminated | out.truncated
         if same_step:
@@ -327,6 +337,51 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 #: thread and joining it costs about as much as stepping a few hundred vehicles on a busy 2-core machine
 #: (``python benchmarks/throughput.py`` prints both kernels side by side, idle and beside a CPU hog).
 PARALLEL_MIN_VEHICLES_PER_THREAD = 512
+
+
+class FasterKernel:
+    """For ``parallel=True``: step with whichever vector kernel, serial or threaded, measured faster lately.
+
+    Both give the same results bit for bit; only their speed differs, and on a shared machine it changes with
+    the load: threads help on idle cores, but a thread waiting for a core held by another process holds up
+    the whole step (0.26x of serial measured at load 12 beside a CPU hog). So each step is timed, the kernel
+    in use keeps a moving average of its seconds per step, and the other one is tried for one step after a
+    wait that starts at :attr:`RETRY_FIRST` steps and doubles, up to :attr:`RETRY_MAX`, each time the trial
+    loses; a trial that wins takes over. A losing trial costs one slow step in up to a thousand.
+    """
+
+    RETRY_FIRST, RETRY_MAX = 4, 1024
+    SMOOTHING = 0.25  #: weight of the newest step in the moving average
+    KERNELS = (vector_step_kernel, vector_step_kernel_parallel)  #: index 0 serial, 1 threaded
+
+    def __init__(self, candidates: tuple[int, ...] = (0, 1)) -> None:
+        self.candidates = candidates  #: indices into KERNELS; one alone is always used
+        self.seconds = [math.inf, math.inf]  #: moving average of each kernel's seconds per step
+        self.calls = [0, 0]  #: steps each kernel took
+        self.current, self.trial = candidates[0], -1
+        self.wait = self.countdown = self.RETRY_FIRST
+
+    def next(self) -> Any:
+        """The kernel for this step; call :meth:`record` with its duration after it ran."""
+        self.countdown -= 1
+        self.trial = 1 - self.current if len(self.candidates) > 1 and self.countdown <= 0 else -1
+        index = self.current if self.trial < 0 else self.trial
+        self.calls[index] += 1
+        return self.KERNELS[index]
+
+    def record(self, seconds: float) -> None:
+        """The duration of the step just taken with the kernel :meth:`next` returned."""
+        if self.trial < 0:
+            mean = self.seconds[self.current]
+            self.seconds[self.current] = seconds if math.isinf(mean) else mean + self.SMOOTHING * (seconds - mean)
+            return
+        won = seconds < self.seconds[self.current]
+        self.seconds[self.trial] = seconds
+        if won:
+            self.current, self.wait = self.trial, self.RETRY_FIRST
+        else:
+            self.wait = min(2 * self.wait, self.RETRY_MAX)
+        self.countdown, self.trial = self.wait, -1
 
 
 def _threads_pay(n: int, parallel: bool) -> bool:
