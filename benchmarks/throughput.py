@@ -449,9 +449,11 @@ def thread_figures(run: Run, c: CLimit) -> dict[str, Any]:
                         rates[variant][n].rates.append(time_vector_env(envs[variant, n], run.seconds)[0])
             loads.append(os.getloadavg()[0])
         for n in THREAD_SIZES:
-            serial = median(rates["serial"][n].rates)
+            serial = np.array(rates["serial"][n].rates)
             for variant in ("parallel", "threaded_kernel"):
-                rates[variant][n].extra = {"ratio_to_serial": round(median(rates[variant][n].rates) / serial, 3)}
+                # Median of the ratios within each repeat, whose runs were adjacent in time: less noisy.
+                ratio = median(list(np.array(rates[variant][n].rates) / serial))
+                rates[variant][n].extra = {"ratio_to_serial": round(ratio, 3)}
             choice = envs["parallel", n].unwrapped._kernels
             threaded = 0.0 if choice is None else choice.calls[1] / sum(choice.calls)
             rates["parallel"][n].extra["threaded_share"] = round(threaded, 3)  # of all its steps so far
