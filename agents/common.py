@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 import math
 import os
 import tempfile
@@ -55,6 +56,18 @@ CONFIG_TYPES: dict[str, type | tuple[type, ...]] = {
 #: Keys of ``policy_kwargs`` and ``normalize`` (they become SB3 arguments, so typos must not pass silently).
 POLICY_KWARGS = ("net_arch", "activation_fn", "log_std_init", "ortho_init", "initial_action", "shared_log_std")
 NORMALIZE_KWARGS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward")
+#: Ranges of the numeric values (SB3's meaning): (low, high, low inclusive, high inclusive).
+CONFIG_RANGES: dict[str, tuple[float, float, bool, bool]] = {
+    "learning_rate": (0.0, math.inf, False, False),
+    "gamma": (0.0, 1.0, False, True),
+    "gae_lambda": (0.0, 1.0, True, True),
+    "clip_range": (0.0, math.inf, False, False),
+    "ent_coef": (0.0, math.inf, True, False),
+    "vf_coef": (0.0, math.inf, True, False),
+    "max_grad_norm": (0.0, math.inf, False, False),
+    "normalize.clip_obs": (0.0, math.inf, False, False),
+    "normalize.clip_reward": (0.0, math.inf, False, False),
+}
 ACTIVATIONS = ("tanh", "relu", "elu")
 POLICIES = ("HoverPolicy", "MlpPolicy")
 
@@ -92,8 +105,16 @@ def validate_config(config: Mapping[str, Any], source: str = "config") -> dict[s
     for key in ("n_envs", "n_timesteps", "n_steps", "batch_size", "n_epochs", "eval_freq", "eval_episodes"):
         if key in config and config[key] < 1:
             raise ValueError(f"{key!r} in {source} must be a positive integer, got {config[key]!r}")
+    if config["batch_size"] < 2:
+        raise ValueError(f"'batch_size' in {source} must be at least 2 (SB3 normalises advantages over a batch)")
     _check_keys(config.get("policy_kwargs", {}), POLICY_KWARGS, f"policy_kwargs in {source}")
     _check_keys(config.get("normalize", {}), NORMALIZE_KWARGS, f"normalize in {source}")
+    _check_ranges(config, source)
+    _check_policy_kwargs(config.get("policy_kwargs", {}), source)
+    for key in ("norm_obs", "norm_reward"):
+        value = config.get("normalize", {}).get(key, False)
+        if not isinstance(value, bool):
+            raise ValueError(f"normalize.{key} in {source} must be true or false, got {value!r}")
     if config.get("policy", "HoverPolicy") not in POLICIES:
         raise ValueError(f"policy in {source} must be one of {', '.join(POLICIES)}, got {config['policy']!r}")
     activation = config.get("policy_kwargs", {}).get("activation_fn", "tanh")
@@ -106,6 +127,65 @@ def validate_config(config: Mapping[str, Any], source: str = "config") -> dict[s
             f"got {schedule!r}"
         )
     return config
+
+
+def _check_ranges(config: Mapping[str, Any], source: str) -> None:
+    for dotted, (low, high, low_in, high_in) in CONFIG_RANGES.items():
+        *parent, key = dotted.split(".")
+        node = config.get(parent[0], {}) if parent else config
+        if key not in node:
+            continue
+        value = node[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"{dotted!r} in {source} must be a finite number, got {value!r}")
+        above = value >= low if low_in else value > low
+        below = value <= high if high_in else value < high
+        if not (above and below):
+            interval = f"{'[' if low_in else '('}{low:g}, {high:g}{']' if high_in else ')'}"
+            raise ValueError(f"{dotted!r} in {source} must lie in {interval}, got {value!r}")
+
+
+def _check_policy_kwargs(kwargs: Mapping[str, Any], source: str) -> None:
+    where = f"policy_kwargs.%s in {source}"
+    if "log_std_init" in kwargs:
+        value = kwargs["log_std_init"]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"{where % 'log_std_init'} must be a finite number (log of the std), got {value!r}")
+    for key in ("ortho_init", "shared_log_std"):
+        if key in kwargs and not isinstance(kwargs[key], bool):
+            raise ValueError(f"{where % key} must be true or false, got {kwargs[key]!r}")
+    if "net_arch" in kwargs:
+        arch = kwargs["net_arch"]
+        layers = [arch.get("pi"), arch.get("vf")] if isinstance(arch, Mapping) else [arch]
+        if isinstance(arch, Mapping) and set(arch) != {"pi", "vf"}:
+            layers = [None]
+        for sizes in layers:
+            if not (isinstance(sizes, list) and all(isinstance(n, int) and not isinstance(n, bool) and n > 0
+                                                    for n in sizes)):  # fmt: skip
+                raise ValueError(
+                    f"{where % 'net_arch'} must be a list of positive layer sizes or {{pi: [...], vf: [...]}}, "
+                    f"got {arch!r}"
+                )
+    if "initial_action" in kwargs:
+        value = kwargs["initial_action"]
+        values = value if isinstance(value, list) else [value]
+        numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) and -1 <= v <= 1 for v in values)
+        if value != "hover" and not (numbers and len(values) in (1, 4)):
+            raise ValueError(f"{where % 'initial_action'} must be 'hover', or 1 or 4 actions in [-1, 1], got {value!r}")
+
+
+def read_json_document(path: str | Path) -> dict[str, Any]:
+    """The JSON object in ``path`` ({} if there is no file); ``ValueError`` naming the file if it is not one."""
+    path = Path(path)
+    if not path.is_file():
+        return {}
+    try:
+        document = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path} is not valid JSON ({err}): repair it, or move it away to start it afresh") from err
+    if not isinstance(document, dict):
+        raise ValueError(f"{path} must hold a JSON object, got {type(document).__name__}: move it away")
+    return document
 
 
 def _is_number(text: Any) -> bool:

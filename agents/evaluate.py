@@ -1,6 +1,7 @@
 """Evaluate a trained run or a baseline on the hover criterion, 100 episodes at once.
 
     python -m agents.evaluate runs/ppo_hover-seed0 lqr balanced    # table; writes the run's metrics.json
+    python -m agents.evaluate lqr -o lqr.json                       # a baseline writes metrics only if asked
     python -m agents.evaluate lqr --plot lqr.png                    # ... and a PNG of a few episodes
     python -m agents.evaluate lqr --set start_position_m=1.0        # env keywords, as for gym.make
 
@@ -27,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.common import atomic_write_text, parse_env_overrides
-from agents.policies import Controller, load_controller
+from agents.common import atomic_write_text, parse_env_overrides, read_json_document
+from agents.policies import Controller, baseline_names, check_source, load_controller
 from quadcopter_env.rotations import tilt_angle
 from quadcopter_env.tasks import TERMINATION_REASONS, hover_action
 from quadcopter_env.vector_env import QuadcopterVectorEnv
@@ -294,9 +295,7 @@ def write_metrics(path: str | Path, evaluation: Mapping[str, Any], **sections: A
     Sections already in the file and not given (such as ``training``, written by ``agents.train``) are kept.
     """
     path = Path(path)
-    document: dict[str, Any] = {}
-    if path.is_file():
-        document = json.loads(path.read_text())
+    document = read_json_document(path)
     document.update(sections)
     document["evaluation"] = dict(evaluation)
     return atomic_write_text(path, json.dumps(document, indent=2) + "\n")
@@ -346,35 +345,63 @@ def plot_rollouts(rollouts: Mapping[str, Rollout], path: str | Path, episodes: i
 def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     """Run the command line; returns the evaluations by controller name."""
     parser = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0])
-    parser.add_argument("sources", nargs="+", help="run folders (from agents.train) and/or baselines: lqr, balanced")
+    parser.add_argument(
+        "sources", nargs="+", help=f"run folders (from agents.train) and/or baselines: {', '.join(baseline_names())}"
+    )
     parser.add_argument("--episodes", "-n", type=int, default=100, help="episodes per controller (default 100)")
     parser.add_argument("--seed", type=int, default=EVAL_SEED, help=f"first episode seed (default {EVAL_SEED})")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="env keyword override")
     parser.add_argument(
-        "--output", "-o", type=Path, help="metrics file (default: the first run folder's metrics.json, else ./)"
+        "--output", "-o", type=Path, help="metrics file to write (default: the first run folder's metrics.json; none)"
     )
     parser.add_argument("--plot", type=Path, metavar="PNG", help="also plot a few episodes of each controller")
     parser.add_argument("--plot-episodes", type=int, default=4, help="episodes per controller in the plot")
     args = parser.parse_args(argv)
 
-    overrides = parse_env_overrides(args.set)
+    try:
+        output = _check_outputs(args)
+        overrides = parse_env_overrides(args.set)
+        for source in args.sources:
+            check_source(source)
+        controllers = [(source, *load_controller(source, overrides or None)) for source in args.sources]
+        for _, _, env_kwargs in controllers:
+            QuadcopterVectorEnv(1, **env_kwargs).close()  # the env keywords, checked before any episode flies
+    except (ValueError, TypeError, FileNotFoundError, ImportError) as err:
+        parser.error(str(err))
+
     results, rollouts, env_used = [], {}, {}
-    for source in args.sources:
-        controller, env_kwargs = load_controller(source, overrides or None)
+    for source, controller, env_kwargs in controllers:
         name = Path(source).name if Path(source).is_dir() else str(source)
         run = rollout(controller, env_kwargs, args.episodes, args.seed)
         results.append(judge(run, name=name, seed=args.seed))
         rollouts[name] = run
         env_used = env_used or env_kwargs
     print(format_table(results))
-
-    run_dirs = [Path(s) for s in args.sources if Path(s).is_dir()]
-    output = args.output or (run_dirs[0] / "metrics.json" if run_dirs else Path("metrics.json"))
-    write_metrics(output, metrics_document(results, env_used))
-    print(f"wrote {output}")
+    if output is not None:
+        write_metrics(output, metrics_document(results, env_used))
+        print(f"wrote {output}")
     if args.plot:
         print(f"wrote {plot_rollouts(rollouts, args.plot, args.plot_episodes)}")
     return {r.name: r for r in results}
+
+
+def _check_outputs(args: argparse.Namespace) -> Path | None:
+    """The metrics file to write (None: none), after checking every output path, before any work."""
+    for option, value in (("--episodes", args.episodes), ("--plot-episodes", args.plot_episodes)):
+        if value < 1:
+            raise ValueError(f"{option} must be at least 1, got {value}")
+    run_dirs = [Path(s) for s in args.sources if Path(s).is_dir()]
+    output = args.output or (run_dirs[0] / "metrics.json" if run_dirs else None)
+    for option, path in (("--output", output), ("--plot", args.plot)):
+        if path is not None and not path.parent.is_dir():
+            raise FileNotFoundError(f"{option} {path}: the folder {path.parent} does not exist")
+        if path is not None and path.is_dir():
+            raise ValueError(f"{option} {path} is a folder: give a file name")
+    if args.plot is not None and args.plot.suffix.lower() not in (".png", ".pdf", ".svg"):
+        raise ValueError(f"--plot {args.plot}: give a .png (or .pdf, .svg) file")
+    if output is not None:
+        read_json_document(output)  # a damaged metrics file is reported now, not after the episodes
+    return output
 
 
 if __name__ == "__main__":

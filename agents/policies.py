@@ -32,13 +32,16 @@ Controller = Callable[[np.ndarray], np.ndarray]
 
 
 def read_run_config(run_dir: str | Path) -> dict[str, Any]:
-    """The resolved config of a run folder (``config.yaml``)."""
-    import yaml
+    """The resolved config of a run folder (``config.yaml``); errors name the file."""
+    from quadcopter_env.params import read_yaml_mapping
 
     path = Path(run_dir) / "config.yaml"
     if not path.is_file():
         raise FileNotFoundError(f"{run_dir} is not a run folder: it has no config.yaml")
-    return yaml.safe_load(path.read_text())
+    config = dict(read_yaml_mapping(path, "training settings"))
+    if not isinstance(config.get("env") or {}, dict):
+        raise ValueError(f"{path}: 'env' must be a mapping of env keywords, got {config['env']!r}")
+    return config
 
 
 class PPOController:
@@ -55,15 +58,28 @@ class PPOController:
         model_path = run_dir / model_file
         if not model_path.is_file():
             raise FileNotFoundError(f"{run_dir} has no {model_file}: train first with python -m agents.train")
-        self.model = PPO.load(model_path, device="cpu")
+        try:
+            self.model = PPO.load(model_path, device="cpu")
+        except Exception as err:  # a torn or foreign file fails in zipfile, torch or SB3, each in its own way
+            raise ValueError(
+                f"{model_path} is not a readable SB3 model ({type(err).__name__}: {err}): "
+                "train the run again, or restore the file"
+            ) from err
         self._obs_mean: np.ndarray | None = None
         stats_path = run_dir / "vecnormalize.pkl"
         if stats_path.is_file():
             import pickle
 
-            with stats_path.open("rb") as f:
-                vecnorm = pickle.load(f)
-            if vecnorm.norm_obs:
+            try:
+                with stats_path.open("rb") as f:
+                    vecnorm = pickle.load(f)
+                norm_obs = bool(vecnorm.norm_obs)
+            except Exception as err:  # unpickling a damaged file can raise almost anything
+                raise ValueError(
+                    f"{stats_path} is not readable VecNormalize statistics ({type(err).__name__}: {err}): "
+                    "train the run again, or restore the file"
+                ) from err
+            if norm_obs:
                 self._obs_mean = vecnorm.obs_rms.mean.astype(np.float32)
                 self._obs_std = np.sqrt(vecnorm.obs_rms.var + vecnorm.epsilon).astype(np.float32)
                 self._clip_obs = np.float32(vecnorm.clip_obs)
@@ -112,6 +128,20 @@ def load_controller(source: str | Path, env_kwargs: dict[str, Any] | None = None
         kwargs = dict(read_run_config(path).get("env") or {})
         kwargs.update(env_kwargs or {})
         return PPOController(path), kwargs
+    check_source(source)
     kwargs = dict(env_kwargs or {})
     params = EnvSettings.from_kwargs(**kwargs).params
     return baseline_controller(str(source), params), kwargs
+
+
+def check_source(source: str | Path) -> None:
+    """Raise the one-line error for a source that is neither a run folder nor a baseline name."""
+    path, names = Path(source), baseline_names()
+    if path.is_dir() or str(source) in names:
+        return
+    if path.exists():
+        raise ValueError(f"{source} is a file, not a run folder (of agents.train) or a baseline ({', '.join(names)})")
+    if len(path.parts) > 1 or str(source).startswith("."):
+        raise FileNotFoundError(f"no run folder at {source}")
+    known = ", ".join(names)
+    raise ValueError(f"unknown baseline {str(source)!r} (and no run folder of that name here); known: {known}")

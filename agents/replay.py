@@ -27,7 +27,7 @@ import numpy as np
 
 import quadcopter_env  # noqa: F401  (registers Quadcopter-v0)
 from agents.common import parse_env_overrides
-from agents.policies import Controller, load_controller
+from agents.policies import Controller, baseline_names, check_source, load_controller
 from quadcopter_env.replay import Trajectory, TrajectoryBuilder, chain_episodes, write_recording
 
 
@@ -107,7 +107,7 @@ def write_replay(
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the command line; returns the summary it prints (JSON)."""
     parser = argparse.ArgumentParser(prog="python -m agents.replay", description=__doc__.split("\n\n")[0])
-    parser.add_argument("source", help="a run folder (from agents.train) or a baseline name such as lqr, balanced")
+    parser.add_argument("source", help=f"a run folder (from agents.train) or a baseline: {', '.join(baseline_names())}")
     parser.add_argument("--output", "-o", required=True, type=Path, help="the .rrd file to write")
     parser.add_argument("--episodes", "-n", type=int, default=4, help="episodes to roll out (default 4)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
@@ -117,8 +117,24 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     )
     parser.add_argument("--spawn", action="store_true", help="open the Rerun viewer on the file (needs a display)")
     args = parser.parse_args(argv)
-    if args.output.suffix != ".rrd":
-        parser.error(f"--output must end in .rrd, got {str(args.output)!r}")
+    try:
+        if args.output.suffix != ".rrd":
+            raise ValueError(f"--output must end in .rrd, got {str(args.output)!r}")
+        if not args.output.parent.is_dir():
+            raise FileNotFoundError(f"--output {args.output}: the folder {args.output.parent} does not exist")
+        if args.episodes < 1:
+            raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
+        check_source(args.source)
+        env_kwargs = parse_env_overrides(args.set) or None
+        _, checked_kwargs = load_controller(args.source, env_kwargs)  # a damaged run folder, before any work
+        from quadcopter_env.env import EnvSettings
+        from quadcopter_env.replay import import_rerun
+
+        EnvSettings.from_kwargs(**checked_kwargs)
+
+        import_rerun()
+    except (ValueError, TypeError, FileNotFoundError, ImportError) as err:
+        parser.error(str(err))
 
     summary = write_replay(
         args.source,
@@ -126,7 +142,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         episodes=args.episodes,
         seed=args.seed,
         sequential=args.sequential,
-        env_kwargs=parse_env_overrides(args.set) or None,
+        env_kwargs=env_kwargs,
     )
     print(json.dumps(summary, indent=2))
     path = summary["output"]

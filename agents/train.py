@@ -39,12 +39,17 @@ The training clock counts ``model.learn`` without the periodic evaluations and c
 from __future__ import annotations
 
 import argparse
+import contextlib
+import csv
 import dataclasses
+import importlib.util
 import json
 import shlex
+import signal
 import sys
+import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +58,7 @@ import torch
 import yaml
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.logger import configure
+from stable_baselines3.common.logger import CSVOutputFormat, Logger, make_output_format
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
@@ -65,6 +70,7 @@ from agents.common import (
     atomic_write_text,
     load_config,
     policy_arguments,
+    read_json_document,
     validate_config,
 )
 from agents.evaluate import (
@@ -105,6 +111,7 @@ class TrainingSummary:
     stop_timesteps: int | None = None  #: with stop_at_criterion: env steps when training stopped
     stop_seconds: float | None = None  #: training clock then
     resumes: int = 0
+    stop_signal: str | None = None  #: the signal (SIGINT, SIGTERM) that stopped the last session, if any
     evaluations: list[dict[str, Any]] = dataclasses.field(default_factory=list)
 
     @property
@@ -116,18 +123,24 @@ class TrainingSummary:
         return self.num_timesteps / self.train_seconds if self.train_seconds > 0 else 0.0
 
     def to_dict(self) -> dict[str, Any]:
+        """The ``training`` section of ``metrics.json``. The folder's path is left out: the section describes the
+        folder it is in, wherever that folder is moved or copied."""
         out = dataclasses.asdict(self)
-        out["run_dir"] = str(self.run_dir)
+        del out["run_dir"]
         out["criterion_met"] = self.criterion_met
         out["steps_per_second"] = round(self.steps_per_second, 1)
         return out
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> TrainingSummary:
-        fields = {f.name for f in dataclasses.fields(cls)}
-        values = {k: v for k, v in data.items() if k in fields}
-        values["run_dir"] = Path(values["run_dir"])
-        return cls(**values)
+    def from_dict(cls, data: Mapping[str, Any], run_dir: Path) -> TrainingSummary:
+        """The summary of the run in ``run_dir`` from its ``training`` section (a stored path is ignored)."""
+        fields = {f.name for f in dataclasses.fields(cls)} - {"run_dir"}
+        return cls(run_dir=Path(run_dir), **{k: v for k, v in data.items() if k in fields})
+
+    @property
+    def finished_budget(self) -> bool:
+        """Whether the run has trained its whole budget."""
+        return self.num_timesteps >= self.n_timesteps
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -237,17 +250,50 @@ class RunFolder:
         atomic_write_text(path, previous + shlex.join(["python", "-m", "agents.train", *argv]) + "\n")
 
     def write_training(self, summary: TrainingSummary) -> None:
-        document = _read_json(self.metrics)
+        document = read_json_document(self.metrics)
         document["training"] = summary.to_dict()
         atomic_write_text(self.metrics, _dump_json(document))
 
-
-def _read_json(path: Path) -> dict[str, Any]:
-    return json.loads(path.read_text()) if path.is_file() else {}
+    def logger(self, tensorboard: bool) -> Logger:
+        """SB3's logger for this folder: ``progress.csv`` continued (not truncated) on resume, and TensorBoard."""
+        formats = [ContinuedCSV(self.path / "progress.csv")]
+        if tensorboard:
+            formats.append(make_output_format("tensorboard", str(self.path)))
+        return Logger(str(self.path), formats)
 
 
 def _dump_json(document: Mapping[str, Any]) -> str:
     return json.dumps(document, indent=2) + "\n"
+
+
+class ContinuedCSV(CSVOutputFormat):
+    """SB3's CSV log, continuing an existing ``progress.csv``: its rows are kept, and ``time/iterations`` counts
+    on from its last row (SB3 restarts the count at every ``learn``)."""
+
+    def __init__(self, path: Path) -> None:
+        keys, last = _csv_header_and_last_row(path)
+        self.file = path.open("r+" if keys else "w+")
+        self.file.seek(0, 2)
+        self.keys = keys
+        self.separator, self.quotechar = ",", '"'
+        iterations = last.get("time/iterations") or "0"
+        self.iterations_before = int(float(iterations))
+
+    def write(self, key_values: dict[str, Any], key_excluded: dict[str, tuple[str, ...]], step: int = 0) -> None:
+        if "time/iterations" in key_values:
+            key_values = {**key_values, "time/iterations": key_values["time/iterations"] + self.iterations_before}
+        super().write(key_values, key_excluded, step)
+
+
+def _csv_header_and_last_row(path: Path) -> tuple[list[str], dict[str, str]]:
+    if not path.is_file() or path.stat().st_size == 0:
+        return [], {}
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        last: dict[str, str] = {}
+        for row in reader:
+            last = row
+        return list(reader.fieldnames or []), last
 
 
 class TrainingMonitor(BaseCallback):
@@ -350,16 +396,102 @@ class TrainingMonitor(BaseCallback):
         self.run.write_training(self.summary)
 
 
-def _new_run_dir(output_dir: Path, name: str | None, config_name: str, seed: int) -> Path:
-    output_dir.mkdir(parents=True, exist_ok=True)
+def plan_run_dir(output_dir: str | Path, name: str | None, config_name: str, seed: int) -> Path:
+    """The folder a new run will use (nothing is created); ``FileExistsError`` if ``name`` is taken."""
+    output_dir = Path(output_dir)
+    if output_dir.exists() and not output_dir.is_dir():
+        raise FileExistsError(f"--output-dir {output_dir} is a file, not a folder")
     base = name or f"{config_name}-seed{seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     path, k = output_dir / base, 2
     while path.exists():
         if name:
-            raise FileExistsError(f"run folder {path} exists: pick another --run-name or --resume it")
+            raise FileExistsError(f"run folder {path} exists: pick another --run-name, or continue it: --resume {path}")
         path, k = output_dir / f"{base}-{k}", k + 1
-    path.mkdir()
     return path
+
+
+def check_resume(run_dir: str | Path, config: Mapping[str, Any]) -> TrainingSummary:
+    """The summary of the run to continue in ``run_dir`` with ``config``; ``ValueError`` if it cannot continue.
+
+    A run continues with its own ``config.yaml``, only the budget ``n_timesteps`` may change; a run that has
+    trained its budget continues only with a larger one.
+    """
+    run_dir = Path(run_dir)
+    if not (run_dir / "config.yaml").is_file():
+        raise FileNotFoundError(f"--resume {run_dir}: not a run folder of agents.train (it has no config.yaml)")
+    data = read_json_document(run_dir / "metrics.json").get("training")
+    if not (run_dir / "model.zip").is_file() or data is None:
+        raise FileNotFoundError(f"--resume {run_dir}: it has no model.zip and metrics.json training section to resume")
+    saved = load_config(run_dir / "config.yaml")
+    changed = sorted(k for k in set(saved) | set(config) if k != "n_timesteps" and saved.get(k) != config.get(k))
+    if changed:
+        raise ValueError(
+            f"--resume {run_dir} continues the run as its config.yaml says; the given options change "
+            f"{', '.join(changed)}: only n_timesteps (the budget) may change, or start a new run"
+        )
+    summary = TrainingSummary.from_dict(data, run_dir)
+    if summary.num_timesteps >= config["n_timesteps"]:
+        raise ValueError(
+            f"--resume {run_dir}: the run has trained {summary.num_timesteps:,} env steps of its budget of "
+            f"{summary.n_timesteps:,} ({summary.status}); to train on, raise the budget, e.g. "
+            f"--set n_timesteps={2 * summary.num_timesteps}"
+        )
+    return summary
+
+
+def check_options(*, tensorboard: bool = False, replay: bool = False) -> None:
+    """Optional packages the options need, checked before a run starts."""
+    if tensorboard and importlib.util.find_spec("tensorboard") is None:
+        raise ImportError("--tensorboard needs TensorBoard: pip install tensorboard (or leave out --tensorboard)")
+    if replay and importlib.util.find_spec("rerun") is None:
+        raise ImportError("--replay needs the Rerun SDK: pip install 'quadcopter_env[replay]' (or leave out --replay)")
+
+
+class SignalGuard:
+    """SIGINT and SIGTERM as ``KeyboardInterrupt`` while training, and held off while the run is saved.
+
+    ``with guard.training():`` turns SIGTERM (``timeout``, ``kill``, a job scheduler) into the same
+    ``KeyboardInterrupt`` as Ctrl-C, so both save the run and mark it interrupted. ``with guard.saving():``
+    notes a signal instead of raising it, so a second Ctrl-C cannot tear a save; ``received`` says which
+    signal stopped the run (None: none). Outside the main thread (where Python cannot set handlers) it does
+    nothing.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self._active = threading.current_thread() is threading.main_thread()
+
+    @contextlib.contextmanager
+    def training(self) -> Iterator[None]:
+        with self._handlers(self._interrupt):
+            yield
+
+    @contextlib.contextmanager
+    def saving(self) -> Iterator[None]:
+        with self._handlers(self._hold):
+            yield
+
+    def _interrupt(self, signum: int, frame: Any) -> None:
+        self.received = signum
+        raise KeyboardInterrupt
+
+    def _hold(self, signum: int, frame: Any) -> None:
+        self.received = self.received or signum
+        print("saving the run: it stops once its files are complete", file=sys.stderr, flush=True)
+
+    @contextlib.contextmanager
+    def _handlers(self, handler: Any) -> Iterator[None]:
+        if not self._active:
+            yield
+            return
+        previous = {s: signal.signal(s, handler) for s in self.SIGNALS}
+        try:
+            yield
+        finally:
+            for s, old in previous.items():
+                signal.signal(s, old)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -378,25 +510,32 @@ def train(
     tensorboard: bool = False,
     argv: Sequence[str] = (),
 ) -> TrainingSummary:
-    """Train (or, with ``resume``, continue) one run; returns its summary. Ctrl-C saves and returns.
+    """Train (or, with ``resume``, continue) one run; returns its summary. Ctrl-C or SIGTERM saves and returns.
 
     ``config`` is a validated training config (:func:`agents.common.load_config`); for a resumed run it is the
-    run's own ``config.yaml`` with any overrides applied.
+    run's own ``config.yaml``, with at most ``n_timesteps`` changed (:func:`check_resume`). Everything is
+    checked before the run folder is made; a resumed run writes only into its own folder.
     """
     torch.set_num_threads(1)  # 2.5-4x faster than 2 threads for this small network on 2 cores
     config = validate_config(config)
     check_config(config)
+    check_options(tensorboard=tensorboard)
     seed = int(config.get("seed", 0))
 
     if resume is None:
-        run = RunFolder(_new_run_dir(Path(output_dir), run_name, config_name, seed))
-        summary = TrainingSummary(run_dir=run.path, seed=seed, n_timesteps=config["n_timesteps"])
+        path = plan_run_dir(output_dir, run_name, config_name, seed)
+        summary = TrainingSummary(run_dir=path, seed=seed, n_timesteps=config["n_timesteps"])
         set_random_seed(seed)
         venv = make_training_env(config, seed)
         model = build_model(config, venv, seed)
+        path.mkdir(parents=True)
+        run = RunFolder(path)
     else:
-        run = RunFolder(Path(resume))
-        summary = _resume_summary(run, config)
+        summary = check_resume(resume, config)
+        run = RunFolder(summary.run_dir)
+        summary.resumes += 1
+        summary.status, summary.stop_signal = "running", None
+        summary.n_timesteps = config["n_timesteps"]
         # Fresh episodes for the continuation: the next block of seeds after the ones used so far.
         env_seed = seed + summary.resumes * config["n_envs"]
         check_seed(env_seed, config["n_envs"], config.get("eval_episodes", 100))
@@ -404,33 +543,28 @@ def train(
         venv, model = _load_for_resume(run, config, env_seed)
     run.write_config(config)
     run.add_command(argv)
-    model.set_logger(configure(str(run.path), ["csv", "tensorboard"] if tensorboard else ["csv"]))
+    model.set_logger(run.logger(tensorboard))
 
     remaining = config["n_timesteps"] - model.num_timesteps
     monitor = TrainingMonitor(summary, run, venv, config, stop_at_criterion)
     print(f"training {run.path} for {remaining:,} env steps ({config['n_envs']} envs, seed {seed})", flush=True)
+    guard = SignalGuard()
     try:
-        if remaining > 0:
-            model.learn(remaining, callback=monitor, reset_num_timesteps=False, progress_bar=progress_bar)
-        if summary.status == "running":
-            summary.status = "finished"
+        with guard.training():
+            if remaining > 0:
+                model.learn(remaining, callback=monitor, reset_num_timesteps=False, progress_bar=progress_bar)
+            if summary.status == "running":
+                summary.status = "finished"
     except KeyboardInterrupt:
         summary.status = "interrupted"
-    monitor.stop_clock()
-    run.save_policy(model, venv)
-    run.write_training(summary)
-    venv.close()
-    return summary
-
-
-def _resume_summary(run: RunFolder, config: Mapping[str, Any]) -> TrainingSummary:
-    data = _read_json(run.metrics).get("training")
-    if not (run.path / "model.zip").is_file() or data is None:
-        raise FileNotFoundError(f"{run.path} has no model.zip and metrics.json to resume from: is it a run folder?")
-    summary = TrainingSummary.from_dict(data)
-    summary.resumes += 1
-    summary.status = "running"
-    summary.n_timesteps = config["n_timesteps"]
+    with guard.saving():
+        monitor.stop_clock()
+        if guard.received is not None:
+            summary.stop_signal = signal.Signals(guard.received).name
+        run.save_policy(model, venv)
+        run.write_training(summary)
+        model.logger.close()
+        venv.close()
     return summary
 
 
@@ -466,15 +600,17 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
     """Run the command line; returns the summary (exits with status 130 after Ctrl-C)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="training config (YAML)")
+    parser.add_argument("--config", type=Path, help=f"training config (YAML; default {DEFAULT_CONFIG.name})")
     parser.add_argument("--seed", type=int, help="training seed (overrides the config's)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
-    parser.add_argument("--output-dir", type=Path, default=Path("runs"), help="parent of the run folder (runs/)")
+    parser.add_argument("--output-dir", type=Path, help="parent of the run folder (default runs/)")
     parser.add_argument("--run-name", help="name of the run folder (default: config-seed-time)")
     parser.add_argument(
         "--stop-at-criterion", action="store_true", help="stop at the first evaluation with stop_successes hovering"
     )
-    parser.add_argument("--resume", type=Path, metavar="RUN", help="continue the run in this folder")
+    parser.add_argument(
+        "--resume", type=Path, metavar="RUN", help="continue the run in this folder (--set n_timesteps=N: a new budget)"
+    )
     parser.add_argument("--no-eval", action="store_true", help="skip the final evaluation table")
     parser.add_argument("--replay", action="store_true", help="write replay.rrd of a few evaluation episodes")
     parser.add_argument("--tensorboard", action="store_true", help="also log for TensorBoard (needs tensorboard)")
@@ -486,45 +622,75 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
     )
     args = parser.parse_args(argv)
 
-    if args.resume is not None and not (args.resume / "config.yaml").is_file():
-        parser.error(f"--resume {args.resume}: not a run folder of agents.train (it has no config.yaml)")
     try:
-        base = load_config(args.resume / "config.yaml" if args.resume else args.config)
-        overrides = [*args.set, *([f"seed={args.seed}"] if args.seed is not None else [])]
-        config = apply_overrides(base, overrides)
+        config, config_name = _config_from_args(args)
         check_config(config)
-    except (ValueError, TypeError, FileNotFoundError) as err:
+        check_options(tensorboard=args.tensorboard, replay=args.replay)
+        if args.resume is not None:
+            check_resume(args.resume, config)
+        else:
+            plan_run_dir(args.output_dir or "runs", args.run_name, config_name, int(config.get("seed", 0)))
+    except (ValueError, TypeError, FileNotFoundError, FileExistsError, ImportError) as err:
         parser.error(str(err))
     summary = train(
         config,
-        output_dir=args.output_dir,
+        output_dir=args.output_dir or "runs",
         run_name=args.run_name,
-        config_name=args.config.stem,
+        config_name=config_name,
         stop_at_criterion=args.stop_at_criterion,
         resume=args.resume,
         progress_bar=args.progress_bar,
         tensorboard=args.tensorboard,
         argv=argv,
     )
-    if summary.status == "interrupted":
-        print(
-            f"interrupted after {summary.num_timesteps:,} steps: saved {summary.run_dir / 'model.zip'}; "
-            f"continue with: python -m agents.train --resume {summary.run_dir}",
-            file=sys.stderr,
-        )
-        raise SystemExit(130)
+    if summary.status == "interrupted" or summary.stop_signal:
+        _exit_interrupted(summary, "")
     print(_summary_line(summary))
-    if not args.no_eval:
-        results = final_evaluation(summary.run_dir, config["env"])
-        print(format_table(results))
-        write_metrics(summary.run_dir / "metrics.json", metrics_document(results, config["env"]))
-    if args.replay:
-        from agents.replay import write_replay
+    guard = SignalGuard()
+    try:
+        with guard.training():
+            if not args.no_eval:
+                results = final_evaluation(summary.run_dir, config["env"])
+                print(format_table(results))
+                write_metrics(summary.run_dir / "metrics.json", metrics_document(results, config["env"]))
+            if args.replay:
+                from agents.replay import write_replay
 
-        replay = write_replay(summary.run_dir, summary.run_dir / "replay.rrd", episodes=4, seed=EVAL_SEED)
-        print(f"wrote {replay['output']}: open it with rerun {replay['output']}")
+                replay = write_replay(summary.run_dir, summary.run_dir / "replay.rrd", episodes=4, seed=EVAL_SEED)
+                print(f"wrote {replay['output']}: open it with rerun {replay['output']}")
+    except KeyboardInterrupt:
+        summary.stop_signal = signal.Signals(guard.received or signal.SIGINT).name
+        _exit_interrupted(summary, " (training is complete; the final evaluation was not written)")
     print(f"run folder: {summary.run_dir}")
     return summary
+
+
+def _config_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    """The run's config and name from the command line; a resumed run keeps its own config (budget aside)."""
+    overrides = [*args.set, *([f"seed={args.seed}"] if args.seed is not None else [])]
+    if args.resume is None:
+        path = args.config or DEFAULT_CONFIG
+        return apply_overrides(load_config(path), overrides), path.stem
+    given = [name for name, value in (("--config", args.config), ("--output-dir", args.output_dir),
+                                      ("--run-name", args.run_name)) if value is not None]  # fmt: skip
+    if given:
+        raise ValueError(
+            f"--resume {args.resume} continues that run in its own folder with its own config.yaml: "
+            f"leave out {', '.join(given)} (or start a new run without --resume)"
+        )
+    if not (args.resume / "config.yaml").is_file():
+        raise FileNotFoundError(f"--resume {args.resume}: not a run folder of agents.train (it has no config.yaml)")
+    return apply_overrides(load_config(args.resume / "config.yaml"), overrides), args.resume.name
+
+
+def _exit_interrupted(summary: TrainingSummary, note: str) -> None:
+    signame = summary.stop_signal or "SIGINT"
+    print(
+        f"stopped by {signame} after {summary.num_timesteps:,} env steps{note}: saved {summary.run_dir / 'model.zip'}; "
+        f"continue with: python -m agents.train --resume {summary.run_dir}",
+        file=sys.stderr,
+    )
+    raise SystemExit(128 + signal.Signals[signame].value)
 
 
 def _summary_line(summary: TrainingSummary) -> str:

@@ -223,7 +223,7 @@ def time_single_env(env: gym.Env, seconds: float) -> float:
 
 def make_vec(n: int, parallel: bool) -> gym.vector.VectorEnv:
     """A vector env past its first episodes: ends spread over steps, buffers and allocator warm."""
-    env = gym.make_vec("Quadcopter-v0", num_envs=n, parallel=parallel)
+    env = gym.make_vec("Quadcopter-v0", num_envs=n, parallel=parallel, autoreset_mode="SameStep")
     env.reset(seed=0)
     for actions in random_actions(n, seed=1):
         env.step(actions)

@@ -11,6 +11,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
+from quadcopter_env._checks import positive_integer, real_number
 from quadcopter_env.params import QuadParams, resolve_params
 from quadcopter_env.rotations import (
     body_rates_from_euler_rates_s,
@@ -25,11 +26,15 @@ from quadcopter_env.tasks import (
     HoverTask,
     RewardWeights,
     hover_action,
+    termination_reason,
 )
 
-#: RK4 steps per 100 Hz control period: the fewest that keep every control step of the crazyflie within
-#: 1e-6 of a DOP853 reference (worst 5.2e-7 at 4, 1.6e-6 at 3, on trajectories tumbling up to 25 rad/s
-#: before the tilt limit; benchmarks/substep_error.py measures it).
+#: Longest RK4 step (s) the accuracy study allows: 4 steps per 10 ms control period are the fewest that keep
+#: every control step of the crazyflie within 1e-6 of a DOP853 reference (worst 5.2e-7 at 4, 1.6e-6 at 3, on
+#: trajectories tumbling up to 25 rad/s before the tilt limit; benchmarks/substep_error.py measures it).
+#: The substep count follows ``control_hz`` so that no RK4 step is longer.
+MAX_RK4_STEP_S = 0.0025
+#: RK4 steps per control period at the default 100 Hz: ``substeps_for(100.0)``.
 DEFAULT_SUBSTEPS = 4
 
 RESET_OPTIONS = ("position", "velocity", "euler", "euler_rates", "body_rates")
@@ -45,28 +50,32 @@ class EnvSettings:
 
     params: QuadParams
     control_hz: float = 100.0
-    substeps: int = DEFAULT_SUBSTEPS
+    substeps: int | None = None  #: None: the fewest that keep RK4 steps within MAX_RK4_STEP_S
     episode_seconds: float = 10.0
     task: HoverTask = dataclasses.field(default_factory=HoverTask)
     reward_weights: RewardWeights = dataclasses.field(default_factory=RewardWeights)
+    allow_coarse_rk4: bool = False  #: accept explicit substeps whose RK4 step exceeds MAX_RK4_STEP_S
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.control_hz, (int, float)) and math.isfinite(self.control_hz) and self.control_hz > 0):
-            raise ValueError(f"control_hz must be a positive number (Hz), got {self.control_hz!r}")
-        if isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer)) or self.substeps < 1:
-            raise ValueError(f"substeps must be a positive integer, got {self.substeps!r}")
-        seconds = self.episode_seconds
-        if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds * self.control_hz >= 1):
-            raise ValueError(f"episode_seconds must be finite and last at least one control step, got {seconds!r}")
+        control_hz = real_number("control_hz", self.control_hz, unit="Hz", positive=True)
+        object.__setattr__(self, "control_hz", control_hz)
+        if not isinstance(self.allow_coarse_rk4, (bool, np.bool_)):
+            raise ValueError(f"allow_coarse_rk4 must be True or False, got {self.allow_coarse_rk4!r}")
+        object.__setattr__(self, "substeps", check_substeps(control_hz, self.substeps, bool(self.allow_coarse_rk4)))
+        seconds = real_number("episode_seconds", self.episode_seconds, unit="s", positive=True)
+        if seconds * control_hz < 1:
+            raise ValueError(f"episode_seconds must last at least one control step (1/control_hz), got {seconds!r}")
+        object.__setattr__(self, "episode_seconds", seconds)
 
     @classmethod
     def from_kwargs(
         cls,
         model: str | Path | QuadParams = "crazyflie",
         control_hz: float = 100.0,
-        substeps: int = DEFAULT_SUBSTEPS,
+        substeps: int | None = None,
         episode_seconds: float = 10.0,
         reward_weights: RewardWeights | Mapping[str, float] | None = None,
+        allow_coarse_rk4: bool = False,
         **task_kwargs: Any,
     ) -> EnvSettings:
         """Build settings from the env's constructor keywords (task keywords go to :class:`HoverTask`)."""
@@ -80,17 +89,19 @@ class EnvSettings:
                     "substeps",
                     "episode_seconds",
                     "reward_weights",
+                    "allow_coarse_rk4",
                     *sorted(fields),
                 ]
             )
             raise TypeError(f"unknown Quadcopter-v0 keyword(s) {unknown}; known keywords: {known}, render_mode")
         return cls(
             params=resolve_params(model),
-            control_hz=float(control_hz),
+            control_hz=control_hz,
             substeps=substeps,
-            episode_seconds=float(episode_seconds),
+            episode_seconds=episode_seconds,
             task=HoverTask(**task_kwargs),
             reward_weights=RewardWeights.from_any(reward_weights),
+            allow_coarse_rk4=allow_coarse_rk4,
         )
 
     @property
@@ -122,6 +133,8 @@ class EnvSettings:
         The draw always happens, so the generator advances the same way with or without options.
         """
         x = self.task.sample_start(rng)
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(f"reset options must be a dict (keys: {', '.join(RESET_OPTIONS)}), got {options!r}")
         if not options:
             return x
         unknown = sorted(set(options) - set(RESET_OPTIONS))
@@ -145,22 +158,65 @@ class EnvSettings:
             x[10:13] = values["body_rates"]
         if "euler_rates" in values:
             x[10:13] = body_rates_from_euler_rates_s(*euler, *values["euler_rates"])
+        reason = str(termination_reason(x, self.task))
+        if reason:
+            given = ", ".join(f"{name}={options[name]!r}" for name in RESET_OPTIONS if name in options)
+            raise ValueError(
+                f"reset options {given} give a start state that is already terminated ({reason}): "
+                "start inside the flight volume, above the ground and within max_tilt_rad"
+            )
         return x
 
 
+def substeps_for(control_hz: float) -> int:
+    """The fewest RK4 steps per control period that keep each within :data:`MAX_RK4_STEP_S`."""
+    return max(1, math.ceil(1.0 / (control_hz * MAX_RK4_STEP_S) - 1e-9))
+
+
+def check_substeps(control_hz: float, substeps: Any, allow_coarse_rk4: bool = False) -> int:
+    """The substep count: :func:`substeps_for` when None; an explicit count only if its RK4 step is allowed.
+
+    ``allow_coarse_rk4=True`` takes any positive count, for a comparison at a given step (such as one RK4 step
+    per 10 ms control step); the integration error is then larger than the accuracy study allows.
+    """
+    if substeps is None:
+        return substeps_for(control_hz)
+    n = positive_integer("substeps", substeps)
+    h_s = 1.0 / control_hz / n
+    if h_s > MAX_RK4_STEP_S * (1.0 + 1e-9) and not allow_coarse_rk4:
+        raise ValueError(
+            f"substeps={n} at control_hz={control_hz:g} makes RK4 steps of {h_s * 1e3:.4g} ms, longer than the "
+            f"{MAX_RK4_STEP_S * 1e3:g} ms the accuracy study allows (benchmarks/substep_error.py): use "
+            f"substeps>={substeps_for(control_hz)} or leave substeps out, or pass allow_coarse_rk4=True to "
+            "accept the larger error"
+        )
+    return n
+
+
 def _vector3(value: Any, name: str) -> np.ndarray:
-    array = np.asarray(value, dtype=np.float64)
-    if array.shape != (3,) or not np.all(np.isfinite(array)):
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        array = np.full(0, np.nan)
+    if array.shape != (3,) or not np.all(np.isfinite(array)) or _not_real(value):
         raise ValueError(f"reset option {name} must be 3 finite numbers, got {value!r}")
     return array
+
+
+def _not_real(value: Any) -> bool:
+    """Whether ``value`` holds booleans, complex numbers or strings (which numpy would convert)."""
+    return np.asarray(value).dtype.kind not in "fiu"
 
 
 def check_action_shape(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     """The action as an array of ``shape``, or a ``ValueError`` saying what is wrong with it."""
     try:
+        if _not_real(action):
+            raise ValueError(f"action must be real numbers (not bool, complex or text), got {action!r}")
         array = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as err:
-        raise ValueError(f"action must be numbers of shape {shape}, got {action!r}") from err
+        message = str(err) if str(err).startswith("action must") else f"action must be numbers of shape {shape}"
+        raise ValueError(message if "got" in message else f"{message}, got {action!r}") from err
     if array.shape != shape:
         raise ValueError(f"action must have shape {shape} (front, left, back, right), got shape {array.shape}")
     return array
@@ -308,6 +364,19 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self._termination = np.zeros(1, dtype=np.int8)
         self._omega = np.zeros((1, 4))
         self._steps = 0
+        self._was_reset = False
+        self._spec: gym.envs.registration.EnvSpec | None = None
+
+    @property
+    def spec(self) -> gym.envs.registration.EnvSpec | None:
+        """The spec ``gym.make`` made this env from, with ``max_episode_steps`` the env's own step budget."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, spec: gym.envs.registration.EnvSpec | None) -> None:
+        if spec is not None and spec.max_episode_steps is None:
+            spec = dataclasses.replace(spec, max_episode_steps=self.settings.max_steps)
+        self._spec = spec
 
     @property
     def params(self) -> QuadParams:
@@ -325,12 +394,15 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         super().reset(seed=seed)
         self._x[0] = self.settings.start_state(self.np_random, options)
         self._steps = 0
+        self._was_reset = True
         self._omega[0] = self.params.omega_hover
         self._terms[:] = 0.0
         observe_kernel(self._x, self._kernel["target"], self._obs)
         return self._obs[0].copy(), self._info("")
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if not self._was_reset:
+            raise RuntimeError("call reset() before step(): the env has no state yet")
         self._action[0] = check_action_shape(action, (4,))
         if first_bad_action(self._action) >= 0:
             raise ValueError(f"action must be finite, got {action!r}")

@@ -52,6 +52,9 @@ class QuadcopterSB3VecEnv(VecEnv):
     """
 
     def __init__(self, num_envs: int, seed: int | None = None, **env_kwargs: Any) -> None:
+        # SB3's protocol resets an ended episode within the step that ended it (the vector env's default is
+        # Gymnasium's next-step mode).
+        env_kwargs.setdefault("autoreset_mode", AutoresetMode.SAME_STEP)
         self._init(QuadcopterVectorEnv(num_envs, **env_kwargs), seed)
 
     @classmethod

@@ -38,7 +38,7 @@ class VectorStep(NamedTuple):
     final: VectorFinal  #: (k, ...) how those episodes ended, row r for sub-env final_rows[r]
 
 
-_AUTORESET_MODES = (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP)
+_AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED)
 
 
 class QuadcopterVectorEnv(gym.vector.VectorEnv):
@@ -61,13 +61,19 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     ## Autoreset
 
-    ``metadata["autoreset_mode"]`` is ``AutoresetMode.SAME_STEP`` by default (what SB3 needs): an episode
-    that ends is reset within the same ``step``, which returns the new episode's first observation, the
-    final step's reward, ``terminated``/``truncated`` of the final step, and in ``infos["final_obs"]`` (an
-    object array: the ``(12,)`` observation for ended sub-envs, None elsewhere, mask ``"_final_obs"``) and
-    ``infos["final_info"]`` (dict of arrays, mask ``"_final_info"``) how it ended. With
-    ``autoreset_mode=AutoresetMode.NEXT_STEP`` the ended sub-env is reset on the next ``step`` instead,
-    which ignores its action and returns reward 0 (Gymnasium's default mode).
+    ``metadata["autoreset_mode"]`` is ``AutoresetMode.NEXT_STEP`` by default, Gymnasium's default (so its
+    vector wrappers, such as ``NormalizeObservation``, work): the step that ends an episode returns its last
+    observation, and the sub-env is reset on the next ``step``, which ignores its action and returns reward 0.
+
+    With ``autoreset_mode=AutoresetMode.SAME_STEP`` (what SB3 needs; :mod:`quadcopter_env.sb3` asks for it)
+    an episode that ends is reset within the same ``step``, which returns the new episode's first
+    observation, the final step's reward, ``terminated``/``truncated`` of the final step, and in
+    ``infos["final_obs"]`` (an object array: the ``(12,)`` observation for ended sub-envs, None elsewhere,
+    mask ``"_final_obs"``) and ``infos["final_info"]`` (dict of arrays, mask ``"_final_info"``) how it ended.
+
+    With ``AutoresetMode.DISABLED`` nothing is reset by ``step``: reset ended sub-envs with
+    ``reset(options={"reset_mask": mask})``. A sub-env stepped past its end goes on from its last state
+    (and reports ``truncated`` on every further step once its budget is spent).
 
     ## Infos
 
@@ -88,13 +94,14 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     |-------------------|-------------|------------------------------------------------------------------------|
     | num_envs          | 1           | number of vehicles N                                                   |
     | model             | "crazyflie" | as the single env; ``QuadParams`` fields may be ``(N,)`` arrays        |
-    | autoreset_mode    | SAME_STEP   | ``AutoresetMode.SAME_STEP`` or ``NEXT_STEP`` (or their string values)  |
-    | max_episode_steps | None        | cap episodes at K steps, as ``gym.make(..., max_episode_steps=K)``    |
+    | autoreset_mode    | NEXT_STEP   | ``AutoresetMode`` ``NEXT_STEP``, ``SAME_STEP``, ``DISABLED`` (or values) |
+    | max_episode_steps | None        | episode length in steps, in place of ``episode_seconds``'s             |
     | parallel          | False       | spread the vehicles over Numba's threads (same results bit for bit)    |
 
     Per-vehicle parameter arrays give each vehicle its own model (domain randomisation as a broadcast).
-    ``max_episode_steps`` acts like the ``TimeLimit`` that ``gym.make`` adds to the single env: the budget
-    is ``min(K, episode_seconds * control_hz)`` steps. ``parallel`` pays from about a thousand vehicles on
+    ``max_episode_steps=K`` (``gym.make_vec("Quadcopter-v0", num_envs=N, max_episode_steps=K)``) makes every
+    episode K steps long, shorter or longer than ``episode_seconds * control_hz``; ``spec.max_episode_steps``
+    shows the budget in use. ``parallel`` pays from about a thousand vehicles on
     an idle machine. On a machine shared with busy processes, Numba's default OpenMP layer spins while it
     waits and can run several times slower than serial: set ``OMP_WAIT_POLICY=passive`` (or
     ``NUMBA_THREADING_LAYER=workqueue``) before the first step.
@@ -106,14 +113,14 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     metadata: ClassVar[dict[str, Any]] = {
         "render_modes": ["rgb_array"],
         "render_fps": 100,
-        "autoreset_mode": AutoresetMode.SAME_STEP,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
 
     def __init__(
         self,
         num_envs: int = 1,
         *,
-        autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         max_episode_steps: int | None = None,
         parallel: bool = False,
         render_mode: str | None = None,
@@ -150,6 +157,18 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._seeds: list[int | None] = [None] * n
         self._rng_states = np.zeros(n, dtype=np.uintp)
         self._next_double: Any = None
+        self._spec: gym.envs.registration.EnvSpec | None = None
+
+    @property
+    def spec(self) -> gym.envs.registration.EnvSpec | None:
+        """The spec ``gym.make_vec`` made this env from, with ``max_episode_steps`` the step budget in use."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, spec: gym.envs.registration.EnvSpec | None) -> None:
+        if spec is not None and spec.max_episode_steps != self.max_episode_steps:
+            spec = dataclasses.replace(spec, max_episode_steps=self.max_episode_steps)
+        self._spec = spec
 
     # ------------------------------------------------------------------------------------------------
     # Properties
@@ -251,6 +270,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             raise ValueError(f"actions must be finite, got {np.asarray(actions)[bad]!r} for sub-env {bad}")
         out = _new_out(self.num_envs)
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        # DISABLED: never set the next-step flags, so the kernel resets nothing.
         kernel = vector_step_kernel_parallel if self.parallel else vector_step_kernel
         kernel(
             *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
@@ -261,7 +281,8 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         if same_step:
             rows = np.flatnonzero(ended)
         else:
-            self._reset_first = ended
+            if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+                self._reset_first = ended
             rows = np.zeros(0, dtype=np.int64)
         return VectorStep(out, rows, VectorFinal(*(buffer[rows] for buffer in self._final)))
 
@@ -327,12 +348,13 @@ def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
 
 
 def _step_budget(max_episode_steps: int | None, max_steps: int) -> int:
+    """The episode length in steps: ``max_episode_steps`` if given, else ``episode_seconds``'s."""
     if max_episode_steps is None:
         return max_steps
     k = max_episode_steps
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
         raise ValueError(f"max_episode_steps must be a positive integer or None, got {k!r}")
-    return min(int(k), max_steps)
+    return int(k)
 
 
 def _vector_model(settings: EnvSettings, n: int) -> VectorModel:

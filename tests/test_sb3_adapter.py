@@ -141,11 +141,11 @@ def test_vec_normalize_normalises_the_terminal_observation():
 
 
 def test_from_vector_env_needs_a_same_step_quadcopter_vector_env():
-    venv = QuadcopterVectorEnv(2, **SHORT)
+    venv = QuadcopterVectorEnv(2, autoreset_mode=AutoresetMode.SAME_STEP, **SHORT)
     env = QuadcopterSB3VecEnv.from_vector_env(venv, seed=3)
     assert env.vector_env is venv and env.reset().shape == (2, 12)
     with pytest.raises(ValueError, match="SAME_STEP"):
-        QuadcopterSB3VecEnv.from_vector_env(QuadcopterVectorEnv(2, autoreset_mode=AutoresetMode.NEXT_STEP))
+        QuadcopterSB3VecEnv.from_vector_env(QuadcopterVectorEnv(2))  # the default: Gymnasium's next-step mode
     with pytest.raises(TypeError, match="QuadcopterVectorEnv"):
         QuadcopterSB3VecEnv.from_vector_env(gym.make_vec("Quadcopter-v0", num_envs=2, vectorization_mode="sync"))
 

@@ -44,16 +44,16 @@ def test_make_vec_returns_the_native_vector_env_with_declared_semantics():
         envs = gym.make_vec(env_id, num_envs=3)
         assert isinstance(envs, QuadcopterVectorEnv)
         assert envs.num_envs == 3
-        assert envs.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
+        assert envs.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP  # Gymnasium's default
         single = gym.make("Quadcopter-v0")
         assert envs.single_observation_space == single.observation_space
         assert envs.single_action_space == single.action_space
         assert envs.observation_space.shape == (3, 12) and envs.action_space.shape == (3, 4)
         assert envs.spec is not None and envs.spec.id == "Quadcopter-v0"
         envs.close()
-    assert gym.make_vec("Quadcopter-v0", num_envs=2, autoreset_mode="NextStep").metadata["autoreset_mode"] is (
-        AutoresetMode.NEXT_STEP
-    )
+    for mode in AutoresetMode:
+        envs = gym.make_vec("Quadcopter-v0", num_envs=2, autoreset_mode=mode.value)
+        assert envs.metadata["autoreset_mode"] is mode
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP])
@@ -78,7 +78,7 @@ def test_equals_sync_vector_env_bit_for_bit_through_autoresets(mode, extra):
 
 def test_equals_n_single_envs_with_same_step_resets():
     """Sub-env i is gym.make("Quadcopter-v0") seeded 7 + i, reset as soon as its episode ends."""
-    native = gym.make_vec("Quadcopter-v0", num_envs=N, **SHORT)
+    native = gym.make_vec("Quadcopter-v0", num_envs=N, autoreset_mode=AutoresetMode.SAME_STEP, **SHORT)
     singles = [gym.make("Quadcopter-v0", **SHORT) for _ in range(N)]
     obs, _ = native.reset(seed=7)
     assert np.array_equal(obs, np.stack([env.reset(seed=7 + i)[0] for i, env in enumerate(singles)]))
@@ -166,7 +166,7 @@ def test_pickled_env_continues_identically():
 
 
 def test_reset_options_apply_to_every_reset_sub_env_and_reset_mask_resets_only_those():
-    env = QuadcopterVectorEnv(4)
+    env = QuadcopterVectorEnv(4, autoreset_mode=AutoresetMode.SAME_STEP)
     sync = gym.make_vec("Quadcopter-v0", num_envs=4, vectorization_mode="sync",
                         vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP})  # fmt: skip
     options = {"position": [0.1, -0.2, 1.3], "euler": [0.05, -0.1, 0.2]}
@@ -223,7 +223,6 @@ def test_out_of_range_actions_are_clipped_as_in_the_single_env():
         ({"num_envs": 2.0}, "num_envs must be a positive integer"),
         ({"num_envs": True}, "num_envs must be a positive integer"),
         ({"num_envs": 2, "render_mode": "human"}, "render_mode must be one of"),
-        ({"num_envs": 2, "autoreset_mode": AutoresetMode.DISABLED}, "autoreset_mode must be"),
         ({"num_envs": 2, "autoreset_mode": "Sometimes"}, "autoreset_mode must be"),
         ({"num_envs": 2, "max_episode_steps": 0}, "max_episode_steps must be a positive integer"),
         ({"num_envs": 2, "parallel": "yes"}, "parallel must be True or False"),
@@ -245,9 +244,46 @@ def test_step_before_reset_raises():
         QuadcopterVectorEnv(2).step(np.zeros((2, 4)))
 
 
-def test_max_episode_steps_caps_but_never_extends_the_episode():
+def test_max_episode_steps_sets_the_episode_length_and_shows_in_the_spec():
+    assert QuadcopterVectorEnv(1).max_episode_steps == 1000  # episode_seconds 10 s at 100 Hz
     assert QuadcopterVectorEnv(1, max_episode_steps=5).max_episode_steps == 5
-    assert QuadcopterVectorEnv(1, max_episode_steps=10**6).max_episode_steps == 1000  # 10 s at 100 Hz
+    assert QuadcopterVectorEnv(1, max_episode_steps=2000).max_episode_steps == 2000  # longer than 10 s too
+    assert gym.make_vec("Quadcopter-v0", num_envs=2).spec.max_episode_steps == 1000
+    still = {"start_position_m": 0, "start_euler_rad": 0, "start_velocity_m_s": 0, "start_body_rate_rad_s": 0}
+    envs = gym.make_vec("Quadcopter-v0", num_envs=2, max_episode_steps=1200, **still)  # hovers in place
+    assert envs.spec.max_episode_steps == 1200
+    envs.reset(seed=0)
+    hover = np.full((2, 4), np.float32(HOVER_ACTION))
+    for _ in range(1199):
+        _, _, terminated, truncated, _ = envs.step(hover)
+        assert not truncated.any() and not terminated.any()
+    assert envs.step(hover)[3].all()  # the 1200th step truncates
+
+
+@pytest.mark.parametrize("wrapper", ["NormalizeObservation", "FlattenObservation", "NormalizeReward"])
+def test_gymnasium_vector_wrappers_work_on_make_vec_as_on_sync_vector_env(wrapper):
+    wrap = getattr(gym.wrappers.vector, wrapper)
+    native = wrap(gym.make_vec("Quadcopter-v0", num_envs=4, **SHORT))
+    sync = wrap(gym.make_vec("Quadcopter-v0", num_envs=4, vectorization_mode="sync", **SHORT))
+    assert_same(native.reset(seed=3), sync.reset(seed=3))
+    for actions in wild_actions(60, n=4):
+        assert_same(native.step(actions), sync.step(actions))
+
+
+def test_disabled_autoreset_resets_only_through_the_reset_mask():
+    native = QuadcopterVectorEnv(3, autoreset_mode=AutoresetMode.DISABLED, **SHORT)
+    sync = gym.make_vec("Quadcopter-v0", num_envs=3, vectorization_mode="sync",
+                        vector_kwargs={"autoreset_mode": AutoresetMode.DISABLED}, **SHORT)  # fmt: skip
+    assert_same(native.reset(seed=5), sync.reset(seed=5))
+    ended_once = False
+    for actions in wild_actions(80, n=3):
+        result = native.step(actions)
+        assert_same(result, sync.step(actions))
+        ended = result[2] | result[3]
+        if ended.any():
+            ended_once = True
+            assert_same(native.reset(options={"reset_mask": ended}), sync.reset(options={"reset_mask": ended.copy()}))
+    assert ended_once
 
 
 def test_results_are_new_arrays_every_call_and_the_reward_is_the_sum_of_its_terms():
@@ -280,7 +316,8 @@ def leaves(tree: Any) -> list[Any]:
 
 
 def test_step_arrays_holds_what_step_reports():
-    a, b = QuadcopterVectorEnv(N, **SHORT), QuadcopterVectorEnv(N, **SHORT)
+    same_step = {"autoreset_mode": AutoresetMode.SAME_STEP, **SHORT}
+    a, b = QuadcopterVectorEnv(N, **same_step), QuadcopterVectorEnv(N, **same_step)
     a.reset(seed=5)
     b.reset(seed=5)
     for actions in wild_actions(60, seed=4):
