@@ -57,6 +57,7 @@ class EnvSettings:
     allow_coarse_rk4: bool = False  #: accept explicit substeps whose RK4 step exceeds MAX_RK4_STEP_S
 
     def __post_init__(self) -> None:
+        self.params.check_can_lift()
         control_hz = real_number("control_hz", self.control_hz, unit="Hz", positive=True)
         object.__setattr__(self, "control_hz", control_hz)
         if not isinstance(self.allow_coarse_rk4, (bool, np.bool_)):

@@ -89,6 +89,20 @@ class QuadParams:
         if len(sizes) > 1:
             raise ValueError(f"QuadParams{where}: per-vehicle arrays must share one length, got {sorted(sizes)}")
 
+    def check_can_lift(self) -> QuadParams:
+        """``self`` if full throttle lifts the vehicle (``omega_max`` above the hover speed), else ``ValueError``.
+
+        Models and envs require it (a hover action beyond full throttle makes no task); the plain dataclass
+        does not, so physics studies may take any values.
+        """
+        if np.any(np.asarray(self.omega_max) <= np.asarray(self.omega_hover)):
+            where = f" in {self.source}" if self.source else ""
+            raise ValueError(
+                f"omega_max{where} must exceed the hover speed {np.round(self.omega_hover, 2)} rad/s "
+                f"(4 k omega_max^2 > m g), got {self.omega_max!r}: at full throttle the vehicle cannot lift itself"
+            )
+        return self
+
     # Derived values (model.md sections 2 and 5).
     @property
     def inertia_t(self) -> float | np.ndarray:
@@ -174,7 +188,8 @@ def params_from_mapping(values: Mapping[str, Any], source: str = "mapping") -> Q
     """Build :class:`QuadParams` from a mapping of field names (or the author's ``model.yaml`` names).
 
     Unknown keys, missing keys and non-numeric values raise ``ValueError`` naming the key and ``source``.
-    Without ``omega_max`` the motors may spin up to twice the hover speed (as for the author's file).
+    ``omega_max`` is required, except in the original author's ``model.yaml`` format (only its keys), which
+    has no motor limit: there the motors may spin up to twice the hover speed (model.md section 6).
     """
     fields: dict[str, float] = {}
     for key, value in values.items():
@@ -196,14 +211,21 @@ def params_from_mapping(values: Mapping[str, Any], source: str = "mapping") -> Q
     if missing:
         raise ValueError(f"{source} is missing the key(s) {', '.join(missing)}")
     fields.setdefault("omega_min", 0.0)
-    if "omega_max" not in fields:
+    defaulted = "omega_max" not in fields
+    if defaulted:
         # The author's file has no motor limit: allow 2 w_h = sqrt(m g / k) (model.md section 6).
         m, g, k = fields["mass"], fields["g"], fields["k_force"]
         if m > 0 and k > 0 and g == 0:
             raise ValueError(f"{source} needs omega_max: with g = 0 there is no hover speed to default to")
         # With a bad mass, g or k_force, QuadParams below names that key (it checks omega_max last).
         fields["omega_max"] = math.sqrt(m * g / k) if m > 0 and k > 0 and g > 0 else math.nan
-    return QuadParams(**fields, source=source)
+    params = QuadParams(**fields, source=source)  # names a bad value first
+    if defaulted and not set(values) <= set(AUTHOR_KEYS):
+        raise ValueError(
+            f"{source} has no omega_max, the motors' top speed (rad/s): add it (twice the hover speed would be "
+            f"omega_max: {2 * params.omega_hover:.6g}); only the author's model.yaml format defaults it"
+        )
+    return params.check_can_lift()
 
 
 def read_yaml_mapping(path: str | Path, what: str) -> Mapping[str, Any]:
@@ -212,12 +234,37 @@ def read_yaml_mapping(path: str | Path, what: str) -> Mapping[str, Any]:
 
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=_unique_key_loader())
     except yaml.YAMLError as err:
         raise ValueError(f"{path} is not valid YAML: {err}") from err
     if not isinstance(data, Mapping):
         raise ValueError(f"{path} must hold a mapping of {what}, got {type(data).__name__}")
     return data
+
+
+_UNIQUE_KEY_LOADER: Any = None
+
+
+def _unique_key_loader() -> Any:
+    """A ``yaml.SafeLoader`` that refuses a mapping with a key given twice (PyYAML keeps the last silently)."""
+    global _UNIQUE_KEY_LOADER
+    if _UNIQUE_KEY_LOADER is None:
+        import yaml
+
+        class UniqueKeyLoader(yaml.SafeLoader):
+            def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+                seen = set()
+                for key_node, _ in node.value:
+                    key = self.construct_object(key_node, deep=deep)
+                    if key in seen:
+                        raise yaml.constructor.ConstructorError(
+                            None, None, f"key {key!r} is given twice (remove one)", key_node.start_mark
+                        )
+                    seen.add(key)
+                return super().construct_mapping(node, deep)
+
+        _UNIQUE_KEY_LOADER = UniqueKeyLoader
+    return _UNIQUE_KEY_LOADER
 
 
 def load_params(path: str | Path) -> QuadParams:

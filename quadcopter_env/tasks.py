@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit
 
 from quadcopter_env._batch import apply_rows
+from quadcopter_env._checks import real_number
 from quadcopter_env.params import QuadParams
 from quadcopter_env.rotations import (
     euler_from_quat_s,
@@ -139,6 +140,8 @@ class HoverTask:
         if target.shape != (3,) or not np.all(np.isfinite(target)):
             raise ValueError(f"target_N must be 3 finite numbers (m), got {self.target_N!r}")
         object.__setattr__(self, "target_N", target)
+        object.__setattr__(self, "max_tilt_rad", real_number("max_tilt_rad", self.max_tilt_rad, unit="rad"))
+        object.__setattr__(self, "ground_z_m", real_number("ground_z_m", self.ground_z_m, unit="m"))
         if not (0.0 < self.max_tilt_rad < math.pi / 2):
             raise ValueError(
                 f"max_tilt_rad must lie in (0, pi/2) to stay clear of gimbal lock, got {self.max_tilt_rad!r}"

@@ -6,6 +6,7 @@ import dataclasses
 import math
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -190,11 +191,31 @@ def test_author_keys_mix_with_ours(tmp_path):
     assert str(path) in str(err.value)
 
 
-def test_default_omega_max_is_twice_hover(tmp_path):
+def test_a_model_file_of_our_keys_needs_omega_max(tmp_path):
     values = {k: v for k, v in OUR_KEYS.items() if k not in ("omega_min", "omega_max")}
-    p = load_params(write_yaml(tmp_path, values))
-    assert p.omega_min == 0.0
-    assert p.omega_max == pytest.approx(2 * p.omega_hover, rel=1e-15)
+    path = write_yaml(tmp_path, values)
+    with pytest.raises(ValueError, match=r"has no omega_max.*twice the hover speed would be omega_max: 2214") as err:
+        load_params(path)
+    assert str(path) in str(err.value)
+    p = load_params(write_yaml(tmp_path, {**values, "omega_max": 3000.0}))
+    assert p.omega_min == 0.0 and p.omega_max == 3000.0
+
+
+def test_a_model_whose_full_throttle_cannot_lift_it_is_refused(tmp_path):
+    path = write_yaml(tmp_path, {**OUR_KEYS, "omega_max": 1000.0})  # hover needs 1107 rad/s
+    with pytest.raises(ValueError, match=r"omega_max.*must exceed the hover speed 1107.* cannot lift") as err:
+        load_params(path)
+    assert str(path) in str(err.value)
+    heavy = dataclasses.replace(CRAZYFLIE, omega_max=np.array([3000.0, 1000.0]))  # a physics study may
+    with pytest.raises(ValueError, match="cannot lift"):
+        gym.make("Quadcopter-v0", model=heavy)  # an env may not
+
+
+def test_a_key_given_twice_in_a_yaml_file_is_refused(tmp_path):
+    path = tmp_path / "twice.yaml"
+    path.write_text("".join(f"{k}: {_yaml_number(v)}\n" for k, v in OUR_KEYS.items()) + "mass: 0.6\n")
+    with pytest.raises(ValueError, match=r"twice.yaml is not valid YAML.*key 'mass' is given twice"):
+        load_params(path)
 
 
 def test_unknown_key_names_key_and_file(tmp_path):

@@ -1,0 +1,163 @@
+"""Settings the integrator cannot honour, and bad keywords, options or actions: one clear error, or the right result."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import quadcopter_env  # noqa: F401 (registers the ids)
+from quadcopter_env import dynamics
+from quadcopter_env.env import DEFAULT_SUBSTEPS, MAX_RK4_STEP_S, EnvSettings, QuadcopterEnv, substeps_for
+from quadcopter_env.params import PRESETS
+from quadcopter_env.tasks import hover_action
+from quadcopter_env.vector_env import QuadcopterVectorEnv
+
+CF = PRESETS["crazyflie"]
+HOVER_ACTION = hover_action(CF.omega_hover, CF.omega_min, CF.omega_max)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Substeps follow the control rate
+
+
+@pytest.mark.parametrize("control_hz", [1.0, 7.0, 30.0, 50.0, 100.0, 120.0, 400.0, 500.0, 1000.0])
+def test_substeps_follow_control_hz_so_no_rk4_step_exceeds_the_accuracy_bound(control_hz):
+    settings = EnvSettings.from_kwargs(control_hz=control_hz)
+    h_s = settings.dt / settings.substeps
+    assert h_s <= MAX_RK4_STEP_S * (1 + 1e-12)
+    assert settings.substeps == 1 or settings.dt / (settings.substeps - 1) > MAX_RK4_STEP_S  # the fewest
+
+
+def test_the_default_rate_keeps_its_four_substeps():
+    assert substeps_for(100.0) == DEFAULT_SUBSTEPS == EnvSettings.from_kwargs().substeps == 4
+
+
+def test_one_control_step_at_1_hz_matches_a_dop853_reference():
+    """control_hz=1 used to take one RK4 step of 1 s (position 1e13 m); now 400 steps of 2.5 ms."""
+    from benchmarks.substep_error import reference_rhs
+
+    env = QuadcopterEnv(control_hz=1.0, episode_seconds=5.0)
+    env.reset(seed=0)
+    x0 = env.state
+    action = np.full(4, HOVER_ACTION + 0.01, dtype=np.float32)
+    _, reward, _, _, info = env.step(action)
+    omega = info["motor_speeds_rad_s"]
+    p = CF
+    args = (omega**2, p.mass, p.arm_length, p.g, p.k_force, p.k_torque)
+    sol = solve_ivp(reference_rhs, (0.0, 1.0), x0, method="DOP853", rtol=1e-12, atol=1e-12, args=args)
+    reference = sol.y[:, -1]
+    reference[6:10] /= np.linalg.norm(reference[6:10])
+    assert math.isfinite(reward) and np.abs(info["state"] - reference).max() < 1e-6
+
+
+def test_a_forced_coarse_substep_count_is_refused_unless_asked_for_explicitly():
+    with pytest.raises(ValueError, match=r"substeps=1 at control_hz=100 makes RK4 steps of 10 ms.*substeps>=4.*"):
+        gym.make("Quadcopter-v0", substeps=1)
+    with pytest.raises(ValueError, match=r"substeps=2 at control_hz=20"):
+        gym.make("Quadcopter-v0", control_hz=20.0, substeps=2)
+    # The documented way to compare at one RK4 step per 10 ms control step:
+    env = gym.make("Quadcopter-v0", substeps=1, allow_coarse_rk4=True).unwrapped
+    assert env.settings.substeps == 1
+    env.reset(seed=0)
+    x0 = env.state
+    _, _, _, _, info = env.step(np.full(4, HOVER_ACTION, dtype=np.float32))
+    expected = dynamics.rk4_step(x0, info["motor_speeds_rad_s"], CF, 0.01, 1)
+    np.testing.assert_array_equal(info["state"], expected)
+    with pytest.raises(ValueError, match="allow_coarse_rk4 must be True or False"):
+        gym.make("Quadcopter-v0", allow_coarse_rk4="yes")
+
+
+# ----------------------------------------------------------------------------------------------------
+# One numeric keyword check that names the keyword
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"episode_seconds": "abc"}, r"episode_seconds must be a positive number \(s\), got 'abc'"),
+        ({"episode_seconds": 0.001}, r"episode_seconds must last at least one control step"),
+        ({"control_hz": [1, 2]}, r"control_hz must be a positive number \(Hz\), got \[1, 2\]"),
+        ({"control_hz": "100"}, r"control_hz must be a positive number \(Hz\), got '100'"),
+        ({"control_hz": True}, r"control_hz must be a positive number"),
+        ({"control_hz": 1 + 2j}, r"control_hz must be a positive number"),
+        ({"control_hz": math.nan}, r"control_hz must be a positive number"),
+        ({"substeps": 4.0}, r"substeps must be a positive integer, got 4.0"),
+        ({"substeps": "4"}, r"substeps must be a positive integer, got '4'"),
+        ({"max_tilt_rad": "abc"}, r"max_tilt_rad must be a finite number \(rad\), got 'abc'"),
+        ({"ground_z_m": [0]}, r"ground_z_m must be a finite number \(m\), got \[0\]"),
+    ],
+)
+def test_numeric_keywords_are_checked_alike_and_named(kwargs, message):
+    for make in (lambda: gym.make("Quadcopter-v0", **kwargs), lambda: QuadcopterVectorEnv(2, **kwargs)):
+        with pytest.raises(ValueError, match=message):
+            make()
+
+
+def test_numpy_numbers_are_numbers():
+    settings = EnvSettings.from_kwargs(control_hz=np.float32(50.0), substeps=np.int64(8), episode_seconds=np.int16(2))
+    assert (settings.control_hz, settings.substeps, settings.max_steps) == (50.0, 8, 100)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Reset options, start states, stepping before reset, actions
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ([1, 2], r"reset options must be a dict \(keys: position, velocity, euler, euler_rates, body_rates\)"),
+        ({"euler": "abc"}, r"reset option euler must be 3 finite numbers, got 'abc'"),
+        ({"velocity": [0, 0, 1j]}, r"reset option velocity must be 3 finite numbers"),
+        ({"position": (0, 0, -1)}, r"position=\(0, 0, -1\) give a start state that is already terminated \(ground\)"),
+        ({"position": (5, 0, 1)}, r"already terminated \(flight_volume\)"),
+        ({"euler": (1.2, 0, 0)}, r"already terminated \(tilt\)"),
+    ],
+)
+def test_bad_reset_options_say_what_is_wrong(options, message):
+    with pytest.raises(ValueError, match=message):
+        QuadcopterEnv().reset(seed=0, options=options)
+    if isinstance(options, dict):
+        with pytest.raises(ValueError, match=message):
+            QuadcopterVectorEnv(2).reset(seed=0, options=options)
+
+
+def test_step_before_reset_says_to_reset():
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before step\(\)"):
+        QuadcopterEnv().step(np.zeros(4, dtype=np.float32))
+
+
+@pytest.mark.parametrize(
+    "action", [np.full(4, 0.1 + 0.2j), np.array([True, False, True, False]), [True] * 4, ["0.1"] * 4]
+)
+def test_complex_bool_and_text_actions_are_refused(action):
+    env = QuadcopterEnv()
+    _, info = env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must be real numbers \(not bool, complex or text\)"):
+        env.step(action)
+    np.testing.assert_array_equal(env.state, info["state"])
+    vec = QuadcopterVectorEnv(2)
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match="real numbers"):
+        vec.step(np.stack([np.asarray(action)] * 2))
+
+
+# ----------------------------------------------------------------------------------------------------
+# Episode length through gym.make
+
+
+def test_the_spec_shows_the_episode_budget():
+    assert gym.make("Quadcopter-v0").spec.max_episode_steps == 1000
+    assert gym.make("Quadcopter-v0", episode_seconds=5.0).spec.max_episode_steps == 500
+    assert gym.make("Quadcopter-v0", episode_seconds=20.0).spec.max_episode_steps == 2000
+
+
+def test_gym_make_max_episode_steps_shortens_the_episode():
+    env = gym.make("Quadcopter-v0", max_episode_steps=30)
+    assert env.spec.max_episode_steps == 30
+    env.reset(seed=0, options={"position": [0, 0, 1], "velocity": [0, 0, 0], "euler": [0, 0, 0]})
+    truncated = [env.step(np.full(4, HOVER_ACTION, dtype=np.float32))[3] for _ in range(30)]
+    assert truncated == [False] * 29 + [True]
