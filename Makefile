@@ -1,4 +1,5 @@
-# `make train` and `make test` each set up .venv (once, and again when pyproject.toml changes), then run.
+# `make train` and `make test` each set up .venv (once, and again when pyproject.toml changes; the set-up also
+# compiles the env's kernels), then run.
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
@@ -11,8 +12,9 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[train,replay,notebooks,dev]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[train,replay,video,notebooks,dev]'
 	$(BIN)/python -m ipykernel install --sys-prefix --name python3 >/dev/null
+	$(BIN)/python -m quadcopter_env.first_use  # compile the kernels now, so the first gym.make is fast
 	touch $(STAMP)
 
 # The main job: train a hover policy with the shipped config, evaluate it, write its replay.

@@ -441,57 +441,59 @@ def check_resume(run_dir: str | Path, config: Mapping[str, Any]) -> TrainingSumm
 
 def check_options(*, tensorboard: bool = False, replay: bool = False) -> None:
     """Optional packages the options need, checked before a run starts."""
-    if tensorboard and importlib.util.find_spec("tensorboard") is None:
+    if tensorboard and not _installed("tensorboard"):
         raise ImportError("--tensorboard needs TensorBoard: pip install tensorboard (or leave out --tensorboard)")
-    if replay and importlib.util.find_spec("rerun") is None:
+    if replay and not _installed("rerun"):
         raise ImportError("--replay needs the Rerun SDK: pip install 'quadcopter_env[replay]' (or leave out --replay)")
 
 
-class SignalGuard:
-    """SIGINT and SIGTERM as ``KeyboardInterrupt`` while training, and held off while the run is saved.
+def _installed(module: str) -> bool:
+    return importlib.util.find_spec(module) is not None
 
-    ``with guard.training():`` turns SIGTERM (``timeout``, ``kill``, a job scheduler) into the same
-    ``KeyboardInterrupt`` as Ctrl-C, so both save the run and mark it interrupted. ``with guard.saving():``
-    notes a signal instead of raising it, so a second Ctrl-C cannot tear a save; ``received`` says which
-    signal stopped the run (None: none). Outside the main thread (where Python cannot set handlers) it does
-    nothing.
+
+class SignalGuard:
+    """While active (``with guard:``), SIGINT and SIGTERM stop the work as ``KeyboardInterrupt``, once.
+
+    SIGTERM (``timeout``, ``kill``, a job scheduler) thus stops a run as Ctrl-C does: both save it and mark it
+    interrupted. Only the first signal raises; any later one, and any signal inside ``with guard.holding():``,
+    is noted and waits, so a second Ctrl-C cannot tear the save that follows the first. ``received`` is the
+    first signal (None: none came). Outside the main thread (where Python cannot set handlers) it does nothing.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
         self.received: int | None = None
-        self._active = threading.current_thread() is threading.main_thread()
+        self._holding = False
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> SignalGuard:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for s, old in self._previous.items():
+            signal.signal(s, old)
+        self._previous = {}
 
     @contextlib.contextmanager
-    def training(self) -> Iterator[None]:
-        with self._handlers(self._interrupt):
-            yield
-
-    @contextlib.contextmanager
-    def saving(self) -> Iterator[None]:
-        with self._handlers(self._hold):
-            yield
-
-    def _interrupt(self, signum: int, frame: Any) -> None:
-        self.received = signum
-        raise KeyboardInterrupt
-
-    def _hold(self, signum: int, frame: Any) -> None:
-        self.received = self.received or signum
-        print("saving the run: it stops once its files are complete", file=sys.stderr, flush=True)
-
-    @contextlib.contextmanager
-    def _handlers(self, handler: Any) -> Iterator[None]:
-        if not self._active:
-            yield
-            return
-        previous = {s: signal.signal(s, handler) for s in self.SIGNALS}
+    def holding(self) -> Iterator[None]:
+        """Within the block, signals are noted, not raised."""
+        before, self._holding = self._holding, True
         try:
             yield
         finally:
-            for s, old in previous.items():
-                signal.signal(s, old)
+            self._holding = before
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.received is None:
+            self.received = signum
+        if self._holding:
+            print("saving the run: it stops once its files are complete", file=sys.stderr, flush=True)
+            return
+        self._holding = True  # the first signal interrupts; later ones wait for the save
+        raise KeyboardInterrupt
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -548,23 +550,22 @@ def train(
     remaining = config["n_timesteps"] - model.num_timesteps
     monitor = TrainingMonitor(summary, run, venv, config, stop_at_criterion)
     print(f"training {run.path} for {remaining:,} env steps ({config['n_envs']} envs, seed {seed})", flush=True)
-    guard = SignalGuard()
-    try:
-        with guard.training():
+    with SignalGuard() as guard:
+        try:
             if remaining > 0:
                 model.learn(remaining, callback=monitor, reset_num_timesteps=False, progress_bar=progress_bar)
             if summary.status == "running":
                 summary.status = "finished"
-    except KeyboardInterrupt:
-        summary.status = "interrupted"
-    with guard.saving():
-        monitor.stop_clock()
-        if guard.received is not None:
-            summary.stop_signal = signal.Signals(guard.received).name
-        run.save_policy(model, venv)
-        run.write_training(summary)
-        model.logger.close()
-        venv.close()
+        except KeyboardInterrupt:
+            summary.status = "interrupted"
+        with guard.holding():
+            monitor.stop_clock()
+            if guard.received is not None:
+                summary.stop_signal = signal.Signals(guard.received).name
+            run.save_policy(model, venv)
+            run.write_training(summary)
+            model.logger.close()
+            venv.close()
     return summary
 
 
@@ -648,7 +649,7 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
     print(_summary_line(summary))
     guard = SignalGuard()
     try:
-        with guard.training():
+        with guard:
             if not args.no_eval:
                 results = final_evaluation(summary.run_dir, config["env"])
                 print(format_table(results))

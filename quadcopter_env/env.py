@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 from quadcopter_env._checks import positive_integer, real_number
+from quadcopter_env.first_use import announce_compilation
 from quadcopter_env.params import QuadParams, resolve_params
 from quadcopter_env.rotations import (
     body_rates_from_euler_rates_s,
@@ -233,7 +234,9 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     roll/pitch moments ``k L (w_l^2 - w_r^2)``, ``k L (w_b^2 - w_f^2)``, yaw moment
     ``k_tau (w_f^2 + w_b^2 - w_l^2 - w_r^2)``, gravity along ``-n_z``, point-mass inertia. It is integrated
     with classical RK4 on a 13-value quaternion state (no gimbal lock) with ``substeps`` steps per control
-    period, motor speeds held constant over the period. There is no noise, drag or ground contact.
+    period, motor speeds held constant over the period; the substep count follows ``control_hz`` so that no
+    RK4 step exceeds :data:`MAX_RK4_STEP_S` (2.5 ms, the accuracy study of benchmarks/substep_error.py).
+    There is no noise, drag or ground contact.
 
     Frames: N is inertial with z up; C is the body with ``c_x`` to the front motor, ``c_y`` to the left
     motor, ``c_z`` the thrust axis. Euler angles are the paper's roll ``a`` about x, then pitch ``b`` about
@@ -242,8 +245,9 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Action Space
 
     ``Box(-1, 1, (4,), float32)``: motor speed commands mapped affinely to ``[omega_min, omega_max]`` of the
-    model (rad/s). Values outside [-1, 1] are clipped. A NaN/inf or a wrongly shaped action raises
-    ``ValueError``. For the default ``crazyflie`` model the hover action is 1/3 on every motor.
+    model (rad/s). Values outside [-1, 1] are clipped. A NaN/inf, a wrongly shaped action, or one of
+    booleans, complex numbers or text raises ``ValueError``. For the default ``crazyflie`` model the hover
+    action is 1/3 on every motor.
 
     | Num | Action         | Unit of the mapped value | Min         | Max         |
     |-----|----------------|--------------------------|-------------|-------------|
@@ -297,7 +301,9 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     in ``+-0.35`` rad, yaw ``+-0.5`` rad (``start_euler_rad``), velocity ``+-0.5`` m/s per axis
     (``start_velocity_m_s``), body rates ``+-1`` rad/s per axis (``start_body_rate_rad_s``), all from the
     seeded generator. ``reset(options=...)`` sets any of ``position`` (m, N), ``velocity`` (m/s, N),
-    ``euler`` (rad), and ``euler_rates`` (rad/s) or ``body_rates`` (rad/s, C) exactly; the rest is drawn.
+    ``euler`` (rad), and ``euler_rates`` (rad/s) or ``body_rates`` (rad/s, C) exactly; the rest is drawn. A
+    start state that would already terminate raises ``ValueError`` naming the reason; so does ``step``
+    before the first ``reset`` (``RuntimeError``).
 
     ## Episode End
 
@@ -310,7 +316,11 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     ``info["termination"]`` names the reason (``""`` while flying).
 
     ### Truncation (time only)
-    After ``episode_seconds`` (default 10 s, i.e. 1000 steps at 100 Hz).
+    After ``episode_seconds`` (default 10 s, i.e. 1000 steps at 100 Hz); ``env.spec.max_episode_steps``
+    shows this budget in steps. ``gym.make(..., max_episode_steps=K)`` adds Gymnasium's ``TimeLimit`` on
+    top, so the episode ends at the earlier of the two: K shortens it, but cannot lengthen it beyond
+    ``episode_seconds`` (``gym.make`` does not pass K to the env): give ``episode_seconds=K / control_hz``
+    for longer episodes. The vector env takes ``max_episode_steps`` itself and uses it as the episode length.
 
     ## Information
 
@@ -323,7 +333,10 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     |-------------------------|----------------------|-------------------------------------------------------|
     | model                   | ``"crazyflie"``      | preset (``"crazyflie"``, ``"seed"``), YAML path, QuadParams |
     | control_hz              | 100.0                | control rate (Hz)                                     |
-    | substeps                | 4                    | RK4 steps per control period                          |
+    | substeps                | None (4 at 100 Hz)   | RK4 steps per control period; None: the fewest within |
+    |                         |                      | MAX_RK4_STEP_S; more may be given, fewer are refused  |
+    | allow_coarse_rk4        | False                | True: accept fewer substeps (larger error), e.g. one  |
+    |                         |                      | RK4 step per control step for a comparison            |
     | episode_seconds         | 10.0                 | episode length before truncation (s)                  |
     | target_N                | (0, 0, 1)            | target position (m, N)                                |
     | max_tilt_rad            | 1.0                  | tilt that terminates (rad), in (0, pi/2)              |
@@ -336,11 +349,17 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | reward_weights          | see Rewards          | mapping of term name to weight, or ``RewardWeights``  |
     | render_mode             | None                 | None, or ``"rgb_array"``: ``render()`` returns an RGB frame |
 
-    Unknown keywords and bad values raise at construction.
+    Unknown keywords and bad values raise at construction, naming the keyword; numbers must be real numbers
+    (not text or booleans), counts integers.
 
     ## Version History
 
     - v0: initial version.
+    - v0, later: the native vector env's default autoreset mode is Gymnasium's default ``NEXT_STEP`` (was
+      ``SAME_STEP``; the SB3 adapter asks for ``SAME_STEP`` itself, so training is unchanged) and
+      ``DISABLED`` is supported; its ``max_episode_steps`` sets the episode length. ``substeps`` defaults to
+      the fewest within :data:`MAX_RK4_STEP_S` for the ``control_hz`` given (4 at the default 100 Hz, so the
+      default physics is bit for bit unchanged).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 100}
@@ -393,6 +412,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
+        announce_compilation("env")
         self._x[0] = self.settings.start_state(self.np_random, options)
         self._steps = 0
         self._was_reset = True

@@ -42,10 +42,12 @@ Rerun is imported lazily: ``pip install 'quadcopter_env[replay]'``.
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import math
 import os
 import re
+import weakref
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -549,7 +551,9 @@ def _vehicle_params(params: QuadParams, i: int) -> QuadParams:
 class RecordReplay(gym.Wrapper):
     """Record episodes of a ``Quadcopter-v0`` env into one ``.rrd`` file, finished when the env closes.
 
-    Recorded episodes follow one another on the timeline, one control period apart.
+    Recorded episodes follow one another on the timeline, one control period apart. Each finished episode is
+    flushed to the file; if the env is never closed, the file is finished at interpreter exit, so a recording
+    of whole episodes is a valid ``.rrd`` under its own name, not a ``.partial``, also without ``close()``.
 
     Args:
         env: a ``Quadcopter-v0`` env (any wrappers around it).
@@ -574,6 +578,7 @@ class RecordReplay(gym.Wrapper):
         self._trigger = episode_trigger or (lambda _: True)
         self._vehicle = vehicle
         self._writer = ReplayWriter(path, [vehicle], trail_seconds=trail_seconds, task=self._task)
+        _finish_at_exit(self._writer, self)
         self._builder: TrajectoryBuilder | None = None
         self._episode_index = -1
         self._clock_s = 0.0
@@ -608,6 +613,7 @@ class RecordReplay(gym.Wrapper):
         trajectory = self._builder.build()
         self._builder = None
         self._writer.log(trajectory)
+        self._writer.recording.flush()
         self._clock_s = trajectory.end_time_s + self._dt_s
 
     def close(self) -> None:
@@ -634,6 +640,7 @@ class RecordReplayVector(gym.vector.VectorWrapper):
         self._meta = [(s.dt, s.params, s.task) for s in _vector_settings(env.unwrapped, n)]
         self._vehicles = [f"vehicle_{i}" for i in range(n)]
         self._writer = ReplayWriter(path, self._vehicles, trail_seconds=trail_seconds, task=self._meta[0][2])
+        _finish_at_exit(self._writer, self)
         mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
         self._mode = mode if isinstance(mode, gym.vector.AutoresetMode) else gym.vector.AutoresetMode(mode)
         self._builders: list[TrajectoryBuilder | None] = [None] * n
@@ -703,6 +710,24 @@ class RecordReplayVector(gym.vector.VectorWrapper):
                 self._flush(i)
             self._writer.close()
         super().close(**kwargs)
+
+
+def _finish_at_exit(writer: ReplayWriter, owner: Any) -> None:
+    """Finish ``writer``'s file when ``owner`` (its wrapper) is collected, or at interpreter exit, if nothing
+    closed it before.
+
+    The exit hook is registered after ``import rerun`` registered its own, so it runs first (``atexit`` is
+    last in, first out), while the recording stream can still write the file's end.
+    """
+    weakref.finalize(owner, writer.close)
+    ref = weakref.ref(writer)
+
+    def finish() -> None:
+        live = ref()
+        if live is not None and not live.closed:
+            live.close()
+
+    atexit.register(finish)
 
 
 def _settings_of(env: Any) -> Any:

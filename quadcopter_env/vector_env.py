@@ -13,6 +13,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from quadcopter_env.env import EnvSettings, check_action_shape, observation_space
+from quadcopter_env.first_use import announce_compilation
 from quadcopter_env.params import FIELDS, QuadParams
 from quadcopter_env.simulator import (
     VectorFinal,
@@ -209,7 +210,10 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset all sub-envs (or those of ``options["reset_mask"]``); return all observations and infos."""
+        announce_compilation("parallel vector env" if self.parallel else "vector env")
         n = self.num_envs
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"reset options must be a dict (reset_mask and the single env's options), got {options!r}")
         options = dict(options or {})
         mask = _reset_mask(options.pop("reset_mask", None), n)
         rows = np.flatnonzero(mask)

@@ -161,3 +161,40 @@ def test_gym_make_max_episode_steps_shortens_the_episode():
     env.reset(seed=0, options={"position": [0, 0, 1], "velocity": [0, 0, 0], "euler": [0, 0, 0]})
     truncated = [env.step(np.full(4, HOVER_ACTION, dtype=np.float32))[3] for _ in range(30)]
     assert truncated == [False] * 29 + [True]
+
+
+# ----------------------------------------------------------------------------------------------------
+# First use
+
+
+FIRST_USE = """
+import gymnasium as gym
+import numpy as np
+import quadcopter_env
+
+env = gym.make("Quadcopter-v0")
+env.reset(seed=0)
+env.step(np.zeros(4, dtype=np.float32))
+env.reset(seed=1)
+gym.make("Quadcopter-v0").reset(seed=2)
+"""
+
+
+def test_compiling_at_run_time_is_announced_once_and_a_cached_start_is_silent(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    env = {"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin", "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+
+    def run() -> str:
+        result = subprocess.run(
+            [sys.executable, "-c", FIRST_USE], cwd=root, env=env, capture_output=True, text=True, timeout=600
+        )
+        assert result.returncode == 0, result.stderr
+        return result.stderr
+
+    first = run()  # an empty cache: the kernels compile now
+    assert first.count("compiling Quadcopter-v0 kernels, first use only, about ") == 1, first
+    assert "compiling" not in run()  # loaded from the cache

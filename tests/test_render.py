@@ -111,3 +111,19 @@ def test_missing_pillow_gives_an_install_hint(monkeypatch):
     monkeypatch.setitem(sys.modules, "PIL", None)
     with pytest.raises(ImportError, match=r"pip install 'quadcopter_env\[replay\]'"):
         render_frame(np.zeros(13), np.zeros(4), PRESETS["crazyflie"], HoverTask())
+
+
+def test_record_video_writes_an_mp4_of_each_episode(tmp_path):
+    """Gymnasium's RecordVideo over render_mode="rgb_array" (the video extra installs moviepy)."""
+    pytest.importorskip("moviepy", reason="needs the video extra: pip install 'quadcopter_env[video]'")
+    env = gym.wrappers.RecordVideo(
+        gym.make("Quadcopter-v0", render_mode="rgb_array", episode_seconds=0.3), str(tmp_path), name_prefix="hover"
+    )
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        while not any(env.step(np.zeros(4, dtype=np.float32))[2:4]):
+            pass
+    env.close()
+    videos = sorted(p.name for p in tmp_path.glob("*.mp4"))
+    assert videos == ["hover-episode-0.mp4", "hover-episode-1.mp4"]  # the default trigger: episodes 0, 1, 8, ...
+    assert all((tmp_path / name).stat().st_size > 1000 for name in videos)

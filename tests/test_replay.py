@@ -483,3 +483,40 @@ def test_agents_replay_reads_a_run_folder_through_load_controller(tmp_path):
     data = read_recording(tmp_path / "run.rrd")
     _, target = data["/world/targets/vehicle_0"]["Points3D:positions"]
     np.testing.assert_array_equal(target[0][0], np.float32([0.0, 0.0, 1.5]))
+
+
+UNCLOSED_RECORDER = """
+import sys
+
+import gymnasium as gym
+import numpy as np
+
+import quadcopter_env  # noqa: F401
+from quadcopter_env.replay import RecordReplay
+
+env = RecordReplay(gym.make("Quadcopter-v0", episode_seconds=0.2), sys.argv[1])
+for seed in (0, 1):
+    env.reset(seed=seed)
+    while not any(env.step(np.zeros(4, dtype=np.float32))[2:4]):
+        pass
+# no env.close(): the interpreter exits with the wrapper alive
+"""
+
+
+def test_record_replay_without_close_leaves_a_finished_file_at_exit(tmp_path):
+    path = tmp_path / "unclosed.rrd"
+    root = Path(__file__).resolve().parent.parent
+    result = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(UNCLOSED_RECORDER), str(path)],
+        cwd=root,
+        env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    assert path.is_file() and not path.with_name("unclosed.rrd.partial").exists()
+    assert rrd_verify(path).returncode == 0
+    _, events = temporal(read_recording(path), "/events/vehicle_0", "TextLog:text")
+    ends = [e[0] for e in events if e[0].startswith("episode") and ("terminated" in e[0] or "truncated" in e[0])]
+    assert len(ends) == 2, [e[0] for e in events]
