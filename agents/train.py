@@ -132,10 +132,14 @@ class TrainingSummary:
         return out
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], run_dir: Path) -> TrainingSummary:
-        """The summary of the run in ``run_dir`` from its ``training`` section (a stored path is ignored)."""
+    def from_dict(cls, data: Mapping[str, Any], run_dir: str | Path | None = None) -> TrainingSummary:
+        """The summary of the run in ``run_dir`` from its ``training`` section.
+
+        A path stored by older versions is used only when ``run_dir`` is not given.
+        """
         fields = {f.name for f in dataclasses.fields(cls)} - {"run_dir"}
-        return cls(run_dir=Path(run_dir), **{k: v for k, v in data.items() if k in fields})
+        folder = Path(run_dir if run_dir is not None else data.get("run_dir", "."))
+        return cls(run_dir=folder, **{k: v for k, v in data.items() if k in fields})
 
     @property
     def finished_budget(self) -> bool:
@@ -599,6 +603,7 @@ def final_evaluation(run_dir: Path, env_kwargs: Mapping[str, Any], seed: int = E
 
 def main(argv: Sequence[str] | None = None) -> TrainingSummary:
     """Run the command line; returns the summary (exits with status 130 after Ctrl-C)."""
+    program = argv is None  # the process is this command (not a caller of main): it may ignore late signals
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", type=Path, help=f"training config (YAML; default {DEFAULT_CONFIG.name})")
@@ -633,19 +638,23 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
             plan_run_dir(args.output_dir or "runs", args.run_name, config_name, int(config.get("seed", 0)))
     except (ValueError, TypeError, FileNotFoundError, FileExistsError, ImportError) as err:
         parser.error(str(err))
-    summary = train(
-        config,
-        output_dir=args.output_dir or "runs",
-        run_name=args.run_name,
-        config_name=config_name,
-        stop_at_criterion=args.stop_at_criterion,
-        resume=args.resume,
-        progress_bar=args.progress_bar,
-        tensorboard=args.tensorboard,
-        argv=argv,
-    )
+    outer = SignalGuard()
+    with outer, outer.holding():  # a signal after train() saved: noted here, not lost, not fatal
+        summary = train(
+            config,
+            output_dir=args.output_dir or "runs",
+            run_name=args.run_name,
+            config_name=config_name,
+            stop_at_criterion=args.stop_at_criterion,
+            resume=args.resume,
+            progress_bar=args.progress_bar,
+            tensorboard=args.tensorboard,
+            argv=argv,
+        )
+        if outer.received is not None and summary.stop_signal is None:
+            summary.stop_signal = signal.Signals(outer.received).name
     if summary.status == "interrupted" or summary.stop_signal:
-        _exit_interrupted(summary, "")
+        _exit_interrupted(summary, "", program)
     print(_summary_line(summary))
     guard = SignalGuard()
     try:
@@ -661,7 +670,7 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
                 print(f"wrote {replay['output']}: open it with rerun {replay['output']}")
     except KeyboardInterrupt:
         summary.stop_signal = signal.Signals(guard.received or signal.SIGINT).name
-        _exit_interrupted(summary, " (training is complete; the final evaluation was not written)")
+        _exit_interrupted(summary, " (training is complete; the final evaluation was not written)", program)
     print(f"run folder: {summary.run_dir}")
     return summary
 
@@ -684,7 +693,12 @@ def _config_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     return apply_overrides(load_config(args.resume / "config.yaml"), overrides), args.resume.name
 
 
-def _exit_interrupted(summary: TrainingSummary, note: str) -> None:
+def _exit_interrupted(summary: TrainingSummary, note: str, program: bool) -> None:
+    """Say how to continue the saved run and exit with 128 + the signal's number (a program: ignoring later
+    signals, as the run is saved and the process ends)."""
+    if program and threading.current_thread() is threading.main_thread():
+        for s in SignalGuard.SIGNALS:
+            signal.signal(s, signal.SIG_IGN)
     signame = summary.stop_signal or "SIGINT"
     print(
         f"stopped by {signame} after {summary.num_timesteps:,} env steps{note}: saved {summary.run_dir / 'model.zip'}; "

@@ -16,6 +16,10 @@ mixed units m, m/s, 1, rad/s as in the state):
 * accumulated: the library integrated on its own from the start, worst over the first 1 s of each
   trajectory (or its whole length, when it tilts out earlier).
 
+The smallest n meeting TARGET fixes the longest RK4 step the envs take, ``quadcopter_env.env.MAX_RK4_STEP_S``
+= DT / n: their substep count follows ``control_hz`` so that no step is longer (a coarser one must be asked
+for with ``allow_coarse_rk4=True``).
+
 The reference ODE is written here independently of the library (model.md section 3, general Euler
 equations). Prints a JSON summary. Run: ``python -m benchmarks.substep_error`` (a few seconds
 once numba has compiled the library; ``--tilt-limit 4`` lets every trajectory run the full 2 s).

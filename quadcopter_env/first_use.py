@@ -15,10 +15,11 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-#: Seconds the first use takes to compile each env's kernels, measured on the 2-core development machine
-#: with an empty cache (``NUMBA_CACHE_DIR`` pointed at a new folder, then ``python -m quadcopter_env.first_use``;
-#: load about 2): the single env, the serial vector env, and the parallel one after those.
-COMPILE_SECONDS = {"env": 20, "vector env": 15, "parallel vector env": 20}
+#: Seconds the first use takes to compile each env's kernels (rounded up), measured on the 2-core development
+#: machine, shared (load 5 to 8), with an empty cache: ``NUMBA_CACHE_DIR=<new folder> python -m
+#: quadcopter_env.first_use`` printed 9.2 s for the single env, then 10.2 s for the serial vector env and
+#: 28.6 s for the parallel one; the serial vector env alone, first, took 15.7 s.
+COMPILE_SECONDS = {"env": 10, "vector env": 16, "parallel vector env": 30}
 
 _announced: set[str] = set()
 

@@ -236,7 +236,7 @@ def read_yaml_mapping(path: str | Path, what: str) -> Mapping[str, Any]:
     try:
         data = yaml.load(path.read_text(), Loader=_unique_key_loader())
     except yaml.YAMLError as err:
-        raise ValueError(f"{path} is not valid YAML: {err}") from err
+        raise ValueError(f"{path} is not valid YAML: {' '.join(str(err).split())}") from err
     if not isinstance(data, Mapping):
         raise ValueError(f"{path} must hold a mapping of {what}, got {type(data).__name__}")
     return data

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import atexit
 import csv
+import functools
 import json
 import os
 import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -57,13 +60,19 @@ def usage_error(capsys, run, *args) -> str:
     return err.strip().splitlines()[-1]
 
 
-@pytest.fixture(scope="module")
-def finished_run(tmp_path_factory) -> Path:
-    """A finished tiny run (no final evaluation), kept pristine: tests copy it."""
-    out = tmp_path_factory.mktemp("runs")
+@functools.cache
+def _finished_run() -> Path:
+    out = Path(tempfile.mkdtemp(prefix="quadcopter-finished-run-"))
+    atexit.register(shutil.rmtree, out, ignore_errors=True)
     summary = main(tiny_argv(out, "--run-name", "done", "--no-eval"))
     assert summary.status == "finished"
     return summary.run_dir
+
+
+@pytest.fixture
+def finished_run() -> Path:
+    """A finished tiny run (no final evaluation), trained once and kept pristine: tests copy it."""
+    return _finished_run()
 
 
 # ----------------------------------------------------------------------------------------------------
