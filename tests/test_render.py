@@ -117,13 +117,15 @@ def test_record_video_writes_an_mp4_of_each_episode(tmp_path):
     """Gymnasium's RecordVideo over render_mode="rgb_array" (the video extra installs moviepy)."""
     pytest.importorskip("moviepy", reason="needs the video extra: pip install 'quadcopter_env[video]'")
     env = gym.wrappers.RecordVideo(
-        gym.make("Quadcopter-v0", render_mode="rgb_array", episode_seconds=0.3), str(tmp_path), name_prefix="hover"
+        gym.make("Quadcopter-v0", render_mode="rgb_array", episode_seconds=0.3),
+        str(tmp_path / "videos"),
+        name_prefix="hover",
     )
     for seed in (0, 1):
         env.reset(seed=seed)
         while not any(env.step(np.zeros(4, dtype=np.float32))[2:4]):
             pass
     env.close()
-    videos = sorted(p.name for p in tmp_path.glob("*.mp4"))
+    videos = sorted(p.name for p in (tmp_path / "videos").glob("*.mp4"))
     assert videos == ["hover-episode-0.mp4", "hover-episode-1.mp4"]  # the default trigger: episodes 0, 1, 8, ...
-    assert all((tmp_path / name).stat().st_size > 1000 for name in videos)
+    assert all((tmp_path / "videos" / name).stat().st_size > 1000 for name in videos)

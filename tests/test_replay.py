@@ -518,5 +518,5 @@ def test_record_replay_without_close_leaves_a_finished_file_at_exit(tmp_path):
     assert path.is_file() and not path.with_name("unclosed.rrd.partial").exists()
     assert rrd_verify(path).returncode == 0
     _, events = temporal(read_recording(path), "/events/vehicle_0", "TextLog:text")
-    ends = [e[0] for e in events if e[0].startswith("episode") and ("terminated" in e[0] or "truncated" in e[0])]
+    ends = [e[0] for e in events if "episode" in e[0] and ("terminated" in e[0] or "truncated" in e[0])]
     assert len(ends) == 2, [e[0] for e in events]
