@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 from quadcopter_env._checks import positive_integer, real_number
-from quadcopter_env.first_use import announce_compilation
+from quadcopter_env._first_use import announce_compilation
 from quadcopter_env.params import QuadParams, resolve_params
 from quadcopter_env.rotations import (
     body_rates_from_euler_rates_s,

@@ -12,8 +12,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from quadcopter_env._first_use import announce_compilation
 from quadcopter_env.env import EnvSettings, check_action_shape, observation_space
-from quadcopter_env.first_use import announce_compilation
 from quadcopter_env.params import FIELDS, QuadParams
 from quadcopter_env.simulator import (
     VectorFinal,
