@@ -4,6 +4,7 @@
     python -m agents.train --seed 3 --set n_envs=256         # any config value: --set KEY=VALUE (dotted keys)
     python -m agents.train --stop-at-criterion               # stop as soon as an evaluation meets the criterion
     python -m agents.train --resume runs/ppo_hover-seed0-... # continue a run to its budget
+    python -m agents.train --resume RUN --set n_timesteps=4000000   # ... or to a larger one
     python -m agents.train --replay                          # also write the run's replay.rrd
 
 PPO steps the native vector env through the SB3 adapter (:mod:`quadcopter_env.sb3`). Every ``eval_freq`` env
@@ -14,8 +15,12 @@ training ends at the first evaluation that meets the criterion with ``stop_succe
 it uses the config's whole budget (``n_timesteps``), which buys precision. At the end the saved policy, the
 LQR baseline and the open-loop
 ``balanced`` controller fly the criterion on fresh seeds (:data:`~agents.evaluate.EVAL_SEED`) and the table is
-printed. Ctrl-C saves the latest model; ``--resume`` continues from it, with the next block of env seeds (so a
-resumed run is reproducible, but not bit-for-bit the run it would have been uninterrupted). The same seed and
+printed. Ctrl-C and SIGTERM save the latest model and mark the run ``interrupted`` (a second signal waits for
+the save); ``--resume`` continues from it, with the next block of env seeds (so a resumed run is reproducible,
+but not bit-for-bit the run it would have been uninterrupted). A resumed run keeps its own ``config.yaml``
+(only the budget ``n_timesteps`` may change; a run that trained its budget needs a larger one), writes only
+into its folder and continues its ``progress.csv``. The folder stores no paths, so it can be moved or copied.
+Every config value, output path and optional package is checked before the folder is made. The same seed and
 config give the same policy bit for bit.
 
 The run folder (``runs/<name>`` or ``--output-dir DIR``); every file is written atomically:
@@ -23,13 +28,14 @@ The run folder (``runs/<name>`` or ``--output-dir DIR``); every file is written 
 ====================  ==========================================================================
 file                  content
 ====================  ==========================================================================
-``model.zip``         the latest policy (SB3 ``PPO.save``), also after Ctrl-C
+``model.zip``         the latest policy (SB3 ``PPO.save``), also after Ctrl-C or SIGTERM
 ``vecnormalize.pkl``  the ``VecNormalize`` statistics (reward scaling; observations if normalised)
 ``config.yaml``       the resolved config (the shipped one after ``--set`` and ``--seed``)
 ``command.txt``       the command lines that made and resumed the run
 ``metrics.json``      ``training`` (steps, training seconds, periodic evaluations, when the criterion
                       was met) and ``evaluation`` (the final table)
-``progress.csv``      SB3's training log, one row per update (plus TensorBoard with ``--tensorboard``)
+``progress.csv``      SB3's training log, one row per update, continued on resume (plus TensorBoard with
+                      ``--tensorboard``)
 ``replay.rrd``        with ``--replay``: a Rerun recording of a few evaluation episodes
 ====================  ==========================================================================
 

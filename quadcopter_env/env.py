@@ -390,7 +390,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     @property
     def spec(self) -> gym.envs.registration.EnvSpec | None:
         """The spec ``gym.make`` made this env from, with ``max_episode_steps`` the env's own step budget."""
-        return self._spec
+        return getattr(self, "_spec", None)  # None until gym.make sets it, also during __init__
 
     @spec.setter
     def spec(self, spec: gym.envs.registration.EnvSpec | None) -> None:

@@ -163,7 +163,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     @property
     def spec(self) -> gym.envs.registration.EnvSpec | None:
         """The spec ``gym.make_vec`` made this env from, with ``max_episode_steps`` the step budget in use."""
-        return self._spec
+        return getattr(self, "_spec", None)  # None until gym.make sets it, also during __init__
 
     @spec.setter
     def spec(self, spec: gym.envs.registration.EnvSpec | None) -> None:
