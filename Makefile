@@ -12,7 +12,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[train,replay,video,notebooks,dev]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[train,replay,video,notebooks,export,dev]'
 	$(BIN)/python -m ipykernel install --sys-prefix --name python3 >/dev/null
 	$(BIN)/python -m quadcopter_env.first_use  # compile the kernels now, so the first gym.make is fast
 	touch $(STAMP)
@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml constraints.txt
 train: $(STAMP)
 	$(BIN)/python -m agents.train --config configs/ppo_hover.yaml --replay
 
-# Lint, then every test (physics, env, vector env, training, replay, notebooks).
+# Lint, then every test (physics, env, vector env, training, export, replay, notebooks).
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
