@@ -249,7 +249,7 @@ def damaged_copies(run, tmp_path):
         ("model_not_zip", r"model\.zip is not a zip archive \(truncated or corrupt\): retrain the run"),
         ("model_bad_zip", r"cannot load the policy of .*: model\.zip, vecnormalize\.pkl or config\.yaml is damaged"),
         ("stats_garbage", r"cannot load the policy of .*: model\.zip, vecnormalize\.pkl or config\.yaml is damaged"),
-        ("config_garbage", r"is damaged \(.*Error: while parsing a flow sequence"),
+        ("config_garbage", r"is damaged \(.*config.yaml is not valid YAML: while parsing a flow sequence"),
         ("output_is_file", r"output .* exists and is not a folder"),
         ("output_under_file", r"output .* cannot be made: .* is not a folder"),
     ],
