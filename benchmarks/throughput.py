@@ -61,6 +61,8 @@ THREAD_SIZES = (128, 1024, 4096)
 DT = 0.01  # s, the env's default 100 Hz control period
 ACTION_BATCHES = 64  # distinct pre-drawn action batches, cycled
 SAME_STEP = "SameStep"  # gymnasium.vector.AutoresetMode.SAME_STEP: what SB3 steps with
+# One RK4 step per 10 ms, as Learning-to-Fly integrates: beyond the accuracy study's bound, so opted into.
+COARSE_RK4 = {"substeps": 1, "allow_coarse_rk4": True}
 
 
 def main() -> None:
@@ -309,7 +311,7 @@ def single_env_figures(run: Run, c: CLimit) -> dict[str, Any]:
     envs = {
         "trivial_env": (make_trivial_env(), DEFAULT_SUBSTEPS),
         "quadcopter": (gym.make("Quadcopter-v0"), DEFAULT_SUBSTEPS),
-        "quadcopter_substeps_1": (gym.make("Quadcopter-v0", substeps=1), 1),
+        "quadcopter_substeps_1": (gym.make("Quadcopter-v0", **COARSE_RK4), 1),
     }
     rates = {name: Rate(1, substeps, unit="steps_per_s") for name, (_, substeps) in envs.items()}
     ends: dict[str, list[float]] = {name: [] for name in envs}
@@ -360,7 +362,7 @@ def time_vector_env(env: gym.vector.VectorEnv, seconds: float, method: str = "st
 
 def vector_env_figures(run: Run, c: CLimit, substeps: int) -> dict[str, Any]:
     """Serial ``step`` and ``step_arrays`` at every N in :data:`SIZES`, with ``substeps`` RK4 steps."""
-    kwargs = {} if substeps == DEFAULT_SUBSTEPS else {"substeps": substeps}
+    kwargs = {} if substeps == DEFAULT_SUBSTEPS else {"substeps": substeps, "allow_coarse_rk4": True}
     methods = ("step", "step_arrays")
     envs = {n: make_vec(n, **kwargs) for n in SIZES}
     rates = {m: {n: Rate(n, substeps) for n in SIZES} for m in methods}
