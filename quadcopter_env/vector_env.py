@@ -3,15 +3,21 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import os
+import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, ClassVar, NamedTuple
 
 import gymnasium as gym
+import numba
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from quadcopter_env._first_use import announce_compilation
 from quadcopter_env.env import EnvSettings, check_action_shape, observation_space, params_from_row
 from quadcopter_env.params import COLUMNS, FIELDS, QuadParams
 from quadcopter_env.realism import V_DIST, V_MOTOR
@@ -40,7 +46,7 @@ class VectorStep(NamedTuple):
     final: VectorFinal  #: (k, ...) how those episodes ended, row r for sub-env final_rows[r]
 
 
-_AUTORESET_MODES = (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP)
+_AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED)
 
 
 class QuadcopterVectorEnv(gym.vector.VectorEnv):
@@ -64,13 +70,19 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     ## Autoreset
 
-    ``metadata["autoreset_mode"]`` is ``AutoresetMode.SAME_STEP`` by default (what SB3 needs): an episode
-    that ends is reset within the same ``step``, which returns the new episode's first observation, the
-    final step's reward, ``terminated``/``truncated`` of the final step, and in ``infos["final_obs"]`` (an
-    object array: the ``(12,)`` observation for ended sub-envs, None elsewhere, mask ``"_final_obs"``) and
-    ``infos["final_info"]`` (dict of arrays, mask ``"_final_info"``) how it ended. With
-    ``autoreset_mode=AutoresetMode.NEXT_STEP`` the ended sub-env is reset on the next ``step`` instead,
-    which ignores its action and returns reward 0 (Gymnasium's default mode).
+    ``metadata["autoreset_mode"]`` is ``AutoresetMode.NEXT_STEP`` by default, Gymnasium's default (so its
+    vector wrappers, such as ``NormalizeObservation``, work): the step that ends an episode returns its last
+    observation, and the sub-env is reset on the next ``step``, which ignores its action and returns reward 0.
+
+    With ``autoreset_mode=AutoresetMode.SAME_STEP`` (what SB3 needs; :mod:`quadcopter_env.sb3` asks for it)
+    an episode that ends is reset within the same ``step``, which returns the new episode's first
+    observation, the final step's reward, ``terminated``/``truncated`` of the final step, and in
+    ``infos["final_obs"]`` (an object array: the ``(12,)`` observation for ended sub-envs, None elsewhere,
+    mask ``"_final_obs"``) and ``infos["final_info"]`` (dict of arrays, mask ``"_final_info"``) how it ended.
+
+    With ``AutoresetMode.DISABLED`` nothing is reset by ``step``: reset ended sub-envs with
+    ``reset(options={"reset_mask": mask})``. A sub-env stepped past its end goes on from its last state
+    (and reports ``truncated`` on every further step once its budget is spent).
 
     ## Infos
 
@@ -91,16 +103,25 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     |-------------------|-------------|------------------------------------------------------------------------|
     | num_envs          | 1           | number of vehicles N                                                   |
     | model             | "crazyflie" | as the single env; ``QuadParams`` fields may be ``(N,)`` arrays        |
-    | autoreset_mode    | SAME_STEP   | ``AutoresetMode.SAME_STEP`` or ``NEXT_STEP`` (or their string values)  |
-    | max_episode_steps | None        | cap episodes at K steps, as ``gym.make(..., max_episode_steps=K)``    |
+    | autoreset_mode    | NEXT_STEP   | ``AutoresetMode`` ``NEXT_STEP``, ``SAME_STEP``, ``DISABLED`` (or values) |
+    | max_episode_steps | None        | episode length in steps, in place of ``episode_seconds``'s             |
     | parallel          | False       | spread the vehicles over Numba's threads (same results bit for bit)    |
 
     Per-vehicle parameter arrays give each vehicle its own model (domain randomisation as a broadcast).
-    ``max_episode_steps`` acts like the ``TimeLimit`` that ``gym.make`` adds to the single env: the budget
-    is ``min(K, episode_seconds * control_hz)`` steps. ``parallel`` pays from about a thousand vehicles on
-    an idle machine. On a machine shared with busy processes, Numba's default OpenMP layer spins while it
-    waits and can run several times slower than serial: set ``OMP_WAIT_POLICY=passive`` (or
-    ``NUMBA_THREADING_LAYER=workqueue``) before the first step.
+    ``max_episode_steps=K`` (``gym.make_vec("Quadcopter-v0", num_envs=N, max_episode_steps=K)``) makes every
+    episode K steps long, shorter or longer than ``episode_seconds * control_hz``; ``spec.max_episode_steps``
+    shows the budget in use.
+
+    ``parallel=True`` considers Numba's threads only when each gets at least
+    :data:`PARALLEL_MIN_VEHICLES_PER_THREAD` vehicles (decided at construction, from
+    ``numba.get_num_threads()``); smaller batches step on one thread, where waking the others costs more than
+    it saves. Larger ones step with the serial or the threaded kernel, whichever measured faster lately
+    (:class:`FasterKernel`), so that on a machine whose cores are busy they are not slower than serial.
+    Numba's default OpenMP threads spin while they wait, which on a shared machine made ``parallel=True`` up
+    to 100 times slower than serial; so, unless ``OMP_WAIT_POLICY`` or a Numba threading layer was chosen and
+    if Numba's threads have not started yet, the first parallel env sets ``OMP_WAIT_POLICY=passive`` (or,
+    when an OpenMP runtime is loaded already, as after ``import torch``, puts Numba's workqueue layer before
+    OpenMP). Exporting ``OMP_WAIT_POLICY=passive`` before Python starts works in every case.
 
     The realism keywords (``disturbance``, ``observation``, ``action_history``, ``observation_noise``,
     ``observation_delay_steps``, ``randomize``, ``imu``) apply to every sub-env; each sub-env draws its
@@ -115,14 +136,14 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     metadata: ClassVar[dict[str, Any]] = {
         "render_modes": ["rgb_array"],
         "render_fps": 100,
-        "autoreset_mode": AutoresetMode.SAME_STEP,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
 
     def __init__(
         self,
         num_envs: int = 1,
         *,
-        autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         max_episode_steps: int | None = None,
         parallel: bool = False,
         render_mode: str | None = None,
@@ -141,6 +162,8 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         if not isinstance(parallel, (bool, np.bool_)):
             raise ValueError(f"parallel must be True or False, got {parallel!r}")
         self.parallel = bool(parallel)
+        # parallel=True and a batch large enough: choose between the two kernels while stepping.
+        self._kernels = FasterKernel() if _threads_pay(n, self.parallel) else None
         self.metadata = {**self.metadata, "render_fps": s.control_hz, "autoreset_mode": self.autoreset_mode}
 
         self.single_observation_space = observation_space(s.realism)
@@ -167,6 +190,18 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._seeds: list[int | None] = [None] * n
         self._rng_states = np.zeros(n, dtype=np.uintp)
         self._next_double: Any = None
+        self._spec: gym.envs.registration.EnvSpec | None = None
+
+    @property
+    def spec(self) -> gym.envs.registration.EnvSpec | None:
+        """The spec ``gym.make_vec`` made this env from, with ``max_episode_steps`` the step budget in use."""
+        return getattr(self, "_spec", None)  # None until gym.make sets it, also during __init__
+
+    @spec.setter
+    def spec(self, spec: gym.envs.registration.EnvSpec | None) -> None:
+        if spec is not None and spec.max_episode_steps != self.max_episode_steps:
+            spec = dataclasses.replace(spec, max_episode_steps=self.max_episode_steps)
+        self._spec = spec
 
     # ------------------------------------------------------------------------------------------------
     # Properties
@@ -219,7 +254,10 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset all sub-envs (or those of ``options["reset_mask"]``); return all observations and infos."""
+        announce_compilation("parallel vector env" if self.parallel else "vector env")
         n = self.num_envs
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"reset options must be a dict (reset_mask and the single env's options), got {options!r}")
         options = dict(options or {})
         mask = _reset_mask(options.pop("reset_mask", None), n)
         rows = np.flatnonzero(mask)
@@ -287,18 +325,24 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             raise ValueError(f"actions must be finite, got {np.asarray(actions)[bad]!r} for sub-env {bad}")
         out = _new_out(self.num_envs, self._obs_size)
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
-        kernel = vector_step_kernel_parallel if self.parallel else vector_step_kernel
+        # DISABLED: never set the next-step flags, so the kernel resets nothing.
+        choice = self._kernels
+        kernel = vector_step_kernel if choice is None else choice.next()
+        start = time.perf_counter()
         kernel(
             *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
             same_step, self._reset_first, self._next_double, self._rng_states, *out, *self._final,
         )  # fmt: skip
+        if choice is not None:
+            choice.record(time.perf_counter() - start)
         self._last_omega = out.omega
         self._last_obs = out.obs
         ended = out.terminated | out.truncated
         if same_step:
             rows = np.flatnonzero(ended)
         else:
-            self._reset_first = ended
+            if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+                self._reset_first = ended
             rows = np.zeros(0, dtype=np.int64)
         return VectorStep(out, rows, VectorFinal(*(buffer[rows] for buffer in self._final)))
 
@@ -365,6 +409,102 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 # ----------------------------------------------------------------------------------------------------
 # Helpers
 
+#: ``parallel=True`` spreads a step over Numba's threads only from this many vehicles per thread: waking a
+#: thread and joining it costs about as much as stepping a few hundred vehicles on a busy 2-core machine
+#: (``python benchmarks/throughput.py`` prints both kernels side by side, idle and beside a CPU hog).
+PARALLEL_MIN_VEHICLES_PER_THREAD = 512
+
+
+class FasterKernel:
+    """For ``parallel=True``: step with whichever vector kernel, serial or threaded, measured faster lately.
+
+    Both give the same results bit for bit; only their speed differs, and on a shared machine it changes with
+    the load: threads help on idle cores, but a thread waiting for a core held by another process holds up
+    the whole step (0.26x of serial measured at load 12 beside a CPU hog). So each step is timed, the kernel
+    in use keeps a moving average of its seconds per step, and the other one is tried for one step after a
+    wait that starts at :attr:`RETRY_FIRST` steps and doubles, up to :attr:`RETRY_MAX`, each time the trial
+    loses; a trial that wins takes over. A losing trial costs one slow step in up to a thousand.
+    """
+
+    RETRY_FIRST, RETRY_MAX = 4, 1024
+    SMOOTHING = 0.25  #: weight of the newest step in the moving average
+    KERNELS = (vector_step_kernel, vector_step_kernel_parallel)  #: index 0 serial, 1 threaded
+
+    def __init__(self, candidates: tuple[int, ...] = (0, 1)) -> None:
+        self.candidates = candidates  #: indices into KERNELS; one alone is always used
+        self.seconds = [math.inf, math.inf]  #: moving average of each kernel's seconds per step
+        self.calls = [0, 0]  #: steps each kernel took
+        self.current, self.trial = candidates[0], -1
+        self.wait = self.countdown = self.RETRY_FIRST
+
+    def next(self) -> Any:
+        """The kernel for this step; call :meth:`record` with its duration after it ran."""
+        self.countdown -= 1
+        self.trial = 1 - self.current if len(self.candidates) > 1 and self.countdown <= 0 else -1
+        index = self.current if self.trial < 0 else self.trial
+        self.calls[index] += 1
+        return self.KERNELS[index]
+
+    def record(self, seconds: float) -> None:
+        """The duration of the step just taken with the kernel :meth:`next` returned."""
+        if self.trial < 0:
+            mean = self.seconds[self.current]
+            self.seconds[self.current] = seconds if math.isinf(mean) else mean + self.SMOOTHING * (seconds - mean)
+            return
+        won = seconds < self.seconds[self.current]
+        self.seconds[self.trial] = seconds
+        if won:
+            self.current, self.wait = self.trial, self.RETRY_FIRST
+        else:
+            self.wait = min(2 * self.wait, self.RETRY_MAX)
+        self.countdown, self.trial = self.wait, -1
+
+
+def _threads_pay(n: int, parallel: bool) -> bool:
+    """Whether ``n`` vehicles step on Numba's threads: only if asked for and worth their cost.
+
+    Both vector kernels give the same results bit for bit, so the choice changes only the speed.
+    """
+    if not parallel:
+        return False
+    _prefer_sleeping_threads()  # before get_num_threads, which starts the threads
+    threads = numba.get_num_threads()
+    return threads > 1 and n >= PARALLEL_MIN_VEHICLES_PER_THREAD * threads
+
+
+def _prefer_sleeping_threads() -> None:
+    """Before Numba's threads start, unless the user chose how they run: make them sleep while they wait.
+
+    Numba's default OpenMP threads spin, which on a busy machine made ``parallel=True`` up to 100x slower
+    than serial. ``OMP_WAIT_POLICY=passive`` stops that, but the OpenMP runtime reads it once, when loaded;
+    if one is loaded already (PyTorch brings its own, which Numba's OpenMP layer then uses), Numba's
+    workqueue layer, whose threads always sleep, goes before OpenMP instead (TBB stays first, if installed).
+    """
+    try:
+        numba.threading_layer()
+        return  # the threads run already: nothing can change now
+    except ValueError:
+        pass
+    user_chose = numba.config.THREADING_LAYER != "default" or any(
+        key in os.environ for key in ("OMP_WAIT_POLICY", "NUMBA_THREADING_LAYER_PRIORITY")
+    )
+    if user_chose:
+        return
+    if _openmp_loaded():
+        # Both: Numba re-reads its settings from the environment when that changes.
+        os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = "tbb workqueue omp"
+        numba.config.THREADING_LAYER_PRIORITY = ["tbb", "workqueue", "omp"]
+    else:
+        os.environ["OMP_WAIT_POLICY"] = "passive"
+
+
+def _openmp_loaded() -> bool:
+    """Whether a GNU OpenMP runtime is loaded in this process already (Linux; elsewhere False)."""
+    try:
+        return "libgomp" in Path("/proc/self/maps").read_text()
+    except OSError:
+        return False
+
 
 def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
     try:
@@ -378,12 +518,13 @@ def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
 
 
 def _step_budget(max_episode_steps: int | None, max_steps: int) -> int:
+    """The episode length in steps: ``max_episode_steps`` if given, else ``episode_seconds``'s."""
     if max_episode_steps is None:
         return max_steps
     k = max_episode_steps
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
         raise ValueError(f"max_episode_steps must be a positive integer or None, got {k!r}")
-    return min(int(k), max_steps)
+    return int(k)
 
 
 def _vector_model(settings: EnvSettings, n: int) -> VectorModel:
