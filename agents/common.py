@@ -1,9 +1,10 @@
 """Helpers shared by ``agents.train``, ``agents.evaluate`` and the benchmarks: the training config, the hover
 policy class, learning-rate schedules and atomic file writes.
 
-The training config (``configs/ppo_hover.yaml``) has the shape of an rl-zoo3 hyperparameter file: one flat
-mapping of SB3 PPO arguments plus ``n_envs``, ``n_timesteps``, ``policy``, ``policy_kwargs`` and ``normalize``,
-and ``env``, the keyword arguments of ``gym.make("Quadcopter-v0")``. A run folder's ``config.yaml`` is the same
+The training config (``configs/ppo_hover.yaml``) is this project's format: one flat mapping of SB3 PPO
+arguments plus ``n_envs``, ``n_timesteps``, ``policy``, ``policy_kwargs``, ``normalize``, the evaluation keys,
+and ``env``, the keyword arguments of ``gym.make("Quadcopter-v0")``. (rl-zoo3's files are keyed by env id and
+name only SB3's policies; ``configs/rl_zoo3/`` has those.) A run folder's ``config.yaml`` is the same
 mapping after command-line overrides, so it both documents and reproduces the run.
 """
 

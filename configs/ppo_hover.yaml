@@ -1,5 +1,6 @@
-# PPO hyperparameters that teach Quadcopter-v0 to hover (rl-zoo3 shape: SB3 PPO arguments plus n_envs,
-# n_timesteps, policy, policy_kwargs and normalize). Any value can be overridden on the command line:
+# PPO hyperparameters that teach Quadcopter-v0 to hover, in this project's format for agents.train: SB3 PPO
+# arguments plus n_envs, n_timesteps, policy, policy_kwargs, normalize and the keys below (not rl-zoo3's format,
+# which is keyed by env id and knows only SB3's policies: see configs/rl_zoo3/). Any value can be overridden:
 #   python -m agents.train --set n_envs=256 --set policy_kwargs.log_std_init=-2.0 --set env.episode_seconds=5.0
 env_id: Quadcopter-v0
 env: {}                    # keywords of gym.make("Quadcopter-v0"); {} = the env's defaults, reward weights included
