@@ -12,7 +12,7 @@ best) policy flies it again on fresh seeds (:data:`agents.evaluate.EVAL_SEED`). 
     python benchmarks/generic_agents.py --agents sb3_ppo --budget 2000000 --n-envs 8
 
 Budgets by default: 2M env steps for the PPOs; SAC does one gradient step (batch 256, 256x256 networks) per
-env step, about a hundred times the compute per env step of PPO here, so it gets 100k.
+env step, about a hundred times the compute per env step of PPO here, so it gets 50k.
 """
 
 from __future__ import annotations
@@ -33,8 +33,8 @@ from agents.evaluate import EVAL_SEED, VALIDATION_SEED, Evaluation, evaluate_con
 Controller = Callable[[np.ndarray], np.ndarray]
 
 AGENTS = ("sb3_ppo", "sb3_sac", "cleanrl_ppo")
-DEFAULT_BUDGET = {"sb3_ppo": 2_000_000, "sb3_sac": 100_000, "cleanrl_ppo": 2_000_000}
-DEFAULT_N_ENVS = {"sb3_ppo": 8, "sb3_sac": 1, "cleanrl_ppo": 1}
+DEFAULT_BUDGET = {"sb3_ppo": 2_000_000, "sb3_sac": 50_000, "cleanrl_ppo": 2_000_000}
+DEFAULT_N_ENVS = {"sb3_ppo": 8, "sb3_sac": 1, "cleanrl_ppo": 8}
 DEFAULT_EVAL_FREQ = {"sb3_ppo": 65_536, "sb3_sac": 10_000, "cleanrl_ppo": 65_536}
 
 
@@ -190,8 +190,8 @@ def table(runs: list[dict[str, Any]]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--agents", nargs="+", choices=AGENTS, default=list(AGENTS), help="agents to train")
-    parser.add_argument("--budget", type=int, help="env steps per agent (default: 2M for the PPOs, 100k for SAC)")
-    parser.add_argument("--n-envs", type=int, help="envs per agent (default: 8 SB3 PPO, 1 SAC, 1 CleanRL)")
+    parser.add_argument("--budget", type=int, help="env steps per agent (default: 2M for the PPOs, 50k for SAC)")
+    parser.add_argument("--n-envs", type=int, help="envs per agent (default: 8 for the PPOs, 1 for SAC)")
     parser.add_argument("--eval-freq", type=int, help="env steps between evaluations (default 65536; SAC 10000)")
     parser.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
     args = parser.parse_args()

@@ -223,16 +223,21 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     The reward is the sum of named, weighted terms (weights from ``reward_weights``; each term is also in
     ``info["reward_<name>"]``):
 
-    | Term        | Value per step                                    | Default weight |
-    |-------------|---------------------------------------------------|----------------|
-    | alive       | ``+w`` while not terminated                       | 0.6            |
-    | position    | ``-w |p - p*|`` (m)                               | 1.0            |
-    | velocity    | ``-w |v|`` (m/s)                                  | 0.06           |
-    | attitude    | ``-w tilt`` (rad, c_z against n_z)                | 0.1            |
-    | yaw         | ``-w |c|`` (rad)                                  | 0.1            |
-    | body_rate   | ``-w |w_C|`` (rad/s)                              | 0.02           |
-    | effort      | ``-w |action - hover_action|^2``                  | 0.01           |
-    | crash       | ``-w`` on the terminating step                    | 10.0           |
+    | Term        | Value per step                                        | Default weight |
+    |-------------|-------------------------------------------------------|----------------|
+    | alive       | ``+w`` while not terminated                           | 1.5            |
+    | position    | ``-w min(|p - p*|, 1)`` (m)                           | 1.0            |
+    | velocity    | ``-w min(|v|, 2)`` (m/s)                              | 0.06           |
+    | attitude    | ``-w tilt`` (rad, c_z against n_z)                    | 0.1            |
+    | yaw         | ``-w min(|c|, 1)`` (rad)                              | 0.1            |
+    | body_rate   | ``-w min(|w_C|, 5)`` (rad/s)                          | 0.02           |
+    | effort      | ``-w min(|action - hover_action|^2, 1)``              | 0.01           |
+    | crash       | ``-w`` on the terminating step                        | 10.0           |
+
+    Surviving always pays: with the default weights the penalties of a step sum to at most 1.43 while flying
+    (the caps bound them; the tilt is below ``max_tilt_rad``), less than the alive bonus, so every step alive
+    earns at least 0.07 and the step a crash ends at most -10. The return rises with every step survived and,
+    at equal length, the closer the vehicle holds the target. The caps lie beyond the start distribution.
 
     ## Starting State
 
@@ -283,6 +288,10 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
+    - v0, reward revision: alive bonus 0.6 -> 1.5 and every penalty quantity capped (distance 1 m, speed
+      2 m/s, yaw 1 rad, body rate 5 rad/s, effort 1), so that every step alive earns more than a crash. Under
+      the first weights (unbounded penalties) an agent more than 0.6 m from the target earned more by
+      crashing at once than by flying on. Same terms, info keys, spaces and dynamics.
     - v0: initial version.
     """
 

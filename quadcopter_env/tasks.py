@@ -32,6 +32,15 @@ OBS_NAMES: tuple[str, ...] = (
     "vx_m_s", "vy_m_s", "vz_m_s",
 )  # fmt: skip
 
+#: Saturation of the penalty quantities (see :class:`RewardWeights`): each saturates beyond what a vehicle
+#: meets on its way from the start distribution to the target, so that all penalties together stay below the
+#: alive bonus.
+POSITION_CAP_M = 1.0
+SPEED_CAP_M_S = 2.0
+YAW_CAP_RAD = 1.0
+BODY_RATE_CAP_RAD_S = 5.0
+EFFORT_CAP = 1.0
+
 #: Reward terms, in the order of the compiled weight vector and the ``reward_<name>`` info keys.
 REWARD_TERMS: tuple[str, ...] = (
     "alive", "position", "velocity", "attitude", "yaw", "body_rate", "effort", "crash",
@@ -42,27 +51,38 @@ REWARD_TERMS: tuple[str, ...] = (
 class RewardWeights:
     """Weights of the reward terms; each term is ``weight * quantity`` (penalties enter negated).
 
-    ========== ===================================================== ==========
-    term       quantity                                              unit
-    ========== ===================================================== ==========
-    alive      1 per step survived (not terminated)                  -
-    position   ``-|p_N - p*|``, distance to the target               m
-    velocity   ``-|v_N|``                                            m/s
-    attitude   ``-tilt``, angle between c_z and n_z                  rad
-    yaw        ``-|c|``, yaw wrapped to (-pi, pi]                    rad
-    body_rate  ``-|w_C|``                                            rad/s
-    effort     ``-|action - hover_action|^2`` over the four motors  (action)^2
-    crash      ``-1`` on the step that terminates                    -
-    ========== ===================================================== ==========
+    ========== ============================================================= ==========
+    term       quantity                                                      unit
+    ========== ============================================================= ==========
+    alive      1 per step survived (not terminated)                          -
+    position   ``-min(|p_N - p*|, 1)``, distance to the target               m
+    velocity   ``-min(|v_N|, 2)``                                            m/s
+    attitude   ``-tilt``, angle between c_z and n_z                          rad
+    yaw        ``-min(|c|, 1)``, yaw wrapped to (-pi, pi]                    rad
+    body_rate  ``-min(|w_C|, 5)``                                            rad/s
+    effort     ``-min(|action - hover_action|^2, 1)`` over the four motors  (action)^2
+    crash      ``-1`` on the step that terminates                            -
+    ========== ============================================================= ==========
 
-    Norms (not squares) of the errors keep the reward sharp at the target, so precision pays until the end.
-    The defaults are what ``configs/ppo_hover.yaml`` trains with: position dominates; light penalties on
-    velocity, tilt and effort leave the policy free to fly to the target fast, which it learns sooner and
-    holds more precisely than under heavier ones; a large crash penalty keeps its transients inside the
-    tilt limit.
+    **Surviving always pays.** Every penalty is bounded: the tilt by ``max_tilt_rad`` while flying, the others
+    by their saturation (:data:`POSITION_CAP_M`, :data:`SPEED_CAP_M_S`, :data:`YAW_CAP_RAD`,
+    :data:`BODY_RATE_CAP_RAD_S`, :data:`EFFORT_CAP`). With the default weights they sum to at most 1.43
+    (1.49 for any tilt limit below pi/2), less than the alive bonus of 1.5: every step alive earns at least
+    0.07, whatever the state, the model or the flight volume, and the step a crash ends earns at most
+    ``-crash`` (no alive bonus, the penalties still paid). A policy's return thus rises with every step it
+    stays up and, at equal length, the closer it holds the target. The weights before (alive 0.6 against a
+    position penalty of 1 per m, unbounded) paid a policy more than 0.6 m away for crashing at once rather than
+    flying on: generic agents that start by falling learned to fall sooner.
+
+    Norms (not squares) of the errors keep the reward sharp at the target, so precision pays until the end;
+    the position term dominates the penalties, and light penalties on velocity, tilt and effort leave the
+    policy free to fly to the target fast. The caps lie beyond the start distribution (0.87 m, 0.87 m/s,
+    0.5 rad of yaw, 1.7 rad/s at most), so a policy on its way to the target feels every penalty in full; the
+    alive bonus is kept as small as the caps allow, since a larger constant per step slows the precise
+    hover the position term teaches.
     """
 
-    alive: float = 0.6
+    alive: float = 1.5
     position: float = 1.0
     velocity: float = 0.06
     attitude: float = 0.1
@@ -274,12 +294,12 @@ def reward_s(
     for j in range(4):
         effort += (action[j] - hover_action) ** 2
     terms[0] = 0.0 if terminated else weights[0]
-    terms[1] = -weights[1] * math.sqrt(ex * ex + ey * ey + ez * ez)
-    terms[2] = -weights[2] * math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5])
+    terms[1] = -weights[1] * min(math.sqrt(ex * ex + ey * ey + ez * ez), POSITION_CAP_M)
+    terms[2] = -weights[2] * min(math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5]), SPEED_CAP_M_S)
     terms[3] = -weights[3] * tilt
-    terms[4] = -weights[4] * abs(yaw)
-    terms[5] = -weights[5] * math.sqrt(x[10] * x[10] + x[11] * x[11] + x[12] * x[12])
-    terms[6] = -weights[6] * effort
+    terms[4] = -weights[4] * min(abs(yaw), YAW_CAP_RAD)
+    terms[5] = -weights[5] * min(math.sqrt(x[10] * x[10] + x[11] * x[11] + x[12] * x[12]), BODY_RATE_CAP_RAD_S)
+    terms[6] = -weights[6] * min(effort, EFFORT_CAP)
     terms[7] = -weights[7] if terminated else 0.0
     total = 0.0
     for j in range(terms.shape[0]):
