@@ -73,6 +73,9 @@ def build_config(
             num_env_runners=env_runners,
             num_envs_per_env_runner=envs_per_runner,
             gym_env_vectorize_mode="vector_entry_point",
+            # A fresh env runner process loads (or, on first use, compiles) the env's kernels before its
+            # first sample: more than RLlib's default 60 s on a busy machine.
+            sample_timeout_s=600.0,
         )
         .training(
             train_batch_size_per_learner=train_batch_size,
@@ -103,9 +106,9 @@ def main() -> None:
     algo = build_config(args.env_runners, args.envs_per_runner, seed=args.seed).build_algo()
     try:
         for i in range(1, args.iterations + 1):
-            runners = algo.train()["env_runners"]
+            runners = algo.train().get("env_runners", {})
             print(
-                f"iteration {i}: env steps {runners.get('num_env_steps_sampled_lifetime', 0):,}, "
+                f"iteration {i}: env steps {int(runners.get('num_env_steps_sampled_lifetime', 0)):,}, "
                 f"episode return mean {runners.get('episode_return_mean', float('nan')):.1f}, "
                 f"episode length mean {runners.get('episode_len_mean', float('nan')):.0f}",
                 flush=True,
