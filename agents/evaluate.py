@@ -98,8 +98,10 @@ def rollout(
 ) -> Rollout:
     """Fly ``episodes`` full episodes of ``Quadcopter-v0`` at once (episode ``i`` seeded ``seed + i``).
 
-    The controller gets the observations of the episodes still flying, ``(n_flying, 12)`` float32, and
-    returns actions ``(n_flying, 4)``.
+    The controller gets the observations of the episodes still flying, ``(n_flying, obs_size)`` float32, and
+    returns actions ``(n_flying, 4)``. A controller with state (``stateful = True``, such as
+    :class:`~quadcopter_env.controllers.LagLQRController`) is ``reset(episodes)`` first and then gets every
+    episode's row at every step, so that its rows stay the episodes'.
     """
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
@@ -121,10 +123,15 @@ def rollout(
     flying = np.ones(episodes, dtype=bool)
     actions = np.empty((episodes, 4), dtype=np.float32)
 
+    stateful = bool(getattr(controller, "stateful", False))
+    if stateful:
+        controller.reset(episodes)  # type: ignore[attr-defined]
     obs, _ = env.reset(seed=seed)
     for t in range(steps):
         actions[:] = idle_action  # ended episodes: any finite action (the env resets them)
-        if flying.any():
+        if stateful:  # keeps one state per episode: it sees every row, the ended ones' actions are dropped
+            actions[flying] = np.asarray(controller(obs), dtype=np.float32).reshape(-1, 4)[flying]
+        elif flying.any():
             actions[flying] = np.asarray(controller(obs[flying]), dtype=np.float32).reshape(-1, 4)
         out, _, _ = env.step_arrays(actions)
         rows = np.flatnonzero(flying)

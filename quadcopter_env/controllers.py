@@ -25,7 +25,7 @@ import numpy as np
 import scipy.linalg
 
 from quadcopter_env.params import QuadParams
-from quadcopter_env.rotations import wrap_angle
+from quadcopter_env.rotations import euler_from_rotmat, euler_rates_from_body_rates, wrap_angle
 from quadcopter_env.tasks import OBS_SIZE, action_from_motor_speeds, motor_speeds_from_action
 
 ACTION_SIZE = 4
@@ -40,11 +40,37 @@ class Controller(Protocol):
     def __call__(self, obs: np.ndarray) -> np.ndarray: ...
 
 
-def _check_obs(obs: np.ndarray) -> np.ndarray:
+def _check_obs(obs: np.ndarray, size: int = OBS_SIZE) -> np.ndarray:
     obs = np.asarray(obs, dtype=np.float64)
-    if obs.shape[-1:] != (OBS_SIZE,):
-        raise ValueError(f"observations must have shape (..., {OBS_SIZE}), got {obs.shape}")
+    if obs.shape[-1:] != (size,):
+        raise ValueError(f"observations must have shape (..., {size}), got {obs.shape}")
     return obs
+
+
+#: Observation modes a model-based controller can read (the ``"imu"`` mode has no attitude to feed back).
+STATE_OBSERVATIONS: tuple[str, ...] = ("euler", "rotation_matrix")
+
+
+def euler_layout(obs: np.ndarray, observation: str = "euler", action_history: int = 0) -> np.ndarray:
+    """The 12 values of the default observation, ``(..., 12)`` float64, from an observation of ``observation``
+    mode with ``action_history`` past actions appended (ignored).
+
+    ``"rotation_matrix"`` (``R_NC`` row-major, ``w_C``, position error, velocity): Euler angles
+    ``b = asin R02, a = atan2(-R12, R22), c = atan2(-R01, R00)`` and Euler rates ``J^-1 w_C``, singular at
+    ``|b| = pi/2`` (gimbal lock) like the paper's own observation.
+    """
+    if observation not in STATE_OBSERVATIONS:
+        raise ValueError(
+            f"the LQR reads the observation modes {', '.join(map(repr, STATE_OBSERVATIONS))}, not {observation!r}"
+        )
+    size = (12 if observation == "euler" else 18) + 4 * int(action_history)
+    obs = _check_obs(obs, size)
+    if observation == "euler":
+        return obs[..., :12].copy()
+    R = obs[..., :9].reshape(*obs.shape[:-1], 3, 3)
+    euler = euler_from_rotmat(R)
+    rates = euler_rates_from_body_rates(euler, obs[..., 9:12])
+    return np.concatenate([euler, rates, obs[..., 12:18]], axis=-1)
 
 
 # -------------------------------------------------------------------------------------------------
@@ -213,6 +239,8 @@ class LQRController:
             :func:`default_r_weights` (one ``omega_hover^2`` of swing per motor).
         dt: control period (s) of a discrete LQR on the zero-order-hold model, or ``None`` for
             a continuous LQR.
+        observation: the env's observation mode it reads, ``"euler"`` or ``"rotation_matrix"``
+            (see :func:`euler_layout`); ``action_history``: the past actions appended to it (ignored).
 
     Attributes:
         A, B: continuous model in observation order (``B`` for the normalised input).
@@ -226,11 +254,15 @@ class LQRController:
         q_weights: np.ndarray | None = None,
         r_weights: np.ndarray | None = None,
         dt: float | None = 0.01,
+        observation: str = "euler",
+        action_history: int = 0,
     ) -> None:
         if dt is not None and not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a period in seconds > 0, or None, got {dt!r}")
         if params.num_vehicles is not None:
             raise ValueError("LQRController needs scalar QuadParams; build one per vehicle type")
+        euler_layout(np.zeros((12 if observation == "euler" else 18) + 4 * action_history), observation, action_history)
+        self.observation, self.action_history = observation, int(action_history)
         if not float(params.g) > 0:
             raise ValueError(f"LQRController needs params.g > 0 to hover, got g={params.g!r}")
         self.params = params
@@ -260,8 +292,8 @@ class LQRController:
         self.K = K_n * self.omega_hover_sq
 
     def motor_speeds(self, obs: np.ndarray) -> np.ndarray:
-        """Motor speeds (rad/s) ``(..., 4)`` within the motor limits, for ``obs`` ``(..., 12)``."""
-        obs = _check_obs(obs).copy()
+        """Motor speeds (rad/s) ``(..., 4)`` within the motor limits, for observations of its mode."""
+        obs = euler_layout(obs, self.observation, self.action_history)
         obs[..., 2] = wrap_angle(obs[..., 2])  # yaw error to (-pi, pi]
         omega_sq = self.omega_hover_sq - obs @ self.K.T
         lo, hi = float(self.params.omega_min), float(self.params.omega_max)
@@ -277,3 +309,137 @@ class LQRController:
     def __repr__(self) -> str:
         mode = "continuous" if self.dt is None else f"dt={self.dt}"
         return f"LQRController({self.params.source or 'QuadParams'}, {mode})"
+
+
+#: Bryson's-rule maximum of the integral of each position error, in natural units ``L sqrt(L/g)``.
+BRYSON_MAX_INTEGRAL_NATURAL: float = 5.0 * 2.0 * 14.6
+#: Bound on each integral of the position error (m s): anti-windup while far from the target.
+INTEGRAL_LIMIT_M_S: float = 0.3
+
+
+class LagLQRController:
+    """Hover LQR designed on the nominal model *with* its first-order motor lag, plus integral action.
+
+    The design model is the hover linearisation of :func:`hover_linearization` augmented with one motor state
+    per motor, ``s_i = (omega_i^2 - omega_hover^2) / omega_hover^2``, that follows its command with
+    ``ds/dt = (s_cmd - s) / tau_design``, and (``integral=True``) with the integral of the position error,
+    discretised exactly (zero-order hold of the control period; the integral by one forward step). The
+    controller cannot observe the motor speeds: it predicts them from its own past commands with the nominal
+    model's asymmetric first-order lag, exactly as the motors respond to a held command
+    (``omega <- cmd + (omega - cmd) exp(-dt / tau)``, ``tau`` = ``motor_tau_up_s`` when speeding up, else
+    ``motor_tau_down_s``), starting at the nominal hover speed at each episode. It knows nothing of
+    randomised vehicles or disturbances; the integral removes the steady offset they cause.
+
+    The controller is stateful: :meth:`reset` starts ``n`` episodes, then every call takes all ``n`` rows.
+
+    Args:
+        params: scalar nominal parameters with motor lag (``motor_tau_up_s > 0``).
+        q_weights, r_weights: as :class:`LQRController` (observation order, 12 and 4 values).
+        dt: control period (s).
+        tau_design_s: the one time constant of the linear design (default: ``motor_tau_down_s``, the slower).
+        integral: add integral action on the three position errors.
+        observation, action_history: the env's observation mode and appended action count.
+    """
+
+    stateful = True
+
+    def __init__(
+        self,
+        params: QuadParams,
+        q_weights: np.ndarray | None = None,
+        r_weights: np.ndarray | None = None,
+        dt: float = 0.01,
+        tau_design_s: float | None = None,
+        integral: bool = True,
+        observation: str = "euler",
+        action_history: int = 0,
+    ) -> None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a period in seconds > 0, got {dt!r}")
+        if params.num_vehicles is not None:
+            raise ValueError("LagLQRController needs scalar QuadParams; build one per vehicle type")
+        if not float(params.motor_tau_up_s) > 0:
+            raise ValueError(
+                "LagLQRController needs a model with motor lag (motor_tau_up_s, motor_tau_down_s > 0), "
+                f"got {params.source or 'QuadParams'} with instant motors: use LQRController"
+            )
+        self.base = LQRController(params, q_weights, r_weights, dt, observation, action_history)
+        self.params, self.dt, self.integral = params, float(dt), bool(integral)
+        self.observation, self.action_history = observation, int(action_history)
+        tau_up, tau_down = float(params.motor_tau_up_s), float(params.motor_tau_down_s)
+        self.tau_design_s = tau_down if tau_design_s is None else float(tau_design_s)
+        self.decay_up, self.decay_down = np.exp(-self.dt / tau_up), np.exp(-self.dt / tau_down)
+        decay_design = np.exp(-self.dt / self.tau_design_s)
+        self.equalise_up = (1.0 - decay_design) / (1.0 - self.decay_up)
+        self.equalise_down = (1.0 - decay_design) / (1.0 - self.decay_down)
+        self.omega_hover = float(params.omega_hover)
+        A, B = self.base.A, self.base.B  # observation order, normalised input
+        n_i = 3 if self.integral else 0
+        n = 12 + 4 + n_i
+        Ac = np.zeros((16, 16))
+        Ac[:12, :12], Ac[:12, 12:16] = A, B
+        Ac[12:16, 12:16] = -np.eye(4) / self.tau_design_s
+        Bc = np.zeros((16, 4))
+        Bc[12:16] = np.eye(4) / self.tau_design_s
+        block = np.zeros((20, 20))
+        block[:16, :16], block[:16, 16:] = Ac, Bc
+        zoh = scipy.linalg.expm(block * self.dt)
+        Ad, Bd = np.eye(n), np.zeros((n, 4))
+        Ad[:16, :16], Bd[:16] = zoh[:16, :16], zoh[:16, 16:]
+        if self.integral:
+            Ad[16:19, 6:9] = self.dt * np.eye(3)  # z <- z + dt (p - p*)
+        q_int = (
+            1.0
+            / (
+                BRYSON_MAX_INTEGRAL_NATURAL
+                * float(params.arm_length)
+                * np.sqrt(float(params.arm_length) / float(params.g))
+            )
+            ** 2
+        )
+        Q = np.zeros((n, n))
+        Q[:12, :12] = self.base.Q
+        Q[12:16, 12:16] = 1e-6 * np.eye(4)
+        Q[16:, 16:] = q_int * np.eye(n_i)
+        P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, self.base.R)
+        self.K = np.linalg.solve(self.base.R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)  #: (4, n), normalised input
+        self.closed_loop_eigenvalues = np.linalg.eigvals(Ad - Bd @ self.K)
+        self.omega_est: np.ndarray | None = None  #: (n, 4) predicted motor speeds (rad/s)
+        self.integral_m_s: np.ndarray | None = None  #: (n, 3) integral of the position error (m s)
+
+    def reset(self, n: int) -> None:
+        """Start ``n`` episodes: motors predicted at the nominal hover speed, integrals at zero."""
+        self.omega_est = np.full((n, 4), self.omega_hover)
+        self.integral_m_s = np.zeros((n, 3))
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = euler_layout(obs, self.observation, self.action_history)
+        single = x.ndim == 1
+        x = np.atleast_2d(x)
+        if self.omega_est is None or self.omega_est.shape[0] != x.shape[0]:
+            self.reset(x.shape[0])
+        x[:, 2] = wrap_angle(x[:, 2])
+        s = self.omega_est**2 / self.omega_hover**2 - 1.0
+        parts = [x, s] + ([self.integral_m_s] if self.integral else [])
+        s_cmd = -np.concatenate(parts, axis=1) @ self.K.T
+        lo, hi = float(self.params.omega_min), float(self.params.omega_max)
+        omega_cmd = self.omega_hover * np.sqrt(
+            np.clip(1.0 + s_cmd, (lo / self.omega_hover) ** 2, (hi / self.omega_hover) ** 2)
+        )
+        # Lag equalisation: command what makes the predicted motor reach the design model's next speed, so
+        # the asymmetric motors respond like the symmetric design lag (clipped at the motor limits).
+        rising = omega_cmd > self.omega_est
+        gain = np.where(rising, self.equalise_up, self.equalise_down)
+        omega_cmd = np.clip(self.omega_est + (omega_cmd - self.omega_est) * gain, lo, hi)
+        action = action_from_motor_speeds(omega_cmd, self.params)
+        applied = motor_speeds_from_action(action, self.params)  # what the env commands from the float32 action
+        decay = np.where(applied > self.omega_est, self.decay_up, self.decay_down)
+        self.omega_est = applied + (self.omega_est - applied) * decay
+        if self.integral:
+            self.integral_m_s = np.clip(
+                self.integral_m_s + self.dt * x[:, 6:9], -INTEGRAL_LIMIT_M_S, INTEGRAL_LIMIT_M_S
+            )
+        return action[0] if single else action
+
+    def __repr__(self) -> str:
+        return f"LagLQRController({self.params.source or 'QuadParams'}, integral={self.integral})"
