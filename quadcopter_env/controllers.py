@@ -314,7 +314,7 @@ class LQRController:
 #: Bryson's-rule maximum of the integral of each position error, in natural units ``L sqrt(L/g)``.
 BRYSON_MAX_INTEGRAL_NATURAL: float = 5.0 * 2.0 * 14.6
 #: Bound on each integral of the position error (m s): anti-windup while far from the target.
-INTEGRAL_LIMIT_M_S: float = 0.3
+INTEGRAL_LIMIT_M_S: float = 3.0
 
 
 class LagLQRController:
