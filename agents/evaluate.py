@@ -4,15 +4,38 @@
     python -m agents.evaluate lqr -o lqr.json                       # a baseline writes metrics only if asked
     python -m agents.evaluate lqr --plot lqr.png                    # ... and a PNG of a few episodes
     python -m agents.evaluate lqr --set start_position_m=1.0        # env keywords, as for gym.make
+    python -m agents.evaluate runs/ppo_hover_cf2x-seed0 lqr lqr_lag --suite all   # every robustness suite
 
 **The hover criterion.** The default ``Quadcopter-v0`` (or the run's env keywords), 10 s episodes from the
 seeded start distribution, the deterministic policy. An episode succeeds if it is not terminated and, over
 its last 5 s, the distance to the target stays under 0.10 m with a mean under 0.05 m and the tilt stays under
 10 degrees. A controller passes with at least 95 successes of 100 episodes.
 
-Episodes are seeded ``seed, seed + 1, ...``. The default :data:`EVAL_SEED` range is never used by training:
-training envs are seeded from the training seed (small numbers) and its periodic evaluation from
-:data:`VALIDATION_SEED`. All episodes fly in one :class:`~quadcopter_env.vector_env.QuadcopterVectorEnv`, so a
+**Suites** (``--suite``). Each is a fixed set of env keywords and its own held-out first seed:
+
+===========  ===============  ===========================================================================
+suite        first seed       env keywords
+===========  ===============  ===========================================================================
+``nominal``  ``EVAL_SEED``    the controller's own env (a run's ``config.yaml``; for a baseline the first
+                              run's vehicle, or the default env) without ``randomize``, ``disturbance``,
+                              ``observation_noise``: the default, today's hover criterion
+``robust``   ``ROBUST_SEED``  ``model="cf2x"`` (motor lag on), ``randomize="cf2x"`` (a new vehicle every
+                              episode), ``disturbance="l2f"`` (constant force, sigma 5 % of the weight, and
+                              torque, sigma 2.65e-5 N m, per episode), ``observation_noise="l2f"``
+``thrown``   ``THROWN_SEED``  ``model="cf2x"`` nominal, ``observation="rotation_matrix"``, ``max_tilt_rad=pi``
+                              (no tilt termination; ground and flight volume still end it),
+                              ``target_N=(0, 0, 1.5)``, roll and pitch uniform in +-90 deg (tilt up to
+                              90 deg), yaw in +-180 deg, body rates +-4 rad/s and velocity +-1 m/s per axis
+===========  ===============  ===========================================================================
+
+In ``robust`` and ``thrown`` a run keeps its own controller keywords (:data:`CONTROLLER_KEYWORDS`: observation
+mode, action history, delay, control rate) unless the suite fixes one; a run whose observation differs from
+the suite's is refused with one line. Baselines are built for the suite's env (``lqr`` and ``lqr_lag`` read
+either observation mode). ``all`` flies every suite and ends with a table of successes per suite.
+
+Episodes are seeded ``seed, seed + 1, ...``. The suites' seed ranges (:data:`MAX_SUITE_EPISODES` each) are never used by
+training: training envs are seeded from the training seed (small numbers; ``agents.train`` refuses an overlap)
+and its periodic evaluation from :data:`VALIDATION_SEED`. All episodes fly in one :class:`~quadcopter_env.vector_env.QuadcopterVectorEnv`, so a
 controller sees one batch of observations per control step.
 """
 
@@ -38,6 +61,95 @@ from quadcopter_env.vector_env import QuadcopterVectorEnv
 EVAL_SEED = 1_000_000
 #: First episode seed of the periodic evaluation during training (used to stop at the criterion).
 VALIDATION_SEED = 2_000_000
+#: First episode seeds of the ``robust`` and ``thrown`` suites: held out from every training run.
+ROBUST_SEED = 3_000_000
+THROWN_SEED = 4_000_000
+#: Episodes a suite can fly (``--episodes``); training keeps its seeds clear of this many from each suite seed.
+MAX_SUITE_EPISODES = 1000
+
+#: Env keywords that belong to the controller (how it observes and how often it acts): a suite takes them
+#: from the run's ``config.yaml``; a suite that fixes one of them refuses a controller that differs.
+CONTROLLER_KEYWORDS: tuple[str, ...] = (
+    "observation",
+    "action_history",
+    "observation_delay_steps",
+    "imu",
+    "control_hz",
+    "substeps",
+    "allow_coarse_rk4",
+    "reward_weights",
+)
+#: Env keywords the ``nominal`` suite leaves out of a run's config: it flies the nominal vehicle.
+PERTURBATION_KEYWORDS: tuple[str, ...] = ("randomize", "disturbance", "observation_noise")
+
+
+@dataclasses.dataclass(frozen=True)
+class Suite:
+    """A fixed set of env keywords and held-out episode seeds that a controller is judged on.
+
+    Attributes:
+        name: the ``--suite`` name.
+        seed: first episode seed (``seed, seed + 1, ...``).
+        env: the suite's env keywords; they replace the controller's own, except :data:`CONTROLLER_KEYWORDS`
+            that the suite does not fix.
+        description: one line for the table.
+    """
+
+    name: str
+    seed: int
+    env: Mapping[str, Any]
+    description: str
+
+
+#: The suites (module docstring). ``nominal`` is the controller's own env (its run's ``config.yaml``, or
+#: the default env for a baseline) without randomisation, disturbance or noise.
+SUITES: dict[str, Suite] = {
+    "nominal": Suite("nominal", EVAL_SEED, {}, "the run's own env, nominal vehicle (no randomize/disturbance/noise)"),
+    "robust": Suite(
+        "robust",
+        ROBUST_SEED,
+        {"model": "cf2x", "randomize": "cf2x", "disturbance": "l2f", "observation_noise": "l2f"},
+        "cf2x with motor lag, a randomised vehicle, a constant force and torque, and noise every episode",
+    ),
+    "thrown": Suite(
+        "thrown",
+        THROWN_SEED,
+        {
+            "model": "cf2x",
+            "observation": "rotation_matrix",
+            "max_tilt_rad": math.pi,
+            "target_N": (0.0, 0.0, 1.5),
+            "start_euler_rad": (math.pi / 2, math.pi / 2, math.pi),
+            "start_velocity_m_s": 1.0,
+            "start_body_rate_rad_s": 4.0,
+        },
+        "cf2x nominal, thrown: tilt to 90 deg, any yaw, 4 rad/s, 1 m/s; no tilt termination",
+    ),
+}
+SUITE_NAMES: tuple[str, ...] = tuple(SUITES)
+
+
+def suite_env_kwargs(
+    suite: Suite, own: Mapping[str, Any], who: str = "the controller", adapts: bool = False
+) -> dict[str, Any]:
+    """The env keywords ``who`` flies in ``suite``, given its own (a run's ``config.yaml`` ``env``).
+
+    Raises ``ValueError`` (one line) when the suite fixes a controller keyword to another value than its own,
+    unless the controller ``adapts`` (a baseline, built for the suite's env).
+    """
+    own = dict(own)
+    if suite.name == "nominal":
+        return {k: v for k, v in own.items() if k not in PERTURBATION_KEYWORDS}
+    defaults = {"observation": "euler", "action_history": 0, "observation_delay_steps": 0}
+    for key, value in suite.env.items():
+        if not adapts and key in CONTROLLER_KEYWORDS and own.get(key, defaults.get(key)) != value:
+            raise ValueError(
+                f"{who} was made for {key}={own.get(key, defaults.get(key))!r}, but the {suite.name} suite flies "
+                f"{key}={value!r}: train with --set env.{key}={value} (or leave the {suite.name} suite out)"
+            )
+    kwargs = {k: v for k, v in own.items() if k in CONTROLLER_KEYWORDS}
+    kwargs.update(suite.env)
+    return kwargs
 
 
 @dataclasses.dataclass(frozen=True)
@@ -350,13 +462,18 @@ def plot_rollouts(rollouts: Mapping[str, Rollout], path: str | Path, episodes: i
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
-    """Run the command line; returns the evaluations by controller name."""
+    """Run the command line; returns the evaluations by controller name (``suite/name`` for several suites)."""
     parser = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0])
     parser.add_argument(
         "sources", nargs="+", help=f"run folders (from agents.train) and/or baselines: {', '.join(baseline_names())}"
     )
+    parser.add_argument(
+        "--suite",
+        default="nominal",
+        help=f"{', '.join(SUITE_NAMES)} or all (default nominal: the hover criterion on the run's own env)",
+    )
     parser.add_argument("--episodes", "-n", type=int, default=100, help="episodes per controller (default 100)")
-    parser.add_argument("--seed", type=int, default=EVAL_SEED, help=f"first episode seed (default {EVAL_SEED})")
+    parser.add_argument("--seed", type=int, help=f"first episode seed (default: the suite's; nominal {EVAL_SEED})")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="env keyword override")
     parser.add_argument(
         "--output", "-o", type=Path, help="metrics file to write (default: the first run folder's metrics.json; none)"
@@ -366,30 +483,114 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     args = parser.parse_args(argv)
 
     try:
+        suites = _check_suite(args.suite, args.episodes)
         output = _check_outputs(args)
         overrides = parse_env_overrides(args.set)
         for source in args.sources:
             check_source(source)
-        controllers = [(source, *load_controller(source, overrides or None)) for source in args.sources]
-        for _, _, env_kwargs in controllers:
-            QuadcopterVectorEnv(1, **env_kwargs).close()  # the env keywords, checked before any episode flies
+        plan = _plan(args.sources, suites, overrides)  # every controller and env, checked before any episode flies
     except (ValueError, TypeError, FileNotFoundError, ImportError) as err:
         parser.error(str(err))
 
-    results, rollouts, env_used = [], {}, {}
-    for source, controller, env_kwargs in controllers:
-        name = Path(source).name if Path(source).is_dir() else str(source)
-        run = rollout(controller, env_kwargs, args.episodes, args.seed)
-        results.append(judge(run, name=name, seed=args.seed))
-        rollouts[name] = run
-        env_used = env_used or env_kwargs
-    print(format_table(results))
+    results: dict[str, list[Evaluation]] = {}
+    rollouts, env_used = {}, {}
+    for suite, name, controller, env_kwargs in plan:
+        seed = suite.seed if args.seed is None else args.seed
+        run = rollout(controller, env_kwargs, args.episodes, seed)
+        results.setdefault(suite.name, []).append(judge(run, name=name, seed=seed))
+        rollouts[name if len(suites) == 1 else f"{suite.name}/{name}"] = run
+        env_used.setdefault(suite.name, env_kwargs)
+    for suite in suites:
+        if len(suites) > 1 or suite.name != "nominal":
+            first = suite.seed if args.seed is None else args.seed
+            print(f"\nsuite {suite.name}: {suite.description}; seeds from {first}")
+        print(format_table(results[suite.name]))
+    if len(suites) > 1:
+        print("\n" + format_suite_summary(results))
     if output is not None:
-        write_metrics(output, metrics_document(results, env_used))
+        if [s.name for s in suites] == ["nominal"]:
+            write_metrics(output, metrics_document(results["nominal"], env_used["nominal"]))
+        else:
+            document = {s.name: metrics_document(results[s.name], env_used[s.name]) for s in suites}
+            write_metrics(output, {"criterion": dataclasses.asdict(HoverCriterion()), "suites": document})
         print(f"wrote {output}")
     if args.plot:
         print(f"wrote {plot_rollouts(rollouts, args.plot, args.plot_episodes)}")
-    return {r.name: r for r in results}
+    if len(suites) == 1:
+        return {r.name: r for r in results[suites[0].name]}
+    return {f"{suite}/{r.name}": r for suite, rows in results.items() for r in rows}
+
+
+def format_suite_summary(results: Mapping[str, Sequence[Evaluation]]) -> str:
+    """Successes of every controller (rows) on every suite (columns), ``*`` where it passes."""
+    suites = list(results)
+    names = list(dict.fromkeys(r.name for rows in results.values() for r in rows))
+    width = max(10, *(len(n) for n in names))
+    lines = [f"{'controller':<{width}} " + " ".join(f"{s:>10}" for s in suites)]
+    lines.append("-" * len(lines[0]))
+    for name in names:
+        cells = []
+        for suite in suites:
+            r = next((r for r in results[suite] if r.name == name), None)
+            cells.append("-" if r is None else f"{r.successes}/{r.episodes}{'*' if r.passed else ' '}")
+        lines.append(f"{name:<{width}} " + " ".join(f"{c:>10}" for c in cells))
+    lines.append("successes per suite; * passes (95%)")
+    return "\n".join(lines)
+
+
+def _check_suite(name: str, episodes: int) -> list[Suite]:
+    if name == "all":
+        suites = list(SUITES.values())
+    elif name in SUITES:
+        suites = [SUITES[name]]
+    else:
+        raise ValueError(f"--suite must be one of {', '.join(SUITE_NAMES)} or all, got {name!r}")
+    if any(s.name != "nominal" for s in suites) and episodes > MAX_SUITE_EPISODES:
+        raise ValueError(f"--episodes: a suite holds {MAX_SUITE_EPISODES} held-out episodes, got {episodes}")
+    return suites
+
+
+def _plan(
+    sources: Sequence[str], suites: Sequence[Suite], overrides: Mapping[str, Any]
+) -> list[tuple[Suite, str, Controller, dict[str, Any]]]:
+    """``(suite, name, controller, env keywords)`` for every suite and source, each env built once to check it.
+
+    A run flies its own controller keywords (its ``config.yaml``); a baseline flies the vehicle of the first
+    run folder given (or the default env), observing what the suite observes. ``--set`` goes on top.
+    """
+    from agents.policies import PPOController, read_run_config
+
+    runs = [s for s in sources if Path(s).is_dir()]
+    run_env = {k: v for k, v in (read_run_config(runs[0]).get("env") or {}).items()} if runs else {}
+    loaded: dict[str, Any] = {}
+    plan = []
+    for suite in suites:
+        for source in sources:
+            is_run = Path(source).is_dir()
+            name = Path(source).name if is_run else str(source)
+            if is_run:
+                own = dict(read_run_config(source).get("env") or {})
+                kwargs = suite_env_kwargs(suite, own, who=str(source))
+                kwargs.update(overrides)
+                if source not in loaded:
+                    loaded[source] = PPOController(source)
+                controller = loaded[source]
+            else:
+                own = {k: v for k, v in run_env.items() if k not in CONTROLLER_KEYWORDS or k == "control_hz"}
+                kwargs = suite_env_kwargs(suite, own, who=name, adapts=True)
+                kwargs.update(overrides)
+                controller, _ = load_controller(source, kwargs)
+            env = QuadcopterVectorEnv(1, **kwargs)
+            size = env.single_observation_space.shape[0]
+            env.close()
+            expected = getattr(controller, "observation_size", size)
+            if expected != size:
+                raise ValueError(
+                    f"{source} takes {expected}-value observations, but the {suite.name} suite's env gives {size}: "
+                    "its observation keywords differ from its training (check --set)"
+                )
+            plan.append((suite, name, controller, kwargs))
+    return plan
 
 
 def _check_outputs(args: argparse.Namespace) -> Path | None:

@@ -14,8 +14,9 @@ file                  content
 
 ``agents.train`` also writes ``command.txt``, ``metrics.json`` and ``progress.csv`` there (see its docstring).
 
-Baselines are named: ``lqr`` and the paper's constant controllers (``balanced``, ``zero``, ...).
-Every controller takes a batch of observations ``(n, 12)`` and returns actions ``(n, 4)`` in [-1, 1].
+Baselines are named: ``lqr`` (designed with instant motors), ``lqr_lag`` (designed with the model's motor lag)
+and the paper's constant controllers (``balanced``, ``zero``, ...). Every controller takes a batch of
+observations ``(n, obs_size)`` and returns actions ``(n, 4)`` in [-1, 1].
 """
 
 from __future__ import annotations
@@ -85,6 +86,11 @@ class PPOController:
                 self._clip_obs = np.float32(vecnorm.clip_obs)
 
     @property
+    def observation_size(self) -> int:
+        """Length of the observations the policy takes."""
+        return int(self.model.observation_space.shape[0])
+
+    @property
     def obs_normalization(self) -> tuple[np.ndarray, np.ndarray, float] | None:
         """``(mean, std, clip)`` (float32) of the observation normalisation, or None if training had none."""
         if self._obs_mean is None:
@@ -107,15 +113,24 @@ def baseline_names() -> tuple[str, ...]:
     """Names accepted by :func:`load_controller` besides run folders."""
     from quadcopter_env.controllers import CONSTANT_CONTROLLERS
 
-    return ("lqr", *CONSTANT_CONTROLLERS)
+    return ("lqr", "lqr_lag", *CONSTANT_CONTROLLERS)
 
 
-def baseline_controller(name: str, params: QuadParams) -> Controller:
-    """The LQR hover controller or a constant controller of the paper, for the model ``params``."""
-    from quadcopter_env.controllers import CONSTANT_CONTROLLERS, LQRController, constant_action
+def baseline_controller(
+    name: str, params: QuadParams, observation: str = "euler", action_history: int = 0
+) -> Controller:
+    """A baseline for the model ``params`` and the env's observation mode (and appended action count).
+
+    ``lqr``: :class:`~quadcopter_env.controllers.LQRController` (designed with instant motors); ``lqr_lag``:
+    :class:`~quadcopter_env.controllers.LagLQRController` (designed with the model's motor lag, integral
+    action); or a constant controller of the paper.
+    """
+    from quadcopter_env.controllers import CONSTANT_CONTROLLERS, LagLQRController, LQRController, constant_action
 
     if name == "lqr":
-        return LQRController(params)
+        return LQRController(params, observation=observation, action_history=action_history)
+    if name == "lqr_lag":
+        return LagLQRController(params, observation=observation, action_history=action_history)
     if name in CONSTANT_CONTROLLERS:
         action = np.asarray(constant_action(name, params), dtype=np.float32)
         return lambda obs: np.broadcast_to(action, (*np.shape(obs)[:-1], 4)).copy()
@@ -137,8 +152,9 @@ def load_controller(source: str | Path, env_kwargs: dict[str, Any] | None = None
         return PPOController(path), kwargs
     check_source(source)
     kwargs = dict(env_kwargs or {})
-    params = EnvSettings.from_kwargs(**kwargs).params
-    return baseline_controller(str(source), params), kwargs
+    settings = EnvSettings.from_kwargs(**kwargs)
+    realism = settings.realism
+    return baseline_controller(str(source), settings.params, realism.observation, realism.action_history), kwargs
 
 
 def check_source(source: str | Path) -> None:

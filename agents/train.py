@@ -81,6 +81,9 @@ from agents.common import (
 )
 from agents.evaluate import (
     EVAL_SEED,
+    MAX_SUITE_EPISODES,
+    ROBUST_SEED,
+    THROWN_SEED,
     VALIDATION_SEED,
     Evaluation,
     HoverCriterion,
@@ -160,8 +163,10 @@ class TrainingSummary:
 def check_seed(seed: int, n_envs: int, eval_episodes: int) -> None:
     """Training envs are seeded ``seed .. seed + n_envs - 1``: keep them clear of the evaluation seeds."""
     ranges = {
-        "EVAL_SEED": (EVAL_SEED, EVAL_SEED + 100),
+        "EVAL_SEED": (EVAL_SEED, EVAL_SEED + MAX_SUITE_EPISODES),
         "VALIDATION_SEED": (VALIDATION_SEED, VALIDATION_SEED + max(100, eval_episodes)),
+        "ROBUST_SEED": (ROBUST_SEED, ROBUST_SEED + MAX_SUITE_EPISODES),
+        "THROWN_SEED": (THROWN_SEED, THROWN_SEED + MAX_SUITE_EPISODES),
     }
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")

@@ -313,6 +313,8 @@ class LQRController:
 
 #: Bryson's-rule maximum of the integral of each position error, in natural units ``L sqrt(L/g)``.
 BRYSON_MAX_INTEGRAL_NATURAL: float = 5.0 * 2.0 * 14.6
+#: Time constant (s) that stands for instant motors in the design (the prediction then equals the command).
+INSTANT_TAU_S: float = 1e-4
 #: Bound on each integral of the position error (m s): anti-windup while far from the target.
 INTEGRAL_LIMIT_M_S: float = 3.0
 
@@ -333,7 +335,7 @@ class LagLQRController:
     The controller is stateful: :meth:`reset` starts ``n`` episodes, then every call takes all ``n`` rows.
 
     Args:
-        params: scalar nominal parameters with motor lag (``motor_tau_up_s > 0``).
+        params: scalar nominal parameters; with instant motors (no lag) this is the LQR with integral action.
         q_weights, r_weights: as :class:`LQRController` (observation order, 12 and 4 values).
         dt: control period (s).
         tau_design_s: the one time constant of the linear design (default: ``motor_tau_down_s``, the slower).
@@ -358,15 +360,12 @@ class LagLQRController:
             raise ValueError(f"dt must be a period in seconds > 0, got {dt!r}")
         if params.num_vehicles is not None:
             raise ValueError("LagLQRController needs scalar QuadParams; build one per vehicle type")
-        if not float(params.motor_tau_up_s) > 0:
-            raise ValueError(
-                "LagLQRController needs a model with motor lag (motor_tau_up_s, motor_tau_down_s > 0), "
-                f"got {params.source or 'QuadParams'} with instant motors: use LQRController"
-            )
         self.base = LQRController(params, q_weights, r_weights, dt, observation, action_history)
         self.params, self.dt, self.integral = params, float(dt), bool(integral)
         self.observation, self.action_history = observation, int(action_history)
         tau_up, tau_down = float(params.motor_tau_up_s), float(params.motor_tau_down_s)
+        if not tau_up > 0:  # instant motors: a motor state that follows its command at once
+            tau_up = tau_down = INSTANT_TAU_S
         self.tau_design_s = tau_down if tau_design_s is None else float(tau_design_s)
         self.decay_up, self.decay_down = np.exp(-self.dt / tau_up), np.exp(-self.dt / tau_down)
         decay_design = np.exp(-self.dt / self.tau_design_s)

@@ -70,6 +70,11 @@ class EnvSettings:
         if seconds * control_hz < 1:
             raise ValueError(f"episode_seconds must last at least one control step (1/control_hz), got {seconds!r}")
         object.__setattr__(self, "episode_seconds", seconds)
+        if self.realism.observation == "euler" and self.task.max_tilt_rad >= math.pi / 2:
+            raise ValueError(
+                f"max_tilt_rad must lie in (0, pi/2) with the Euler observation (gimbal lock at pi/2), got "
+                f"{self.task.max_tilt_rad!r}: observation='rotation_matrix' allows up to pi (no tilt termination)"
+            )
 
     @classmethod
     def from_kwargs(
@@ -362,7 +367,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     |                         |                      | RK4 step per control step for a comparison            |
     | episode_seconds         | 10.0                 | episode length before truncation (s)                  |
     | target_N                | (0, 0, 1)            | target position (m, N)                                |
-    | max_tilt_rad            | 1.0                  | tilt that terminates (rad), in (0, pi/2)              |
+    | max_tilt_rad            | 1.0                  | tilt that terminates (rad), in (0, pi/2); up to pi    |
+    |                         |                      | (never) with a non-Euler observation                  |
     | flight_half_width_m     | 2.0                  | flight volume half width around the target (m), scalar or 3 |
     | ground_z_m              | 0.0                  | ground height (m)                                     |
     | start_position_m        | 0.5                  | start position range (m), scalar or 3                 |

@@ -137,7 +137,8 @@ class HoverTask:
     Attributes:
         target_N: target position (m, frame N).
         max_tilt_rad: terminate when the thrust axis tilts further than this from vertical (rad).
-            Pitch never exceeds tilt, so a limit below pi/2 keeps the Euler angles away from gimbal lock.
+            Pitch never exceeds tilt, so a limit below pi/2 keeps the Euler angles away from gimbal lock (the
+            env requires it with the Euler observation); pi never terminates.
         flight_half_width_m: terminate when any position axis is further than this from the target (m).
         ground_z_m: terminate when the centre of mass is at or below this height (m).
         start_position_m: start position offset from the target, uniform in +- this per axis (m).
@@ -162,10 +163,8 @@ class HoverTask:
         object.__setattr__(self, "target_N", target)
         object.__setattr__(self, "max_tilt_rad", real_number("max_tilt_rad", self.max_tilt_rad, unit="rad"))
         object.__setattr__(self, "ground_z_m", real_number("ground_z_m", self.ground_z_m, unit="m"))
-        if not (0.0 < self.max_tilt_rad < math.pi / 2):
-            raise ValueError(
-                f"max_tilt_rad must lie in (0, pi/2) to stay clear of gimbal lock, got {self.max_tilt_rad!r}"
-            )
+        if not (0.0 < self.max_tilt_rad <= math.pi):
+            raise ValueError(f"max_tilt_rad must lie in (0, pi] (pi: no tilt termination), got {self.max_tilt_rad!r}")
         if not math.isfinite(self.ground_z_m):
             raise ValueError(f"ground_z_m must be finite (m), got {self.ground_z_m!r}")
         object.__setattr__(
