@@ -33,10 +33,11 @@ mode, action history, delay, control rate) unless the suite fixes one; a run who
 the suite's is refused with one line. Baselines are built for the suite's env (``lqr`` and ``lqr_lag`` read
 either observation mode). ``all`` flies every suite and ends with a table of successes per suite.
 
-Episodes are seeded ``seed, seed + 1, ...``. The suites' seed ranges (:data:`MAX_SUITE_EPISODES` each) are never used by
-training: training envs are seeded from the training seed (small numbers; ``agents.train`` refuses an overlap)
-and its periodic evaluation from :data:`VALIDATION_SEED`. All episodes fly in one :class:`~quadcopter_env.vector_env.QuadcopterVectorEnv`, so a
-controller sees one batch of observations per control step.
+Episodes are seeded ``seed, seed + 1, ...``. The suites' seed ranges (:data:`MAX_SUITE_EPISODES` each) are
+never used by training: training envs are seeded from the training seed (small numbers; ``agents.train``
+refuses an overlap) and its periodic evaluation from :data:`VALIDATION_SEED`. All episodes fly in one
+:class:`~quadcopter_env.vector_env.QuadcopterVectorEnv`, so a controller sees one batch of observations per
+control step.
 """
 
 from __future__ import annotations
