@@ -34,7 +34,7 @@ from quadcopter_env.replay import Trajectory, TrajectoryBuilder, chain_episodes,
 def rollout(controller: Controller, env_kwargs: dict[str, Any], episodes: int, seed: int = 0) -> list[Trajectory]:
     """Fly ``episodes`` episodes of ``Quadcopter-v0`` (env ``i`` reset with ``seed + i``) under ``controller``.
 
-    The episodes step in lockstep, so the controller gets one batch ``(n_flying, 12)`` per control step.
+    The episodes step in lockstep, so the controller gets one batch ``(n_flying, obs_size)`` per control step.
     Episode ``i`` is vehicle ``vehicle_{i}``, starting at time 0.
     """
     if episodes < 1:
@@ -43,14 +43,22 @@ def rollout(controller: Controller, env_kwargs: dict[str, Any], episodes: int, s
     builders, obs = [], []
     for i, env in enumerate(envs):
         s = env.unwrapped.settings
-        builder = TrajectoryBuilder(s.dt, s.params, s.task, vehicle=f"vehicle_{i}")
+        builder = TrajectoryBuilder(
+            s.dt, s.params, s.task, vehicle=f"vehicle_{i}", observation_mode=s.realism.observation
+        )
         o, info = env.reset(seed=seed + i)
         builder.reset(o, info)
         builders.append(builder)
         obs.append(o)
     flying = list(range(episodes))
+    stateful = bool(getattr(controller, "stateful", False))
+    if stateful:  # one state per episode: it sees every episode's row at every step
+        controller.reset(episodes)  # type: ignore[attr-defined]
     while flying:
-        actions = np.asarray(controller(np.stack([obs[i] for i in flying])), dtype=np.float32)
+        if stateful:
+            actions = np.asarray(controller(np.stack(obs)), dtype=np.float32)[flying]
+        else:
+            actions = np.asarray(controller(np.stack([obs[i] for i in flying])), dtype=np.float32)
         still = []
         for action, i in zip(actions, flying, strict=True):
             o, reward, terminated, truncated, info = envs[i].step(action)

@@ -57,8 +57,9 @@ import numpy as np
 
 from quadcopter_env.dynamics import P_N, Q_NC
 from quadcopter_env.params import FIELDS, QuadParams
+from quadcopter_env.realism import OBSERVATION_MODES
 from quadcopter_env.render import ROTOR_NAMES, rotor_colors, rotor_positions_C, thrust_over_weight
-from quadcopter_env.rotations import quat_to_xyzw
+from quadcopter_env.rotations import euler_from_quat, euler_rates_from_body_rates, quat_to_xyzw
 from quadcopter_env.tasks import OBS_SIZE, REWARD_TERMS, TERMINATION_REASONS, HoverTask
 
 if TYPE_CHECKING:
@@ -107,7 +108,8 @@ class Trajectory:
 
     Attributes:
         state: ``(T+1, 13)`` true states ``p_N, v_N, q_NC [w x y z], w_C`` (float64); row 0 is the reset.
-        observation: ``(T+1, 12)`` observations (Euler angles, their rates, position error, velocity).
+        observation: ``(T+1, W)`` observations as the env returned them: ``W = 12`` (Euler angles, their rates,
+            position error, velocity) by default, longer with another ``observation_mode`` or an action history.
         motor_speeds_rad_s: ``(T, 4)`` speeds applied in step ``k`` (row ``k-1``), front, left, back, right.
         reward_terms: ``(T, K)`` weighted reward terms, :data:`~quadcopter_env.tasks.REWARD_TERMS` order.
         reward: ``(T,)`` reward of each step.
@@ -119,6 +121,8 @@ class Trajectory:
         vehicle: entity name of the vehicle (letters, digits, ``_``, ``-``).
         episode: episode index of this vehicle.
         start_time_s: time of the reset on the recording's timeline (s).
+        observation_mode: the env's ``observation`` keyword; the plots of attitude, rates, position error and
+            velocity read the observation in the ``"euler"`` mode and the true state otherwise.
     """
 
     state: np.ndarray
@@ -134,11 +138,19 @@ class Trajectory:
     vehicle: str = "vehicle_0"
     episode: int = 0
     start_time_s: float = 0.0
+    observation_mode: str = "euler"
 
     def __post_init__(self) -> None:
+        if self.observation_mode not in OBSERVATION_MODES:
+            raise ValueError(
+                f"Trajectory.observation_mode must be one of {OBSERVATION_MODES}, got {self.observation_mode!r}"
+            )
+        width = np.shape(self.observation)[-1] if np.ndim(self.observation) == 2 else -1
+        if self.observation_mode == "euler" and width < OBS_SIZE:
+            width = OBS_SIZE  # the Euler observation starts with its 12 values: report the expected shape
         arrays = {
             "state": (self.state, 13, 1),
-            "observation": (self.observation, OBS_SIZE, 1),
+            "observation": (self.observation, max(width, 1), 1),
             "motor_speeds_rad_s": (self.motor_speeds_rad_s, 4, 0),
             "reward_terms": (self.reward_terms, len(REWARD_TERMS), 0),
         }
@@ -210,6 +222,7 @@ class TrajectoryBuilder:
         vehicle: str = "vehicle_0",
         episode: int = 0,
         start_time_s: float = 0.0,
+        observation_mode: str = "euler",
     ) -> None:
         self._meta = {
             "dt_s": dt_s,
@@ -218,6 +231,7 @@ class TrajectoryBuilder:
             "vehicle": vehicle,
             "episode": episode,
             "start_time_s": start_time_s,
+            "observation_mode": observation_mode,
         }
         self._state: list[np.ndarray] = []
         self._obs: list[np.ndarray] = []
@@ -242,7 +256,7 @@ class TrajectoryBuilder:
         if self._state:
             raise RuntimeError("TrajectoryBuilder.reset called twice: build() this episode and start a new builder")
         self._state.append(_info_array(info, "state", 13))
-        self._obs.append(np.asarray(observation, dtype=np.float64).reshape(OBS_SIZE))
+        self._obs.append(np.asarray(observation, dtype=np.float64).reshape(-1))
 
     def step(
         self, observation: np.ndarray, reward: float, terminated: bool, truncated: bool, info: Mapping[str, Any]
@@ -253,7 +267,7 @@ class TrajectoryBuilder:
         if self.done:
             raise RuntimeError("TrajectoryBuilder.step called after the episode ended")
         self._state.append(_info_array(info, "state", 13))
-        self._obs.append(np.asarray(observation, dtype=np.float64).reshape(OBS_SIZE))
+        self._obs.append(np.asarray(observation, dtype=np.float64).reshape(-1))
         self._omega.append(_info_array(info, "motor_speeds_rad_s", 4))
         self._terms.append(np.array([_info_value(info, f"reward_{name}") for name in REWARD_TERMS], dtype=np.float64))
         self._reward.append(float(reward))
@@ -472,6 +486,13 @@ class ReplayWriter:
             rec.log(f"plots/{group}/{v}", rr.SeriesLines(names=list(names)), static=True, strict=True)
 
 
+def _euler_layout_of_states(tr: Trajectory) -> np.ndarray:
+    """The default observation's 12 values of the true states ``(T+1, 12)``, for the plots of other modes."""
+    euler = euler_from_quat(tr.state[:, Q_NC])
+    rates = euler_rates_from_body_rates(euler, tr.state[:, 10:13])
+    return np.concatenate([euler, rates, tr.state[:, P_N] - tr.task.target_N, tr.state[:, 3:6]], axis=1)
+
+
 def _log_trajectory_columns(rr: Any, rec: Any, tr: Trajectory) -> None:
     """One ``send_columns`` call per entity: states at ``t0 + k dt``, controls at the start of their period."""
     v, n = tr.vehicle, tr.num_steps
@@ -485,7 +506,7 @@ def _log_trajectory_columns(rr: Any, rec: Any, tr: Trajectory) -> None:
 
     pose = rr.Transform3D.columns(translation=tr.state[:, P_N], quaternion=quat_to_rerun(tr.state[:, Q_NC]))
     send(f"world/{v}", states, pose)
-    obs = tr.observation
+    obs = tr.observation if tr.observation_mode == "euler" else _euler_layout_of_states(tr)
     for j, group in enumerate(("euler_rad", "euler_rates_rad_s", "position_error_m", "velocity_m_s")):
         send(f"plots/{group}/{v}", states, rr.Scalars.columns(scalars=obs[:, 3 * j : 3 * j + 3]))
     if n > 0:
@@ -575,6 +596,7 @@ class RecordReplay(gym.Wrapper):
         super().__init__(env)
         settings = _settings_of(env.unwrapped)
         self._dt_s, self._params, self._task = settings.dt, _vehicle_params(settings.params, 0), settings.task
+        self._mode_name = _observation_mode(settings)
         self._trigger = episode_trigger or (lambda _: True)
         self._vehicle = vehicle
         self._writer = ReplayWriter(path, [vehicle], trail_seconds=trail_seconds, task=self._task)
@@ -594,7 +616,13 @@ class RecordReplay(gym.Wrapper):
         self._episode_index += 1
         if self._trigger(self._episode_index):
             self._builder = TrajectoryBuilder(
-                self._dt_s, self._params, self._task, self._vehicle, self._episode_index, self._clock_s
+                self._dt_s,
+                self._params,
+                self._task,
+                self._vehicle,
+                self._episode_index,
+                self._clock_s,
+                observation_mode=self._mode_name,
             )
             self._builder.reset(obs, info)
         return obs, info
@@ -637,7 +665,7 @@ class RecordReplayVector(gym.vector.VectorWrapper):
     def __init__(self, env: gym.vector.VectorEnv, path: str | Path, *, trail_seconds: float = DEFAULT_TRAIL_SECONDS):
         super().__init__(env)
         n = env.num_envs
-        self._meta = [(s.dt, s.params, s.task) for s in _vector_settings(env.unwrapped, n)]
+        self._meta = [(s.dt, s.params, s.task, _observation_mode(s)) for s in _vector_settings(env.unwrapped, n)]
         self._vehicles = [f"vehicle_{i}" for i in range(n)]
         self._writer = ReplayWriter(path, self._vehicles, trail_seconds=trail_seconds, task=self._meta[0][2])
         _finish_at_exit(self._writer, self)
@@ -688,8 +716,10 @@ class RecordReplayVector(gym.vector.VectorWrapper):
         return obs, rewards, terminations, truncations, infos
 
     def _start(self, i: int, obs: np.ndarray, info: Mapping[str, Any]) -> None:
-        dt_s, params, task = self._meta[i]
-        builder = TrajectoryBuilder(dt_s, params, task, self._vehicles[i], self._episodes[i], self._clock_s[i])
+        dt_s, params, task, mode = self._meta[i]
+        builder = TrajectoryBuilder(
+            dt_s, params, task, self._vehicles[i], self._episodes[i], self._clock_s[i], observation_mode=mode
+        )
         builder.reset(obs, info)
         self._builders[i] = builder
 
@@ -735,6 +765,12 @@ def _settings_of(env: Any) -> Any:
     if settings is None or not hasattr(settings, "task"):
         raise TypeError(f"replays record Quadcopter-v0 envs (with .settings); got {type(env).__name__}")
     return settings
+
+
+def _observation_mode(settings: Any) -> str:
+    """The env's observation mode (``"euler"`` for settings without realism options)."""
+    realism = getattr(settings, "realism", None)
+    return str(getattr(realism, "observation", "euler"))
 
 
 def _vector_settings(env: Any, n: int) -> list[Any]:
