@@ -1,0 +1,120 @@
+"""Robustness suites of agents.evaluate, the lag-aware LQR, and replays of the realism observations."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import agents.evaluate as ev
+from agents.evaluate import SUITES, evaluate_controller, suite_env_kwargs
+from agents.train import check_seed
+from quadcopter_env.controllers import LagLQRController, LQRController, euler_layout
+from quadcopter_env.params import resolve_params
+from quadcopter_env.tasks import TERMINATION_REASONS
+from quadcopter_env.vector_env import QuadcopterVectorEnv
+
+CF2X = resolve_params("cf2x")
+
+
+def test_suite_seeds_are_disjoint_and_training_refuses_them():
+    firsts = sorted([*(s.seed for s in SUITES.values()), ev.VALIDATION_SEED])
+    assert all(b - a >= ev.MAX_SUITE_EPISODES for a, b in itertools.pairwise(firsts))
+    for seed in (ev.ROBUST_SEED - 10, ev.ROBUST_SEED + 999, ev.THROWN_SEED + 500, ev.EVAL_SEED + 900):
+        with pytest.raises(ValueError, match=r"overlaps the .*_SEED episodes"):
+            check_seed(seed, 128, 100)
+    check_seed(0, 128, 100)
+
+
+def test_nominal_keeps_the_runs_env_without_perturbations_and_the_others_fix_theirs():
+    own = {"model": "cf2x", "observation": "rotation_matrix", "action_history": 8, "randomize": "cf2x",
+           "disturbance": "l2f", "observation_noise": "l2f", "episode_seconds": 10.0}  # fmt: skip
+    nominal = suite_env_kwargs(SUITES["nominal"], own)
+    assert nominal == {"model": "cf2x", "observation": "rotation_matrix", "action_history": 8, "episode_seconds": 10.0}
+    assert suite_env_kwargs(SUITES["nominal"], {}) == {}  # a default run: today's criterion, unchanged
+    robust = suite_env_kwargs(SUITES["robust"], {**own, "randomize": None, "model": "crazyflie"})
+    assert robust == {"observation": "rotation_matrix", "action_history": 8, **SUITES["robust"].env}
+    thrown = suite_env_kwargs(SUITES["thrown"], own)
+    assert thrown["observation"] == "rotation_matrix" and thrown["max_tilt_rad"] == math.pi
+    with pytest.raises(ValueError, match=r"^runs/x was made for observation='euler', but the thrown suite flies"):
+        suite_env_kwargs(SUITES["thrown"], {"model": "cf2x"}, who="runs/x")
+
+
+def test_thrown_starts_far_from_hover_and_never_ends_on_tilt():
+    env = QuadcopterVectorEnv(200, **SUITES["thrown"].env)
+    env.reset(seed=ev.THROWN_SEED)
+    out, _, _ = env.step_arrays(np.zeros((200, 4), dtype=np.float32))
+    env.close()
+    tilt = np.degrees(np.arccos(np.clip(1 - 2 * (out.state[:, 7] ** 2 + out.state[:, 8] ** 2), -1, 1)))
+    assert tilt.max() > 70.0  # starts tilted up to 90 degrees
+    assert not np.any(out.termination == TERMINATION_REASONS.index("tilt"))  # never ends on tilt
+    with pytest.raises(ValueError, match=r"^max_tilt_rad must lie in \(0, pi/2\) with the Euler observation"):
+        QuadcopterVectorEnv(1, max_tilt_rad=math.pi)
+
+
+def test_rotation_matrix_observation_reads_as_the_euler_one():
+    kw = {"model": "cf2x", "randomize": "cf2x"}
+    e_obs, _ = gym.make("Quadcopter-v0", **kw).reset(seed=3)
+    r_obs, _ = gym.make("Quadcopter-v0", observation="rotation_matrix", action_history=2, **kw).reset(seed=3)
+    np.testing.assert_allclose(euler_layout(r_obs, "rotation_matrix", 2), e_obs, atol=2e-6)
+    with pytest.raises(ValueError, match="observations must have shape"):
+        euler_layout(r_obs, "rotation_matrix", 0)
+    with pytest.raises(ValueError, match="the LQR reads the observation modes"):
+        LQRController(CF2X, observation="imu")
+
+
+def test_lag_lqr_predicts_the_motor_speeds_the_env_applies():
+    env = gym.make("Quadcopter-v0", model="cf2x")
+    lqr = LagLQRController(CF2X)
+    obs, _ = env.reset(seed=11)
+    lqr.reset(1)
+    worst = 0.0
+    for _ in range(300):
+        action = lqr(obs[None])[0]
+        obs, _, terminated, _, info = env.step(action)
+        worst = max(worst, float(np.abs(lqr.omega_est[0] - info["motor_speeds_rad_s"]).max()))
+        assert not terminated
+    assert worst < 1e-6 * float(CF2X.omega_max)
+
+
+def test_lag_lqr_hovers_cf2x_where_the_instant_motor_design_crashes():
+    kw = {"model": "cf2x"}
+    lag = evaluate_controller(LagLQRController(CF2X), kw, episodes=20)
+    plain = evaluate_controller(LQRController(CF2X), kw, episodes=20)
+    assert lag.successes == 20 and lag.ss_error_mean_m < 0.02
+    assert plain.successes == 0 and plain.crash_rate == 1.0
+
+
+def test_cli_flies_every_suite_and_refuses_a_bad_suite(tmp_path, capsys):
+    out = tmp_path / "m.json"
+    results = ev.main(["lqr", "lqr_lag", "--suite", "all", "-n", "4", "--output", str(out)])
+    text = capsys.readouterr().out
+    assert "suite robust" in text and "suite thrown" in text and "successes per suite" in text
+    assert set(results) == {f"{s}/{c}" for s in SUITES for c in ("lqr", "lqr_lag")}
+    assert results["nominal/lqr"].seed == ev.EVAL_SEED and results["robust/lqr"].seed == ev.ROBUST_SEED
+    assert out.read_text().count('"robust"') >= 1
+    with pytest.raises(SystemExit):
+        ev.main(["lqr", "--suite", "windy"])
+    assert "--suite must be one of nominal, robust, thrown or all, got 'windy'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        ev.main(["lqr", "--suite", "robust", "-n", "1001"])
+    assert "a suite holds 1000 held-out episodes" in capsys.readouterr().err
+
+
+def test_a_replay_records_the_rotation_matrix_observation_and_the_action_history(tmp_path):
+    pytest.importorskip("rerun")
+    from agents.replay import rollout as replay_rollout
+    from agents.replay import write_replay
+
+    kw = {"model": "cf2x", "observation": "rotation_matrix", "action_history": 3, "episode_seconds": 0.5}
+    from agents.policies import load_controller
+
+    controller, kwargs = load_controller("lqr_lag", kw)
+    trajectories = replay_rollout(controller, kwargs, 2, seed=5)
+    assert trajectories[0].observation.shape == (51, 18 + 12)
+    assert trajectories[0].observation_mode == "rotation_matrix"
+    out = write_replay("lqr_lag", tmp_path / "r.rrd", episodes=2, env_kwargs=kw)
+    assert (tmp_path / "r.rrd").stat().st_size > 0 and out["output"]
