@@ -92,7 +92,7 @@ from agents.evaluate import (
     metrics_document,
     write_metrics,
 )
-from agents.policies import Controller, baseline_controller, load_controller
+from agents.policies import Controller, load_controller
 from quadcopter_env.env import EnvSettings
 from quadcopter_env.sb3 import make_sb3_vec_env
 from quadcopter_env.tasks import hover_action
@@ -602,9 +602,9 @@ def final_evaluation(run_dir: Path, env_kwargs: Mapping[str, Any], seed: int = E
     """The saved policy, LQR and the open-loop ``balanced`` controller on the hover criterion, fresh seeds."""
     controller, kwargs = load_controller(run_dir)
     results = [evaluate_controller(controller, kwargs, name="ppo", seed=seed)]
-    params = EnvSettings.from_kwargs(**env_kwargs).params
-    for name in BASELINES:
-        results.append(evaluate_controller(baseline_controller(name, params), env_kwargs, name=name, seed=seed))
+    for name in BASELINES:  # built for the env's model and observation mode
+        baseline, _ = load_controller(name, dict(env_kwargs))
+        results.append(evaluate_controller(baseline, env_kwargs, name=name, seed=seed))
     return results
 
 
