@@ -15,7 +15,7 @@ import torch
 import yaml
 
 from agents.common import apply_overrides, load_config
-from agents.evaluate import evaluate_controller
+from agents.evaluate import evaluate_controller, judge
 from agents.export import (
     C_FLAGS,
     CPolicyController,
@@ -319,3 +319,21 @@ def test_the_c_policy_flies_the_hover_criterion_as_the_torch_policy_does(hover_r
     assert c_result.successes == torch_result.successes
     np.testing.assert_array_equal(c_result.success, torch_result.success)
     assert c_result.ss_error_mean_m == pytest.approx(torch_result.ss_error_mean_m, abs=1e-5)
+
+
+@pytest.mark.slow
+def test_the_c_policy_flies_the_robust_suite_as_the_torch_policy_does(cf2x_recipe_run, tmp_path):
+    from agents.evaluate import ROBUST_SEED, SUITES, rollout, suite_env_kwargs
+
+    main([str(cf2x_recipe_run), "--format", "c", "--output", str(tmp_path), "--no-check"])
+    c_policy = CPolicyController(tmp_path / "policy.h")
+    torch_policy, own = load_controller(cf2x_recipe_run)
+    env_kwargs = suite_env_kwargs(SUITES["robust"], own)
+    torch_run = rollout(torch_policy, env_kwargs, 100, ROBUST_SEED)
+    c_run = rollout(c_policy, env_kwargs, 100, ROBUST_SEED)
+    torch_result, c_result = judge(torch_run, seed=ROBUST_SEED), judge(c_run, seed=ROBUST_SEED)
+    assert torch_result.mean_return > 0, torch_result
+    assert c_result.successes == torch_result.successes
+    np.testing.assert_array_equal(c_result.success, torch_result.success)
+    np.testing.assert_array_equal(c_run.steps_flown, torch_run.steps_flown)
+    np.testing.assert_allclose(c_run.error_m, torch_run.error_m, rtol=0, atol=1e-4)
