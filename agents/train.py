@@ -44,7 +44,7 @@ import json
 import shlex
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -86,6 +86,8 @@ from quadcopter_env.tasks import hover_action
 BASELINES = ("lqr", "balanced")
 #: Env steps between periodic evaluations when the config does not say.
 DEFAULT_EVAL_FREQ = 32_768
+#: Called after each periodic evaluation (and its checkpoint) with the run's summary and the evaluation.
+EvaluationCallback = Callable[["TrainingSummary", Evaluation], None]
 #: PPO keyword arguments taken from the config as they are.
 PPO_KEYS = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef")
 
@@ -266,9 +268,11 @@ class TrainingMonitor(BaseCallback):
         venv: Any,
         config: Mapping[str, Any],
         stop_at_criterion: bool,
+        on_evaluation: EvaluationCallback | None = None,
     ) -> None:
         super().__init__()
         self.summary, self.run, self.venv = summary, run, venv
+        self.on_evaluation = on_evaluation
         self.env_kwargs = dict(config["env"])
         self.eval_freq = int(config.get("eval_freq", DEFAULT_EVAL_FREQ))
         self.eval_episodes = int(config.get("eval_episodes", 100))
@@ -312,6 +316,8 @@ class TrainingMonitor(BaseCallback):
             self.summary.stop_timesteps = self.num_timesteps
             self.summary.stop_seconds = self.summary.train_seconds
         self.checkpoint()
+        if self.on_evaluation is not None:
+            self.on_evaluation(self.summary, result)
         self._paused += time.perf_counter() - pause
         return not stop
 
@@ -377,11 +383,13 @@ def train(
     progress_bar: bool = False,
     tensorboard: bool = False,
     argv: Sequence[str] = (),
+    on_evaluation: EvaluationCallback | None = None,
 ) -> TrainingSummary:
     """Train (or, with ``resume``, continue) one run; returns its summary. Ctrl-C saves and returns.
 
     ``config`` is a validated training config (:func:`agents.common.load_config`); for a resumed run it is the
-    run's own ``config.yaml`` with any overrides applied.
+    run's own ``config.yaml`` with any overrides applied. ``on_evaluation(summary, evaluation)`` is called
+    after each periodic evaluation, once the run folder holds it (``agents.sweep`` reports to Ray Tune there).
     """
     torch.set_num_threads(1)  # 2.5-4x faster than 2 threads for this small network on 2 cores
     config = validate_config(config)
@@ -407,7 +415,7 @@ def train(
     model.set_logger(configure(str(run.path), ["csv", "tensorboard"] if tensorboard else ["csv"]))
 
     remaining = config["n_timesteps"] - model.num_timesteps
-    monitor = TrainingMonitor(summary, run, venv, config, stop_at_criterion)
+    monitor = TrainingMonitor(summary, run, venv, config, stop_at_criterion, on_evaluation)
     print(f"training {run.path} for {remaining:,} env steps ({config['n_envs']} envs, seed {seed})", flush=True)
     try:
         if remaining > 0:
