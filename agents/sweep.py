@@ -380,9 +380,12 @@ def run_trial(params: dict[str, Any], plan: dict[str, Any]) -> None:
         resume, config = run_dir, load_config(run_dir / "config.yaml")  # the trial of a killed sweep: continue it
     elif run_dir.exists():
         shutil.rmtree(run_dir)  # killed before its first checkpoint: nothing to continue
-    sets = [*plan.overrides, *(f"{k}={json.dumps(_plain(v))}" for k, v in params.items())]
-    argv = ["--config", plan.config_path, *(a for s in sets for a in ("--set", s))]
-    argv += ["--output-dir", str(runs), "--run-name", name]
+    if resume:
+        argv = ["--resume", str(run_dir)]
+    else:
+        sets = [*plan.overrides, *(f"{k}={json.dumps(_plain(v))}" for k, v in params.items())]
+        argv = ["--config", plan.config_path, *(a for s in sets for a in ("--set", s))]
+        argv += ["--output-dir", str(runs), "--run-name", name]
     if plan.stop_at_criterion:
         argv.append("--stop-at-criterion")
     summary = train(
