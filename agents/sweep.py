@@ -636,6 +636,7 @@ def study_summary(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "final_passed": sum(bool(r["final_passed"]) for r in rows),
         "criterion_seconds": distribution([r["criterion_seconds"] for r in rows]),
         "criterion_timesteps": distribution([r["criterion_timesteps"] for r in rows]),
+        "train_seconds": distribution([r["train_seconds"] for r in rows]),
         "final_successes": distribution([r["final_successes"] for r in rows]),
         "final_ss_error_mean_m": distribution([r["final_ss_error_mean_m"] for r in rows]),
         "required_successes": required,
