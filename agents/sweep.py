@@ -33,6 +33,8 @@ key                       meaning
                           ``{type: median, time_attr, grace_period, min_samples_required}`` or
                           ``{type: none}``; ``time_attr`` is ``train_seconds`` or ``timesteps``
 ``seed``                  the search algorithm's seed (trials train with the config's own ``seed``)
+``evaluate_base_first``   ``true``: the first trial takes the training config's own values (a baseline,
+                          and a known point for the search)
 ========================  ============================================================================
 
 **Study** (``--seeds``): the training config is trained once per seed (its whole budget, or until the stop
@@ -94,6 +96,7 @@ SWEEP_KEYS: dict[str, Any] = {
     "max_concurrent_trials": None,
     "scheduler": {"type": "none"},
     "seed": 0,
+    "evaluate_base_first": False,
 }
 DISTRIBUTIONS = ("uniform", "loguniform", "int", "choice", "grid")
 SEARCH_ALGORITHMS = ("optuna", "random")
@@ -292,7 +295,29 @@ def plan_sweep(path: Path, extra_overrides: Sequence[str], folder: Path, **optio
     overrides = [*sweep["set"], *extra_overrides]
     base = _base_config(config_path, overrides, source)
     search = check_search_space(sweep.pop("search"), base, sweep["search_algorithm"], source)
+    if not isinstance(sweep["evaluate_base_first"], bool):
+        raise SweepConfigError(f"{source}: evaluate_base_first must be true or false")
+    sweep["points_to_evaluate"] = [base_values(base, search, source)] if sweep["evaluate_base_first"] else []
     return Plan("sweep", str(folder), base, str(config_path), overrides, search=search, sweep=sweep)
+
+
+def base_values(base: Mapping[str, Any], search: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """The training config's own value of every search key, each checked to lie in its distribution."""
+    values = {}
+    for key, spec in search.items():
+        node: Any = base
+        for part in key.split("."):
+            if not (isinstance(node, Mapping) and part in node):
+                raise SweepConfigError(f"{source}: evaluate_base_first: the training config sets no {key}")
+            node = node[part]
+        kind, args = next(iter(spec.items()))
+        inside = node in args if kind in ("choice", "grid") else args[0] <= node <= args[1]
+        if not inside:
+            raise SweepConfigError(
+                f"{source}: evaluate_base_first: the training config's {key} = {node!r} lies outside {spec}"
+            )
+        values[key] = node
+    return values
 
 
 def plan_study(path: Path, seeds: Sequence[int], overrides: Sequence[str], folder: Path, stop: bool) -> Plan:
@@ -462,7 +487,7 @@ def _tune_config(plan: Plan, concurrency: int | None) -> Any:
         try:
             from ray.tune.search.optuna import OptunaSearch
 
-            search_alg = OptunaSearch(seed=sweep["seed"])
+            search_alg = OptunaSearch(seed=sweep["seed"], points_to_evaluate=sweep["points_to_evaluate"] or None)
         except (ImportError, AssertionError):
             raise SweepConfigError("search_algorithm: optuna needs optuna: pip install -e '.[sweep]'") from None
     else:
@@ -470,7 +495,9 @@ def _tune_config(plan: Plan, concurrency: int | None) -> Any:
 
         # Given as an instance, it limits the trials at once itself (Tune's max_concurrent_trials would not).
         search_alg = BasicVariantGenerator(
-            random_state=sweep["seed"], max_concurrent=concurrency or sweep["max_concurrent_trials"] or 0
+            random_state=sweep["seed"],
+            max_concurrent=concurrency or sweep["max_concurrent_trials"] or 0,
+            points_to_evaluate=sweep["points_to_evaluate"] or None,
         )
     spec = dict(sweep["scheduler"])
     kind = spec.pop("type")

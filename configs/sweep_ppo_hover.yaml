@@ -20,3 +20,4 @@ num_samples: 24
 max_concurrent_trials: 2       # trials at once (each takes one CPU); omit for one per CPU of the cluster
 scheduler: {type: asha, time_attr: train_seconds, max_t: 60, grace_period: 5, reduction_factor: 3}
 seed: 0                        # the search algorithm's seed
+evaluate_base_first: true      # the first trial is the training config itself: the baseline to beat

@@ -98,6 +98,10 @@ def local_ray():
         ({"scheduler": {"type": "asha", "max_t": 10, "grace_period": 20}}, r"grace_period <= max_t"),
         ({"scheduler": {"type": "hyperband"}}, r"scheduler must be a mapping with type asha \| median \| none"),
         ({"set": ["n_envs=0"]}, r"'n_envs' .* must be a positive integer"),
+        (
+            {"evaluate_base_first": True, "search": {"n_epochs": {"choice": [3, 4]}}},
+            r"evaluate_base_first: the training config's n_epochs = 2 lies outside \{'choice': \[3, 4\]\}",
+        ),
     ],
 )
 def test_bad_sweep_configs_fail_in_one_line_before_ray_starts(tmp_path, monkeypatch, capsys, changes, match):
@@ -228,6 +232,7 @@ def test_a_killed_sweep_resumes_its_unfinished_trial_and_finishes(local_ray, tmp
         set=[*TINY, "n_timesteps=8192"],
         search={"learning_rate": {"loguniform": [1.0e-3, 1.0e-2]}},
         search_algorithm="optuna",
+        evaluate_base_first=True,
         num_samples=2,
         scheduler={"type": "none"},
     )
@@ -263,6 +268,9 @@ def test_a_killed_sweep_resumes_its_unfinished_trial_and_finishes(local_ray, tmp
     rows = out["rows"]
     assert len(rows) == 2 and {r["status"] for r in rows} == {"finished"}
     assert all(r["timesteps"] == 8192 and r["evaluations"] == 8 for r in rows)
+    # The first trial was the training config's own learning rate; the second one TPE's proposal.
+    assert load_config(killed_run / "config.yaml")["learning_rate"] == load_config(DEFAULT_CONFIG)["learning_rate"]
+    assert sorted(r["learning_rate"] == 5.0e-3 for r in rows) == [False, True]
     resumed = json.loads((killed_run / "metrics.json").read_text())["training"]
     assert resumed["resumes"] == 1 and resumed["num_timesteps"] == 8192
     assert resumed["evaluations"][: len(killed["evaluations"])] == killed["evaluations"]
