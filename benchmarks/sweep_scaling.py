@@ -42,7 +42,7 @@ def run(concurrency: int, trials: int, timesteps: int, output_dir: str) -> dict[
         "--output-dir",
         output_dir,
         "--name",
-        f"concurrent{concurrency}",
+        f"run{len(os.listdir(output_dir))}-concurrent{concurrency}",
     ]
     load_before = os.getloadavg()[0]
     with contextlib.redirect_stdout(io.StringIO()):
