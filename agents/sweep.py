@@ -537,8 +537,6 @@ def run_tune(plan: Plan, *, resume: bool, concurrency: int | None = None, verbos
 
     experiment = Path(plan.folder) / "tune"
     if resume:
-        if not tune.Tuner.can_restore(str(experiment)):
-            raise SweepConfigError(f"--resume {plan.folder}: Tune saved no experiment in {experiment} to restore")
         tuner = tune.Tuner.restore(str(experiment), _trainable(plan), resume_unfinished=True, resume_errored=True)
     else:
         # A criterion met ends a sweep trial: its objective is final. A study trains each seed as asked.
@@ -830,6 +828,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             folder = _new_folder(args.output_dir, args.name, config.stem)
             plan = plan_sweep(config, args.set, folder, num_samples=args.num_samples)
         _require_ray()
+        if args.resume is not None:
+            from ray import tune
+
+            if not tune.Tuner.can_restore(str(args.resume / "tune")):
+                raise SweepConfigError(f"--resume {args.resume}: Tune saved no experiment in it to restore")
     except SweepConfigError as err:
         parser.error(str(err))
 

@@ -125,10 +125,23 @@ def test_bad_seeds_and_a_training_config_given_as_a_sweep_fail_in_one_line(tmp_p
         (["--seeds", "999990-999999", *out], "overlaps the EVAL_SEED episodes"),
         (["--config", str(DEFAULT_CONFIG), *out], "a training config? give --seeds for a study"),
         (["--resume", str(tmp_path)], "not a sweep folder of agents.sweep"),
+        (["--resume", str(_planned_only(tmp_path))], "Tune saved no experiment in it to restore"),
     ]:
         with pytest.raises(SystemExit):
             main(argv)
         assert match in capsys.readouterr().err.strip().splitlines()[-1]
+
+
+def _planned_only(tmp_path: Path) -> Path:
+    """A sweep folder whose command was killed before Tune saved anything: a plan.json only."""
+    folder = tmp_path / "planned"
+    folder.mkdir()
+    (folder / "plan.json").write_text(
+        json.dumps(
+            {"kind": "study", "folder": str(folder), "base": {}, "config_path": str(DEFAULT_CONFIG), "overrides": []}
+        )
+    )
+    return folder
 
 
 def test_seed_lists_ranges_and_distributions():
