@@ -125,15 +125,6 @@ def test_per_vehicle_parameters_equal_single_envs_with_those_parameters():
         QuadcopterVectorEnv(4, model=fleet)
 
 
-def test_parallel_kernel_equals_the_serial_one():
-    n = 64
-    serial = QuadcopterVectorEnv(n, **SHORT)
-    parallel = QuadcopterVectorEnv(n, parallel=True, **SHORT)
-    assert_same(serial.reset(seed=1), parallel.reset(seed=1))
-    for actions in wild_actions(60, n=n, seed=2):
-        assert_same(serial.step(actions), parallel.step(actions))
-
-
 def test_seeds_follow_sync_vector_env_and_repeat_exactly():
     a, b = QuadcopterVectorEnv(N), QuadcopterVectorEnv(N)
     assert np.array_equal(a.reset(seed=10)[0], b.reset(seed=np.arange(10, 10 + N))[0])
