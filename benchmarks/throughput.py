@@ -15,7 +15,9 @@ Prints a Markdown table (``--json PATH`` also writes every figure as JSON), medi
 - ``threads``: serial against ``parallel=True`` (as shipped: threads only for batches that pay for them) and
   the threaded kernel itself, at N = 128, 1024, 4096, on the machine as it is and beside a CPU hog
   (``python -c 'while 1: pass'``, started and ended here);
-- ``sb3_ppo``: SB3 PPO's whole loop (rollouts and updates) through the adapter, env-steps/s.
+- ``sb3_ppo``: SB3 PPO's whole loop (rollouts and updates) through the adapter, env-steps/s;
+- ``realism_options``: the serial vector env at N = 1, 128, 4096 with every realism option off and on
+  (:data:`REALISM_ALL_ON`), and their ratio.
 
 Every env figure does all the work the env promises: substeps, observation, reward terms, termination checks,
 autoreset (same-step, as SB3 uses) and infos. Actions are uniform random in [-1, 1] (drawn before timing), so
@@ -76,6 +78,7 @@ def main() -> None:
         "rk4_step": lambda: rk4_step_figures(run, c),
         "threads": lambda: thread_figures(run, c),
         "sb3_ppo": lambda: ppo_figures(args, run, c),
+        "realism_options": lambda: realism_option_figures(run, c),
     }
     chosen = args.only or [name for name in sections if not (name == "sb3_ppo" and args.skip_ppo)]
     unknown = sorted(set(chosen) - set(sections))
@@ -467,6 +470,40 @@ def thread_figures(run: Run, c: CLimit) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------------------------------
+# Realism options: every option on against every option off
+
+
+#: Every realism option on (docs/model.md section 11): the cf2x airframe with motor lag, a constant and a
+#: gust disturbance, rotation-matrix observations with noise, a 2-step delay, a 32-action history and
+#: per-episode randomisation.
+REALISM_ALL_ON: dict[str, Any] = {
+    "model": "cf2x",
+    "disturbance": {"force_sigma_N": 0.0132, "torque_sigma_Nm": 2.65e-5, "gust_sigma_N": 0.005, "gust_tau_s": 0.3},
+    "observation": "rotation_matrix",
+    "action_history": 32,
+    "observation_noise": "l2f",
+    "observation_delay_steps": 2,
+    "randomize": "cf2x",
+}
+
+
+def realism_option_figures(run: Run, c: CLimit, sizes: tuple[int, ...] = (1, 128, 4096)) -> dict[str, Any]:
+    """Serial vector env ``step`` with every realism option off (the defaults) and on, interleaved per repeat
+    so both see the same load; the "on" rows note their ratio to "off" at the same N."""
+    envs = {(mode, n): make_vec(n, **kwargs) for mode, kwargs in (("off", {}), ("on", REALISM_ALL_ON)) for n in sizes}
+    rates = {key: Rate(key[1], DEFAULT_SUBSTEPS) for key in envs}
+    for _ in range(run.repeats):
+        for n in sizes:
+            c.sample(n, DEFAULT_SUBSTEPS, run.seconds)
+            for mode in ("off", "on"):
+                rates[(mode, n)].rates.append(time_vector_env(envs[(mode, n)], run.seconds)[0])
+    for n in sizes:
+        on, off = rates[("on", n)], rates[("off", n)]
+        on.extra = {"on_over_off": round(median(on.rates) / median(off.rates), 3)}
+    return {mode: {f"N={n}": rates[(mode, n)] for n in sizes} for mode in ("off", "on")}
+
+
+# ----------------------------------------------------------------------------------------------------
 # SB3 PPO
 
 
@@ -552,7 +589,7 @@ def machine_info() -> dict[str, Any]:
     return info
 
 
-NOTE_KEYS = ("ratio_to_trivial_env", "ratio_to_serial", "threaded_share", "episode_ends_per_step")
+NOTE_KEYS = ("ratio_to_trivial_env", "ratio_to_serial", "threaded_share", "episode_ends_per_step", "on_over_off")
 
 
 def print_table(report: dict[str, Any]) -> None:

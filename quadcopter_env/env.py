@@ -13,15 +13,16 @@ import numpy as np
 
 from quadcopter_env._checks import positive_integer, real_number
 from quadcopter_env._first_use import announce_compilation
-from quadcopter_env.params import QuadParams, resolve_params
+from quadcopter_env.params import COLUMNS, FIELDS, P_IXX, P_IYY, P_IZZ, QuadParams, resolve_params
+from quadcopter_env.realism import KEYWORDS as REALISM_KEYWORDS
+from quadcopter_env.realism import V_DIST, V_HOVER_ACTION, V_MOTOR, V_OMEGA_HOVER, RealismSettings
 from quadcopter_env.rotations import (
     body_rates_from_euler_rates_s,
     euler_from_quat_s,
     quat_from_euler_s,
 )
-from quadcopter_env.simulator import first_bad_action, observe_kernel, step_kernel
+from quadcopter_env.simulator import begin_episode_kernel, first_bad_action, step_kernel
 from quadcopter_env.tasks import (
-    OBS_SIZE,
     REWARD_TERMS,
     TERMINATION_REASONS,
     HoverTask,
@@ -56,6 +57,7 @@ class EnvSettings:
     task: HoverTask = dataclasses.field(default_factory=HoverTask)
     reward_weights: RewardWeights = dataclasses.field(default_factory=RewardWeights)
     allow_coarse_rk4: bool = False  #: accept explicit substeps whose RK4 step exceeds MAX_RK4_STEP_S
+    realism: RealismSettings = dataclasses.field(default_factory=RealismSettings)
 
     def __post_init__(self) -> None:
         self.params.check_can_lift()
@@ -80,7 +82,9 @@ class EnvSettings:
         allow_coarse_rk4: bool = False,
         **task_kwargs: Any,
     ) -> EnvSettings:
-        """Build settings from the env's constructor keywords (task keywords go to :class:`HoverTask`)."""
+        """Build settings from the env's constructor keywords (task keywords go to :class:`HoverTask`, realism
+        keywords to :class:`~quadcopter_env.realism.RealismSettings`)."""
+        realism = {key: task_kwargs.pop(key) for key in REALISM_KEYWORDS if key in task_kwargs}
         fields = {f.name for f in dataclasses.fields(HoverTask)}
         unknown = sorted(set(task_kwargs) - fields)
         if unknown:
@@ -93,6 +97,7 @@ class EnvSettings:
                     "reward_weights",
                     "allow_coarse_rk4",
                     *sorted(fields),
+                    *REALISM_KEYWORDS,
                 ]
             )
             raise TypeError(f"unknown Quadcopter-v0 keyword(s) {unknown}; known keywords: {known}, render_mode")
@@ -104,6 +109,7 @@ class EnvSettings:
             task=HoverTask(**task_kwargs),
             reward_weights=RewardWeights.from_any(reward_weights),
             allow_coarse_rk4=allow_coarse_rk4,
+            realism=RealismSettings.from_kwargs(**realism),
         )
 
     @property
@@ -118,16 +124,28 @@ class EnvSettings:
 
     def kernel_arrays(self, n: int) -> dict[str, np.ndarray]:
         """The read-only arrays the step kernel takes for ``n`` vehicles."""
-        p = self.params
         return {
-            "params": p.as_array(n),
-            "hover_action": np.broadcast_to(hover_action(p.omega_hover, p.omega_min, p.omega_max), (n,)).astype(
-                np.float64
-            ),
+            "params": self.params.as_array(n),
+            "options": self.realism.options_array(self.params, self.dt),
             "target": np.tile(self.task.target_N, (n, 1)),
             "weights": self.reward_weights.as_array(),
             "limits": self.task.limits(),
         }
+
+    def vehicle_rows(self, n: int) -> np.ndarray:
+        """The ``(n, W)`` vehicle rows of the kernels (``V_*`` columns) for the nominal model, motors at hover."""
+        p = self.params
+        rows = np.zeros((n, self.realism.vehicle_width))
+        rows[:, : len(COLUMNS)] = p.as_array(n)
+        rows[:, V_HOVER_ACTION] = hover_action(p.omega_hover, p.omega_min, p.omega_max)
+        rows[:, V_OMEGA_HOVER] = p.omega_hover
+        rows[:, V_MOTOR : V_MOTOR + 4] = rows[:, V_OMEGA_HOVER, None]
+        return rows
+
+    @property
+    def obs_size(self) -> int:
+        """Length of one observation."""
+        return self.realism.obs_size
 
     def start_state(self, rng: np.random.Generator, options: Mapping[str, Any] | None) -> np.ndarray:
         """A start state: drawn from the task's start distribution, then overridden by ``reset`` options.
@@ -284,16 +302,21 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     The reward is the sum of named, weighted terms (weights from ``reward_weights``; each term is also in
     ``info["reward_<name>"]``):
 
-    | Term        | Value per step                                    | Default weight |
-    |-------------|---------------------------------------------------|----------------|
-    | alive       | ``+w`` while not terminated                       | 0.6            |
-    | position    | ``-w |p - p*|`` (m)                               | 1.0            |
-    | velocity    | ``-w |v|`` (m/s)                                  | 0.06           |
-    | attitude    | ``-w tilt`` (rad, c_z against n_z)                | 0.1            |
-    | yaw         | ``-w |c|`` (rad)                                  | 0.1            |
-    | body_rate   | ``-w |w_C|`` (rad/s)                              | 0.02           |
-    | effort      | ``-w |action - hover_action|^2``                  | 0.01           |
-    | crash       | ``-w`` on the terminating step                    | 10.0           |
+    | Term        | Value per step                                        | Default weight |
+    |-------------|-------------------------------------------------------|----------------|
+    | alive       | ``+w`` while not terminated                           | 1.5            |
+    | position    | ``-w min(|p - p*|, 1)`` (m)                           | 1.0            |
+    | velocity    | ``-w min(|v|, 2)`` (m/s)                              | 0.06           |
+    | attitude    | ``-w tilt`` (rad, c_z against n_z)                    | 0.1            |
+    | yaw         | ``-w min(|c|, 1)`` (rad)                              | 0.1            |
+    | body_rate   | ``-w min(|w_C|, 5)`` (rad/s)                          | 0.02           |
+    | effort      | ``-w min(|action - hover_action|^2, 1)``              | 0.01           |
+    | crash       | ``-w`` on the terminating step                        | 10.0           |
+
+    Surviving always pays: with the default weights the penalties of a step sum to at most 1.43 while flying
+    (the caps bound them; the tilt is below ``max_tilt_rad``), less than the alive bonus, so every step alive
+    earns at least 0.07 and the step a crash ends at most -10. The return rises with every step survived and,
+    at equal length, the closer the vehicle holds the target. The caps lie beyond the start distribution.
 
     ## Starting State
 
@@ -348,42 +371,66 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | start_body_rate_rad_s   | 1.0                  | start body-rate range (rad/s), scalar or 3            |
     | reward_weights          | see Rewards          | mapping of term name to weight, or ``RewardWeights``  |
     | render_mode             | None                 | None, or ``"rgb_array"``: ``render()`` returns an RGB frame |
+    | disturbance             | None                 | None, ``"l2f"``, mapping: constant force, torque, OU gust |
+    | observation             | ``"euler"``          | ``"euler"`` (12), ``"rotation_matrix"`` (18) or ``"imu"`` (12) |
+    | action_history          | 0                    | the last K actions appended to the observation, oldest first |
+    | observation_noise       | None                 | None, ``"l2f"`` or a mapping of Gaussian sigmas per component |
+    | observation_delay_steps | 0                    | the policy sees the measurement of k control steps ago |
+    | randomize               | None                 | None, ``"cf2x"``, mapping name -> (low, high) |
+    | imu                     | ±2000 dps, ±8 g      | ``SensorConfig`` of the ``"imu"`` observation          |
+
+    The realism keywords (docs/model.md section 11, :mod:`quadcopter_env.realism`) are off by default. With
+    ``model="cf2x"`` (X layout) the actions are the Bitcraze motors M1 front-right, M2 back-right, M3
+    back-left, M4 front-left. With them, ``info`` also holds ``disturbance`` (force N, frame N; torque N m,
+    frame C) and ``episode_params`` (the drawn model, ``params.COLUMNS`` order); ``state`` stays the truth.
 
     Unknown keywords and bad values raise at construction, naming the keyword; numbers must be real numbers
     (not text or booleans), counts integers.
 
     ## Version History
 
+    - v0, reward revision: alive bonus 0.6 -> 1.5 and every penalty quantity capped (distance 1 m, speed
+      2 m/s, yaw 1 rad, body rate 5 rad/s, effort 1), so that every step alive earns more than a crash. Under
+      the first weights (unbounded penalties) an agent more than 0.6 m from the target earned more by
+      crashing at once than by flying on. Same terms, info keys, spaces and dynamics.
     - v0: initial version.
     - v0, later: the native vector env's default autoreset mode is Gymnasium's default ``NEXT_STEP`` (was
       ``SAME_STEP``; the SB3 adapter asks for ``SAME_STEP`` itself, so training is unchanged) and
       ``DISABLED`` is supported; its ``max_episode_steps`` sets the episode length. ``substeps`` defaults to
       the fewest within :data:`MAX_RK4_STEP_S` for the ``control_hz`` given (4 at the default 100 Hz, so the
       default physics is bit for bit unchanged).
+    - v0, later: realism options as keywords (``disturbance``, ``observation``, ``action_history``,
+      ``observation_noise``, ``observation_delay_steps``, ``randomize``, ``imu``) and the ``cf2x`` preset, all
+      off by default: the default trajectories are bit for bit unchanged (tests/test_regression.py).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 100}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         self.settings = EnvSettings.from_kwargs(**kwargs)
+        self.settings.realism.check_params(self.settings.params)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": self.settings.control_hz}
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(self.settings.realism)
 
         s = self.settings
         self._kernel = s.kernel_arrays(1)
+        self._vehicle = s.vehicle_rows(1)
         self._h = s.dt / s.substeps
         self._x = np.zeros((1, 13))
         self._action = np.zeros((1, 4))
-        self._obs = np.zeros((1, OBS_SIZE), dtype=np.float32)
+        self._obs = np.zeros((1, s.obs_size), dtype=np.float32)
         self._terms = np.zeros((1, len(REWARD_TERMS)))
         self._reward = np.zeros(1)
         self._termination = np.zeros(1, dtype=np.int8)
         self._omega = np.zeros((1, 4))
         self._steps = 0
+        self._rows = np.zeros(1, dtype=np.int64)
+        self._rng_states = np.zeros(1, dtype=np.uintp)
+        self._next_double: Any = None
         self._was_reset = False
         self._spec: gym.envs.registration.EnvSpec | None = None
 
@@ -400,8 +447,13 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @property
     def params(self) -> QuadParams:
-        """The model's parameters."""
+        """The model's nominal parameters."""
         return self.settings.params
+
+    @property
+    def episode_params(self) -> QuadParams:
+        """The parameters of the current episode: the nominal ones, or those ``randomize`` drew."""
+        return params_from_row(self._vehicle[0], self.params)
 
     @property
     def state(self) -> np.ndarray:
@@ -414,11 +466,16 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         super().reset(seed=seed)
         announce_compilation("env")
         self._x[0] = self.settings.start_state(self.np_random, options)
+        self._bind_rng()
         self._steps = 0
+        k = self._kernel
+        begin_episode_kernel(
+            self._rows, self._x, k["params"], self._vehicle, k["options"], k["target"], self._next_double,
+            self._rng_states, self._obs,
+        )  # fmt: skip
         self._was_reset = True
-        self._omega[0] = self.params.omega_hover
+        self._omega[0] = self._vehicle[0, V_MOTOR : V_MOTOR + 4]
         self._terms[:] = 0.0
-        observe_kernel(self._x, self._kernel["target"], self._obs)
         return self._obs[0].copy(), self._info("")
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -427,10 +484,13 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self._action[0] = check_action_shape(action, (4,))
         if first_bad_action(self._action) >= 0:
             raise ValueError(f"action must be finite, got {action!r}")
+        if self._next_double is None:
+            self._bind_rng()
         k = self._kernel
         step_kernel(
-            self._x, self._action, k["params"], k["hover_action"], k["target"], self._h, self.settings.substeps,
-            k["weights"], k["limits"], self._obs, self._terms, self._reward, self._termination, self._omega,
+            self._x, self._action, self._vehicle, k["options"], k["target"], self._h, self.settings.substeps,
+            k["weights"], k["limits"], self._next_double, self._rng_states, self._obs, self._terms, self._reward,
+            self._termination, self._omega,
         )  # fmt: skip
         self._steps += 1
         code = int(self._termination[0])
@@ -444,7 +504,23 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         info["state"] = self._x[0].copy()
         info["motor_speeds_rad_s"] = self._omega[0].copy()
         info["termination"] = reason
+        realism = self.settings.realism
+        if realism.disturbance is not None:
+            info["disturbance"] = self._vehicle[0, V_DIST : V_DIST + 6].copy()
+        if realism.randomize is not None:
+            info["episode_params"] = self._vehicle[0, : len(COLUMNS)].copy()
         return info
+
+    def _bind_rng(self) -> None:
+        """Point the kernel at the generator's C interface (the realism draws come from ``np_random``)."""
+        bit_generator = self.np_random.bit_generator
+        self._rng_states[0] = bit_generator.ctypes.state_address
+        self._next_double = bit_generator.ctypes.next_double
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_next_double"] = None  # C addresses are per process: bound again on the next reset or step
+        return state
 
     def render(self) -> np.ndarray | None:
         """With ``render_mode="rgb_array"``: the current state drawn without a display, ``(H, W, 3)`` uint8."""
@@ -459,6 +535,25 @@ _REWARD_KEYS = tuple(f"reward_{name}" for name in REWARD_TERMS)  # info keys, bu
 _OBS_LOW = np.array([-np.pi, -np.pi / 2, -np.pi] + [-np.inf] * 9, dtype=np.float32)
 
 
-def observation_space() -> gym.spaces.Box:
-    """The observation space of one vehicle: Euler angles bounded by their branch, the rest unbounded."""
-    return gym.spaces.Box(_OBS_LOW, -_OBS_LOW, dtype=np.float32)
+def observation_space(realism: RealismSettings | None = None) -> gym.spaces.Box:
+    """The observation space of one vehicle.
+
+    Euler angles are bounded by their branch and rotation-matrix entries by 1 (without noise, which may
+    push them beyond), the action history by the action space; the rest is unbounded.
+    """
+    realism = realism or RealismSettings()
+    low = np.full(realism.obs_size, -np.inf, dtype=np.float32)
+    noisy = realism.observation_noise is not None
+    if realism.observation == "euler" and not noisy:
+        low[:12] = _OBS_LOW
+    elif realism.observation == "rotation_matrix" and not noisy:
+        low[:9] = -1.0
+    low[realism.measurement_size :] = -1.0
+    return gym.spaces.Box(low, -low, dtype=np.float32)
+
+
+def params_from_row(row: np.ndarray, nominal: QuadParams) -> QuadParams:
+    """The :class:`QuadParams` of one packed row (``COLUMNS``), layout from ``nominal``."""
+    fields = {name: float(row[j]) for j, name in enumerate(FIELDS)}
+    inertia = None if row[P_IXX] == 0.0 else (float(row[P_IXX]), float(row[P_IYY]), float(row[P_IZZ]))
+    return QuadParams(**fields, layout=nominal.layout, inertia=inertia, source=nominal.source)
