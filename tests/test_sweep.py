@@ -69,9 +69,13 @@ def sweep_file(tmp_path: Path, name: str = "sweep.yaml", **changes) -> Path:
 
 @pytest.fixture(scope="module")
 def local_ray():
+    # ray.init installs its own SIGTERM handler and shutdown leaves it: restore ours for the tests after these.
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     ray.init(address="local", num_cpus=2, include_dashboard=False, object_store_memory=LOCAL_OBJECT_STORE_BYTES)
     yield
     ray.shutdown()
+    for s, handler in handlers.items():
+        signal.signal(s, handler)
 
 
 # ----------------------------------------------------------------------------------------------------
