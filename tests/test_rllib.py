@@ -6,6 +6,8 @@ start-up takes most of this test's time.
 
 from __future__ import annotations
 
+import signal
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -30,6 +32,7 @@ def test_one_rllib_iteration_records_each_crash_in_the_last_observation():
     pytest.importorskip("ray.rllib")
     from examples.rllib_ppo import build_config
 
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, configure_logging=False)
     try:
         config = build_config(
@@ -42,6 +45,8 @@ def test_one_rllib_iteration_records_each_crash_in_the_last_observation():
             algo.stop()
     finally:
         ray.shutdown()
+        for sig, handler in handlers.items():  # ray.init installs its own; later tests need the defaults
+            signal.signal(sig, handler)
     # The untrained policy crashes within a few dozen steps: many terminated episodes in 2048 env steps.
     assert runners["terminated_episodes"] >= 20
     assert runners["terminated_last_obs_past_limits"] == runners["terminated_episodes"]
