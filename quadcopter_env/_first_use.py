@@ -28,7 +28,7 @@ def kernels_of(kind: str) -> tuple[Any, ...]:
 
     common = (simulator.observe_kernel, simulator.first_bad_action)
     if kind == "env":
-        return (simulator.step_kernel, tasks.start_state_s, *common)
+        return (simulator.step_kernel, simulator.begin_episode_kernel, tasks.start_state_s, simulator.first_bad_action)
     if kind == "vector env":
         return (simulator.vector_step_kernel, simulator.draw_start_kernel, *common)
     return (simulator.vector_step_kernel_parallel, simulator.draw_start_kernel, *common)

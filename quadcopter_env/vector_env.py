@@ -3,30 +3,37 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import os
+import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, ClassVar, NamedTuple
 
 import gymnasium as gym
+import numba
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from quadcopter_env._first_use import announce_compilation
-from quadcopter_env.env import EnvSettings, check_action_shape, observation_space
-from quadcopter_env.params import FIELDS, QuadParams
+from quadcopter_env.env import EnvSettings, check_action_shape, observation_space, params_from_row
+from quadcopter_env.params import COLUMNS, FIELDS, QuadParams
+from quadcopter_env.realism import V_DIST, V_MOTOR
 from quadcopter_env.simulator import (
     VectorFinal,
     VectorModel,
     VectorState,
     VectorStepOut,
+    begin_episode_kernel,
     draw_start_kernel,
     first_bad_action,
     observe_kernel,
     vector_step_kernel,
     vector_step_kernel_parallel,
 )
-from quadcopter_env.tasks import OBS_SIZE, REWARD_TERMS, TERMINATION_REASONS
+from quadcopter_env.tasks import REWARD_TERMS, TERMINATION_REASONS
 
 _REASONS = np.array(TERMINATION_REASONS, dtype=object)
 
@@ -55,8 +62,9 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     ## Spaces
 
-    ``single_observation_space`` is ``Box(float32, (12,))``, ``single_action_space`` ``Box(-1, 1, (4,),
-    float32)``; ``observation_space`` and ``action_space`` batch them to ``(N, 12)`` and ``(N, 4)``.
+    ``single_observation_space`` is ``Box(float32, (12,))`` (other sizes with the realism observation keywords),
+    ``single_action_space`` ``Box(-1, 1, (4,), float32)``; ``observation_space`` and ``action_space`` batch
+    them to ``(N, 12)`` and ``(N, 4)``.
     ``step`` takes actions of shape ``(N, 4)``; a wrong shape or a NaN/inf raises ``ValueError`` (naming the
     sub-env) before any vehicle moves.
 
@@ -102,10 +110,24 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     Per-vehicle parameter arrays give each vehicle its own model (domain randomisation as a broadcast).
     ``max_episode_steps=K`` (``gym.make_vec("Quadcopter-v0", num_envs=N, max_episode_steps=K)``) makes every
     episode K steps long, shorter or longer than ``episode_seconds * control_hz``; ``spec.max_episode_steps``
-    shows the budget in use. ``parallel`` pays from about a thousand vehicles on
-    an idle machine. On a machine shared with busy processes, Numba's default OpenMP layer spins while it
-    waits and can run several times slower than serial: set ``OMP_WAIT_POLICY=passive`` (or
-    ``NUMBA_THREADING_LAYER=workqueue``) before the first step.
+    shows the budget in use.
+
+    ``parallel=True`` considers Numba's threads only when each gets at least
+    :data:`PARALLEL_MIN_VEHICLES_PER_THREAD` vehicles (decided at construction, from
+    ``numba.get_num_threads()``); smaller batches step on one thread, where waking the others costs more than
+    it saves. Larger ones step with the serial or the threaded kernel, whichever measured faster lately
+    (:class:`FasterKernel`), so that on a machine whose cores are busy they are not slower than serial.
+    Numba's default OpenMP threads spin while they wait, which on a shared machine made ``parallel=True`` up
+    to 100 times slower than serial; so, unless ``OMP_WAIT_POLICY`` or a Numba threading layer was chosen and
+    if Numba's threads have not started yet, the first parallel env sets ``OMP_WAIT_POLICY=passive`` (or,
+    when an OpenMP runtime is loaded already, as after ``import torch``, puts Numba's workqueue layer before
+    OpenMP). Exporting ``OMP_WAIT_POLICY=passive`` before Python starts works in every case.
+
+    The realism keywords (``disturbance``, ``observation``, ``action_history``, ``observation_noise``,
+    ``observation_delay_steps``, ``randomize``, ``imu``) apply to every sub-env; each sub-env draws its
+    disturbance, noise and parameters from its own generator inside the step kernel, so it still equals the
+    single env seeded ``seed + i``. ``infos`` then also hold ``disturbance`` ``(N, 6)`` and
+    ``episode_params`` ``(N, C)`` (``final_info`` does not: after an autoreset they describe the new episode).
 
     ``reset(options=...)`` takes the single env's options (applied to every reset sub-env) and
     ``reset_mask``, a ``(N,)`` bool array choosing which sub-envs to reset.
@@ -131,6 +153,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.num_envs = n = int(num_envs)
         self.settings = s = EnvSettings.from_kwargs(**kwargs)
+        s.realism.check_params(s.params)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
@@ -139,18 +162,27 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         if not isinstance(parallel, (bool, np.bool_)):
             raise ValueError(f"parallel must be True or False, got {parallel!r}")
         self.parallel = bool(parallel)
+        # parallel=True and a batch large enough: choose between the two kernels while stepping.
+        self._kernels = FasterKernel() if _threads_pay(n, self.parallel) else None
         self.metadata = {**self.metadata, "render_fps": s.control_hz, "autoreset_mode": self.autoreset_mode}
 
-        self.single_observation_space = observation_space()
+        self.single_observation_space = observation_space(s.realism)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
 
         self._model = _vector_model(s, n)
-        self._state = VectorState(x=np.zeros((n, 13)), steps=np.zeros(n, dtype=np.int64), uniform=np.zeros((n, 12)))
+        self._state = VectorState(
+            x=np.zeros((n, 13)), steps=np.zeros(n, dtype=np.int64), uniform=np.zeros((n, 12)), vehicle=s.vehicle_rows(n)
+        )
         self._h = s.dt / s.substeps
         self._action = np.zeros((n, 4))
-        self._final = _final_buffers(n)  # written by the kernel only for episodes that end
+        self._obs_size = s.obs_size
+        self._final = _final_buffers(n, s.obs_size)  # written by the kernel only for episodes that end
+        # The last observation of every sub-env (a reset returns it for the sub-envs it does not reset).
+        self._last_obs = np.zeros((n, s.obs_size), dtype=np.float32)
+        if not s.realism.any:
+            observe_kernel(self._state.x, self._model.target, self._last_obs)
         self._last_omega = np.zeros((n, 4))  # motor speeds of the last step or reset, for render()
         self._reset_first = np.zeros(n, dtype=bool)  # next-step autoreset: ended on the previous step
         self._started = np.zeros(n, dtype=bool)  # reset at least once
@@ -178,6 +210,18 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     def params(self) -> QuadParams:
         """The model's parameters (fields are scalars, or ``(N,)`` arrays for per-vehicle values)."""
         return self.settings.params
+
+    @property
+    def episode_params(self) -> QuadParams:
+        """The parameters of the current episodes, ``(N,)`` arrays: nominal, or those ``randomize`` drew.
+
+        ``QuadParams.inertia`` holds one vehicle's values, so with a randomised inertia scale it is sub-env 0's;
+        every sub-env's inertia is in the ``inertia_*`` columns of ``infos["episode_params"]``.
+        """
+        rows = self._state.vehicle[:, : len(COLUMNS)]
+        fields = {name: rows[:, j].copy() for j, name in enumerate(FIELDS)}
+        one = params_from_row(rows[0], self.params)
+        return dataclasses.replace(one, **fields) if self.settings.realism.randomize is not None else self.params
 
     @property
     def states(self) -> np.ndarray:
@@ -220,23 +264,29 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         for i, row_seed in zip(rows, _seed_list(seed, n)[rows], strict=True):
             if row_seed is not None or self._rngs[i] is None:
                 self._seed_row(i, row_seed)
+        self._last_obs = self._last_obs.copy()  # the old one may be a step's observation a caller keeps
+        m, st = self._model, self._state
         if options:
             # Exact start states: the single env's own option handling, once per reset sub-env.
             for i in rows:
-                self._state.x[i] = self.settings.start_state(self._rngs[i], options)
-            self._state.steps[rows] = 0
+                st.x[i] = self.settings.start_state(self._rngs[i], options)
+            st.steps[rows] = 0
+            begin_episode_kernel(
+                rows, st.x, m.params, st.vehicle, m.options, m.target, self._next_double, self._rng_states,
+                self._last_obs,
+            )  # fmt: skip
         else:
-            draw_start_kernel(*self._model, *self._state, rows, self._next_double, self._rng_states)
+            draw_start_kernel(*m, *st, rows, self._next_double, self._rng_states, self._last_obs)
         self._started[rows] = True
         self._reset_first[rows] = False
-        obs = np.empty((n, OBS_SIZE), dtype=np.float32)
-        observe_kernel(self._state.x, self._model.target, obs)
+        obs = self._last_obs.copy()
         k = rows.shape[0]
-        omega = np.repeat(self._model.omega_hover[rows, None], 4, axis=1)
+        omega = st.vehicle[rows, V_MOTOR : V_MOTOR + 4].copy()
         terms = np.zeros((k, len(REWARD_TERMS)))
         self._last_omega = self._last_omega.copy()  # the old one may be a step's info array a caller keeps
         self._last_omega[rows] = omega
         infos = _info_dict(terms, np.zeros(k, dtype=np.int8), self._state.x[rows], omega, rows, n)
+        self._realism_infos(infos, rows)
         return obs, infos
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
@@ -244,6 +294,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         out, rows, final = self.step_arrays(actions)
         n = self.num_envs
         infos = _info_dict(out.terms, out.termination, out.state, out.omega, None, n)
+        self._realism_infos(infos, None)
         if rows.shape[0]:
             ended = np.zeros(n, dtype=bool)
             ended[rows] = True
@@ -272,15 +323,20 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         bad = first_bad_action(self._action)
         if bad >= 0:
             raise ValueError(f"actions must be finite, got {np.asarray(actions)[bad]!r} for sub-env {bad}")
-        out = _new_out(self.num_envs)
+        out = _new_out(self.num_envs, self._obs_size)
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         # DISABLED: never set the next-step flags, so the kernel resets nothing.
-        kernel = vector_step_kernel_parallel if self.parallel else vector_step_kernel
+        choice = self._kernels
+        kernel = vector_step_kernel if choice is None else choice.next()
+        start = time.perf_counter()
         kernel(
             *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
             same_step, self._reset_first, self._next_double, self._rng_states, *out, *self._final,
         )  # fmt: skip
+        if choice is not None:
+            choice.record(time.perf_counter() - start)
         self._last_omega = out.omega
+        self._last_obs = out.obs
         ended = out.terminated | out.truncated
         if same_step:
             rows = np.flatnonzero(ended)
@@ -289,6 +345,20 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
                 self._reset_first = ended
             rows = np.zeros(0, dtype=np.int64)
         return VectorStep(out, rows, VectorFinal(*(buffer[rows] for buffer in self._final)))
+
+    def _realism_infos(self, infos: dict[str, Any], rows: np.ndarray | None) -> None:
+        """Add the disturbance and the drawn parameters (when those options are on) to ``infos``."""
+        realism, n, vehicle = self.settings.realism, self.num_envs, self._state.vehicle
+        extra = {}
+        if realism.disturbance is not None:
+            extra["disturbance"] = vehicle[:, V_DIST : V_DIST + 6]
+        if realism.randomize is not None:
+            extra["episode_params"] = vehicle[:, : len(COLUMNS)]
+        for key, values in extra.items():
+            if rows is None:
+                infos[key], infos[f"_{key}"] = values.copy(), np.ones(n, dtype=bool)
+            else:
+                infos[key], infos[f"_{key}"] = _spread(values[rows], rows, n), np.isin(np.arange(n), rows)
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """With ``render_mode="rgb_array"``: one frame per sub-env, as ``SyncVectorEnv`` returns them."""
@@ -339,6 +409,102 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 # ----------------------------------------------------------------------------------------------------
 # Helpers
 
+#: ``parallel=True`` spreads a step over Numba's threads only from this many vehicles per thread: waking a
+#: thread and joining it costs about as much as stepping a few hundred vehicles on a busy 2-core machine
+#: (``python benchmarks/throughput.py`` prints both kernels side by side, idle and beside a CPU hog).
+PARALLEL_MIN_VEHICLES_PER_THREAD = 512
+
+
+class FasterKernel:
+    """For ``parallel=True``: step with whichever vector kernel, serial or threaded, measured faster lately.
+
+    Both give the same results bit for bit; only their speed differs, and on a shared machine it changes with
+    the load: threads help on idle cores, but a thread waiting for a core held by another process holds up
+    the whole step (0.26x of serial measured at load 12 beside a CPU hog). So each step is timed, the kernel
+    in use keeps a moving average of its seconds per step, and the other one is tried for one step after a
+    wait that starts at :attr:`RETRY_FIRST` steps and doubles, up to :attr:`RETRY_MAX`, each time the trial
+    loses; a trial that wins takes over. A losing trial costs one slow step in up to a thousand.
+    """
+
+    RETRY_FIRST, RETRY_MAX = 4, 1024
+    SMOOTHING = 0.25  #: weight of the newest step in the moving average
+    KERNELS = (vector_step_kernel, vector_step_kernel_parallel)  #: index 0 serial, 1 threaded
+
+    def __init__(self, candidates: tuple[int, ...] = (0, 1)) -> None:
+        self.candidates = candidates  #: indices into KERNELS; one alone is always used
+        self.seconds = [math.inf, math.inf]  #: moving average of each kernel's seconds per step
+        self.calls = [0, 0]  #: steps each kernel took
+        self.current, self.trial = candidates[0], -1
+        self.wait = self.countdown = self.RETRY_FIRST
+
+    def next(self) -> Any:
+        """The kernel for this step; call :meth:`record` with its duration after it ran."""
+        self.countdown -= 1
+        self.trial = 1 - self.current if len(self.candidates) > 1 and self.countdown <= 0 else -1
+        index = self.current if self.trial < 0 else self.trial
+        self.calls[index] += 1
+        return self.KERNELS[index]
+
+    def record(self, seconds: float) -> None:
+        """The duration of the step just taken with the kernel :meth:`next` returned."""
+        if self.trial < 0:
+            mean = self.seconds[self.current]
+            self.seconds[self.current] = seconds if math.isinf(mean) else mean + self.SMOOTHING * (seconds - mean)
+            return
+        won = seconds < self.seconds[self.current]
+        self.seconds[self.trial] = seconds
+        if won:
+            self.current, self.wait = self.trial, self.RETRY_FIRST
+        else:
+            self.wait = min(2 * self.wait, self.RETRY_MAX)
+        self.countdown, self.trial = self.wait, -1
+
+
+def _threads_pay(n: int, parallel: bool) -> bool:
+    """Whether ``n`` vehicles step on Numba's threads: only if asked for and worth their cost.
+
+    Both vector kernels give the same results bit for bit, so the choice changes only the speed.
+    """
+    if not parallel:
+        return False
+    _prefer_sleeping_threads()  # before get_num_threads, which starts the threads
+    threads = numba.get_num_threads()
+    return threads > 1 and n >= PARALLEL_MIN_VEHICLES_PER_THREAD * threads
+
+
+def _prefer_sleeping_threads() -> None:
+    """Before Numba's threads start, unless the user chose how they run: make them sleep while they wait.
+
+    Numba's default OpenMP threads spin, which on a busy machine made ``parallel=True`` up to 100x slower
+    than serial. ``OMP_WAIT_POLICY=passive`` stops that, but the OpenMP runtime reads it once, when loaded;
+    if one is loaded already (PyTorch brings its own, which Numba's OpenMP layer then uses), Numba's
+    workqueue layer, whose threads always sleep, goes before OpenMP instead (TBB stays first, if installed).
+    """
+    try:
+        numba.threading_layer()
+        return  # the threads run already: nothing can change now
+    except ValueError:
+        pass
+    user_chose = numba.config.THREADING_LAYER != "default" or any(
+        key in os.environ for key in ("OMP_WAIT_POLICY", "NUMBA_THREADING_LAYER_PRIORITY")
+    )
+    if user_chose:
+        return
+    if _openmp_loaded():
+        # Both: Numba re-reads its settings from the environment when that changes.
+        os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = "tbb workqueue omp"
+        numba.config.THREADING_LAYER_PRIORITY = ["tbb", "workqueue", "omp"]
+    else:
+        os.environ["OMP_WAIT_POLICY"] = "passive"
+
+
+def _openmp_loaded() -> bool:
+    """Whether a GNU OpenMP runtime is loaded in this process already (Linux; elsewhere False)."""
+    try:
+        return "libgomp" in Path("/proc/self/maps").read_text()
+    except OSError:
+        return False
+
 
 def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
     try:
@@ -371,8 +537,7 @@ def _vector_model(settings: EnvSettings, n: int) -> VectorModel:
     k = settings.kernel_arrays(n)
     return VectorModel(
         params=k["params"],
-        hover_action=k["hover_action"],
-        omega_hover=np.broadcast_to(np.asarray(p.omega_hover, dtype=np.float64), (n,)).copy(),
+        options=k["options"],
         target=k["target"],
         weights=k["weights"],
         limits=k["limits"],
@@ -406,10 +571,10 @@ def _seed_list(seed: int | Sequence[int | None] | None, n: int) -> np.ndarray:
     return out
 
 
-def _new_out(n: int) -> VectorStepOut:
+def _new_out(n: int, obs_size: int) -> VectorStepOut:
     e = np.empty
     return VectorStepOut(
-        obs=e((n, OBS_SIZE), dtype=np.float32),
+        obs=e((n, obs_size), dtype=np.float32),
         reward=e(n),
         terminated=e(n, dtype=bool),
         truncated=e(n, dtype=bool),
@@ -420,9 +585,9 @@ def _new_out(n: int) -> VectorStepOut:
     )
 
 
-def _final_buffers(n: int) -> VectorFinal:
+def _final_buffers(n: int, obs_size: int) -> VectorFinal:
     return VectorFinal(
-        obs=np.zeros((n, OBS_SIZE), dtype=np.float32),
+        obs=np.zeros((n, obs_size), dtype=np.float32),
         terms=np.zeros((n, len(REWARD_TERMS))),
         termination=np.zeros(n, dtype=np.int8),
         state=np.zeros((n, 13)),
