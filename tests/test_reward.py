@@ -48,7 +48,8 @@ def test_returns_rise_from_crashing_to_hovering():
     weights = RewardWeights()
     returns = {name: fly(policy, weights, episodes=20)["mean_return"] for name, policy in table.items()}
     assert returns["hover"] > returns["random"]
-    survival = ["hover", "hover_then_lqr_100", "hover_then_lqr_60", "hover_then_lqr_30", "hover_then_lqr_10", "lqr"]
+    # (Not hover_then_lqr_100: an LQR taking over a vehicle tumbling after 1 s may crash it sooner than hover would.)
+    survival = ["hover", "hover_then_lqr_60", "hover_then_lqr_30", "hover_then_lqr_10", "lqr"]
     precision = ["lqr_offset_1.0", "lqr_offset_0.5", "lqr_offset_0.2", "lqr_offset_0.05", "lqr"]
     for ladder in (survival, precision):
         values = [returns[name] for name in ladder]
