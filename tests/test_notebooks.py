@@ -18,7 +18,13 @@ import nbformat
 import pytest
 
 NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
-EXPECTED = ("01_model.ipynb", "02_env.ipynb", "03_train_and_replay.ipynb", "04_realism.ipynb")
+EXPECTED = (
+    "01_model.ipynb",
+    "02_env.ipynb",
+    "03_train_and_replay.ipynb",
+    "04_realism.ipynb",
+    "05_robust_and_export.ipynb",
+)
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 KERNEL = "python3"
 WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"
