@@ -4,11 +4,15 @@
 ``gym.make("quadcopter_env:Quadcopter-v0")`` without a prior import.
 """
 
-from quadcopter_env.env import QuadcopterEnv
-from quadcopter_env.params import PRESETS, QuadParams, load_params
-from quadcopter_env.registration import ENV_IDS, register_envs
-from quadcopter_env.tasks import REWARD_TERMS, HoverTask, RewardWeights
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env._kernel_cache import drop_stale_kernels
+
+drop_stale_kernels()  # before any kernel is loaded from Numba's cache
+
+from quadcopter_env.env import QuadcopterEnv  # noqa: E402
+from quadcopter_env.params import PRESETS, QuadParams, load_params  # noqa: E402
+from quadcopter_env.registration import ENV_IDS, register_envs  # noqa: E402
+from quadcopter_env.tasks import REWARD_TERMS, HoverTask, RewardWeights  # noqa: E402
+from quadcopter_env.vector_env import QuadcopterVectorEnv  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = [

@@ -1,0 +1,56 @@
+"""Numba's kernel cache follows every source of the package, not only the file of each kernel."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from quadcopter_env import _kernel_cache
+from quadcopter_env._kernel_cache import PACKAGE_DIR, STAMP_NAME, drop_stale_kernels, sources_digest
+
+
+def copy_package(tmp_path: Path) -> Path:
+    package = tmp_path / "pkg"
+    package.mkdir()
+    for path in PACKAGE_DIR.glob("*.py"):
+        shutil.copy(path, package / path.name)
+    return package
+
+
+def test_cached_kernels_survive_while_the_sources_stay_the_same(tmp_path, monkeypatch):
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    package = copy_package(tmp_path)
+    assert not drop_stale_kernels(package)  # a fresh checkout: nothing to remove, the stamp is written
+    cache = package / "__pycache__"
+    assert (cache / STAMP_NAME).read_text() == sources_digest(package)
+    kernel = cache / "simulator.step_kernel-1.py311.nbi"
+    kernel.write_bytes(b"index")
+    assert not drop_stale_kernels(package)
+    assert kernel.exists()
+
+
+def test_an_edit_of_any_module_drops_every_cached_kernel(tmp_path, monkeypatch):
+    user_cache = tmp_path / "numba-cache"
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(user_cache))
+    package = copy_package(tmp_path)
+    drop_stale_kernels(package)
+    folders = _kernel_cache.cache_dirs(package)
+    assert folders[1] == user_cache / str(package).lstrip("/")
+    kept = folders[0] / "tasks.cpython-311.pyc"  # not a kernel: stays
+    kept.write_bytes(b"bytecode")
+    kernels = [folder / f"simulator.step_kernel-1.py311.{ext}" for folder in folders for ext in ("nbi", "nbc")]
+    for path in kernels:
+        path.write_bytes(b"machine code")
+    tasks = package / "tasks.py"  # the kernels inline its reward; simulator.py itself is unchanged
+    tasks.write_text(tasks.read_text() + "\n# edited\n")
+    assert drop_stale_kernels(package)
+    assert not any(path.exists() for path in kernels) and kept.exists()
+    assert all((folder / STAMP_NAME).read_text() == sources_digest(package) for folder in folders)
+
+
+def test_importing_the_package_stamps_its_cache():
+    code = "import quadcopter_env, quadcopter_env._kernel_cache as c; print(c.sources_digest())"
+    digest = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.strip()
+    assert (PACKAGE_DIR / "__pycache__" / STAMP_NAME).read_text() == digest
