@@ -6,13 +6,17 @@ loaded back by rl-zoo3's own player.
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-pytest.importorskip("rl_zoo3")
+# Looked up, not imported: importing rl_zoo3 replaces gymnasium's TimeLimit for the whole process (its
+# gym_patches), which would change every later test's envs. It runs in subprocesses only.
+if importlib.util.find_spec("rl_zoo3") is None:
+    pytest.skip("rl_zoo3 is not installed (dev extra)", allow_module_level=True)
 
 ROOT = Path(__file__).resolve().parents[1]
 
