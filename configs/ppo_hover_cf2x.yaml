@@ -1,5 +1,7 @@
 # PPO that hovers the Crazyflie 2.x (cf2x preset: X airframe, identified asymmetric motor lag) robustly: trained
 # under the robust suite's perturbations (agents.evaluate --suite robust) with its own training seeds.
+# Status: seed 0 at the full budget hovers 37/100 on the robust suite and 0/100 on nominal cf2x (a steady
+# offset of about 6 cm; the criterion asks a mean under 5 cm): it does not pass yet. README "Robustness suites".
 env_id: Quadcopter-v0
 env:
   model: cf2x
