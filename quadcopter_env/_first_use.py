@@ -24,11 +24,11 @@ _announced: set[str] = set()
 
 def kernels_of(kind: str) -> tuple[Any, ...]:
     """The compiled functions an env of ``kind`` (a key of :data:`COMPILE_SECONDS`) calls from Python."""
-    from quadcopter_env import simulator, tasks
+    from quadcopter_env import simulator
 
     common = (simulator.observe_kernel, simulator.first_bad_action)
     if kind == "env":
-        return (simulator.step_kernel, simulator.begin_episode_kernel, tasks.start_state_s, simulator.first_bad_action)
+        return (simulator.single_step_kernel, simulator.single_reset_kernel)
     if kind == "vector env":
         return (simulator.vector_step_kernel, simulator.draw_start_kernel, *common)
     return (simulator.vector_step_kernel_parallel, simulator.draw_start_kernel, *common)

@@ -21,7 +21,17 @@ from quadcopter_env.rotations import (
     euler_from_quat_s,
     quat_from_euler_s,
 )
-from quadcopter_env.simulator import begin_episode_kernel, first_bad_action, step_kernel
+from quadcopter_env.simulator import (
+    INFO_SIZE,
+    W_CODE,
+    W_OMEGA,
+    W_TERMS,
+    WORK_SIZE,
+    next_double_address,
+    single_constants,
+    single_reset_kernel,
+    single_step_kernel,
+)
 from quadcopter_env.tasks import (
     REWARD_TERMS,
     TERMINATION_REASONS,
@@ -411,18 +421,22 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self._kernel = s.kernel_arrays(1)
         self._vehicle = s.vehicle_rows(1)
         self._h = s.dt / s.substeps
+        k = self._kernel
+        self._constants = single_constants(
+            self._h, s.substeps, k["target"][0], k["limits"], k["weights"], k["options"], s.task.start_ranges(),
+            k["params"],
+        )  # fmt: skip
         self._x = np.zeros((1, 13))
-        self._action = np.zeros((1, 4))
-        self._obs = np.zeros((1, s.obs_size), dtype=np.float32)
-        self._terms = np.zeros((1, len(REWARD_TERMS)))
-        self._reward = np.zeros(1)
-        self._termination = np.zeros(1, dtype=np.int8)
-        self._omega = np.zeros((1, 4))
+        self._work = np.zeros(WORK_SIZE)  # W_* columns: clipped action, reward terms, reward, motor speeds
+        self._obs_size = s.obs_size
         self._steps = 0
-        self._rows = np.zeros(1, dtype=np.int64)
+        self._max_steps = s.max_steps
         self._rng_states = np.zeros(1, dtype=np.uintp)
-        self._next_double: Any = None
+        self._next_double: int | None = None
+        self._bound: Any = None  # the bit generator the kernels draw from
         self._was_reset = False
+        # info keys besides the reward terms, by realism option
+        self._extra_info = (s.realism.disturbance is not None, s.realism.randomize is not None)
         self._spec: gym.envs.registration.EnvSpec | None = None
 
     @property
@@ -456,57 +470,69 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         announce_compilation("env")
-        self._x[0] = self.settings.start_state(self.np_random, options)
+        draw = options is None  # else: the start state with the options applied, drawn the same way
+        if not draw:
+            self._x[0] = self.settings.start_state(self.np_random, options)
         self._bind_rng()
         self._steps = 0
-        k = self._kernel
-        begin_episode_kernel(
-            self._rows, self._x, k["params"], self._vehicle, k["options"], k["target"], self._next_double,
-            self._rng_states, self._obs,
+        obs = np.empty(self._obs_size, dtype=np.float32)
+        block = np.empty(INFO_SIZE)
+        single_reset_kernel(
+            draw, self._x, self._vehicle, self._constants, self._work, self._next_double, self._rng_states, obs,
+            block,
         )  # fmt: skip
         self._was_reset = True
-        self._omega[0] = self._vehicle[0, V_MOTOR : V_MOTOR + 4]
-        self._terms[:] = 0.0
-        return self._obs[0].copy(), self._info("")
+        return obs, self._info(block, "")[1]
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._was_reset:
             raise RuntimeError("call reset() before step(): the env has no state yet")
-        self._action[0] = check_action_shape(action, (4,))
-        if first_bad_action(self._action) >= 0:
-            raise ValueError(f"action must be finite, got {action!r}")
+        given = action
+        if not (
+            type(action) is np.ndarray
+            and action.shape == (4,)
+            and (action.dtype == np.float32 or action.dtype == np.float64)
+            and action.flags.c_contiguous
+        ):
+            action = check_action_shape(action, (4,))  # a new float64 array, or a ValueError saying why not
         if self._next_double is None:
             self._bind_rng()
-        k = self._kernel
-        step_kernel(
-            self._x, self._action, self._vehicle, k["options"], k["target"], self._h, self.settings.substeps,
-            k["weights"], k["limits"], self._next_double, self._rng_states, self._obs, self._terms, self._reward,
-            self._termination, self._omega,
+        # New arrays each step, written by the kernel: a caller may keep every observation and info.
+        obs = np.empty(self._obs_size, dtype=np.float32)
+        block = np.empty(INFO_SIZE)
+        code = single_step_kernel(
+            action, self._x, self._vehicle, self._constants, self._work, self._next_double, self._rng_states, obs,
+            block,
         )  # fmt: skip
+        if code < 0:
+            raise ValueError(f"action must be finite, got {given!r}")
         self._steps += 1
-        code = int(self._termination[0])
-        truncated = self._steps >= self.settings.max_steps
-        info = self._info(TERMINATION_REASONS[code])
-        return self._obs[0].copy(), float(self._reward[0]), code != 0, truncated, info
+        reward, info = self._info(block, TERMINATION_REASONS[code])
+        return obs, reward, code != 0, self._steps >= self._max_steps, info
 
-    def _info(self, reason: str) -> dict[str, Any]:
-        terms = self._terms[0]
-        info: dict[str, Any] = dict(zip(_REWARD_KEYS, terms.tolist(), strict=True))
-        info["state"] = self._x[0].copy()
-        info["motor_speeds_rad_s"] = self._omega[0].copy()
-        info["termination"] = reason
-        realism = self.settings.realism
-        if realism.disturbance is not None:
+    def _info(self, block: np.ndarray, reason: str) -> tuple[float, dict[str, Any]]:
+        """The reward and the info dict of a step or reset; ``block`` is that call's own array (state, motor
+        speeds), so an info a caller keeps never changes."""
+        values = self._work[W_TERMS:W_OMEGA].tolist()  # the reward terms, then the reward
+        reward = values[-1]
+        values[-1] = block[:13]
+        values += (block[13:], reason)
+        info: dict[str, Any] = dict(zip(_INFO_KEYS, values, strict=True))
+        disturbance, randomize = self._extra_info
+        if disturbance:
             info["disturbance"] = self._vehicle[0, V_DIST : V_DIST + 6].copy()
-        if realism.randomize is not None:
+        if randomize:
             info["episode_params"] = self._vehicle[0, : len(COLUMNS)].copy()
-        return info
+        return reward, info
 
     def _bind_rng(self) -> None:
         """Point the kernel at the generator's C interface (the realism draws come from ``np_random``)."""
         bit_generator = self.np_random.bit_generator
+        if bit_generator is self._bound and self._next_double is not None:
+            return  # the same generator as at the last reset (a new seed makes a new one)
+        self._bound = bit_generator
         self._rng_states[0] = bit_generator.ctypes.state_address
-        self._next_double = bit_generator.ctypes.next_double
+        self._next_double = next_double_address(bit_generator)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -519,10 +545,10 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             return None
         from quadcopter_env.render import render_frame
 
-        return render_frame(self._x[0], self._omega[0], self.params, self.settings.task)
+        return render_frame(self._x[0], self._work[W_OMEGA:W_CODE], self.params, self.settings.task)
 
 
-_REWARD_KEYS = tuple(f"reward_{name}" for name in REWARD_TERMS)  # info keys, built once
+_INFO_KEYS = (*(f"reward_{name}" for name in REWARD_TERMS), "state", "motor_speeds_rad_s", "termination")
 _OBS_LOW = np.array([-np.pi, -np.pi / 2, -np.pi] + [-np.inf] * 9, dtype=np.float32)
 
 

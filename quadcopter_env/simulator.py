@@ -9,7 +9,8 @@ are bit for bit the same.
 
 Autoreset draws each new start state inside the kernel from the sub-env's own ``np.random.Generator``,
 through the bit generator's C interface (``bit_generator.ctypes``: ``next_double`` and ``state_address``,
-NumPy's documented route for Numba). ``-1 + 2 * next_double()`` is exactly what ``rng.uniform(-1, 1)``
+NumPy's documented route for Numba; the kernels take the function's address as an integer,
+:func:`next_double_address`). ``-1 + 2 * next_double()`` is exactly what ``rng.uniform(-1, 1)``
 computes, so the draws equal those of N single envs, and each generator's state advances as theirs would.
 The single env steps through the same interface with its own generator, so its realism draws (Gaussians
 by Marsaglia's polar method on those doubles: :func:`gauss_pair_s`) are the same numbers too.
@@ -23,11 +24,14 @@ step is the paper's, bit for bit as before the options existed.
 
 from __future__ import annotations
 
+import ctypes
 import math
 from typing import Any, NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
 from quadcopter_env.dynamics import advance_s, rk4_motor_s
 from quadcopter_env.params import (
@@ -68,6 +72,7 @@ from quadcopter_env.realism import (
     O_RANDOMIZE,
     O_RANGES,
     O_TORQUE_SIGMA,
+    OPTIONS_SIZE,
     V_DIST,
     V_DIST_CONST,
     V_GUST,
@@ -79,10 +84,49 @@ from quadcopter_env.realism import (
     V_RING_POS,
 )
 from quadcopter_env.rotations import euler_from_quat_s
-from quadcopter_env.tasks import motor_speed_s, observe_s, reward_s, start_state_s, termination_code_s, tilt_s
+from quadcopter_env.tasks import (
+    REWARD_TERMS,
+    motor_speed_s,
+    observe_s,
+    reward_s,
+    start_state_s,
+    termination_code_s,
+    tilt_s,
+)
 
 _NUM_COLUMNS = len(COLUMNS)
 _DEG_PER_RAD = 180.0 / math.pi  # as quadcopter_env.sensors
+
+
+def next_double_address(bit_generator: np.random.BitGenerator) -> int:
+    """The address of ``bit_generator``'s C ``next_double`` function, as the kernels take it."""
+    return ctypes.cast(bit_generator.ctypes.next_double, ctypes.c_void_p).value
+
+
+@intrinsic
+def _call_next_double(typingctx: Any, function: Any, state: Any) -> Any:
+    """``next_double(state)`` through the C function at the integer address ``function``.
+
+    The kernels take the address as an integer rather than the ``ctypes`` function object: Numba unboxes
+    that object through Python (``ctypes.cast``) on every call, about 6 us, more than a single env's step.
+    """
+    if not (isinstance(function, types.Integer) and isinstance(state, types.Integer)):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        byte_pointer = ir.IntType(8).as_pointer()
+        function_type = ir.FunctionType(ir.DoubleType(), [byte_pointer])
+        callee = builder.inttoptr(args[0], function_type.as_pointer())
+        return builder.call(callee, [builder.inttoptr(args[1], byte_pointer)])
+
+    return types.float64(function, state), codegen
+
+
+@njit(cache=True, inline="always")
+def next_double_s(next_double: int, state: int) -> float:
+    """A uniform double in [0, 1) from the generator whose state is at ``state`` (``next_double``: the
+    address of its C function, :func:`next_double_address`): what ``rng.random()`` returns, bit for bit."""
+    return _call_next_double(next_double, state)
 
 
 @njit(cache=True)
@@ -99,8 +143,8 @@ def first_bad_action(action: np.ndarray) -> int:
 def gauss_pair_s(next_double: Any, state: Any) -> tuple[float, float]:
     """Two independent standard normal draws from the generator's doubles (Marsaglia's polar method)."""
     while True:
-        u = 2.0 * next_double(state) - 1.0
-        v = 2.0 * next_double(state) - 1.0
+        u = 2.0 * next_double_s(next_double, state) - 1.0
+        v = 2.0 * next_double_s(next_double, state) - 1.0
         s = u * u + v * v
         if 0.0 < s < 1.0:
             break
@@ -257,7 +301,7 @@ def _push_history_s(
 @njit(cache=True, inline="always")
 def _uniform_in_s(options: np.ndarray, j: int, next_double: Any, rng_state: Any) -> float:
     lo, hi = options[O_RANGES + 2 * j], options[O_RANGES + 2 * j + 1]
-    return lo + (hi - lo) * next_double(rng_state)
+    return lo + (hi - lo) * next_double_s(next_double, rng_state)
 
 
 @njit(cache=True, inline="always")
@@ -452,6 +496,125 @@ def step_kernel(
         )  # fmt: skip
 
 
+_NUM_TERMS = len(REWARD_TERMS)
+#: Columns of the single env's packed constants (:func:`single_constants`): RK4 step (s), substeps, target
+#: (m, N), termination limits, reward weights, the realism options (``O_*`` columns), the start ranges
+#: (:meth:`~quadcopter_env.tasks.HoverTask.start_ranges`, 4 x 3), the nominal model (``P_*`` columns).
+S_H, S_SUBSTEPS, S_TARGET, S_LIMITS, S_WEIGHTS = 0, 1, 2, 5, 10
+S_OPTIONS = S_WEIGHTS + _NUM_TERMS
+S_RANGES = S_OPTIONS + OPTIONS_SIZE
+S_PARAMS = S_RANGES + 12
+#: Columns of the single env's work row: the clipped action, the weighted reward terms, the reward, the
+#: applied motor speeds (rad/s), the termination code, 12 uniform draws of a start state.
+W_ACTION, W_TERMS = 0, 4
+W_REWARD = W_TERMS + _NUM_TERMS
+W_OMEGA = W_REWARD + 1
+W_CODE = W_OMEGA + 4
+W_UNIFORM = W_CODE + 1
+WORK_SIZE = W_UNIFORM + 12
+#: Length of the single env's per-step info block: the state, then the motor speeds (rad/s).
+INFO_SIZE = 17
+
+
+def single_constants(
+    h: float,
+    substeps: int,
+    target: np.ndarray,
+    limits: np.ndarray,
+    weights: np.ndarray,
+    options: np.ndarray,
+    start_ranges: np.ndarray,
+    params: np.ndarray,
+) -> np.ndarray:
+    """The single env's read-only kernel inputs as one float64 row (``S_*`` columns)."""
+    parts = [[h, substeps], target, limits, weights, options, np.ravel(start_ranges), np.ravel(params)]
+    return np.concatenate(parts).astype(np.float64)
+
+
+@_kernel()
+def single_reset_kernel(
+    draw: bool,
+    x: np.ndarray,
+    vehicle: np.ndarray,
+    constants: np.ndarray,
+    work: np.ndarray,
+    next_double: Any,
+    rng_states: np.ndarray,
+    obs: np.ndarray,
+    info: np.ndarray,
+) -> None:
+    """Begin the single env's episode (:func:`begin_episode_s`): the arguments are those of
+    :func:`single_step_kernel`.
+
+    With ``draw``, first draw the start state into ``x`` from the generator, as
+    :meth:`~quadcopter_env.tasks.HoverTask.sample_start` does (``rng.uniform(-1, 1, 12)`` is ``-1 + 2 *
+    next_double()`` each, bit for bit); else ``x`` holds it already. Zeroes the reward terms, sets the motor
+    speeds to the hover speed, and writes the observation and the info block as a step does.
+    """
+    target = constants[S_TARGET : S_TARGET + 3].reshape((1, 3))
+    if draw:
+        u = work[W_UNIFORM : W_UNIFORM + 12]
+        for j in range(12):
+            u[j] = -1.0 + 2.0 * next_double_s(next_double, rng_states[0])
+        start_state_s(u, target[0], constants[S_RANGES:S_PARAMS].reshape((4, 3)), x[0])
+    params = constants[S_PARAMS : S_PARAMS + _NUM_COLUMNS].reshape((1, _NUM_COLUMNS))
+    begin_episode_s(
+        0, x, params, vehicle, constants[S_OPTIONS:S_RANGES], target, next_double, rng_states,
+        obs.reshape((1, obs.shape[0])),
+    )  # fmt: skip
+    for j in range(_NUM_TERMS):
+        work[W_TERMS + j] = 0.0
+    for j in range(13):
+        info[j] = x[0, j]
+    for j in range(4):
+        work[W_OMEGA + j] = info[13 + j] = vehicle[0, V_MOTOR + j]
+
+
+@_kernel()
+def single_step_kernel(
+    action: np.ndarray,
+    x: np.ndarray,
+    vehicle: np.ndarray,
+    constants: np.ndarray,
+    work: np.ndarray,
+    next_double: Any,
+    rng_states: np.ndarray,
+    obs: np.ndarray,
+    info: np.ndarray,
+) -> int:
+    """:func:`step_kernel` of one vehicle with its inputs packed into few arguments (Numba's dispatch costs
+    about 0.3 us per argument, as much as the rest of the env's Python per step).
+
+    Args:
+        action: ``(4,)`` the caller's action (float32 or float64), not modified.
+        x, vehicle: ``(1, 13)`` state and ``(1, W)`` vehicle row, updated in place.
+        constants: :func:`single_constants`.
+        work: ``(WORK_SIZE,)`` float64 (``W_*`` columns), written.
+        next_double, rng_states: the C interface of the env's generator.
+        obs: ``(obs_size,)`` float32, written: the observation.
+        info: ``(INFO_SIZE,)`` float64, written: the state after the step, then the motor speeds (rad/s).
+
+    Returns the termination code (0 while flying), or -1, with nothing changed, if the action is not finite.
+    """
+    for j in range(4):
+        if not np.isfinite(action[j]):
+            return -1
+    for j in range(4):
+        work[W_ACTION + j] = action[j]
+    target = constants[S_TARGET : S_TARGET + 3].reshape((1, 3))
+    step_vehicle_s(
+        0, x, work[W_ACTION : W_ACTION + 4].reshape((1, 4)), vehicle, constants[S_OPTIONS:S_RANGES], target,
+        constants[S_H], int(constants[S_SUBSTEPS]), constants[S_WEIGHTS:S_OPTIONS], constants[S_LIMITS:S_WEIGHTS],
+        next_double, rng_states, obs.reshape((1, obs.shape[0])), work[W_TERMS:W_REWARD].reshape((1, _NUM_TERMS)),
+        work[W_REWARD:W_OMEGA], work[W_CODE:WORK_SIZE], work[W_OMEGA:W_CODE].reshape((1, 4)),
+    )  # fmt: skip
+    for j in range(13):
+        info[j] = x[0, j]
+    for j in range(4):
+        info[13 + j] = work[W_OMEGA + j]
+    return int(work[W_CODE])
+
+
 @njit(cache=True)
 def observe_kernel(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> None:
     """Euler observations ``(N, 12)`` of states ``(N, 13)``; the same function the step uses."""
@@ -545,7 +708,7 @@ def draw_start_s(
     """Draw the start state of vehicle ``i`` from its own generator into ``x[i]``; zero its step counter."""
     u = uniform[i]
     for j in range(12):
-        u[j] = -1.0 + 2.0 * next_double(rng_states[i])  # rng.uniform(-1.0, 1.0), bit for bit
+        u[j] = -1.0 + 2.0 * next_double_s(next_double, rng_states[i])  # rng.uniform(-1.0, 1.0), bit for bit
     start_state_s(u, target[i], start_ranges, x[i])
     steps[i] = 0
 
@@ -602,6 +765,7 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
         substeps: int,
         max_steps: int,
         same_step: bool,
+        next_step: bool,
         reset_first: np.ndarray,
         next_double: Any,
         rng_states: np.ndarray,
@@ -618,7 +782,7 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
         final_termination: np.ndarray,
         final_state: np.ndarray,
         final_omega: np.ndarray,
-    ) -> None:
+    ) -> int:
         for i in loop(action.shape[0]):
             reset = reset_first[i]
             if not reset:
@@ -629,7 +793,9 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
                 steps[i] += 1
                 terminated[i] = termination[i] != 0
                 truncated[i] = steps[i] >= max_steps
-                if same_step and (terminated[i] or truncated[i]):
+                end = terminated[i] or truncated[i]
+                reset_first[i] = next_step and end
+                if same_step and end:
                     _copy_row(obs, final_obs, i)
                     _copy_row(terms, final_terms, i)
                     _copy_row(x, final_state, i)
@@ -641,6 +807,7 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
                 reward[i] = 0.0
                 terminated[i] = False
                 truncated[i] = False
+                reset_first[i] = False
             if reset:
                 # What the single env's reset reports: the new start, zero terms, hover speeds.
                 draw_start_s(i, x, steps, uniform, target, start_ranges, next_double, rng_states)
@@ -651,24 +818,32 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
                     omega[i, j] = vehicle[i, V_MOTOR + j]
                 termination[i] = 0
             _copy_row(x, state_out, i)
+        # Counted after the loop: a reduction over prange would allocate, which these kernels cannot.
+        ended = 0
+        for i in range(action.shape[0]):
+            if terminated[i] or truncated[i]:
+                ended += 1
+        return ended
 
     return vector_step
 
 
 #: Step N vehicles by one control period, counting steps and autoresetting ended episodes, in place.
 #:
-#: Called as ``vector_step_kernel(*model, *state, action, h, substeps, max_steps, same_step, reset_first,
-#: next_double, rng_states, *out, *final)`` with a :class:`VectorModel`, a :class:`VectorState` (updated in
+#: Called as ``vector_step_kernel(*model, *state, action, h, substeps, max_steps, same_step, next_step,
+#: reset_first, next_double, rng_states, *out, *final)`` with a :class:`VectorModel`, a :class:`VectorState` (updated in
 #: place), a :class:`VectorStepOut` and a :class:`VectorFinal` of ``(N, ...)`` buffers:
 #:
 #: - ``action``: ``(N, 4)`` finite actions, clipped to [-1, 1] in place;
 #: - ``h``, ``substeps``: RK4 step (s) and steps per control period;
 #: - ``max_steps``: the step budget; an episode is truncated on its ``max_steps``-th step;
 #: - ``same_step``: reset an ended episode within the step that ended it (its ``final`` rows keep the end);
-#: - ``reset_first``: ``(N,)`` bool, vehicles to reset instead of step (next-step autoreset);
+#: - ``next_step``: next-step autoreset: flag each ended episode in ``reset_first`` for the next call;
+#: - ``reset_first``: ``(N,)`` bool, vehicles to reset instead of step (next-step autoreset), rewritten;
 #: - ``next_double``, ``rng_states``: the C interface of the sub-envs' generators (one state address each).
 #:
-#: Every row of ``out`` is written; of ``final``, only the rows of episodes that ended.
+#: Every row of ``out`` is written; of ``final``, only the rows of episodes that ended. Returns how many
+#: episodes ended on this step (none are counted for the sub-envs that only reset).
 vector_step_kernel = _make_vector_step_kernel(parallel=False)
 #: :data:`vector_step_kernel` with the vehicles spread over Numba's threads; the same results bit for bit.
 vector_step_kernel_parallel = _make_vector_step_kernel(parallel=True)

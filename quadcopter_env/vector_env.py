@@ -29,6 +29,7 @@ from quadcopter_env.simulator import (
     begin_episode_kernel,
     draw_start_kernel,
     first_bad_action,
+    next_double_address,
     observe_kernel,
     vector_step_kernel,
     vector_step_kernel_parallel,
@@ -89,7 +90,8 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     Gymnasium's dict of arrays, each key with a boolean mask ``"_<key>"``: ``reward_<term>`` ``(N,)`` for
     each reward term, ``state`` ``(N, 13)`` (true states ``p_N, v_N, q_NC, w_C``), ``motor_speeds_rad_s``
     ``(N, 4)``, ``termination`` ``(N,)`` (reason, ``""`` while flying). After an autoreset these rows
-    describe the new episode, as the single env's ``reset`` info does. Every call returns new arrays.
+    describe the new episode, as the single env's ``reset`` info does. Every call returns new arrays; the
+    masks of one call are one read-only array shared by its keys.
 
     ## Seeding
 
@@ -186,6 +188,9 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._last_omega = np.zeros((n, 4))  # motor speeds of the last step or reset, for render()
         self._reset_first = np.zeros(n, dtype=bool)  # next-step autoreset: ended on the previous step
         self._started = np.zeros(n, dtype=bool)  # reset at least once
+        self._all_started = False
+        self._ended = 0  # episodes that ended on the last step
+        self._no_final = VectorFinal(*(_read_only(b[:0].copy()) for b in self._final))
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._seeds: list[int | None] = [None] * n
         self._rng_states = np.zeros(n, dtype=np.uintp)
@@ -285,7 +290,8 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         terms = np.zeros((k, len(REWARD_TERMS)))
         self._last_omega = self._last_omega.copy()  # the old one may be a step's info array a caller keeps
         self._last_omega[rows] = omega
-        infos = _info_dict(terms, np.zeros(k, dtype=np.int8), self._state.x[rows], omega, rows, n)
+        mask = _read_only(_spread_mask(rows, n))
+        infos = _info_dict(terms, np.zeros(k, dtype=np.int8), self._state.x[rows], omega, rows, n, mask)
         self._realism_infos(infos, rows)
         return obs, infos
 
@@ -293,17 +299,20 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         """Step every sub-env by one control period; autoreset as ``metadata["autoreset_mode"]`` says."""
         out, rows, final = self.step_arrays(actions)
         n = self.num_envs
-        infos = _info_dict(out.terms, out.termination, out.state, out.omega, None, n)
-        self._realism_infos(infos, None)
+        # One fresh read-only mask for every key: shared, yet nobody can change it under a caller who keeps it.
+        everyone = _read_only(np.ones(n, dtype=bool))
+        # Reasons are all "" when nothing ended, or (same-step autoreset) every ended sub-env was reset.
+        flying = self._ended == 0 or self.autoreset_mode == AutoresetMode.SAME_STEP
+        infos = _info_dict(out.terms, out.termination, out.state, out.omega, None, n, everyone, flying)
+        self._realism_infos(infos, None, everyone)
         if rows.shape[0]:
-            ended = np.zeros(n, dtype=bool)
-            ended[rows] = True
-            final_obs = np.full(n, None, dtype=object)
+            ended = _read_only(_spread_mask(rows, n))
+            final_obs = np.empty(n, dtype=object)  # filled with None
             for i, row in zip(rows, final.obs, strict=True):  # Gymnasium's format: one array per sub-env
                 final_obs[i] = row
             infos["final_obs"], infos["_final_obs"] = final_obs, ended
-            infos["final_info"] = _info_dict(final.terms, final.termination, final.state, final.omega, rows, n)
-            infos["_final_info"] = ended.copy()
+            infos["final_info"] = _info_dict(final.terms, final.termination, final.state, final.omega, rows, n, ended)
+            infos["_final_info"] = ended
         return out.obs, out.reward, out.terminated, out.truncated, infos
 
     def step_arrays(self, actions: np.ndarray) -> VectorStep:
@@ -313,10 +322,12 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         were reset within this step (same-step mode; none in next-step mode) their sub-env indices and how
         they ended.
         """
-        if not self._started.all():
-            missing = np.flatnonzero(~self._started)
-            raise RuntimeError(f"call reset() before step(): sub-env(s) {missing[:10].tolist()} were never reset")
-        if isinstance(actions, np.ndarray) and actions.shape == self._action.shape and actions.dtype.kind == "f":
+        if not self._all_started:
+            if not self._started.all():
+                missing = np.flatnonzero(~self._started)
+                raise RuntimeError(f"call reset() before step(): sub-env(s) {missing[:10].tolist()} were never reset")
+            self._all_started = True
+        if type(actions) is np.ndarray and actions.shape == self._action.shape and actions.dtype.kind == "f":
             np.copyto(self._action, actions)  # one pass, casting on the way
         else:
             np.copyto(self._action, check_action_shape(actions, self._action.shape))
@@ -324,29 +335,34 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         if bad >= 0:
             raise ValueError(f"actions must be finite, got {np.asarray(actions)[bad]!r} for sub-env {bad}")
         out = _new_out(self.num_envs, self._obs_size)
-        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        mode = self.autoreset_mode
+        same_step = mode == AutoresetMode.SAME_STEP
         # DISABLED: never set the next-step flags, so the kernel resets nothing.
         choice = self._kernels
-        kernel = vector_step_kernel if choice is None else choice.next()
-        start = time.perf_counter()
-        kernel(
-            *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
-            same_step, self._reset_first, self._next_double, self._rng_states, *out, *self._final,
-        )  # fmt: skip
-        if choice is not None:
+        if choice is None:
+            ended = vector_step_kernel(
+                *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
+                same_step, mode == AutoresetMode.NEXT_STEP, self._reset_first, self._next_double, self._rng_states,
+                *out, *self._final,
+            )  # fmt: skip
+        else:
+            kernel = choice.next()
+            start = time.perf_counter()
+            ended = kernel(
+                *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
+                same_step, mode == AutoresetMode.NEXT_STEP, self._reset_first, self._next_double, self._rng_states,
+                *out, *self._final,
+            )  # fmt: skip
             choice.record(time.perf_counter() - start)
         self._last_omega = out.omega
         self._last_obs = out.obs
-        ended = out.terminated | out.truncated
-        if same_step:
-            rows = np.flatnonzero(ended)
-        else:
-            if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-                self._reset_first = ended
-            rows = np.zeros(0, dtype=np.int64)
+        self._ended = ended
+        if not (same_step and ended):
+            return VectorStep(out, _NO_ROWS, self._no_final)
+        rows = np.flatnonzero(out.terminated | out.truncated)
         return VectorStep(out, rows, VectorFinal(*(buffer[rows] for buffer in self._final)))
 
-    def _realism_infos(self, infos: dict[str, Any], rows: np.ndarray | None) -> None:
+    def _realism_infos(self, infos: dict[str, Any], rows: np.ndarray | None, everyone: Any = None) -> None:
         """Add the disturbance and the drawn parameters (when those options are on) to ``infos``."""
         realism, n, vehicle = self.settings.realism, self.num_envs, self._state.vehicle
         extra = {}
@@ -356,9 +372,9 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             extra["episode_params"] = vehicle[:, : len(COLUMNS)]
         for key, values in extra.items():
             if rows is None:
-                infos[key], infos[f"_{key}"] = values.copy(), np.ones(n, dtype=bool)
+                infos[key], infos[f"_{key}"] = values.copy(), everyone
             else:
-                infos[key], infos[f"_{key}"] = _spread(values[rows], rows, n), np.isin(np.arange(n), rows)
+                infos[key], infos[f"_{key}"] = _spread(values[rows], rows, n), _read_only(_spread_mask(rows, n))
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """With ``render_mode="rgb_array"``: one frame per sub-env, as ``SyncVectorEnv`` returns them."""
@@ -388,7 +404,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         # self._rngs) and one draw function for all (every generator here is a PCG64).
         self._rng_states[i] = rng.bit_generator.ctypes.state_address
         if self._next_double is None:
-            self._next_double = rng.bit_generator.ctypes.next_double
+            self._next_double = next_double_address(rng.bit_generator)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -398,12 +414,14 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
+        # Unpickled arrays are writeable again: the shared empty finals must not be.
+        self._no_final = VectorFinal(*(_read_only(b[:0].copy()) for b in self._final))
         self._rng_states = np.zeros(self.num_envs, dtype=np.uintp)
         self._next_double = None
         for i, rng in enumerate(self._rngs):
             if rng is not None:
                 self._rng_states[i] = rng.bit_generator.ctypes.state_address
-                self._next_double = rng.bit_generator.ctypes.next_double
+                self._next_double = next_double_address(rng.bit_generator)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -602,29 +620,56 @@ def _info_dict(
     omega: np.ndarray,
     rows: np.ndarray | None,
     n: int,
+    mask: np.ndarray,
+    flying: bool = False,
 ) -> dict[str, Any]:
     """Gymnasium's vector infos: each key an array over the ``n`` sub-envs with its mask ``_key``.
 
     With ``rows`` (int indices), the values are those rows' only: they are spread into zeros (None for
     reasons) as ``SyncVectorEnv`` fills keys that only some sub-envs report. Without, they are all rows and
-    the arrays are used as they are.
+    the arrays are used as they are. ``mask`` (read-only, shared by every key) says which rows hold values;
+    ``flying``: every termination code is 0 (all reasons ``""``).
     """
     if rows is None:
-        reasons = _REASONS[termination]
-        mask = np.ones(n, dtype=bool)
+        reasons = _flying(n) if flying else _REASONS[termination]
     else:
         terms, state, omega = (_spread(a, rows, n) for a in (terms, state, omega))
-        reasons = np.full(n, None, dtype=object)
+        reasons = np.empty(n, dtype=object)  # filled with None
         reasons[rows] = _REASONS[termination]
-        mask = np.zeros(n, dtype=bool)
-        mask[rows] = True
     info: dict[str, Any] = {}
-    for j, (key, mask_key) in enumerate(_TERM_KEYS):
-        info[key], info[mask_key] = terms[:, j], mask.copy()
-    info["state"], info["_state"] = state, mask.copy()
-    info["motor_speeds_rad_s"], info["_motor_speeds_rad_s"] = omega, mask.copy()
-    info["termination"], info["_termination"] = reasons, mask.copy()
+    for (key, mask_key), column in zip(_TERM_KEYS, terms.T, strict=True):
+        info[key] = column
+        info[mask_key] = mask
+    info["state"], info["_state"] = state, mask
+    info["motor_speeds_rad_s"], info["_motor_speeds_rad_s"] = omega, mask
+    info["termination"], info["_termination"] = reasons, mask
     return info
+
+
+def _flying(n: int) -> np.ndarray:
+    """A new ``(n,)`` object array of ``""``: the termination reasons of a step on which nothing ended."""
+    template = _FLYING.get(n)
+    if template is None:
+        template = _FLYING[n] = np.full(n, "", dtype=object)
+    return template.copy()
+
+
+_FLYING: dict[int, np.ndarray] = {}
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    """A view of ``array`` that nobody can write to (its base is read-only too, so the flag cannot be reset)."""
+    array.flags.writeable = False
+    return array.view()
+
+
+def _spread_mask(rows: np.ndarray, n: int) -> np.ndarray:
+    mask = np.zeros(n, dtype=bool)
+    mask[rows] = True
+    return mask
+
+
+_NO_ROWS = _read_only(np.zeros(0, dtype=np.int64))
 
 
 def _spread(values: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:

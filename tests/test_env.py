@@ -234,6 +234,29 @@ def test_out_of_range_actions_are_clipped():
     np.testing.assert_array_equal(info["motor_speeds_rad_s"], [CF.omega_max, CF.omega_min, CF.omega_max, CF.omega_min])
 
 
+@pytest.mark.parametrize("kwargs", [{}, {"disturbance": "l2f", "randomize": "cf2x", "model": "cf2x"}])
+def test_kept_observations_and_infos_never_change_and_the_action_is_left_alone(kwargs):
+    # The step writes into new arrays each call: what a caller keeps stays as it was returned.
+    env = gym.make("Quadcopter-v0", episode_seconds=0.2, **kwargs)
+    kept, snapshots = [], []
+    obs, info = env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    for k in range(60):
+        kept.append((obs, info))
+        snapshots.append((obs.copy(), {key: np.copy(v) for key, v in info.items()}))
+        action = rng.uniform(-2.0, 2.0, 4).astype(np.float32 if k % 2 else np.float64)
+        given = action.copy()
+        obs, _, terminated, truncated, info = env.step(action)
+        np.testing.assert_array_equal(action, given)  # clipped inside, not in the caller's array
+        if terminated or truncated:
+            obs, info = env.reset()
+    for (obs, info), (obs_then, info_then) in zip(kept, snapshots, strict=True):
+        np.testing.assert_array_equal(obs, obs_then)
+        assert info.keys() == info_then.keys()
+        for key, value in info.items():
+            np.testing.assert_array_equal(value, info_then[key])
+
+
 @pytest.mark.parametrize(
     "action, message",
     [

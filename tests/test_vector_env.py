@@ -298,6 +298,29 @@ def test_results_are_new_arrays_every_call_and_the_reward_is_the_sum_of_its_term
         previous = result
 
 
+@pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP])
+def test_kept_results_never_change_and_shared_masks_are_read_only(mode):
+    env = QuadcopterVectorEnv(N, autoreset_mode=mode, disturbance="l2f", **SHORT)
+    kept = [env.reset(seed=0)]
+    snapshots = [[np.copy(a) for a in leaves(kept[0])]]
+    for actions in wild_actions(40):
+        result = env.step(actions)
+        kept.append(result)
+        snapshots.append([np.copy(a) for a in leaves(result)])
+    for result, snapshot in zip(kept, snapshots, strict=True):
+        for leaf, then in zip(leaves(result), snapshot, strict=True):
+            if isinstance(leaf, np.ndarray) and leaf.dtype == object:
+                assert all(np.array_equal(a, b) for a, b in zip(leaf, then, strict=True))
+            else:
+                np.testing.assert_array_equal(leaf, then)
+        infos = result[-1]
+        for key in (k for k in infos if k.startswith("_")):
+            with pytest.raises(ValueError, match="read-only"):
+                infos[key][0] = not infos[key][0]
+            with pytest.raises(ValueError):
+                infos[key].flags.writeable = True
+
+
 def leaves(tree: Any) -> list[Any]:
     if isinstance(tree, dict):
         return [leaf for value in tree.values() for leaf in leaves(value)]
