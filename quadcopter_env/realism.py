@@ -96,7 +96,7 @@ V_DIST_CONST = V_DIST + 6  # 6 the episode's constant part
 V_GUST = V_DIST_CONST + 6  # 3 the gust force (N, frame N)
 V_RING_POS = V_GUST + 3  # slot of the newest measurement in the delay ring
 V_HIST_POS = V_RING_POS + 1  # slot of the newest action in the history ring
-V_RING = V_HIST_POS + 1  # (delay + 1) measurements, then the action history ring (K x 4)
+V_RING = V_HIST_POS + 1  # (delay + 1) measurements, then the action history ring (K x 4 float32)
 
 
 def _number(value: Any, name: str, what: str, lower: float = 0.0, strict: bool = False) -> float:
@@ -311,7 +311,7 @@ class RealismSettings:
     @property
     def vehicle_width(self) -> int:
         """Columns of a vehicle row (``V_*`` and the buffers)."""
-        return V_RING + (self.observation_delay_steps + 1) * self.measurement_size + 4 * self.action_history
+        return V_RING + (self.observation_delay_steps + 1) * self.measurement_size + 2 * self.action_history
 
     def check_params(self, params: QuadParams) -> None:
         """Reject combinations the options cannot apply to (at construction)."""

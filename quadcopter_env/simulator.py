@@ -1,8 +1,9 @@
 """The fused step of N vehicles: action map, RK4 substeps, observation, reward, termination, autoreset.
 
 One compiled function of one vehicle (:func:`step_vehicle_s`) composes :mod:`quadcopter_env.dynamics` and
-:mod:`quadcopter_env.tasks`. The single env loops it over a batch of one (:func:`step_kernel`); the vector env
-loops it over N vehicles and adds step counters and autoreset (:func:`vector_step_kernel`, serial, or
+:mod:`quadcopter_env.tasks`. The single env steps it for its one vehicle (:func:`single_step_kernel`, its
+inputs packed into few arguments; :func:`step_kernel` is the same over a batch); the vector env loops it over
+N vehicles and adds step counters and autoreset (:func:`vector_step_kernel`, serial, or
 :func:`vector_step_kernel_parallel`, one thread per core). Every env therefore steps the same code, and the
 two vector kernels differ only in ``range`` against ``prange``: vehicles are independent, so their results
 are bit for bit the same.
@@ -281,21 +282,31 @@ def _push_history_s(
     v: np.ndarray, options: np.ndarray, obs: np.ndarray, a0: float, a1: float, a2: float, a3: float, start: bool
 ) -> None:
     """Push the action ``(a0..a3)`` into the history ring (at the start: fill it) and copy the history,
-    oldest first, after the measurement in ``obs``."""
+    oldest first, after the measurement in ``obs``.
+
+    The ring holds float32, as the observation does (two per float64 column of the row): the same values,
+    half the memory, and the copy runs over two contiguous spans.
+    """
     size, history = int(options[O_MEASURE_SIZE]), int(options[O_HISTORY])
     if history == 0:
         return
-    hist = V_RING + (int(options[O_DELAY]) + 1) * size
+    ring = v.view(np.float32)
+    hist = 2 * (V_RING + (int(options[O_DELAY]) + 1) * size)  # in float32 entries
     pos = 0 if start else (int(v[V_HIST_POS]) + 1) % history
     v[V_HIST_POS] = pos
     first, last = (0, history) if start else (pos, pos + 1)
     for k in range(first, last):
-        v[hist + 4 * k], v[hist + 4 * k + 1], v[hist + 4 * k + 2], v[hist + 4 * k + 3] = a0, a1, a2, a3
+        slot = hist + 4 * k
+        ring[slot], ring[slot + 1], ring[slot + 2], ring[slot + 3] = a0, a1, a2, a3
+    split = hist + 4 * (pos + 1)
+    end = hist + 4 * history
     out = size
-    for k in range(pos + 1, pos + 1 + history):
-        slot = hist + 4 * (k % history)
-        obs[out], obs[out + 1], obs[out + 2], obs[out + 3] = v[slot], v[slot + 1], v[slot + 2], v[slot + 3]
-        out += 4
+    for j in range(split, end):  # the oldest actions, then the newest
+        obs[out] = ring[j]
+        out += 1
+    for j in range(hist, split):
+        obs[out] = ring[j]
+        out += 1
 
 
 @njit(cache=True, inline="always")
