@@ -55,7 +55,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -98,6 +98,8 @@ from quadcopter_env.tasks import hover_action
 BASELINES = ("lqr", "balanced")
 #: Env steps between periodic evaluations when the config does not say.
 DEFAULT_EVAL_FREQ = 32_768
+#: Called after each periodic evaluation (and its checkpoint) with the run's summary and the evaluation.
+EvaluationCallback = Callable[["TrainingSummary", Evaluation], None]
 #: PPO keyword arguments taken from the config as they are.
 PPO_KEYS = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef")
 
@@ -322,9 +324,11 @@ class TrainingMonitor(BaseCallback):
         venv: Any,
         config: Mapping[str, Any],
         stop_at_criterion: bool,
+        on_evaluation: EvaluationCallback | None = None,
     ) -> None:
         super().__init__()
         self.summary, self.run, self.venv = summary, run, venv
+        self.on_evaluation = on_evaluation
         self.env_kwargs = dict(config["env"])
         self.eval_freq = int(config.get("eval_freq", DEFAULT_EVAL_FREQ))
         self.eval_episodes = int(config.get("eval_episodes", 100))
@@ -368,6 +372,8 @@ class TrainingMonitor(BaseCallback):
             self.summary.stop_timesteps = self.num_timesteps
             self.summary.stop_seconds = self.summary.train_seconds
         self.checkpoint()
+        if self.on_evaluation is not None:
+            self.on_evaluation(self.summary, result)
         self._paused += time.perf_counter() - pause
         return not stop
 
@@ -521,12 +527,15 @@ def train(
     progress_bar: bool = False,
     tensorboard: bool = False,
     argv: Sequence[str] = (),
+    on_evaluation: EvaluationCallback | None = None,
 ) -> TrainingSummary:
     """Train (or, with ``resume``, continue) one run; returns its summary. Ctrl-C or SIGTERM saves and returns.
 
     ``config`` is a validated training config (:func:`agents.common.load_config`); for a resumed run it is the
     run's own ``config.yaml``, with at most ``n_timesteps`` changed (:func:`check_resume`). Everything is
     checked before the run folder is made; a resumed run writes only into its own folder.
+    ``on_evaluation(summary, evaluation)`` is called after each periodic evaluation, once the run folder holds
+    it (``agents.sweep`` reports to Ray Tune there).
     """
     torch.set_num_threads(1)  # 2.5-4x faster than 2 threads for this small network on 2 cores
     config = validate_config(config)
@@ -558,7 +567,7 @@ def train(
     model.set_logger(run.logger(tensorboard))
 
     remaining = config["n_timesteps"] - model.num_timesteps
-    monitor = TrainingMonitor(summary, run, venv, config, stop_at_criterion)
+    monitor = TrainingMonitor(summary, run, venv, config, stop_at_criterion, on_evaluation)
     print(f"training {run.path} for {remaining:,} env steps ({config['n_envs']} envs, seed {seed})", flush=True)
     with SignalGuard() as guard:
         try:
