@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar
@@ -243,6 +245,23 @@ def _not_real(value: Any) -> bool:
     return np.asarray(value).dtype.kind not in "fiu"
 
 
+def _max_episode_steps_of_make() -> int | None:
+    """``max_episode_steps=K`` of the ``gym.make`` call now setting the env's spec, or None.
+
+    ``gym.make`` keeps K to itself: it wraps a ``TimeLimit`` outside the env and hands the env a spec
+    without it. The env truncates itself after ``episode_seconds``, so a K longer than that would be cut
+    short while ``env.spec`` claimed K. ``make`` sets the spec from its own frame (two up from here: the
+    spec setter, then ``make``), so K is read there; from any other caller the env keeps its own budget.
+    """
+    frame = sys._getframe(2)
+    if frame.f_code is not gym.envs.registration.make.__code__:
+        return None
+    given = frame.f_locals.get("max_episode_steps")
+    if isinstance(given, numbers.Integral) and not isinstance(given, bool) and given > 0:
+        return int(given)
+    return None  # None, or -1 (no TimeLimit): the env's own budget
+
+
 def check_action_shape(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     """The action as an array of ``shape``, or a ``ValueError`` saying what is wrong with it."""
     try:
@@ -355,10 +374,9 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ### Truncation (time only)
     After ``episode_seconds`` (default 10 s, i.e. 1000 steps at 100 Hz); ``env.spec.max_episode_steps``
-    shows this budget in steps. ``gym.make(..., max_episode_steps=K)`` adds Gymnasium's ``TimeLimit`` on
-    top, so the episode ends at the earlier of the two: K shortens it, but cannot lengthen it beyond
-    ``episode_seconds`` (``gym.make`` does not pass K to the env): give ``episode_seconds=K / control_hz``
-    for longer episodes. The vector env takes ``max_episode_steps`` itself and uses it as the episode length.
+    shows this budget in steps. ``gym.make(..., max_episode_steps=K)`` makes every episode K steps long
+    instead, shorter or longer (the env takes K from ``make`` and ``make``'s ``TimeLimit`` agrees with it),
+    as ``gym.make_vec(..., max_episode_steps=K)`` does for the vector env.
 
     ## Information
 
@@ -462,7 +480,10 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     @spec.setter
     def spec(self, spec: gym.envs.registration.EnvSpec | None) -> None:
         if spec is not None and spec.max_episode_steps is None:
-            spec = dataclasses.replace(spec, max_episode_steps=self.settings.max_steps)
+            given = _max_episode_steps_of_make()
+            if given is not None:
+                self._max_steps = given
+            spec = dataclasses.replace(spec, max_episode_steps=self._max_steps)
         self._spec = spec
 
     @property

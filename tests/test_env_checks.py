@@ -155,6 +155,17 @@ def test_the_spec_shows_the_episode_budget():
     assert gym.make("Quadcopter-v0", episode_seconds=20.0).spec.max_episode_steps == 2000
 
 
+def test_gym_make_max_episode_steps_lengthens_the_episode_past_episode_seconds():
+    env = gym.make("Quadcopter-v0", max_episode_steps=1500)
+    assert env.spec.max_episode_steps == 1500 and env.unwrapped.spec.max_episode_steps == 1500
+    env.reset(seed=0, options={"position": [0, 0, 1], "velocity": [0, 0, 0], "euler": [0, 0, 0]})
+    truncated = [env.step(np.full(4, HOVER_ACTION, dtype=np.float32))[3] for _ in range(1500)]
+    assert truncated == [False] * 1499 + [True]
+    # Built directly, or by gym.make with no K or with -1 (no TimeLimit), the env keeps episode_seconds' budget.
+    assert gym.make("Quadcopter-v0", max_episode_steps=-1).unwrapped.spec.max_episode_steps == 1000
+    assert gym.make("Quadcopter-v0", episode_seconds=2.0).spec.max_episode_steps == 200
+
+
 def test_gym_make_max_episode_steps_shortens_the_episode():
     env = gym.make("Quadcopter-v0", max_episode_steps=30)
     assert env.spec.max_episode_steps == 30
