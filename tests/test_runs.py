@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from test_training import TINY  # the tiny training budget, one definition
 
 import agents.train as train_module
 from agents import evaluate as evaluate_cli
@@ -27,17 +28,6 @@ from agents.policies import baseline_names, load_controller
 from agents.train import SignalGuard, main
 
 ROOT = Path(__file__).resolve().parent.parent
-TINY = [
-    "n_envs=16",
-    "n_steps=64",
-    "batch_size=256",
-    "n_epochs=2",
-    "n_timesteps=2048",
-    "eval_freq=1024",
-    "eval_episodes=10",
-    "stop_successes=10",
-    "env.episode_seconds=5.0",
-]
 
 
 def tiny_argv(tmp_path: Path, *extra: str) -> list[str]:
