@@ -28,11 +28,19 @@ def sources_digest(package_dir: Path = PACKAGE_DIR) -> str:
 
 
 def cache_dirs(package_dir: Path = PACKAGE_DIR) -> list[Path]:
-    """Where Numba keeps this package's kernels: ``__pycache__`` beside the sources, or below NUMBA_CACHE_DIR."""
+    """Where Numba may keep this package's kernels: ``__pycache__`` beside the sources, and the folder of
+    this package under NUMBA_CACHE_DIR and under Numba's user-wide cache (used where ``__pycache__`` cannot
+    be written); Numba names the latter two after the source folder, as here."""
     dirs = [package_dir / "__pycache__"]
-    user_dir = os.environ.get("NUMBA_CACHE_DIR")
-    if user_dir:  # Numba's user-provided locator mirrors the source folder's absolute path below it
-        dirs.append(Path(user_dir) / str(package_dir).lstrip(os.sep))
+    try:
+        from numba.core.caching import _CacheLocator
+        from numba.misc.appdirs import AppDirs
+
+        subpath = _CacheLocator.get_suitable_cache_subpath(str(package_dir / "__init__.py"))
+        roots = [os.environ.get("NUMBA_CACHE_DIR", ""), AppDirs(appname="numba", appauthor=False).user_cache_dir]
+        dirs += [Path(root) / subpath for root in roots if root]
+    except (ImportError, AttributeError):  # another Numba: the in-tree cache, where it caches by default
+        pass
     return dirs
 
 
@@ -44,7 +52,8 @@ def drop_stale_kernels(package_dir: Path = PACKAGE_DIR) -> bool:
     """
     digest = sources_digest(package_dir)
     removed = False
-    for folder in cache_dirs(package_dir):
+    dirs = cache_dirs(package_dir)
+    for folder in dirs:
         stamp = folder / STAMP_NAME
         try:
             if stamp.read_text() == digest:
@@ -52,7 +61,10 @@ def drop_stale_kernels(package_dir: Path = PACKAGE_DIR) -> bool:
         except OSError:
             pass
         try:
-            folder.mkdir(parents=True, exist_ok=True)  # a fresh checkout: stamp it before Numba caches anything
+            if folder == dirs[0]:
+                folder.mkdir(exist_ok=True)  # a fresh checkout: stamp it before Numba caches anything
+            elif not folder.is_dir():
+                continue
             for path in folder.iterdir():
                 if path.suffix in CACHE_SUFFIXES:
                     path.unlink(missing_ok=True)

@@ -36,8 +36,12 @@ def test_an_edit_of_any_module_drops_every_cached_kernel(tmp_path, monkeypatch):
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(user_cache))
     package = copy_package(tmp_path)
     drop_stale_kernels(package)
-    folders = _kernel_cache.cache_dirs(package)
-    assert folders[1] == user_cache / str(package).lstrip("/")
+    folders = _kernel_cache.cache_dirs(package)[:2]
+    # The folder Numba's own locator picks for a kernel of this package under NUMBA_CACHE_DIR.
+    from numba.core.caching import _CacheLocator
+
+    assert folders[1] == user_cache / _CacheLocator.get_suitable_cache_subpath(str(package / "simulator.py"))
+    folders[1].mkdir(parents=True)
     kept = folders[0] / "tasks.cpython-311.pyc"  # not a kernel: stays
     kept.write_bytes(b"bytecode")
     kernels = [folder / f"simulator.step_kernel-1.py311.{ext}" for folder in folders for ext in ("nbi", "nbc")]
