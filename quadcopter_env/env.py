@@ -423,19 +423,19 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
-    - v0, reward revision: alive bonus 0.6 -> 1.5 and every penalty quantity capped (distance 1 m, speed
-      2 m/s, yaw 1 rad, body rate 5 rad/s, effort 1), so that every step alive earns more than a crash. Under
-      the first weights (unbounded penalties) an agent more than 0.6 m from the target earned more by
-      crashing at once than by flying on. Same terms, info keys, spaces and dynamics.
     - v0: initial version.
     - v0, later: the native vector env's default autoreset mode is Gymnasium's default ``NEXT_STEP`` (was
       ``SAME_STEP``; the SB3 adapter asks for ``SAME_STEP`` itself, so training is unchanged) and
-      ``DISABLED`` is supported; its ``max_episode_steps`` sets the episode length. ``substeps`` defaults to
-      the fewest within :data:`MAX_RK4_STEP_S` for the ``control_hz`` given (4 at the default 100 Hz, so the
-      default physics is bit for bit unchanged).
+      ``DISABLED`` is supported; ``max_episode_steps`` given to ``gym.make`` or ``gym.make_vec`` sets the
+      episode length. ``substeps`` defaults to the fewest within :data:`MAX_RK4_STEP_S` for the
+      ``control_hz`` given (4 at the default 100 Hz, so the default physics is bit for bit unchanged).
     - v0, later: realism options as keywords (``disturbance``, ``observation``, ``action_history``,
       ``observation_noise``, ``observation_delay_steps``, ``randomize``, ``imu``) and the ``cf2x`` preset, all
       off by default: the default trajectories are bit for bit unchanged (tests/test_regression.py).
+    - v0, later, reward revision: alive bonus 0.6 -> 1.5 and every penalty quantity capped (distance 1 m, speed
+      2 m/s, yaw 1 rad, body rate 5 rad/s, effort 1), so that every step alive earns more than a crash. Under
+      the first weights (unbounded penalties) an agent more than 0.6 m from the target earned more by
+      crashing at once than by flying on. Same terms, info keys, spaces and dynamics.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 100}
