@@ -52,8 +52,7 @@ def drop_stale_kernels(package_dir: Path = PACKAGE_DIR) -> bool:
     """
     digest = sources_digest(package_dir)
     removed = False
-    dirs = cache_dirs(package_dir)
-    for folder in dirs:
+    for folder in cache_dirs(package_dir):
         stamp = folder / STAMP_NAME
         try:
             if stamp.read_text() == digest:
@@ -61,10 +60,8 @@ def drop_stale_kernels(package_dir: Path = PACKAGE_DIR) -> bool:
         except OSError:
             pass
         try:
-            if folder == dirs[0]:
-                folder.mkdir(exist_ok=True)  # a fresh checkout: stamp it before Numba caches anything
-            elif not folder.is_dir():
-                continue
+            # A new folder is stamped before Numba caches anything in it, so its first kernels are kept.
+            folder.mkdir(parents=True, exist_ok=True)
             for path in folder.iterdir():
                 if path.suffix in CACHE_SUFFIXES:
                     path.unlink(missing_ok=True)

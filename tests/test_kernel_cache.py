@@ -21,6 +21,7 @@ def copy_package(tmp_path: Path) -> Path:
 
 def test_cached_kernels_survive_while_the_sources_stay_the_same(tmp_path, monkeypatch):
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "user-cache"))  # Numba's user-wide cache, here
     package = copy_package(tmp_path)
     assert not drop_stale_kernels(package)  # a fresh checkout: nothing to remove, the stamp is written
     cache = package / "__pycache__"
@@ -34,6 +35,7 @@ def test_cached_kernels_survive_while_the_sources_stay_the_same(tmp_path, monkey
 def test_an_edit_of_any_module_drops_every_cached_kernel(tmp_path, monkeypatch):
     user_cache = tmp_path / "numba-cache"
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(user_cache))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "user-cache"))  # Numba's user-wide cache, here
     package = copy_package(tmp_path)
     drop_stale_kernels(package)
     folders = _kernel_cache.cache_dirs(package)[:2]
@@ -41,7 +43,7 @@ def test_an_edit_of_any_module_drops_every_cached_kernel(tmp_path, monkeypatch):
     from numba.core.caching import _CacheLocator
 
     assert folders[1] == user_cache / _CacheLocator.get_suitable_cache_subpath(str(package / "simulator.py"))
-    folders[1].mkdir(parents=True)
+    assert folders[1].is_dir()  # made and stamped before Numba caches anything in it
     kept = folders[0] / "tasks.cpython-311.pyc"  # not a kernel: stays
     kept.write_bytes(b"bytecode")
     kernels = [folder / f"simulator.step_kernel-1.py311.{ext}" for folder in folders for ext in ("nbi", "nbc")]
