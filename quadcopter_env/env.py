@@ -24,11 +24,10 @@ from quadcopter_env.rotations import (
     quat_from_euler_s,
 )
 from quadcopter_env.simulator import (
-    INFO_SIZE,
     W_CODE,
     W_OMEGA,
-    W_TERMS,
     WORK_SIZE,
+    compiled_entry,
     next_double_address,
     single_constants,
     single_reset_kernel,
@@ -468,8 +467,12 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self._next_double: int | None = None
         self._bound: Any = None  # the bit generator the kernels draw from
         self._was_reset = False
-        # info keys besides the reward terms, by realism option
-        self._extra_info = (s.realism.disturbance is not None, s.realism.randomize is not None)
+        # The kernels' machine code, resolved once (compiled_entry): the step's by action dtype.
+        self._step_kernels: dict[np.dtype, Any] = {}
+        self._reset_kernel: Any = None
+        # info keys besides the reward terms, by realism option: (disturbance, randomize), or () for none
+        extra = (s.realism.disturbance is not None, s.realism.randomize is not None)
+        self._extra_info = extra if any(extra) else ()
         self._spec: gym.envs.registration.EnvSpec | None = None
 
     @property
@@ -505,61 +508,81 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        announce_compilation("env")
+        if self._reset_kernel is None:
+            announce_compilation("env")
         draw = options is None  # else: the start state with the options applied, drawn the same way
         if not draw:
             self._x[0] = self.settings.start_state(self.np_random, options)
         self._bind_rng()
         self._steps = 0
-        obs = np.empty(self._obs_size, dtype=np.float32)
-        block = np.empty(INFO_SIZE)
-        single_reset_kernel(
-            draw, self._x, self._vehicle, self._constants, self._work, self._next_double, self._rng_states, obs,
-            block,
-        )  # fmt: skip
+        obs, state, omega = np.empty(self._obs_size, np.float32), np.empty(13), np.empty(4)
+        if self._reset_kernel is None:
+            self._reset_kernel = compiled_entry(single_reset_kernel, draw, *self._kernel_state(), obs, state, omega)
+        self._reset_kernel(draw, *self._kernel_state(), obs, state, omega)
         self._was_reset = True
-        return obs, self._info(block, "")[1]
+        info = _info_dict(_NO_TERMS, state, omega, "")  # state, omega: this call's own arrays, as a step's
+        if self._extra_info:
+            self._add_realism_info(info)
+        return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._next_double is None:
+            self._prepare_first_step()
+        given, kernel = action, None
+        if type(action) is np.ndarray and action.shape == (4,) and action.flags.c_contiguous:
+            kernel = self._step_kernels.get(action.dtype)  # float32 or float64, once compiled for it
+        if kernel is None:
+            action, kernel = self._step_kernel_for(action)
+        # New arrays each step, written by the kernel: a caller may keep every observation and info.
+        obs, state, omega = np.empty(self._obs_size, np.float32), np.empty(13), np.empty(4)
+        code, reward, terms = kernel(
+            action, self._x, self._vehicle, self._constants, self._work, self._next_double, self._rng_states, obs,
+            state, omega,
+        )  # fmt: skip
+        if code < 0:
+            raise ValueError(f"action must be finite, got {given!r}")
+        self._steps += 1
+        info = _info_dict(terms, state, omega, TERMINATION_REASONS[code])
+        if self._extra_info:
+            self._add_realism_info(info)
+        return obs, reward, code != 0, self._steps >= self._max_steps, info
+
+    def _prepare_first_step(self) -> None:
+        """Before a step with no generator bound: refuse if never reset, else bind it (after unpickling)."""
         if not self._was_reset:
             raise RuntimeError("call reset() before step(): the env has no state yet")
-        given = action
+        self._bind_rng()
+
+    def _step_kernel_for(self, action: Any) -> tuple[np.ndarray, Any]:
+        """The action as the kernel takes it (a C-contiguous float32 or float64 ``(4,)`` array, else a new
+        float64 one, or a ``ValueError`` saying why not) and the step kernel compiled for its dtype."""
         if not (
             type(action) is np.ndarray
             and action.shape == (4,)
             and (action.dtype == np.float32 or action.dtype == np.float64)
             and action.flags.c_contiguous
         ):
-            action = check_action_shape(action, (4,))  # a new float64 array, or a ValueError saying why not
-        if self._next_double is None:
-            self._bind_rng()
-        # New arrays each step, written by the kernel: a caller may keep every observation and info.
-        obs = np.empty(self._obs_size, dtype=np.float32)
-        block = np.empty(INFO_SIZE)
-        code = single_step_kernel(
-            action, self._x, self._vehicle, self._constants, self._work, self._next_double, self._rng_states, obs,
-            block,
-        )  # fmt: skip
-        if code < 0:
-            raise ValueError(f"action must be finite, got {given!r}")
-        self._steps += 1
-        reward, info = self._info(block, TERMINATION_REASONS[code])
-        return obs, reward, code != 0, self._steps >= self._max_steps, info
+            action = check_action_shape(action, (4,))
+        kernel = self._step_kernels.get(action.dtype)
+        if kernel is None:
+            # Typed from a writeable array of the dtype: one overload serves read-only actions too (not written).
+            example = np.empty(4, dtype=action.dtype)
+            outputs = (np.empty(self._obs_size, dtype=np.float32), np.empty(13), np.empty(4))
+            kernel = compiled_entry(single_step_kernel, example, *self._kernel_state(), *outputs)
+            self._step_kernels[action.dtype] = kernel
+        return action, kernel
 
-    def _info(self, block: np.ndarray, reason: str) -> tuple[float, dict[str, Any]]:
-        """The reward and the info dict of a step or reset; ``block`` is that call's own array (state, motor
-        speeds), so an info a caller keeps never changes."""
-        values = self._work[W_TERMS:W_OMEGA].tolist()  # the reward terms, then the reward
-        reward = values[-1]
-        values[-1] = block[:13]
-        values += (block[13:], reason)
-        info: dict[str, Any] = dict(zip(_INFO_KEYS, values, strict=True))
+    def _kernel_state(self) -> tuple[Any, ...]:
+        """The kernels' arguments between the action and the outputs (state, rows, constants, generator)."""
+        return self._x, self._vehicle, self._constants, self._work, self._next_double, self._rng_states
+
+    def _add_realism_info(self, info: dict[str, Any]) -> None:
+        """Add the keys of the realism options that report one (copies: a kept info never changes)."""
         disturbance, randomize = self._extra_info
         if disturbance:
             info["disturbance"] = self._vehicle[0, V_DIST : V_DIST + 6].copy()
         if randomize:
             info["episode_params"] = self._vehicle[0, : len(COLUMNS)].copy()
-        return reward, info
 
     def _bind_rng(self) -> None:
         """Point the kernel at the generator's C interface (the realism draws come from ``np_random``)."""
@@ -573,6 +596,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_next_double"] = None  # C addresses are per process: bound again on the next reset or step
+        state["_step_kernels"], state["_reset_kernel"] = {}, None  # machine code: resolved again when used
         return state
 
     def render(self) -> np.ndarray | None:
@@ -585,6 +609,28 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
 
 _INFO_KEYS = (*(f"reward_{name}" for name in REWARD_TERMS), "state", "motor_speeds_rad_s", "termination")
+
+
+def _info_dict(terms: tuple[float, ...], state: np.ndarray, omega: np.ndarray, reason: str) -> dict[str, Any]:
+    """The info keys every step and reset reports, in :data:`_INFO_KEYS` order, from the reward terms."""
+    # One dict display: several times faster than dict(zip(_INFO_KEYS, ...)).
+    alive, position, velocity, attitude, yaw, body_rate, effort, crash = terms
+    return {
+        "reward_alive": alive,
+        "reward_position": position,
+        "reward_velocity": velocity,
+        "reward_attitude": attitude,
+        "reward_yaw": yaw,
+        "reward_body_rate": body_rate,
+        "reward_effort": effort,
+        "reward_crash": crash,
+        "state": state,
+        "motor_speeds_rad_s": omega,
+        "termination": reason,
+    }
+
+
+_NO_TERMS = (0.0,) * len(REWARD_TERMS)  # the reward terms a reset reports
 _OBS_LOW = np.array([-np.pi, -np.pi / 2, -np.pi] + [-np.inf] * 9, dtype=np.float32)
 
 

@@ -29,6 +29,7 @@ import ctypes
 import math
 from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 from llvmlite import ir
 from numba import njit, prange, types
@@ -454,6 +455,17 @@ def step_vehicle_s(
     reward[i] = reward_s(x_i, a, p[V_HOVER_ACTION], target_i, code != 0, weights, terms[i], yaw, tilt)
 
 
+def compiled_entry(kernel: Any, *args: Any) -> Any:
+    """``kernel``'s machine code for arguments of the types of ``args`` (compiled or loaded from the cache),
+    callable without Numba's dispatch.
+
+    The dispatcher types every argument on each call and then picks the overload: 0.2 us of a single env's
+    step of about 2 us. The envs call their kernels with arrays they own, whose types never change, so they
+    resolve the overload once. Call the result only with arguments of exactly these types: it does not check.
+    """
+    return kernel.compile(tuple(numba.typeof(a) for a in args))
+
+
 def _kernel(**options: Any) -> Any:
     """``njit`` for the step kernels, without Numba's reference counting (``_nrt=False``).
 
@@ -523,8 +535,6 @@ W_OMEGA = W_REWARD + 1
 W_CODE = W_OMEGA + 4
 W_UNIFORM = W_CODE + 1
 WORK_SIZE = W_UNIFORM + 12
-#: Length of the single env's per-step info block: the state, then the motor speeds (rad/s).
-INFO_SIZE = 17
 
 
 def single_constants(
@@ -542,6 +552,25 @@ def single_constants(
     return np.concatenate(parts).astype(np.float64)
 
 
+# The single env's kernels return their scalars as one tuple, which Numba boxes in one go (about as fast as
+# one int): the termination code, the reward, then the weighted reward terms in REWARD_TERMS order.
+assert _NUM_TERMS == 8, "_single_result spells out one tuple entry per reward term"
+
+
+@njit(cache=True, inline="always")
+def _single_result(code: int, work: np.ndarray) -> tuple[int, float, tuple[float, ...]]:
+    t = work[W_TERMS:W_REWARD]
+    return code, work[W_REWARD], (t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7])
+
+
+@njit(cache=True, inline="always")
+def _write_single_info(x: np.ndarray, omega: np.ndarray, state_out: np.ndarray, omega_out: np.ndarray) -> None:
+    for j in range(13):
+        state_out[j] = x[0, j]
+    for j in range(4):
+        omega_out[j] = omega[j]
+
+
 @_kernel()
 def single_reset_kernel(
     draw: bool,
@@ -552,7 +581,8 @@ def single_reset_kernel(
     next_double: Any,
     rng_states: np.ndarray,
     obs: np.ndarray,
-    info: np.ndarray,
+    state_out: np.ndarray,
+    omega_out: np.ndarray,
 ) -> None:
     """Begin the single env's episode (:func:`begin_episode_s`): the arguments are those of
     :func:`single_step_kernel`.
@@ -560,7 +590,7 @@ def single_reset_kernel(
     With ``draw``, first draw the start state into ``x`` from the generator, as
     :meth:`~quadcopter_env.tasks.HoverTask.sample_start` does (``rng.uniform(-1, 1, 12)`` is ``-1 + 2 *
     next_double()`` each, bit for bit); else ``x`` holds it already. Zeroes the reward terms, sets the motor
-    speeds to the hover speed, and writes the observation and the info block as a step does.
+    speeds to the hover speed, and writes the observation, state and motor speeds as a step does.
     """
     target = constants[S_TARGET : S_TARGET + 3].reshape((1, 3))
     if draw:
@@ -575,10 +605,9 @@ def single_reset_kernel(
     )  # fmt: skip
     for j in range(_NUM_TERMS):
         work[W_TERMS + j] = 0.0
-    for j in range(13):
-        info[j] = x[0, j]
     for j in range(4):
-        work[W_OMEGA + j] = info[13 + j] = vehicle[0, V_MOTOR + j]
+        work[W_OMEGA + j] = vehicle[0, V_MOTOR + j]
+    _write_single_info(x, work[W_OMEGA:W_CODE], state_out, omega_out)
 
 
 @_kernel()
@@ -591,10 +620,11 @@ def single_step_kernel(
     next_double: Any,
     rng_states: np.ndarray,
     obs: np.ndarray,
-    info: np.ndarray,
-) -> int:
-    """:func:`step_kernel` of one vehicle with its inputs packed into few arguments (Numba's dispatch costs
-    about 0.3 us per argument, as much as the rest of the env's Python per step).
+    state_out: np.ndarray,
+    omega_out: np.ndarray,
+) -> tuple[int, float, tuple[float, ...]]:
+    """:func:`step_kernel` of one vehicle with its inputs packed into few arguments (each argument costs
+    Numba's dispatch about 30 ns to type and unbox).
 
     Args:
         action: ``(4,)`` the caller's action (float32 or float64), not modified.
@@ -603,13 +633,15 @@ def single_step_kernel(
         work: ``(WORK_SIZE,)`` float64 (``W_*`` columns), written.
         next_double, rng_states: the C interface of the env's generator.
         obs: ``(obs_size,)`` float32, written: the observation.
-        info: ``(INFO_SIZE,)`` float64, written: the state after the step, then the motor speeds (rad/s).
+        state_out, omega_out: ``(13,)`` and ``(4,)`` float64, written: the state after the step and the motor
+            speeds (rad/s).
 
-    Returns the termination code (0 while flying), or -1, with nothing changed, if the action is not finite.
+    Returns ``(code, reward, terms)``: the termination code (0 while flying), the reward and the weighted
+    reward terms (REWARD_TERMS order); the code is -1, with nothing changed, if the action is not finite.
     """
     for j in range(4):
         if not np.isfinite(action[j]):
-            return -1
+            return _single_result(-1, work)
     for j in range(4):
         work[W_ACTION + j] = action[j]
     target = constants[S_TARGET : S_TARGET + 3].reshape((1, 3))
@@ -619,11 +651,8 @@ def single_step_kernel(
         next_double, rng_states, obs.reshape((1, obs.shape[0])), work[W_TERMS:W_REWARD].reshape((1, _NUM_TERMS)),
         work[W_REWARD:W_OMEGA], work[W_CODE:WORK_SIZE], work[W_OMEGA:W_CODE].reshape((1, 4)),
     )  # fmt: skip
-    for j in range(13):
-        info[j] = x[0, j]
-    for j in range(4):
-        info[13 + j] = work[W_OMEGA + j]
-    return int(work[W_CODE])
+    _write_single_info(x, work[W_OMEGA:W_CODE], state_out, omega_out)
+    return _single_result(int(work[W_CODE]), work)
 
 
 @njit(cache=True)

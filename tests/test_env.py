@@ -109,6 +109,12 @@ def test_info_has_reward_terms_state_and_motor_speeds_and_reward_is_their_sum():
         assert reward == pytest.approx(math.fsum(terms), abs=1e-12)
         assert info["state"].shape == (13,) and info["motor_speeds_rad_s"].shape == (4,)
         assert info["termination"] in TERMINATION_REASONS
+        assert tuple(info) == (
+            *(f"reward_{name}" for name in REWARD_TERMS),
+            "state",
+            "motor_speeds_rad_s",
+            "termination",
+        )
         if terminated or truncated:
             env.reset()
 
