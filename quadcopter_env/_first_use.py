@@ -26,7 +26,7 @@ def kernels_of(kind: str) -> tuple[Any, ...]:
     """The compiled functions an env of ``kind`` (a key of :data:`COMPILE_SECONDS`) calls from Python."""
     from quadcopter_env import simulator
 
-    common = (simulator.observe_kernel, simulator.first_bad_action)
+    common = (simulator.observe_kernel,)
     if kind == "env":
         return (simulator.single_step_kernel, simulator.single_reset_kernel)
     if kind == "vector env":

@@ -131,16 +131,6 @@ def next_double_s(next_double: int, state: int) -> float:
     return _call_next_double(next_double, state)
 
 
-@njit(cache=True)
-def first_bad_action(action: np.ndarray) -> int:
-    """Index of the first vehicle whose action has a NaN or infinity, or -1."""
-    for i in range(action.shape[0]):
-        for j in range(action.shape[1]):
-            if not np.isfinite(action[i, j]):
-                return i
-    return -1
-
-
 @njit(cache=True, inline="always")
 def gauss_pair_s(next_double: Any, state: Any) -> tuple[float, float]:
     """Two independent standard normal draws from the generator's doubles (Marsaglia's polar method)."""
@@ -822,7 +812,12 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
         final_termination: np.ndarray,
         final_state: np.ndarray,
         final_omega: np.ndarray,
+        ended_rows: np.ndarray,
     ) -> int:
+        for i in range(action.shape[0]):
+            for j in range(4):
+                if not np.isfinite(action[i, j]):
+                    return -1 - i  # before any vehicle moves
         for i in loop(action.shape[0]):
             reset = reset_first[i]
             if not reset:
@@ -862,6 +857,7 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
         ended = 0
         for i in range(action.shape[0]):
             if terminated[i] or truncated[i]:
+                ended_rows[ended] = i
                 ended += 1
         return ended
 
@@ -871,10 +867,10 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
 #: Step N vehicles by one control period, counting steps and autoresetting ended episodes, in place.
 #:
 #: Called as ``vector_step_kernel(*model, *state, action, h, substeps, max_steps, same_step, next_step,
-#: reset_first, next_double, rng_states, *out, *final)`` with a :class:`VectorModel`, a :class:`VectorState` (updated in
-#: place), a :class:`VectorStepOut` and a :class:`VectorFinal` of ``(N, ...)`` buffers:
+#: reset_first, next_double, rng_states, *out, *final, ended_rows)`` with a :class:`VectorModel`, a :class:`VectorState`
+#: (updated in place), a :class:`VectorStepOut` and a :class:`VectorFinal` of ``(N, ...)`` buffers:
 #:
-#: - ``action``: ``(N, 4)`` finite actions, clipped to [-1, 1] in place;
+#: - ``action``: ``(N, 4)`` actions, clipped to [-1, 1] in place;
 #: - ``h``, ``substeps``: RK4 step (s) and steps per control period;
 #: - ``max_steps``: the step budget; an episode is truncated on its ``max_steps``-th step;
 #: - ``same_step``: reset an ended episode within the step that ended it (its ``final`` rows keep the end);
@@ -882,8 +878,11 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
 #: - ``reset_first``: ``(N,)`` bool, vehicles to reset instead of step (next-step autoreset), rewritten;
 #: - ``next_double``, ``rng_states``: the C interface of the sub-envs' generators (one state address each).
 #:
+#: - ``ended_rows``: ``(N,)`` int64, written: the indices of the sub-envs whose episode ended, ascending.
+#:
 #: Every row of ``out`` is written; of ``final``, only the rows of episodes that ended. Returns how many
-#: episodes ended on this step (none are counted for the sub-envs that only reset).
+#: episodes ended on this step (none are counted for the sub-envs that only reset), or ``-1 - i`` with
+#: nothing changed if sub-env ``i`` is the first whose action is not finite.
 vector_step_kernel = _make_vector_step_kernel(parallel=False)
 #: :data:`vector_step_kernel` with the vehicles spread over Numba's threads; the same results bit for bit.
 vector_step_kernel_parallel = _make_vector_step_kernel(parallel=True)

@@ -27,8 +27,8 @@ from quadcopter_env.simulator import (
     VectorState,
     VectorStepOut,
     begin_episode_kernel,
+    compiled_entry,
     draw_start_kernel,
-    first_bad_action,
     next_double_address,
     observe_kernel,
     vector_step_kernel,
@@ -189,7 +189,12 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._reset_first = np.zeros(n, dtype=bool)  # next-step autoreset: ended on the previous step
         self._started = np.zeros(n, dtype=bool)  # reset at least once
         self._all_started = False
-        self._ended = 0  # episodes that ended on the last step
+        self._same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        self._ended_rows = np.zeros(n, dtype=np.int64)  # written by the kernel: the sub-envs whose episode ended
+        self._realism_info = s.realism.disturbance is not None or s.realism.randomize is not None
+        # Bound on the first step: the kernel's leading arguments, its machine code (both per process).
+        self._kernel_inputs: tuple[Any, ...] = ()
+        self._serial_kernel: Any = None
         self._no_final = VectorFinal(*(_read_only(b[:0].copy()) for b in self._final))
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._seeds: list[int | None] = [None] * n
@@ -297,22 +302,27 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every sub-env by one control period; autoreset as ``metadata["autoreset_mode"]`` says."""
-        out, rows, final = self.step_arrays(actions)
-        n = self.num_envs
+        out, ended = self._advance(actions)
+        n, same_step = self.num_envs, self._same_step
         # One fresh read-only mask for every key: shared, yet nobody can change it under a caller who keeps it.
-        everyone = _read_only(np.ones(n, dtype=bool))
+        everyone = _read_only_ones(n)
         # Reasons are all "" when nothing ended, or (same-step autoreset) every ended sub-env was reset.
-        flying = self._ended == 0 or self.autoreset_mode == AutoresetMode.SAME_STEP
+        flying = ended == 0 or same_step
         infos = _info_dict(out.terms, out.termination, out.state, out.omega, None, n, everyone, flying)
-        self._realism_infos(infos, None, everyone)
-        if rows.shape[0]:
-            ended = _read_only(_spread_mask(rows, n))
+        if self._realism_info:
+            self._realism_infos(infos, None, everyone)
+        if same_step and ended:
+            rows = self._ended_rows[:ended]  # indexes only: every array below is new
+            final = VectorFinal(*(buffer[rows] for buffer in self._final))
+            ended_mask = _read_only(_spread_mask(rows, n))
             final_obs = np.empty(n, dtype=object)  # filled with None
-            for i, row in zip(rows, final.obs, strict=True):  # Gymnasium's format: one array per sub-env
+            for i, row in zip(rows.tolist(), final.obs, strict=True):  # Gymnasium's format: one array per sub-env
                 final_obs[i] = row
-            infos["final_obs"], infos["_final_obs"] = final_obs, ended
-            infos["final_info"] = _info_dict(final.terms, final.termination, final.state, final.omega, rows, n, ended)
-            infos["_final_info"] = ended
+            infos["final_obs"], infos["_final_obs"] = final_obs, ended_mask
+            infos["final_info"] = _info_dict(
+                final.terms, final.termination, final.state, final.omega, rows, n, ended_mask
+            )  # fmt: skip
+            infos["_final_info"] = ended_mask
         return out.obs, out.reward, out.terminated, out.truncated, infos
 
     def step_arrays(self, actions: np.ndarray) -> VectorStep:
@@ -322,6 +332,14 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         were reset within this step (same-step mode; none in next-step mode) their sub-env indices and how
         they ended.
         """
+        out, ended = self._advance(actions)
+        if not (self._same_step and ended):
+            return VectorStep(out, _NO_ROWS, self._no_final)
+        rows = self._ended_rows[:ended].copy()
+        return VectorStep(out, rows, VectorFinal(*(buffer[rows] for buffer in self._final)))
+
+    def _advance(self, actions: np.ndarray) -> tuple[VectorStepOut, int]:
+        """Step the kernel into new output arrays; return them and how many episodes ended."""
         if not self._all_started:
             if not self._started.all():
                 missing = np.flatnonzero(~self._started)
@@ -331,36 +349,40 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             np.copyto(self._action, actions)  # one pass, casting on the way
         else:
             np.copyto(self._action, check_action_shape(actions, self._action.shape))
-        bad = first_bad_action(self._action)
-        if bad >= 0:
-            raise ValueError(f"actions must be finite, got {np.asarray(actions)[bad]!r} for sub-env {bad}")
         out = _new_out(self.num_envs, self._obs_size)
-        mode = self.autoreset_mode
-        same_step = mode == AutoresetMode.SAME_STEP
-        # DISABLED: never set the next-step flags, so the kernel resets nothing.
+        inputs = self._kernel_inputs or self._bind_kernel_inputs()
         choice = self._kernels
         if choice is None:
-            ended = vector_step_kernel(
-                *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
-                same_step, mode == AutoresetMode.NEXT_STEP, self._reset_first, self._next_double, self._rng_states,
-                *out, *self._final,
-            )  # fmt: skip
+            kernel = self._serial_kernel or self._resolve_serial_kernel(out)
+            ended = kernel(*inputs, *out, *self._final, self._ended_rows)
         else:
             kernel = choice.next()
             start = time.perf_counter()
-            ended = kernel(
-                *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
-                same_step, mode == AutoresetMode.NEXT_STEP, self._reset_first, self._next_double, self._rng_states,
-                *out, *self._final,
-            )  # fmt: skip
+            ended = kernel(*inputs, *out, *self._final, self._ended_rows)
             choice.record(time.perf_counter() - start)
+        if ended < 0:
+            bad = -1 - ended
+            raise ValueError(f"actions must be finite, got {np.asarray(actions)[bad]!r} for sub-env {bad}")
         self._last_omega = out.omega
         self._last_obs = out.obs
-        self._ended = ended
-        if not (same_step and ended):
-            return VectorStep(out, _NO_ROWS, self._no_final)
-        rows = np.flatnonzero(out.terminated | out.truncated)
-        return VectorStep(out, rows, VectorFinal(*(buffer[rows] for buffer in self._final)))
+        return out, ended
+
+    def _bind_kernel_inputs(self) -> tuple[Any, ...]:
+        """The step kernel's arguments before its outputs, built once (the generators' C interface included)."""
+        mode = self.autoreset_mode
+        # DISABLED: never set the next-step flags, so the kernel resets nothing.
+        self._kernel_inputs = (
+            *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
+            self._same_step, mode == AutoresetMode.NEXT_STEP, self._reset_first, self._next_double, self._rng_states,
+        )  # fmt: skip
+        return self._kernel_inputs
+
+    def _resolve_serial_kernel(self, out: VectorStepOut) -> Any:
+        """The serial step kernel's machine code for this env's argument types (:func:`compiled_entry`)."""
+        self._serial_kernel = compiled_entry(
+            vector_step_kernel, *self._kernel_inputs, *out, *self._final, self._ended_rows
+        )  # fmt: skip
+        return self._serial_kernel
 
     def _realism_infos(self, infos: dict[str, Any], rows: np.ndarray | None, everyone: Any = None) -> None:
         """Add the disturbance and the drawn parameters (when those options are on) to ``infos``."""
@@ -405,11 +427,13 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._rng_states[i] = rng.bit_generator.ctypes.state_address
         if self._next_double is None:
             self._next_double = next_double_address(rng.bit_generator)
+            self._kernel_inputs = ()  # bound again with it on the next step
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         # C addresses and function pointers are per process; __setstate__ takes them from the generators.
         del state["_rng_states"], state["_next_double"]
+        state["_kernel_inputs"], state["_serial_kernel"] = (), None
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -633,17 +657,35 @@ def _info_dict(
     if rows is None:
         reasons = _flying(n) if flying else _REASONS[termination]
     else:
-        terms, state, omega = (_spread(a, rows, n) for a in (terms, state, omega))
+        terms, state, omega = _spread(terms, rows, n), _spread(state, rows, n), _spread(omega, rows, n)
         reasons = np.empty(n, dtype=object)  # filled with None
         reasons[rows] = _REASONS[termination]
-    info: dict[str, Any] = {}
-    for (key, mask_key), column in zip(_TERM_KEYS, terms.T, strict=True):
-        info[key] = column
-        info[mask_key] = mask
-    info["state"], info["_state"] = state, mask
-    info["motor_speeds_rad_s"], info["_motor_speeds_rad_s"] = omega, mask
-    info["termination"], info["_termination"] = reasons, mask
-    return info
+    # One dict display: several times faster than filling the dict key by key.
+    alive, position, velocity, attitude, yaw, body_rate, effort, crash = terms.T  # REWARD_TERMS order
+    return {
+        "reward_alive": alive,
+        "_reward_alive": mask,
+        "reward_position": position,
+        "_reward_position": mask,
+        "reward_velocity": velocity,
+        "_reward_velocity": mask,
+        "reward_attitude": attitude,
+        "_reward_attitude": mask,
+        "reward_yaw": yaw,
+        "_reward_yaw": mask,
+        "reward_body_rate": body_rate,
+        "_reward_body_rate": mask,
+        "reward_effort": effort,
+        "_reward_effort": mask,
+        "reward_crash": crash,
+        "_reward_crash": mask,
+        "state": state,
+        "_state": mask,
+        "motor_speeds_rad_s": omega,
+        "_motor_speeds_rad_s": mask,
+        "termination": reasons,
+        "_termination": mask,
+    }
 
 
 def _flying(n: int) -> np.ndarray:
@@ -655,6 +697,13 @@ def _flying(n: int) -> np.ndarray:
 
 
 _FLYING: dict[int, np.ndarray] = {}
+
+
+def _read_only_ones(n: int) -> np.ndarray:
+    """A new read-only ``(n,)`` mask of True (``np.ones`` runs Python code: three times slower)."""
+    mask = np.empty(n, dtype=bool)
+    mask.fill(True)
+    return _read_only(mask)
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -676,6 +725,3 @@ def _spread(values: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:
     out = np.zeros((n, *values.shape[1:]), dtype=values.dtype)
     out[rows] = values
     return out
-
-
-_TERM_KEYS = tuple((f"reward_{name}", f"_reward_{name}") for name in REWARD_TERMS)
