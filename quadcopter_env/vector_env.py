@@ -195,6 +195,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         # Bound on the first step: the kernel's leading arguments, its machine code (both per process).
         self._kernel_inputs: tuple[Any, ...] = ()
         self._serial_kernel: Any = None
+        self._unwritten_final: VectorFinal | None = None  # same-step finals of a step on which nothing ended
         self._no_final = VectorFinal(*(_read_only(b[:0].copy()) for b in self._final))
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._seeds: list[int | None] = [None] * n
@@ -296,32 +297,42 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._last_omega = self._last_omega.copy()  # the old one may be a step's info array a caller keeps
         self._last_omega[rows] = omega
         mask = _read_only(_spread_mask(rows, n))
-        infos = _info_dict(terms, np.zeros(k, dtype=np.int8), self._state.x[rows], omega, rows, n, mask)
+        state = _spread(self._state.x[rows], rows, n)
+        reasons = np.empty(n, dtype=object)  # filled with None
+        reasons[rows] = ""
+        infos = _info_dict(_spread(terms, rows, n), reasons, state, _spread(omega, rows, n), mask)
         self._realism_infos(infos, rows)
         return obs, infos
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every sub-env by one control period; autoreset as ``metadata["autoreset_mode"]`` says."""
-        out, ended = self._advance(actions)
         n, same_step = self.num_envs, self._same_step
+        # Same-step autoreset: the kernel writes how episodes ended straight into new arrays of zeros, which
+        # are then final_info's values as they are (zeros for the sub-envs that did not end, as SyncVectorEnv
+        # fills them).
+        final = self._final
+        if same_step:
+            final, self._unwritten_final = self._unwritten_final or _final_buffers(n, self._obs_size), None
+        out, ended = self._advance(actions, final)
+        if same_step and not ended:
+            self._unwritten_final = final  # still all zeros and never handed out: the next step's
         # One fresh read-only mask for every key: shared, yet nobody can change it under a caller who keeps it.
         everyone = _read_only_ones(n)
         # Reasons are all "" when nothing ended, or (same-step autoreset) every ended sub-env was reset.
-        flying = ended == 0 or same_step
-        infos = _info_dict(out.terms, out.termination, out.state, out.omega, None, n, everyone, flying)
+        reasons = _flying(n) if ended == 0 or same_step else _REASONS[out.termination]
+        infos = _info_dict(out.terms, reasons, out.state, out.omega, everyone)
         if self._realism_info:
             self._realism_infos(infos, None, everyone)
         if same_step and ended:
-            rows = self._ended_rows[:ended]  # indexes only: every array below is new
-            final = VectorFinal(*(buffer[rows] for buffer in self._final))
+            rows = self._ended_rows[:ended]  # indexes only
             ended_mask = _read_only(_spread_mask(rows, n))
             final_obs = np.empty(n, dtype=object)  # filled with None
-            for i, row in zip(rows.tolist(), final.obs, strict=True):  # Gymnasium's format: one array per sub-env
-                final_obs[i] = row
+            final_reasons = np.empty(n, dtype=object)
+            for i, code in zip(rows.tolist(), final.termination[rows].tolist(), strict=True):
+                final_obs[i] = final.obs[i]  # Gymnasium's format: one array per sub-env
+                final_reasons[i] = TERMINATION_REASONS[code]
             infos["final_obs"], infos["_final_obs"] = final_obs, ended_mask
-            infos["final_info"] = _info_dict(
-                final.terms, final.termination, final.state, final.omega, rows, n, ended_mask
-            )  # fmt: skip
+            infos["final_info"] = _info_dict(final.terms, final_reasons, final.state, final.omega, ended_mask)
             infos["_final_info"] = ended_mask
         return out.obs, out.reward, out.terminated, out.truncated, infos
 
@@ -332,14 +343,15 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         were reset within this step (same-step mode; none in next-step mode) their sub-env indices and how
         they ended.
         """
-        out, ended = self._advance(actions)
+        out, ended = self._advance(actions, self._final)
         if not (self._same_step and ended):
             return VectorStep(out, _NO_ROWS, self._no_final)
         rows = self._ended_rows[:ended].copy()
         return VectorStep(out, rows, VectorFinal(*(buffer[rows] for buffer in self._final)))
 
-    def _advance(self, actions: np.ndarray) -> tuple[VectorStepOut, int]:
-        """Step the kernel into new output arrays; return them and how many episodes ended."""
+    def _advance(self, actions: np.ndarray, final: VectorFinal) -> tuple[VectorStepOut, int]:
+        """Step the kernel into new output arrays (and ``final``'s rows of the episodes that end, same-step
+        autoreset); return the outputs and how many episodes ended."""
         if not self._all_started:
             if not self._started.all():
                 missing = np.flatnonzero(~self._started)
@@ -354,11 +366,11 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         choice = self._kernels
         if choice is None:
             kernel = self._serial_kernel or self._resolve_serial_kernel(out)
-            ended = kernel(*inputs, *out, *self._final, self._ended_rows)
+            ended = kernel(*inputs, *out, *final, self._ended_rows)
         else:
             kernel = choice.next()
             start = time.perf_counter()
-            ended = kernel(*inputs, *out, *self._final, self._ended_rows)
+            ended = kernel(*inputs, *out, *final, self._ended_rows)
             choice.record(time.perf_counter() - start)
         if ended < 0:
             bad = -1 - ended
@@ -628,6 +640,7 @@ def _new_out(n: int, obs_size: int) -> VectorStepOut:
 
 
 def _final_buffers(n: int, obs_size: int) -> VectorFinal:
+    """Per-vehicle rows of how episodes end, zeros until the kernel writes the rows of those that end."""
     return VectorFinal(
         obs=np.zeros((n, obs_size), dtype=np.float32),
         terms=np.zeros((n, len(REWARD_TERMS))),
@@ -638,28 +651,14 @@ def _final_buffers(n: int, obs_size: int) -> VectorFinal:
 
 
 def _info_dict(
-    terms: np.ndarray,
-    termination: np.ndarray,
-    state: np.ndarray,
-    omega: np.ndarray,
-    rows: np.ndarray | None,
-    n: int,
-    mask: np.ndarray,
-    flying: bool = False,
+    terms: np.ndarray, reasons: np.ndarray, state: np.ndarray, omega: np.ndarray, mask: np.ndarray
 ) -> dict[str, Any]:
-    """Gymnasium's vector infos: each key an array over the ``n`` sub-envs with its mask ``_key``.
+    """Gymnasium's vector infos: each key an array over the sub-envs with its mask ``_key``.
 
-    With ``rows`` (int indices), the values are those rows' only: they are spread into zeros (None for
-    reasons) as ``SyncVectorEnv`` fills keys that only some sub-envs report. Without, they are all rows and
-    the arrays are used as they are. ``mask`` (read-only, shared by every key) says which rows hold values;
-    ``flying``: every termination code is 0 (all reasons ``""``).
+    The arrays are used as they are: rows that hold no value are zeros (None for ``reasons``), as
+    ``SyncVectorEnv`` fills keys that only some sub-envs report. ``mask`` (read-only, shared by every key) says
+    which rows hold values.
     """
-    if rows is None:
-        reasons = _flying(n) if flying else _REASONS[termination]
-    else:
-        terms, state, omega = _spread(terms, rows, n), _spread(state, rows, n), _spread(omega, rows, n)
-        reasons = np.empty(n, dtype=object)  # filled with None
-        reasons[rows] = _REASONS[termination]
     # One dict display: several times faster than filling the dict key by key.
     alive, position, velocity, attitude, yaw, body_rate, effort, crash = terms.T  # REWARD_TERMS order
     return {
