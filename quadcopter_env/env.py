@@ -435,6 +435,9 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
       2 m/s, yaw 1 rad, body rate 5 rad/s, effort 1), so that every step alive earns more than a crash. Under
       the first weights (unbounded penalties) an agent more than 0.6 m from the target earned more by
       crashing at once than by flying on. Same terms, info keys, spaces and dynamics.
+    - v0, later: a leaner step path, every result bit for bit the same. In the native vector env,
+      ``infos["termination"]`` of a step that reports no reason (all ``""``) is one read-only array shared by
+      such steps, as the masks of one step are one read-only array.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 100}

@@ -613,8 +613,8 @@ def single_step_kernel(
     state_out: np.ndarray,
     omega_out: np.ndarray,
 ) -> tuple[int, float, tuple[float, ...]]:
-    """:func:`step_kernel` of one vehicle with its inputs packed into few arguments (each argument costs
-    Numba's dispatch about 30 ns to type and unbox).
+    """:func:`step_kernel` of one vehicle with its inputs packed into few arguments (each one is unboxed on
+    every call), called through :func:`compiled_entry`.
 
     Args:
         action: ``(4,)`` the caller's action (float32 or float64), not modified.

@@ -90,8 +90,9 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     Gymnasium's dict of arrays, each key with a boolean mask ``"_<key>"``: ``reward_<term>`` ``(N,)`` for
     each reward term, ``state`` ``(N, 13)`` (true states ``p_N, v_N, q_NC, w_C``), ``motor_speeds_rad_s``
     ``(N, 4)``, ``termination`` ``(N,)`` (reason, ``""`` while flying). After an autoreset these rows
-    describe the new episode, as the single env's ``reset`` info does. Every call returns new arrays; the
-    masks of one call are one read-only array shared by its keys.
+    describe the new episode, as the single env's ``reset`` info does. Every call returns new arrays, but
+    for read-only ones: the masks of one call are one array shared by its keys, and ``termination`` of a step
+    that reports no reason (all ``""``: nothing ended, or same-step autoreset) one array shared by such steps.
 
     ## Seeding
 
@@ -309,17 +310,17 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         n, same_step = self.num_envs, self._same_step
         # Same-step autoreset: the kernel writes how episodes ended straight into new arrays of zeros, which
         # are then final_info's values as they are (zeros for the sub-envs that did not end, as SyncVectorEnv
-        # fills them).
+        # fills them); the observations and codes, copied out by rows, stay in the env's own buffers.
         final = self._final
         if same_step:
-            final, self._unwritten_final = self._unwritten_final or _final_buffers(n, self._obs_size), None
+            final, self._unwritten_final = self._unwritten_final or self._new_final_info_buffers(), None
         out, ended = self._advance(actions, final)
         if same_step and not ended:
             self._unwritten_final = final  # still all zeros and never handed out: the next step's
         # One fresh read-only mask for every key: shared, yet nobody can change it under a caller who keeps it.
         everyone = _read_only_ones(n)
         # Reasons are all "" when nothing ended, or (same-step autoreset) every ended sub-env was reset.
-        reasons = _flying(n) if ended == 0 or same_step else _REASONS[out.termination]
+        reasons = _flying(n) if ended == 0 or same_step else _REASONS[out.termination]  # _flying: read-only
         infos = _info_dict(out.terms, reasons, out.state, out.omega, everyone)
         if self._realism_info:
             self._realism_infos(infos, None, everyone)
@@ -328,8 +329,10 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             ended_mask = _read_only(_spread_mask(rows, n))
             final_obs = np.empty(n, dtype=object)  # filled with None
             final_reasons = np.empty(n, dtype=object)
-            for i, code in zip(rows.tolist(), final.termination[rows].tolist(), strict=True):
-                final_obs[i] = final.obs[i]  # Gymnasium's format: one array per sub-env
+            codes = final.termination[rows].tolist()
+            # Gymnasium's format: one array per sub-env, the rows of a new copy (the buffer is the env's).
+            for i, row, code in zip(rows.tolist(), final.obs[rows], codes, strict=True):
+                final_obs[i] = row
                 final_reasons[i] = TERMINATION_REASONS[code]
             infos["final_obs"], infos["_final_obs"] = final_obs, ended_mask
             infos["final_info"] = _info_dict(final.terms, final_reasons, final.state, final.omega, ended_mask)
@@ -348,6 +351,12 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             return VectorStep(out, _NO_ROWS, self._no_final)
         rows = self._ended_rows[:ended].copy()
         return VectorStep(out, rows, VectorFinal(*(buffer[rows] for buffer in self._final)))
+
+    def _new_final_info_buffers(self) -> VectorFinal:
+        """Same-step finals for :meth:`step`: new zeros for the values final_info hands out as they are."""
+        n, own = self.num_envs, self._final
+        zeros = np.zeros
+        return VectorFinal(own.obs, zeros((n, len(REWARD_TERMS))), own.termination, zeros((n, 13)), zeros((n, 4)))
 
     def _advance(self, actions: np.ndarray, final: VectorFinal) -> tuple[VectorStepOut, int]:
         """Step the kernel into new output arrays (and ``final``'s rows of the episodes that end, same-step
@@ -688,11 +697,14 @@ def _info_dict(
 
 
 def _flying(n: int) -> np.ndarray:
-    """A new ``(n,)`` object array of ``""``: the termination reasons of a step on which nothing ended."""
-    template = _FLYING.get(n)
-    if template is None:
-        template = _FLYING[n] = np.full(n, "", dtype=object)
-    return template.copy()
+    """A read-only ``(n,)`` object array of ``""``: the termination reasons of a step on which nothing ended.
+
+    Shared by every such step, since nobody can write to it (a copy per step cost 60 us at N = 4096).
+    """
+    reasons = _FLYING.get(n)
+    if reasons is None:
+        reasons = _FLYING[n] = _read_only(np.full(n, "", dtype=object))
+    return reasons
 
 
 _FLYING: dict[int, np.ndarray] = {}
