@@ -26,6 +26,11 @@ since every section measures the C limit interleaved with its own figures.
 
     python benchmarks/throughput.py            # about 4 min on a busy 2-core machine
     python benchmarks/throughput.py --quick    # about 1 min
+    python benchmarks/throughput.py --quick --cpu-time   # on a busy machine: process CPU time, not wall time
+
+With ``--cpu-time`` every figure but the threads section is timed in this process's CPU time: on a machine
+whose cores other processes share, wall-clock figures swing with their load (the C limit itself by 40%),
+CPU-time ones do not; they show what the code costs on a core of its own.
 """
 
 from __future__ import annotations
@@ -84,9 +89,13 @@ def main() -> None:
     unknown = sorted(set(chosen) - set(sections))
     if unknown:
         sys.exit(f"--only: unknown section(s) {', '.join(unknown)}; choose from {', '.join(sections)}")
-    figures = {name: measure() for name, measure in sections.items() if name in chosen}
+    with clock("cpu" if args.cpu_time else "wall"):
+        figures = {name: measure() for name, measure in sections.items() if name in chosen}
     report = {
-        "command": "python benchmarks/throughput.py" + (" --quick" if args.quick else ""),
+        "command": "python benchmarks/throughput.py"
+        + (" --quick" if args.quick else "")
+        + (" --cpu-time" if args.cpu_time else ""),
+        "clock": "process CPU time (threads section: wall time)" if args.cpu_time else "wall time",
         "machine": machine_info(),
         "repeats": run.repeats,
         "c_limit": c.table(),
@@ -104,6 +113,11 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--repeats", type=int, default=None, help="timed runs per figure (default 5, quick 3)")
     parser.add_argument("--json", type=Path, default=None, help="also write every figure as JSON to this file")
     parser.add_argument("--skip-ppo", action="store_true", help="leave out the SB3 PPO figure")
+    parser.add_argument(
+        "--cpu-time",
+        action="store_true",
+        help="time in this process's CPU time, so other processes' load drops out (threads section: wall time)",
+    )
     parser.add_argument("--only", action="append", metavar="SECTION", help="measure only this section (repeatable)")
     parser.add_argument(
         "--ppo-config", type=Path, default=PPO_CONFIG, help="YAML with n_envs, n_steps, batch_size, n_epochs"
@@ -139,21 +153,37 @@ class Rate:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+#: The clock every figure is timed with: wall time, or with ``--cpu-time`` this process's CPU time.
+CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
+_clock = CLOCKS["wall"]
+
+
+@contextmanager
+def clock(name: str) -> Iterator[None]:
+    """Time the figures measured inside with the clock ``name`` (a key of :data:`CLOCKS`)."""
+    global _clock
+    before, _clock = _clock, CLOCKS[name]
+    try:
+        yield
+    finally:
+        _clock = before
+
+
 def timed(run: Callable[[int], None], count_per_call: int, seconds: float) -> float:
     """Rate (counts/s) of ``run(calls)``: calibrated to last about ``seconds``, after a warm-up call."""
     run(1)
     calls = 1
     while True:
-        start = time.perf_counter()
+        start = _clock()
         run(calls)
-        elapsed = time.perf_counter() - start
+        elapsed = _clock() - start
         if elapsed >= seconds / 4 or calls >= 1 << 22:
             break
         calls *= 4
     calls = max(1, round(calls * seconds / elapsed))
-    start = time.perf_counter()
+    start = _clock()
     run(calls)
-    return calls * count_per_call / (time.perf_counter() - start)
+    return calls * count_per_call / (_clock() - start)
 
 
 def median(values: list[float]) -> float:
@@ -443,9 +473,10 @@ def thread_figures(run: Run, c: CLimit) -> dict[str, Any]:
         for actions in random_actions(env.num_envs, seed=1)[:8]:
             env.step(actions)
     figures: dict[str, Any] = {}
+    # Wall time always: the CPU time of a process sums its threads, which would hide what threads gain.
     for condition in ("machine_as_is", "with_cpu_hog"):
         rates = {v: {n: Rate(n, DEFAULT_SUBSTEPS) for n in THREAD_SIZES} for v in variants}
-        with cpu_hog(condition == "with_cpu_hog"):
+        with cpu_hog(condition == "with_cpu_hog"), clock("wall"):
             loads = [os.getloadavg()[0]]
             for _ in range(run.repeats):
                 for n in THREAD_SIZES:
@@ -551,9 +582,9 @@ def ppo_figures(args: argparse.Namespace, run: Run, c: CLimit) -> Rate:
             "MlpPolicy", env, n_steps=settings["n_steps"], batch_size=settings["batch_size"],
             n_epochs=settings["n_epochs"], seed=r, device="cpu", verbose=0,
         )  # fmt: skip
-        start = time.perf_counter()
+        start = _clock()
         model.learn(total_timesteps=total)
-        figure.rates.append(model.num_timesteps / (time.perf_counter() - start))
+        figure.rates.append(model.num_timesteps / (_clock() - start))
         env.close()
     figure.extra = {
         **settings,
@@ -596,7 +627,8 @@ def print_table(report: dict[str, Any]) -> None:
     """Every figure as one Markdown row: where it comes from, steps/s, ratio to the C limit, notes."""
     m = report["machine"]
     print(f"{report['command']}: {m['cpu']}, {m['cpus']} cpus, load {m['load_average_1min']} at the end, "
-          f"median of {report['repeats']}; C limit built with {report['c_limit']['compiler']}")  # fmt: skip
+          f"median of {report['repeats']}, {report['clock']}; "
+          f"C limit built with {report['c_limit']['compiler']}")  # fmt: skip
     print()
     print("| figure | steps/s | of the C limit | notes |")
     print("|---|---:|---:|---|")
@@ -615,7 +647,7 @@ def print_table(report: dict[str, Any]) -> None:
             elif key == "load_average_1min":
                 print(f"| {path}load average (start, end) | {value} | | |")
 
-    rows({k: v for k, v in report.items() if k not in ("command", "machine", "repeats", "c_limit")}, "")
+    rows({k: v for k, v in report.items() if k not in ("command", "machine", "repeats", "clock", "c_limit")}, "")
 
 
 if __name__ == "__main__":
