@@ -565,7 +565,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             and (action.dtype == np.float32 or action.dtype == np.float64)
             and action.flags.c_contiguous
         ):
-            action = check_action_shape(action, (4,))
+            # A new float64 array, or a ValueError; contiguous, as the compiled entry reads it.
+            action = np.ascontiguousarray(check_action_shape(action, (4,)))
         kernel = self._step_kernels.get(action.dtype)
         if kernel is None:
             # Typed from a writeable array of the dtype: one overload serves read-only actions too (not written).

@@ -263,6 +263,23 @@ def test_kept_observations_and_infos_never_change_and_the_action_is_left_alone(k
             np.testing.assert_array_equal(value, info_then[key])
 
 
+def test_strided_read_only_and_list_actions_step_as_a_plain_array():
+    # The step's compiled entry reads C-contiguous arrays: every other form is converted first.
+    plain = np.array([0.3, -0.2, 0.5, 0.1])
+    strided = np.zeros(8)
+    strided[::2] = plain
+    read_only = plain.astype(np.float32)
+    read_only.flags.writeable = False
+    for action, same in ((strided[::2], plain), (read_only, read_only.copy()), (plain.tolist(), plain)):
+        a, b = QuadcopterEnv(), QuadcopterEnv()
+        a.reset(seed=3)
+        b.reset(seed=3)
+        for _ in range(3):
+            obs_a, reward_a, *_ = a.step(action)
+            obs_b, reward_b, *_ = b.step(same)
+            assert np.array_equal(obs_a, obs_b) and reward_a == reward_b
+
+
 @pytest.mark.parametrize(
     "action, message",
     [
