@@ -16,6 +16,13 @@ trial that has not met it scores :data:`UNMET_S` (more seconds than any trial tr
 error): failures rank after every success, by their best evaluation. A sweep trial ends when the criterion is
 first met (its objective is then final), when the scheduler stops it, or at its budget.
 
+With ``seeds_per_trial: k`` a trial trains k runs, the config's ``seed`` and the k - 1 after it, one after the
+other (each ends as a one-seed trial does), and scores the median of their objectives. With k even, the mean
+of the two middle ones when both met the criterion or neither did, else the worse: a trial meets the criterion
+only when more than half its seeds do, so one lucky seed does not win. The scheduler sees each seed's own
+clock; it judges a trial at its rungs on the first seed (a rung is judged once per trial), and ``max_t``
+bounds every seed. The table gives each seed's figures.
+
 **Sweep config** (``configs/sweep_ppo_hover.yaml``):
 
 ========================  ============================================================================
@@ -33,6 +40,7 @@ key                       meaning
                           ``{type: median, time_attr, grace_period, min_samples_required}`` or
                           ``{type: none}``; ``time_attr`` is ``train_seconds`` or ``timesteps``
 ``seed``                  the search algorithm's seed (trials train with the config's own ``seed``)
+``seeds_per_trial``       training seeds per trial (default 1), scored by their median
 ``evaluate_base_first``   ``true``: the first trial takes the training config's own values (a baseline,
                           and a known point for the search)
 ========================  ============================================================================
@@ -49,7 +57,8 @@ file                 content
 ``plan.json``        what every trial needs (the training config after ``set``, the sweep or study)
 ``sweep.yaml``       the sweep config as given (sweeps only)
 ``tune/``            Ray Tune's experiment (``--resume`` restores it)
-``runs/<trial>/``    each trial's ``agents.train`` run folder, kept (``trial_<id>``, or ``seed<k>``)
+``runs/<trial>/``    each trial's ``agents.train`` run folder, kept (``trial_<id>``, ``trial_<id>_seed<s>``
+                     with ``seeds_per_trial`` above 1, or ``seed<s>`` in a study)
 ``trials.csv/json``  a sweep's table: every trial, best first
 ``best.yaml``        the best trial's config, which ``python -m agents.train --config`` takes as it is
 ``study.csv/json``   a study's table: every seed, and the distribution
@@ -96,6 +105,7 @@ SWEEP_KEYS: dict[str, Any] = {
     "max_concurrent_trials": None,
     "scheduler": {"type": "none"},
     "seed": 0,
+    "seeds_per_trial": 1,
     "evaluate_base_first": False,
 }
 DISTRIBUTIONS = ("uniform", "loguniform", "int", "choice", "grid")
@@ -106,6 +116,8 @@ SCHEDULER_KEYS = {
     "median": {"time_attr": "train_seconds", "grace_period": None, "min_samples_required": 3},
     "none": {},
 }
+#: A sweep table's per-seed columns (with ``seeds_per_trial`` above 1).
+SEED_COLUMNS = ("seeds", "seed_criterion_seconds", "seed_criterion_timesteps", "seed_best_successes", "seed_status")
 #: Object store of a Ray started by this command: trials pass only small results, so keep shared memory small.
 LOCAL_OBJECT_STORE_BYTES = 256 * 1024**2
 
@@ -282,7 +294,7 @@ def plan_sweep(path: Path, extra_overrides: Sequence[str], folder: Path, **optio
         raise SweepConfigError(f"{source} is missing the key(s) {', '.join(missing)}")
     if sweep["search_algorithm"] not in SEARCH_ALGORITHMS:
         raise SweepConfigError(f"{source}: search_algorithm must be one of {', '.join(SEARCH_ALGORITHMS)}")
-    for key in ("num_samples", "max_concurrent_trials", "seed"):
+    for key in ("num_samples", "max_concurrent_trials", "seed", "seeds_per_trial"):
         value = sweep[key]
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < (key != "seed")):
             raise SweepConfigError(
@@ -295,6 +307,12 @@ def plan_sweep(path: Path, extra_overrides: Sequence[str], folder: Path, **optio
     overrides = [*sweep["set"], *extra_overrides]
     base = _base_config(config_path, overrides, source)
     search = check_search_space(sweep.pop("search"), base, sweep["search_algorithm"], source)
+    k = sweep["seeds_per_trial"]
+    if k > 1:
+        if "seed" in search:
+            raise SweepConfigError(f"{source}: seeds_per_trial {k} trains seeds seed..seed+{k - 1}: do not search seed")
+        for seed in trial_seeds(base, k):
+            check_training_config(with_values(base, {"seed": seed}), f"{source}: seeds_per_trial {k}: seed {seed}")
     if not isinstance(sweep["evaluate_base_first"], bool):
         raise SweepConfigError(f"{source}: evaluate_base_first must be true or false")
     sweep["points_to_evaluate"] = [base_values(base, search, source)] if sweep["evaluate_base_first"] else []
@@ -355,10 +373,57 @@ def failure_penalty(evaluation: Mapping[str, Any]) -> float:
 
 
 def objective(summary: Any) -> float:
-    """The trial's score (lower is better): seconds to the criterion, or else ``UNMET_S`` + the best penalty."""
+    """A run's score (lower is better): seconds to the criterion, or else ``UNMET_S`` + the best penalty."""
     if summary.criterion_met:
         return float(summary.criterion_seconds)
     return UNMET_S + min((failure_penalty(e) for e in summary.evaluations), default=UNMET_S)
+
+
+def median_objective(objectives: Sequence[float]) -> float:
+    """The median of runs' objectives; with an even count and one middle run met, the other not: the worse."""
+    ordered = sorted(objectives)
+    low, high = ordered[(len(ordered) - 1) // 2], ordered[len(ordered) // 2]
+    return (low + high) / 2 if (low < UNMET_S) == (high < UNMET_S) else high
+
+
+def trial_seeds(base: Mapping[str, Any], k: int) -> list[int]:
+    """The training seeds of every sweep trial: the config's seed and the k - 1 after it."""
+    first = int(base.get("seed", 0))
+    return list(range(first, first + k))
+
+
+def sweep_trial_metrics(summaries: Sequence[Any]) -> dict[str, Any]:
+    """One Tune result of a trial of several seeds: the median objective over the runs so far, each seed's figures."""
+    objectives = [objective(s) for s in summaries]
+    score = median_objective(objectives)
+    met = score < UNMET_S
+    steps = sorted(s.criterion_timesteps for s in summaries if s.criterion_met)
+    middle = (len(summaries) - 1) // 2, len(summaries) // 2
+    current = summaries[-1]
+    return {
+        **trial_metrics(current),
+        "objective": score,
+        "criterion_met": met,
+        "criterion_seconds": score if met else None,
+        # Met by more than half the seeds: the middle ones of all seeds are among the met seeds' smallest.
+        "criterion_timesteps": (steps[middle[0]] + steps[middle[1]]) / 2 if met else None,
+        # The scheduler's clocks (time_attr) are the seed at hand's; the totals are the trial's.
+        "timesteps": current.num_timesteps,
+        "train_seconds": current.train_seconds,
+        "total_timesteps": sum(s.num_timesteps for s in summaries),
+        "total_train_seconds": sum(s.train_seconds for s in summaries),
+        "evaluations": sum(len(s.evaluations) for s in summaries),
+        "best_successes": min(_best_successes(s) for s in summaries),
+        "seeds": [s.seed for s in summaries],
+        "seed_criterion_seconds": [s.criterion_seconds for s in summaries],
+        "seed_criterion_timesteps": [s.criterion_timesteps for s in summaries],
+        "seed_best_successes": [_best_successes(s) for s in summaries],
+        "seed_status": [s.status for s in summaries],
+    }
+
+
+def _best_successes(summary: Any) -> int:
+    return min(summary.evaluations, key=failure_penalty, default={}).get("successes", 0)
 
 
 def trial_metrics(summary: Any, **extra: Any) -> dict[str, Any]:
@@ -382,50 +447,34 @@ def trial_metrics(summary: Any, **extra: Any) -> dict[str, Any]:
 
 
 def report_evaluation(summary: Any, evaluation: Any) -> None:
-    """The ``on_evaluation`` callback of a trial: each periodic evaluation as one Tune result."""
+    """The ``on_evaluation`` callback of a study's run: each periodic evaluation as one Tune result."""
     from ray import tune
 
     tune.report(trial_metrics(summary))
 
 
 def run_trial(params: dict[str, Any], plan: dict[str, Any]) -> None:
-    """The Tune trainable: train one run of the plan with the trial's values (sweep) or seed (study)."""
+    """The Tune trainable: train the trial's run(s) of the plan with its values (sweep) or its seed (study)."""
     from ray import tune
 
     from agents.policies import load_controller
-    from agents.train import train
 
     plan = Plan(**plan)
-    config = with_values(plan.base, params)
-    name = f"seed{config['seed']}" if plan.kind == "study" else f"trial_{tune.get_context().get_trial_id()}"
-    runs = Path(plan.folder) / "runs"
-    run_dir = runs / name
-    resume = None
-    if (run_dir / "model.zip").is_file() and (run_dir / "metrics.json").is_file():
-        resume, config = run_dir, load_config(run_dir / "config.yaml")  # the trial of a killed sweep: continue it
-    elif run_dir.exists():
-        shutil.rmtree(run_dir)  # killed before its first checkpoint: nothing to continue
-    if resume:
-        argv = ["--resume", str(run_dir)]
-    else:
-        sets = [*plan.overrides, *(f"{k}={json.dumps(_plain(v))}" for k, v in params.items())]
-        argv = ["--config", plan.config_path, *(a for s in sets for a in ("--set", s))]
-        argv += ["--output-dir", str(runs), "--run-name", name]
-    if plan.stop_at_criterion:
-        argv.append("--stop-at-criterion")
-    summary = train(
-        config,
-        output_dir=runs,
-        run_name=None if resume else name,
-        config_name=Path(plan.config_path).stem,
-        stop_at_criterion=plan.stop_at_criterion,
-        resume=resume,
-        argv=argv,
-        on_evaluation=report_evaluation,
-    )
     if plan.kind == "sweep":
-        tune.report(trial_metrics(summary))
+        trial = f"trial_{tune.get_context().get_trial_id()}"
+        k = int(plan.sweep.get("seeds_per_trial", 1))
+        done: list[Any] = []
+        for seed in trial_seeds(plan.base, k) if k > 1 else [None]:
+
+            def report(summary: Any, evaluation: Any, before: tuple[Any, ...] = tuple(done)) -> bool:
+                tune.report(sweep_trial_metrics([*before, summary]))
+                return True  # a seed's run ends when it first meets the criterion: its objective is final
+
+            values, name = (params, trial) if seed is None else ({**params, "seed": seed}, f"{trial}_seed{seed}")
+            done.append(train_run(plan, values, name, report))
+        tune.report(sweep_trial_metrics(done))
         return
+    summary = train_run(plan, params, f"seed{params['seed']}", report_evaluation)
     # A study: the trained policy on fresh seeds, as at the end of agents.train.
     controller, env_kwargs = load_controller(summary.run_dir)
     fresh = evaluate_controller(controller, env_kwargs, name="ppo", seed=EVAL_SEED)
@@ -437,6 +486,42 @@ def run_trial(params: dict[str, Any], plan: dict[str, Any]) -> None:
             final_passed=fresh.passed,
             final_ss_error_mean_m=fresh.to_dict()["ss_error_mean_m"],
         )
+    )
+
+
+def train_run(plan: Plan, values: Mapping[str, Any], name: str, on_evaluation: Any) -> Any:
+    """One ``agents.train`` run of the plan's config with ``values`` in ``runs/<name>``, continued if a killed
+    sweep left it unfinished, taken as it is if it had ended; its summary."""
+    from agents.train import TrainingSummary, train
+
+    config = with_values(plan.base, values)
+    runs = Path(plan.folder) / "runs"
+    run_dir = runs / name
+    resume = None
+    if (run_dir / "model.zip").is_file() and (run_dir / "metrics.json").is_file():
+        training = json.loads((run_dir / "metrics.json").read_text())["training"]
+        if training["status"] in ("finished", "stopped_at_criterion"):
+            return TrainingSummary.from_dict(training, run_dir)  # it ended before the kill
+        resume, config = run_dir, load_config(run_dir / "config.yaml")  # killed while it trained: continue it
+    elif run_dir.exists():
+        shutil.rmtree(run_dir)  # killed before its first checkpoint: nothing to continue
+    if resume:
+        argv = ["--resume", str(run_dir)]
+    else:
+        sets = [*plan.overrides, *(f"{k}={json.dumps(_plain(v))}" for k, v in values.items())]
+        argv = ["--config", plan.config_path, *(a for s in sets for a in ("--set", s))]
+        argv += ["--output-dir", str(runs), "--run-name", name]
+    if plan.stop_at_criterion:
+        argv.append("--stop-at-criterion")
+    return train(
+        config,
+        output_dir=runs,
+        run_name=None if resume else name,
+        config_name=Path(plan.config_path).stem,
+        stop_at_criterion=plan.stop_at_criterion,
+        resume=resume,
+        argv=argv,
+        on_evaluation=on_evaluation,
     )
 
 
@@ -539,13 +624,12 @@ def run_tune(plan: Plan, *, resume: bool, concurrency: int | None = None, verbos
     if resume:
         tuner = tune.Tuner.restore(str(experiment), _trainable(plan), resume_unfinished=True, resume_errored=True)
     else:
-        # A criterion met ends a sweep trial: its objective is final. A study trains each seed as asked.
-        stop = {"criterion_met": True} if plan.kind == "sweep" else None
+        # A sweep trial's runs end themselves at the criterion (so their metrics.json say so), not by Tune's stop.
         tuner = tune.Tuner(
             _trainable(plan),
             param_space=_search_space(plan),
             tune_config=_tune_config(plan, concurrency),
-            run_config=tune.RunConfig(name="tune", storage_path=str(Path(plan.folder)), stop=stop, verbose=verbose),
+            run_config=tune.RunConfig(name="tune", storage_path=str(Path(plan.folder)), verbose=verbose),
         )
     grid = tuner.fit()
     trials = []
@@ -578,39 +662,54 @@ def start_ray(address: str | None, cpus: int | None) -> bool:
 # Tables
 
 
-def trial_status(trial: Mapping[str, Any]) -> str:
+def trial_status(trial: Mapping[str, Any], seeds_per_trial: int = 1) -> str:
     """How a trial ended: criterion_met, finished (its budget), early_stopped (by the scheduler), error, ..."""
     if trial["error"]:
         return "error"
     metrics = trial["metrics"]
-    if metrics.get("criterion_met"):
-        return "criterion_met"
     status = metrics.get("status", "not_started")
-    return "early_stopped" if status == "running" else status
+    complete = len(metrics.get("seeds", [None])) >= seeds_per_trial
+    if complete and metrics.get("criterion_met"):
+        return "criterion_met"
+    if status == "running" or not complete:
+        return "early_stopped"
+    return "finished" if status == "stopped_at_criterion" else status  # k seeds, too few of them met
+
+
+def _rank_key(row: Mapping[str, Any]) -> float:
+    """Rows best first; a trial stopped before its last seed ranks after every trial that met the criterion."""
+    score = row["objective"]
+    if score is None:
+        return math.inf
+    return score + UNMET_S if row["status"] == "early_stopped" and score < UNMET_S else score
 
 
 def sweep_rows(plan: Plan, trials: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """One row per trial, best first."""
+    k = int(plan.sweep.get("seeds_per_trial", 1))
     rows = []
     for trial in trials:
         m = trial["metrics"]
+        per_seed = {key: m.get(key) for key in SEED_COLUMNS} if k > 1 else {}
+        run_dir = Path(plan.folder) / "runs" / trial["trial"]
         rows.append(
             {
                 "trial": trial["trial"],
-                "status": trial_status(trial),
+                "status": trial_status(trial, k),
                 "objective": _round(m.get("objective"), 3),
                 "criterion_seconds": _round(m.get("criterion_seconds"), 2),
                 "criterion_timesteps": m.get("criterion_timesteps"),
                 "best_successes": m.get("best_successes"),
                 "evaluations": m.get("evaluations"),
-                "timesteps": m.get("timesteps"),
-                "train_seconds": _round(m.get("train_seconds"), 2),
+                "timesteps": m.get("total_timesteps", m.get("timesteps")),
+                "train_seconds": _round(m.get("total_train_seconds", m.get("train_seconds")), 2),
+                **per_seed,
                 **{key: trial["values"].get(key) for key in plan.search},
-                "run_dir": str(Path(plan.folder) / "runs" / trial["trial"]),
+                "run_dir": str(run_dir if k == 1 else f"{run_dir}_seed{trial_seeds(plan.base, k)[0]}"),
                 "error": trial["error"],
             }
         )
-    rows.sort(key=lambda r: math.inf if r["objective"] is None else r["objective"])
+    rows.sort(key=_rank_key)
     return [{"rank": rank, **row} for rank, row in enumerate(rows, 1)]
 
 
@@ -680,6 +779,8 @@ def text_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> str
 def _cell(value: Any) -> str:
     if value is None:
         return "-"
+    if isinstance(value, list):
+        return "/".join(_cell(_round(v, 1) if isinstance(v, float) else v) for v in value)
     if isinstance(value, float):
         return f"{value:,.1f}" if abs(value) >= 1000 else f"{value:.4g}"
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10_000:
@@ -731,6 +832,7 @@ def report_sweep(plan: Plan, trials: Sequence[Mapping[str, Any]], extra: Mapping
         "best_successes",
         "timesteps",
         "train_seconds",
+        *(SEED_COLUMNS if plan.sweep.get("seeds_per_trial", 1) > 1 else ()),
         *plan.search,
     ]
     print(text_table(rows, columns))

@@ -101,8 +101,9 @@ from quadcopter_env.tasks import hover_action
 BASELINES = ("lqr", "balanced")
 #: Env steps between periodic evaluations when the config does not say.
 DEFAULT_EVAL_FREQ = 32_768
-#: Called after each periodic evaluation (and its checkpoint) with the run's summary and the evaluation.
-EvaluationCallback = Callable[["TrainingSummary", Evaluation], None]
+#: Called after each periodic evaluation with the run's summary and the evaluation; a true return value once the
+#: criterion is met stops training there (as ``stop_at_criterion`` does at its threshold).
+EvaluationCallback = Callable[["TrainingSummary", Evaluation], "bool | None"]
 #: PPO keyword arguments taken from the config as they are.
 PPO_KEYS = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef")
 
@@ -373,14 +374,21 @@ class TrainingMonitor(BaseCallback):
             self.summary.criterion_seconds = self.summary.train_seconds
         stop = self.stop_at_criterion and result.passed and result.successes >= self.stop_successes
         if stop:
-            self.summary.status = "stopped_at_criterion"
-            self.summary.stop_timesteps = self.num_timesteps
-            self.summary.stop_seconds = self.summary.train_seconds
+            self.stop_here()
         self.checkpoint()
-        if self.on_evaluation is not None:
-            self.on_evaluation(self.summary, result)
+        # After the checkpoint: the caller (a Tune trial) may never return if it is ended at this report.
+        asked = self.on_evaluation is not None and self.on_evaluation(self.summary, result)
+        if asked and self.summary.criterion_met and not stop:
+            stop = True
+            self.stop_here()
+            self.run.write_training(self.summary)
         self._paused += time.perf_counter() - pause
         return not stop
+
+    def stop_here(self) -> None:
+        self.summary.status = "stopped_at_criterion"
+        self.summary.stop_timesteps = self.num_timesteps
+        self.summary.stop_seconds = self.summary.train_seconds
 
     def _on_training_end(self) -> None:
         self.stop_clock()
@@ -539,8 +547,8 @@ def train(
     ``config`` is a validated training config (:func:`agents.common.load_config`); for a resumed run it is the
     run's own ``config.yaml``, with at most ``n_timesteps`` changed (:func:`check_resume`). Everything is
     checked before the run folder is made; a resumed run writes only into its own folder.
-    ``on_evaluation(summary, evaluation)`` is called after each periodic evaluation, once the run folder holds
-    it (``agents.sweep`` reports to Ray Tune there).
+    ``on_evaluation(summary, evaluation)`` is called after each periodic evaluation (``agents.sweep`` reports to
+    Ray Tune there); once the criterion is met, a true return value stops training at that evaluation.
     """
     torch.set_num_threads(1)  # 2.5-4x faster than 2 threads for this small network on 2 cores
     config = validate_config(config)

@@ -23,7 +23,15 @@ import yaml
 
 import agents.sweep as sweep_module
 from agents.common import DEFAULT_CONFIG, load_config
-from agents.sweep import LOCAL_OBJECT_STORE_BYTES, UNMET_S, distribution, failure_penalty, main, parse_seeds
+from agents.sweep import (
+    LOCAL_OBJECT_STORE_BYTES,
+    UNMET_S,
+    distribution,
+    failure_penalty,
+    main,
+    median_objective,
+    parse_seeds,
+)
 from agents.train import main as train_main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -102,6 +110,9 @@ def local_ray():
         ({"scheduler": {"type": "asha", "max_t": 10, "grace_period": 20}}, r"grace_period <= max_t"),
         ({"scheduler": {"type": "hyperband"}}, r"scheduler must be a mapping with type asha \| median \| none"),
         ({"set": ["n_envs=0"]}, r"'n_envs' .* must be a positive integer"),
+        ({"seeds_per_trial": 0}, r"seeds_per_trial must be a positive integer, got 0"),
+        ({"seeds_per_trial": 2, "search": {"seed": {"choice": [1, 2]}}}, r"seeds_per_trial 2 .* do not search seed"),
+        ({"seeds_per_trial": 3, "set": [*TINY, "seed=999983"]}, r"seeds_per_trial 3: seed 999985: .*EVAL_SEED"),
         (
             {"evaluate_base_first": True, "search": {"n_epochs": {"choice": [3, 4]}}},
             r"evaluate_base_first: the training config's n_epochs = 2 lies outside \{'choice': \[3, 4\]\}",
@@ -165,24 +176,43 @@ def test_failures_rank_by_their_best_evaluation_after_every_success():
     assert UNMET_S > 3600  # a failure ranks after a trial that met the criterion in an hour of training
 
 
+def test_a_trial_of_several_seeds_meets_the_criterion_only_when_more_than_half_its_seeds_do():
+    fail, worse = UNMET_S + 3.0, UNMET_S + 500.0
+    assert median_objective([12.0]) == 12.0
+    assert median_objective([30.0, 10.0, 20.0]) == 20.0
+    assert median_objective([10.0, fail, 20.0]) == 20.0  # 2 of 3 met: the median is a met seed's
+    assert median_objective([10.0, fail, worse]) == fail  # 1 of 3: a failure, ranked by its penalty
+    assert median_objective([10.0, 20.0]) == 15.0
+    assert median_objective([10.0, fail]) == fail  # 1 of 2 is not more than half: a lucky seed does not win
+    assert median_objective([fail, worse]) == (fail + worse) / 2
+
+
 # ----------------------------------------------------------------------------------------------------
 # On local Ray
 
 
 def test_sweep_completes_stops_the_loser_early_and_its_best_config_trains(local_ray, tmp_path, capsys):
-    out = main(["--config", str(sweep_file(tmp_path)), "--output-dir", str(tmp_path), "--name", "s"])
+    path = sweep_file(tmp_path, seeds_per_trial=2)
+    out = main(["--config", str(path), "--output-dir", str(tmp_path), "--name", "s"])
     folder = tmp_path / "s"
     rows = out["rows"]
     assert [r["policy_kwargs.initial_action"] for r in rows] == ["hover", 1.0]
     best, loser = rows
-    # The hover start meets the criterion at its first evaluation, which ends the trial.
-    assert best["status"] == "criterion_met" and best["criterion_timesteps"] == 1024 == best["timesteps"]
-    assert best["objective"] == pytest.approx(best["criterion_seconds"], abs=0.01)
-    # ASHA stops the full-throttle start at its first rung, long before its budget of 4096 env steps.
+    # The hover start meets the criterion at each seed's first evaluation, which ends that seed's run.
+    assert best["status"] == "criterion_met" and best["criterion_timesteps"] == 1024
+    assert best["seeds"] == [0, 1] and best["seed_criterion_timesteps"] == [1024, 1024] and best["timesteps"] == 2048
+    assert best["seed_status"] == ["stopped_at_criterion"] * 2
+    assert best["objective"] == pytest.approx(sum(best["seed_criterion_seconds"]) / 2, abs=0.01)
+    for seed in (0, 1):  # each seed's run folder records how it ended
+        training = json.loads((folder / "runs" / f"{best['trial']}_seed{seed}" / "metrics.json").read_text())
+        assert training["training"]["status"] == "stopped_at_criterion"
+        assert training["training"]["stop_timesteps"] == 1024 == training["training"]["num_timesteps"]
+    # ASHA stops the full-throttle start at its first rung, on its first seed, long before its budget.
     assert loser["status"] == "early_stopped" and loser["timesteps"] == 1024 and loser["best_successes"] == 0
-    assert loser["objective"] > UNMET_S
+    assert loser["seeds"] == [0] and loser["objective"] > UNMET_S
     printed = capsys.readouterr().out
     assert "criterion_met" in printed and "early_stopped" in printed and "best.yaml" in printed
+    assert "1024/1024" in printed  # the per-seed figures
 
     table = json.loads((folder / "trials.json").read_text())
     assert [t["trial"] for t in table["trials"]] == [best["trial"], loser["trial"]]
@@ -193,7 +223,7 @@ def test_sweep_completes_stops_the_loser_early_and_its_best_config_trains(local_
         assert (run / "command.txt").read_text().startswith("python -m agents.train --config ")
 
     best_config = load_config(folder / "best.yaml")
-    assert best_config == load_config(Path(best["run_dir"]) / "config.yaml")
+    assert best_config == load_config(Path(best["run_dir"]) / "config.yaml") and best_config["seed"] == 0
     assert best_config["learning_rate"] == best["learning_rate"]
     summary = train_main(
         [
