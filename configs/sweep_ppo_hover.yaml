@@ -16,8 +16,11 @@ search:                        # dotted config keys and their distributions
   ent_coef: {loguniform: [1.0e-4, 1.0e-2]}
   policy_kwargs.log_std_init: {uniform: [-2.5, -1.0]}
 search_algorithm: optuna       # Optuna's TPE through Tune; or random
-num_samples: 24
-max_concurrent_trials: 2       # trials at once (each takes one CPU); omit for one per CPU of the cluster
-scheduler: {type: asha, time_attr: train_seconds, max_t: 60, grace_period: 5, reduction_factor: 3}
+num_samples: 60
+max_concurrent_trials: 1       # trials at once (each takes one CPU); omit for one per CPU of the cluster
+# Per seed: the recipe first meets the criterion after ~6 s of training here; a seed still short of it at 20 s is
+# far from twice as fast. Rungs at 3, 6 and 12 s (the better half goes on), judged on the first seed.
+scheduler: {type: asha, time_attr: train_seconds, max_t: 20, grace_period: 3, reduction_factor: 2}
 seed: 0                        # the search algorithm's seed
+seeds_per_trial: 3             # each trial trains seeds 0, 1, 2 and scores their median: no lucky seed wins
 evaluate_base_first: true      # the first trial is the training config itself: the baseline to beat
