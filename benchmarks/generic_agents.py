@@ -19,14 +19,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import torch
+from machine import load_average, machine  # beside this script
 
 from agents.evaluate import EVAL_SEED, VALIDATION_SEED, Evaluation, evaluate_controller
 
@@ -200,7 +199,7 @@ def main() -> None:
         if value is not None and value < 1:
             parser.error(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
     torch.set_num_threads(1)
-    load_before = os.getloadavg()[0]
+    load_before = load_average()
     runs = [
         run(
             agent,
@@ -218,12 +217,7 @@ def main() -> None:
             for k, v in vars(args).items()
             if v is not None
         ),
-        "machine": {
-            "python": platform.python_version(),
-            "cpus": os.cpu_count(),
-            "load_average_1min_before": round(load_before, 2),
-            "load_average_1min_after": round(os.getloadavg()[0], 2),
-        },
+        "machine": machine(load_before),
         "runs": runs,
         "table": table(runs),
     }

@@ -16,13 +16,12 @@ import argparse
 import contextlib
 import io
 import json
-import os
-import platform
 import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from machine import load_average, machine  # beside this script
 
 from agents.common import DEFAULT_CONFIG, apply_overrides, load_config
 from agents.evaluate import EVAL_SEED, evaluate_controller
@@ -63,7 +62,7 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
     args = parser.parse_args()
 
-    load_before = os.getloadavg()[0]
+    load_before = load_average()
     config = apply_overrides(load_config(args.config), args.set)
     runs = [time_to_criterion(config, seed) for seed in args.seeds]
     met = [r for r in runs if r["criterion_met"]]
@@ -74,12 +73,7 @@ def main() -> None:
     result = {
         "command": " ".join(["python benchmarks/train_time.py", "--seeds", *map(str, args.seeds), *args.set]),
         "config": str(args.config.relative_to(ROOT) if args.config.is_relative_to(ROOT) else args.config),
-        "machine": {
-            "python": platform.python_version(),
-            "cpus": os.cpu_count(),
-            "load_average_1min_before": round(load_before, 2),
-            "load_average_1min_after": round(os.getloadavg()[0], 2),
-        },
+        "machine": machine(load_before),
         "runs": runs,
         "criterion_met": f"{len(met)} of {len(runs)}",
         "median_train_seconds_to_criterion": median("train_seconds_to_criterion"),
