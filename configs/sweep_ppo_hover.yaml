@@ -16,7 +16,7 @@ search:                        # dotted config keys and their distributions
   ent_coef: {loguniform: [1.0e-4, 1.0e-2]}
   policy_kwargs.log_std_init: {uniform: [-2.5, -1.0]}
 search_algorithm: optuna       # Optuna's TPE through Tune; or random
-num_samples: 60
+num_samples: 80
 max_concurrent_trials: 1       # trials at once (each takes one CPU); omit for one per CPU of the cluster
 # Per seed: the recipe first meets the criterion after ~6 s of training here; a seed still short of it at 20 s is
 # far from twice as fast. Rungs at 3, 6 and 12 s (the better half goes on), judged on the first seed.
