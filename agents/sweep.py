@@ -20,7 +20,9 @@ With ``seeds_per_trial: k`` a trial trains k runs, the config's ``seed`` and the
 other (each ends as a one-seed trial does), and scores the median of their objectives. With k even, the mean
 of the two middle ones when both met the criterion or neither did, else the worse: a trial meets the criterion
 only when more than half its seeds do, so one lucky seed does not win. The scheduler sees each seed's own
-clock; it judges a trial at its rungs on the first seed (a rung is judged once per trial), and ``max_t``
+clock and judges a trial once per rung, by the trial's median so far when the seed at hand reaches the rung:
+the first seed's rungs on that seed, and a rung the first seed did not reach (it met the criterion sooner) on
+a later seed, where the median is a failure until more than half the seeds have met the criterion. ``max_t``
 bounds every seed. The table gives each seed's figures.
 
 **Sweep config** (``configs/sweep_ppo_hover.yaml``):
@@ -406,7 +408,7 @@ def sweep_trial_metrics(summaries: Sequence[Any]) -> dict[str, Any]:
         "criterion_met": met,
         "criterion_seconds": score if met else None,
         # Met by more than half the seeds: the middle ones of all seeds are among the met seeds' smallest.
-        "criterion_timesteps": (steps[middle[0]] + steps[middle[1]]) / 2 if met else None,
+        "criterion_timesteps": _half(steps[middle[0]] + steps[middle[1]]) if met else None,
         # The scheduler's clocks (time_attr) are the seed at hand's; the totals are the trial's.
         "timesteps": current.num_timesteps,
         "train_seconds": current.train_seconds,
@@ -420,6 +422,10 @@ def sweep_trial_metrics(summaries: Sequence[Any]) -> dict[str, Any]:
         "seed_best_successes": [_best_successes(s) for s in summaries],
         "seed_status": [s.status for s in summaries],
     }
+
+
+def _half(total: int) -> int | float:
+    return total // 2 if total % 2 == 0 else total / 2
 
 
 def _best_successes(summary: Any) -> int:
@@ -809,6 +815,9 @@ def write_best_config(plan: Plan, row: Mapping[str, Any]) -> Path:
         if met
         else f"no trial met the hover criterion; best evaluation {row['best_successes']} hovering"
     )
+    if "seeds" in row:  # several seeds per trial: the figures are their median
+        seconds = "/".join(_cell(_round(v, 2)) for v in row["seed_criterion_seconds"])
+        result += f" (median of seeds {', '.join(map(str, row['seeds']))}: {seconds} s)"
     values = ", ".join(f"{k}={row[k]!r}" for k in plan.search)
     header = (
         f"# Best trial of the sweep in {plan.folder} ({row['trial']}): {result}.\n"
