@@ -386,6 +386,7 @@ class TrainingMonitor(BaseCallback):
         return not stop
 
     def stop_here(self) -> None:
+        """Training ends at this evaluation, at the criterion."""
         self.summary.status = "stopped_at_criterion"
         self.summary.stop_timesteps = self.num_timesteps
         self.summary.stop_seconds = self.summary.train_seconds
@@ -547,8 +548,9 @@ def train(
     ``config`` is a validated training config (:func:`agents.common.load_config`); for a resumed run it is the
     run's own ``config.yaml``, with at most ``n_timesteps`` changed (:func:`check_resume`). Everything is
     checked before the run folder is made; a resumed run writes only into its own folder.
-    ``on_evaluation(summary, evaluation)`` is called after each periodic evaluation (``agents.sweep`` reports to
-    Ray Tune there); once the criterion is met, a true return value stops training at that evaluation.
+    ``on_evaluation(summary, evaluation)`` is called after each periodic evaluation, once the run folder holds
+    it (``agents.sweep`` reports to Ray Tune there); once the criterion is met, a true return value stops
+    training at that evaluation.
     """
     torch.set_num_threads(1)  # 2.5-4x faster than 2 threads for this small network on 2 cores
     config = validate_config(config)
