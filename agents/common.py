@@ -55,7 +55,9 @@ CONFIG_TYPES: dict[str, type | tuple[type, ...]] = {
     "stop_successes": int,
 }
 #: Keys of ``policy_kwargs`` and ``normalize`` (they become SB3 arguments, so typos must not pass silently).
-POLICY_KWARGS = ("net_arch", "activation_fn", "log_std_init", "ortho_init", "initial_action", "shared_log_std")
+POLICY_KWARGS = (
+    "net_arch", "activation_fn", "log_std_init", "ortho_init", "initial_action", "shared_log_std", "residual_history",
+)  # fmt: skip
 NORMALIZE_KWARGS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward")
 #: Ranges of the numeric values (SB3's meaning): (low, high, low inclusive, high inclusive).
 CONFIG_RANGES: dict[str, tuple[float, float, bool, bool]] = {
@@ -112,6 +114,8 @@ def validate_config(config: Mapping[str, Any], source: str = "config") -> dict[s
     _check_keys(config.get("normalize", {}), NORMALIZE_KWARGS, f"normalize in {source}")
     _check_ranges(config, source)
     _check_policy_kwargs(config.get("policy_kwargs", {}), source)
+    if "residual_history" in config.get("policy_kwargs", {}):
+        _check_residual_history(config, source)
     for key in ("norm_obs", "norm_reward"):
         value = config.get("normalize", {}).get(key, False)
         if not isinstance(value, bool):
@@ -173,6 +177,21 @@ def _check_policy_kwargs(kwargs: Mapping[str, Any], source: str) -> None:
         numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) and -1 <= v <= 1 for v in values)
         if value != "hover" and not (numbers and len(values) in (1, 4)):
             raise ValueError(f"{where % 'initial_action'} must be 'hover', or 1 or 4 actions in [-1, 1], got {value!r}")
+
+
+def _check_residual_history(config: Mapping[str, Any], source: str) -> None:
+    """``residual_history`` K is the raw observation's whole action history: the env must append K actions."""
+    value = config["policy_kwargs"]["residual_history"]
+    where = f"policy_kwargs.residual_history in {source}"
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"{where} must be a count of actions >= 0, got {value!r}")
+    history = config.get("env", {}).get("action_history", 0)
+    if value and value != history:
+        raise ValueError(f"{where} is {value}, but env.action_history is {history}: set both to the same count")
+    if value and config.get("normalize", {}).get("norm_obs", False):
+        raise ValueError(f"{where} reads the actions from the raw observation: set normalize.norm_obs: false")
+    if value and "initial_action" in config["policy_kwargs"]:
+        raise ValueError(f"{where} starts from the history's hover action: leave out policy_kwargs.initial_action")
 
 
 def read_json_document(path: str | Path) -> dict[str, Any]:
@@ -304,6 +323,15 @@ def _define_hover_policy() -> type:
         ``shared_log_std``: one exploration std for all four motors. Thrust grows with omega^2, so noise of
         unequal size on opposite motors has a non-zero mean torque; the stochastic policy would learn to
         cancel it, and the deterministic policy, which has no noise, would then fly off target.
+
+        ``residual_history`` K > 0 (the env's ``action_history``): the action mean is the mean of the K
+        actions of the observation's action history (its last ``4 K`` entries) plus the network's output.
+        The policy commands a change of its recent command, so the command a vehicle needs (a randomised
+        thrust-to-weight, a constant force or torque) is held by the history instead of by a steady error;
+        the network also sees the history's level, which it needs to damp (the motor speeds and the
+        acceleration are not observed), so the integral action is not pure: the rest point's error depends
+        a little on the command. The action bias starts at zero (the env fills the history with the
+        episode's hover action).
         """
 
         def __init__(
@@ -311,10 +339,12 @@ def _define_hover_policy() -> type:
             *args: Any,
             initial_action: float | Sequence[float] | None = None,
             shared_log_std: bool = True,
+            residual_history: int = 0,
             **kwargs: Any,
         ) -> None:
             self.initial_action = initial_action
             self.shared_log_std = shared_log_std
+            self.residual_history = int(residual_history)
             super().__init__(*args, **kwargs)
 
         def _build(self, lr_schedule: Callable[[float], float]) -> None:
@@ -331,7 +361,46 @@ def _define_hover_policy() -> type:
         def _get_constructor_parameters(self) -> dict[str, Any]:
             data = super()._get_constructor_parameters()
             data.update(initial_action=self.initial_action, shared_log_std=self.shared_log_std)
+            if self.residual_history:
+                data.update(residual_history=self.residual_history)
             return data
+
+        def history_mean(self, obs: torch.Tensor) -> torch.Tensor:
+            """The mean ``(n, 4)`` of the action history, the last ``4 K`` entries of ``obs`` ``(n, obs_size)``."""
+            k = self.residual_history
+            return obs[..., obs.shape[-1] - 4 * k :].float().reshape(*obs.shape[:-1], k, 4).mean(dim=-2)
+
+        # SB3's paths to the action distribution; with residual_history each adds the history's mean.
+        def forward(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, ...]:
+            if not self.residual_history:
+                return super().forward(obs, deterministic)
+            latent_pi, latent_vf = self._latents(self.extract_features(obs))
+            distribution = self._distribution(latent_pi, self.history_mean(obs))
+            actions = distribution.get_actions(deterministic=deterministic)
+            log_prob = distribution.log_prob(actions)
+            return actions.reshape((-1, *self.action_space.shape)), self.value_net(latent_vf), log_prob
+
+        def evaluate_actions(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
+            if not self.residual_history:
+                return super().evaluate_actions(obs, actions)
+            latent_pi, latent_vf = self._latents(self.extract_features(obs))
+            distribution = self._distribution(latent_pi, self.history_mean(obs))
+            return self.value_net(latent_vf), distribution.log_prob(actions), distribution.entropy()
+
+        def get_distribution(self, obs: torch.Tensor) -> Any:
+            if not self.residual_history:
+                return super().get_distribution(obs)
+            features = super(ActorCriticPolicy, self).extract_features(obs, self.pi_features_extractor)
+            return self._distribution(self.mlp_extractor.forward_actor(features), self.history_mean(obs))
+
+        def _distribution(self, latent_pi: torch.Tensor, base: torch.Tensor) -> Any:
+            return self.action_dist.proba_distribution(self.action_net(latent_pi) + base, self.log_std)
+
+        def _latents(self, features: Any) -> tuple[torch.Tensor, torch.Tensor]:
+            if self.share_features_extractor:
+                return self.mlp_extractor(features)
+            pi_features, vf_features = features
+            return self.mlp_extractor.forward_actor(pi_features), self.mlp_extractor.forward_critic(vf_features)
 
     HoverPolicy.__qualname__ = "HoverPolicy"  # pickled by reference as agents.common.HoverPolicy
     return HoverPolicy
@@ -346,11 +415,13 @@ def policy_arguments(config: Mapping[str, Any], hover_action: float) -> tuple[ty
         kwargs.get("activation_fn", "tanh")
     ]
     if config.get("policy", "HoverPolicy") == "MlpPolicy":
-        for key in ("initial_action", "shared_log_std"):
+        for key in ("initial_action", "shared_log_std", "residual_history"):
             if key in kwargs:
                 raise ValueError(f"policy_kwargs.{key} needs policy: HoverPolicy (MlpPolicy has no such option)")
         return "MlpPolicy", kwargs
-    if kwargs.get("initial_action", "hover") == "hover":
+    if kwargs.get("residual_history", 0):
+        kwargs["initial_action"] = 0.0  # the change of the command, which starts at the hover action
+    elif kwargs.get("initial_action", "hover") == "hover":
         kwargs["initial_action"] = float(hover_action)
     return hover_policy_class(), kwargs
 

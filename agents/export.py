@@ -5,7 +5,8 @@
 
 Both exports compute what the run's policy does when it is evaluated: the observation normalised with the
 run's ``VecNormalize`` statistics (if training normalised observations), the actor network, its mean action
-(the deterministic action) clipped to the action space as SB3's ``predict`` clips it, and the action map to
+(the deterministic action; for a ``residual_history`` policy the network's output plus the mean of the
+observation's newest actions) clipped to the action space as SB3's ``predict`` clips it, and the action map to
 motor speeds (rad/s) from the run's model, ``omega = omega_min + (action + 1) / 2 (omega_max - omega_min)``,
 motors in the env's order (front, left, back, right). The observation size is the model's. After writing, the
 command checks the export against SB3's ``predict`` on observations recorded from the policy's own flights
@@ -94,6 +95,9 @@ class ExportedPolicy:
     model: Any = dataclasses.field(repr=False)  #: the SB3 PPO model (for ONNX and the reference ``predict``)
     controller: Any = dataclasses.field(repr=False)  #: the run's :class:`~agents.policies.PPOController`
     env_kwargs: dict[str, Any] = dataclasses.field(repr=False, default_factory=dict)
+    #: K > 0: the network's output is added to the mean of the observation's newest K actions (its last 4 K
+    #: entries, before normalisation), as ``HoverPolicy(residual_history=K)`` acts
+    residual_history: int = 0
 
     @property
     def widths(self) -> tuple[int, ...]:
@@ -169,6 +173,8 @@ def load_policy(run_dir: str | Path) -> ExportedPolicy:
     model = controller.model
     weights, biases, activation, alpha = _actor_layers(model.policy, run_dir)
     normalization = controller.obs_normalization
+    if normalization is not None and getattr(model.policy, "residual_history", 0):
+        raise ExportError(f"{run_dir}: a residual_history policy reads the raw observation; it cannot be normalised")
     obs_mean, obs_std, clip_obs = normalization if normalization is not None else (None, None, None)
     return ExportedPolicy(
         source=str(run_dir),
@@ -189,6 +195,7 @@ def load_policy(run_dir: str | Path) -> ExportedPolicy:
         model=model,
         controller=controller,
         env_kwargs=dict(env_kwargs),
+        residual_history=int(getattr(model.policy, "residual_history", 0)),
     )
 
 
@@ -310,6 +317,13 @@ def c_header(policy: ExportedPolicy) -> str:
     arch = " -> ".join(str(n) for n in (n_obs, *widths))
     norm = policy.obs_mean is not None
     activation = _C_ACTIVATION[policy.activation].format(alpha=_c_float(policy.elu_alpha))
+    residual_doc = (
+        f"\n * Residual: the action is the network's output plus the mean of the {policy.residual_history} actions"
+        f" of the\n * observation's action history (its last {4 * policy.residual_history} entries): keep feeding"
+        " the history\n * as the env does."
+        if policy.residual_history
+        else ""
+    )
     parts = [
         f"""/* policy.h: the hover policy of {Path(policy.source).name}
  * (quadcopter_env, exported by python -m agents.export).
@@ -321,7 +335,7 @@ def c_header(policy: ExportedPolicy) -> str:
  * quad_policy_step(obs, omega_rad_s): both.
  *
  * Network: {arch}, {policy.activation.lower()} after each hidden layer.
- * Observation normalisation: {"the training statistics, in the header" if norm else "none"}.
+ * Observation normalisation: {"the training statistics, in the header" if norm else "none"}.{residual_doc}
  * Trained at {policy.control_hz:g} Hz. C99; no allocation ({scratch} floats of scratch on the stack); from libm only
  * tanhf and expf. Every function is static inline, so the header can be included where it is used.
  */
@@ -375,10 +389,25 @@ static inline void quad_policy_dense(const float *w, const float *b, int n_in, i
 static inline void quad_policy_action(const float obs[QUAD_POLICY_OBS_SIZE], float action[QUAD_POLICY_ACTION_SIZE])
 {{
     float a[QUAD_POLICY_SCRATCH];
-    float b[QUAD_POLICY_SCRATCH];
-    int i;
-    for (i = 0; i < QUAD_POLICY_OBS_SIZE; i++) {{"""
+    float b[QUAD_POLICY_SCRATCH];"""
     )
+    history = policy.residual_history
+    first = n_obs - 4 * history
+    if history:  # the history's mean, added to the network's output
+        parts.append(
+            f"""    float base[QUAD_POLICY_ACTION_SIZE];
+    int i, j;
+    for (i = 0; i < QUAD_POLICY_ACTION_SIZE; i++) {{
+        float sum = 0.0f;
+        for (j = 0; j < {history}; j++) {{
+            sum += obs[{first} + 4 * j + i];
+        }}
+        base[i] = sum / {_c_float(float(history))};
+    }}"""
+        )
+    else:
+        parts.append("    int i;")
+    parts.append("    for (i = 0; i < QUAD_POLICY_OBS_SIZE; i++) {")
     if norm:
         parts.append(
             "        a[i] = quad_policy_clip((obs[i] - quad_policy_obs_mean[i]) / quad_policy_obs_std[i],\n"
@@ -396,6 +425,8 @@ static inline void quad_policy_action(const float obs[QUAD_POLICY_OBS_SIZE], flo
                 f"    for (i = 0; i < {n_out}; i++) {{\n        {dst}[i] = quad_policy_activation({dst}[i]);\n    }}"
             )
         n_in, src, dst = n_out, dst, src
+    if history:
+        parts.append(f"    for (i = 0; i < QUAD_POLICY_ACTION_SIZE; i++) {{\n        {src}[i] += base[i];\n    }}")
     parts.append(
         f"""    for (i = 0; i < QUAD_POLICY_ACTION_SIZE; i++) {{
         action[i] = quad_policy_clip({src}[i], quad_policy_action_low[i], quad_policy_action_high[i]);
@@ -548,12 +579,16 @@ def onnx_module(policy: ExportedPolicy) -> Any:
             self.register_buffer("action_high", torch.as_tensor(policy.action_high))
             self.omega_min = float(np.float32(policy.omega_min_rad_s))
             self.omega_span = float(np.float32(policy.omega_max_rad_s) - np.float32(policy.omega_min_rad_s))
+            self.residual_history = policy.residual_history
 
         def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
             x = obs
             if self.normalize:
                 x = torch.clamp((x - self.obs_mean) / self.obs_std, -self.clip_obs, self.clip_obs)
             mean = self.action_net(self.policy_net(self.features(x)))
+            if self.residual_history:  # as HoverPolicy.history_mean
+                k = self.residual_history
+                mean = mean + obs[:, policy.obs_size - 4 * k :].reshape(-1, k, 4).mean(dim=1)
             action = torch.minimum(torch.maximum(mean, self.action_low), self.action_high)
             u = torch.clamp(action, -1.0, 1.0)
             return action, self.omega_min + (u + 1.0) * 0.5 * self.omega_span

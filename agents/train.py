@@ -39,7 +39,9 @@ file                  content
 ``replay.rrd``        with ``--replay``: a Rerun recording of a few evaluation episodes
 ====================  ==========================================================================
 
-The training clock counts ``model.learn`` without the periodic evaluations and checkpoints.
+The training clock counts ``model.learn`` without the periodic evaluations and checkpoints; ``metrics.json``
+splits it into ``rollout_seconds`` (stepping the envs and the policy, and the advantages) and the rest, the PPO
+updates.
 """
 
 from __future__ import annotations
@@ -116,6 +118,7 @@ class TrainingSummary:
     n_timesteps: int  #: the budget
     num_timesteps: int = 0  #: env steps trained
     train_seconds: float = 0.0  #: training clock (evaluations and checkpoints excluded)
+    rollout_seconds: float = 0.0  #: the part of the clock spent collecting rollouts (the rest: PPO updates)
     status: str = "running"  #: running, finished, stopped_at_criterion or interrupted
     criterion_timesteps: int | None = None  #: env steps when a periodic evaluation first met the criterion
     criterion_seconds: float | None = None  #: training clock then
@@ -344,12 +347,23 @@ class TrainingMonitor(BaseCallback):
         self._paused = 0.0
         self._stopped = False
         self._seconds_before = summary.train_seconds
+        self._rollout_started: float | None = None
+        self._rollout_paused = 0.0
 
     def _on_training_start(self) -> None:
         self._next_eval = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
         self._started = time.perf_counter()
         self._paused = 0.0
         self._stopped = False
+
+    def _on_rollout_start(self) -> None:
+        self._rollout_started, self._rollout_paused = time.perf_counter(), self._paused
+
+    def _on_rollout_end(self) -> None:
+        if self._rollout_started is not None:
+            pauses = self._paused - self._rollout_paused  # evaluations during the rollout are off the clock
+            self.summary.rollout_seconds += time.perf_counter() - self._rollout_started - pauses
+            self._rollout_started = None
 
     def clock(self) -> float:
         return self._seconds_before + time.perf_counter() - self._started - self._paused
@@ -731,7 +745,8 @@ def _exit_interrupted(summary: TrainingSummary, note: str, program: bool) -> Non
 def _summary_line(summary: TrainingSummary) -> str:
     lines = [
         f"trained {summary.num_timesteps:,} env steps in {summary.train_seconds:.1f} s of training "
-        f"({summary.steps_per_second:,.0f} env steps/s)"
+        f"({summary.steps_per_second:,.0f} env steps/s): {summary.rollout_seconds:.1f} s collecting rollouts, "
+        f"{summary.train_seconds - summary.rollout_seconds:.1f} s in PPO updates"
     ]
     if not summary.criterion_met:
         lines.append("the hover criterion was not met")

@@ -210,6 +210,31 @@ def test_onnx_equals_predict_on_1000_recorded_observations(variant, runs, observ
     assert session(observations[variant][0][:1]).shape == (1, 4)  # the batch size is free
 
 
+def test_a_residual_history_policy_exports_as_predict_acts(tmp_path):
+    """The exports add the mean of the observation's newest actions to the network's output, as the policy does."""
+    torch.set_num_threads(1)
+    extra = ["env.action_history=2", "policy_kwargs={net_arch: {pi: [16, 16], vf: [8]}, residual_history: 2}"]
+    run = train(apply_overrides(load_config(), [*TINY, *extra]), output_dir=tmp_path, run_name="residual").run_dir
+    with torch.no_grad():  # a trained-looking change: the network's output alone would not match
+        model = load_controller(run)[0].model
+        model.policy.action_net.bias += torch.tensor([0.1, -0.2, 0.3, -0.4])
+        model.save(run / "model.zip")
+    policy = load_policy(run)
+    assert policy.residual_history == 2 and policy.obs_size == 12 + 4 * 2
+    controller, env_kwargs = load_controller(run)
+    recorded = record_observations(controller, env_kwargs, episodes=20, steps=50, seed=7)
+    recorded[:, -8:] = np.random.default_rng(1).uniform(-1, 1, (1000, 8))  # the whole history, averaged
+    expected = reference_actions(policy, recorded)
+    history_mean = recorded[:, -8:].reshape(1000, 2, 4).mean(axis=1)
+    assert np.max(np.abs(expected - np.clip(history_mean, -1, 1))) > 0.05  # the network's part is not zero
+    (tmp_path / "c").mkdir()
+    main([str(run), "--format", "c", "--output", str(tmp_path / "c"), "--no-check"])
+    np.testing.assert_allclose(CPolicyController(tmp_path / "c" / "policy.h")(recorded), expected, rtol=0, atol=1e-5)
+    main([str(run), "--format", "onnx", "--output", str(tmp_path / "onnx"), "--no-check"])
+    action, _ = OnnxPolicyController(tmp_path / "onnx" / "policy.onnx").outputs(recorded)
+    np.testing.assert_allclose(action, expected, rtol=0, atol=1e-5)
+
+
 # ----------------------------------------------------------------------------------------------------
 # The command line
 

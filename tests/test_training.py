@@ -176,6 +176,72 @@ def test_same_seed_same_policy_bit_for_bit_and_another_seed_differs(tmp_path):
     assert not all(torch.equal(a[k], c[k]) for k in a)
 
 
+def test_periodic_evaluations_leave_training_unchanged(tmp_path):
+    """Evaluating (and checkpointing) every rollout trains the same policy, bit for bit, as evaluating never."""
+
+    def parameters(eval_freq: int, name: str) -> dict:
+        summary = train(tiny_config(f"eval_freq={eval_freq}"), output_dir=tmp_path, run_name=name)
+        assert len(summary.evaluations) == 2048 // eval_freq
+        controller, _ = load_controller(summary.run_dir)
+        return {k: v.clone() for k, v in controller.model.policy.state_dict().items()}
+
+    every, never = parameters(1024, "every"), parameters(1_000_000, "never")
+    assert all(torch.equal(every[k], never[k]) for k in every)
+
+
+def residual_config(k: int) -> dict:
+    """The tiny config with a ``residual_history`` policy over an action history of ``k``."""
+    config = load_config()
+    config["policy_kwargs"].pop("initial_action")
+    return apply_overrides(config, [*TINY, f"env.action_history={k}", f"policy_kwargs.residual_history={k}"])
+
+
+def test_residual_history_policy_adds_its_output_to_the_mean_of_the_action_history():
+    torch.set_num_threads(1)
+    k = 3
+    config = residual_config(k)
+    venv = make_training_env(config, seed=0)
+    model = build_model(config, venv, seed=0)
+    policy = model.policy
+    np.testing.assert_array_equal(policy.action_net.bias.detach().numpy(), 0.0)  # the change starts at zero
+    with torch.no_grad():
+        policy.action_net.bias += torch.tensor([0.1, -0.2, 0.3, -0.4])  # a network output that is not zero
+    obs = np.random.default_rng(0).uniform(-0.5, 0.5, (64, 12 + 4 * k)).astype(np.float32)
+    base = obs[:, 12:].reshape(64, k, 4).mean(axis=1)
+    with torch.no_grad():
+        net = policy.action_net(policy.mlp_extractor.forward_actor(torch.as_tensor(obs))).numpy()
+        value = policy.predict_values(torch.as_tensor(obs)).numpy()
+        actions, values, log_prob = policy(torch.as_tensor(obs))
+        values_again, log_prob_again, _ = policy.evaluate_actions(torch.as_tensor(obs), actions)
+    predicted, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(predicted, np.clip(base + net, -1, 1), atol=1e-6)
+    np.testing.assert_allclose(values.numpy(), value, rtol=1e-6)
+    np.testing.assert_allclose(values_again.numpy(), value, rtol=1e-6)
+    np.testing.assert_allclose(log_prob_again.numpy(), log_prob.numpy(), rtol=1e-6)  # PPO's ratio starts at 1
+    # At rest, with the history constant and the network's output zero, the command stays: integral action.
+    with torch.no_grad():
+        policy.action_net.weight.zero_()
+        policy.action_net.bias.zero_()
+    rest = np.tile(np.float32([0.1, 0.2, 0.3, 0.4]), (8, k))
+    at_rest = np.concatenate([obs[:8, :12], rest], axis=1)
+    np.testing.assert_allclose(model.predict(at_rest, deterministic=True)[0], rest[:, :4], atol=1e-6)
+    venv.close()
+
+
+@pytest.mark.parametrize(
+    ("items", "match"),
+    [
+        (["policy_kwargs.residual_history=4"], r"is 4, but env.action_history is 0: set both to the same count"),
+        (["env.action_history=4", "policy_kwargs.residual_history=4", "normalize.norm_obs=true"], r"norm_obs: false"),
+        (["env.action_history=4", "policy_kwargs.residual_history=4"], r"leave out policy_kwargs.initial_action"),
+        (["env.action_history=4", "policy_kwargs.residual_history=-1"], r"a count of actions >= 0"),
+    ],
+)
+def test_residual_history_needs_the_raw_action_history(items, match):
+    with pytest.raises(ValueError, match=match):
+        apply_overrides(load_config(), items)
+
+
 def test_main_writes_a_complete_run_folder_and_prints_ppo_lqr_and_balanced(tmp_path, capsys):
     summary = main(tiny_argv(tmp_path, "--run-name", "tiny", "--seed", "2"))
     out = capsys.readouterr().out
