@@ -1,25 +1,33 @@
-# PPO that hovers the Crazyflie 2.x (cf2x preset: X airframe, identified asymmetric motor lag) robustly: trained
+# PPO for the Crazyflie 2.x (cf2x preset: X airframe, identified asymmetric motor lag), trained
 # under the robust suite's perturbations (agents.evaluate --suite robust) with its own training seeds.
-# Status: seed 0 at the full budget hovers 37/100 on the robust suite and 0/100 on nominal cf2x (a steady
-# offset of about 6 cm; the criterion asks a mean under 5 cm): it does not pass yet. README "Robustness suites".
+# Measured (agents.evaluate <run> --suite all, 100 episodes each; 6M env steps, 350-450 s of training at load 3-5):
+# seeds 0, 1, 2 hover nominal cf2x 100, 99, 100/100 and robust 43, 34, 38/100 (steady offsets of about 6 cm;
+# the criterion asks a mean under 5 cm), thrown 31, 24, 34/100: it does not pass robust. README "Robustness suites".
 env_id: Quadcopter-v0
 env:
   model: cf2x
   observation: rotation_matrix   # 18 values; no gimbal lock, so the same policy can fly the thrown suite
-  action_history: 16             # last 16 actions: the policy infers the lagging motor speeds it cannot see
-  randomize: cf2x                # a new vehicle every episode: mass, k_force, motor taus, thrust-to-weight
+  action_history: 16             # last 16 actions: the lagging motor speeds it cannot see, and its integrator
+  randomize:                     # a new vehicle every episode: the cf2x profile's ranges, with the
+    mass: [0.027, 0.031]         # thrust-to-weight widened to 2.5 so that the nominal vehicle (2.25) is inside
+    # (k_force: the profile's range rounded to 5 digits)
+    k_force: [2.6311e-8, 3.1322e-8]
+    motor_tau_up_s: [0.05, 0.09]
+    motor_tau_down_s: [0.07, 0.3]
+    thrust_to_weight: [1.5, 2.5]
   disturbance: l2f               # a constant force (5 % of the weight) and torque per episode
   observation_noise: l2f
+  reward_weights: {alive: 5.5, position: 5.0}  # precision pays 5x; the alive bonus stays above every penalty
 seed: 0
 n_envs: 128
-n_timesteps: 4000000
+n_timesteps: 6000000
 policy: HoverPolicy
 policy_kwargs:
   net_arch: {pi: [64, 64], vf: [64, 64]}
   activation_fn: tanh
-  log_std_init: -1.5
-  initial_action: hover
+  log_std_init: -2.0
   shared_log_std: true
+  residual_history: 16           # action = mean of the 16 past actions + the network's output: integral-like
 normalize: {norm_obs: false, norm_reward: true}
 n_steps: 128
 batch_size: 4096
@@ -32,6 +40,6 @@ clip_range: 0.3
 ent_coef: 0.005
 vf_coef: 0.5
 max_grad_norm: 0.5
-eval_freq: 65536
+eval_freq: 262144
 eval_episodes: 100
 stop_successes: 100
