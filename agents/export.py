@@ -6,7 +6,7 @@
 Both exports compute what the run's policy does when it is evaluated: the observation normalised with the
 run's ``VecNormalize`` statistics (if training normalised observations), the actor network, its mean action
 (the deterministic action; for a ``residual_history`` policy the network's output plus the mean of the
-observation's newest actions) clipped to the action space as SB3's ``predict`` clips it, and the action map to
+observation's action history) clipped to the action space as SB3's ``predict`` clips it, and the action map to
 motor speeds (rad/s) from the run's model, ``omega = omega_min + (action + 1) / 2 (omega_max - omega_min)``,
 motors in the env's order (front, left, back, right). The observation size is the model's. After writing, the
 command checks the export against SB3's ``predict`` on observations recorded from the policy's own flights
@@ -95,8 +95,8 @@ class ExportedPolicy:
     model: Any = dataclasses.field(repr=False)  #: the SB3 PPO model (for ONNX and the reference ``predict``)
     controller: Any = dataclasses.field(repr=False)  #: the run's :class:`~agents.policies.PPOController`
     env_kwargs: dict[str, Any] = dataclasses.field(repr=False, default_factory=dict)
-    #: K > 0: the network's output is added to the mean of the observation's newest K actions (its last 4 K
-    #: entries, before normalisation), as ``HoverPolicy(residual_history=K)`` acts
+    #: K > 0: the network's output is added to the mean of the observation's K-action history (its last 4 K
+    #: entries), as ``HoverPolicy(residual_history=K)`` acts
     residual_history: int = 0
 
     @property

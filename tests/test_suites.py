@@ -122,7 +122,7 @@ def test_a_replay_records_the_rotation_matrix_observation_and_the_action_history
 
 @pytest.mark.slow
 def test_the_cf2x_recipe_learns_on_the_robust_suite(cf2x_recipe_run):
-    """A bounded budget (a quarter of the recipe's) must at least learn to fly longer than the hover command."""
+    """A bounded budget (a sixth of the recipe's) must at least learn to fly longer than the hover command."""
     from agents.policies import load_controller
 
     policy, own = load_controller(cf2x_recipe_run)

@@ -262,6 +262,8 @@ def test_main_writes_a_complete_run_folder_and_prints_ppo_lqr_and_balanced(tmp_p
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["training"]["num_timesteps"] == summary.num_timesteps >= 2048
     assert len(metrics["training"]["evaluations"]) == 2  # at 1024 and 2048 env steps
+    assert 0 < metrics["training"]["rollout_seconds"] < metrics["training"]["train_seconds"]  # the rest: updates
+    assert re.search(r"s collecting rollouts, [\d.]+ s in PPO updates", out)
     assert set(metrics["evaluation"]["results"]) == {"ppo", "lqr", "balanced"}
     for name in ("ppo", "lqr", "balanced"):
         assert re.search(rf"^{name}\s+\d+/100", out, re.MULTILINE)
