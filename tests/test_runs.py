@@ -152,7 +152,9 @@ def test_a_signal_saves_the_run_and_marks_it_interrupted_and_a_second_one_is_har
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     run = tmp_path / "s"
     try:
-        wait_for(lambda: (run / "metrics.json").is_file(), 300)  # the first checkpoint
+        # The first checkpoint, and SB3's first log row (written after the rollout the checkpoint ends).
+        wait_for(lambda: (run / "metrics.json").is_file() and (run / "progress.csv").is_file()
+                 and len(progress_rows(run)) > 0, 300)  # fmt: skip
         proc.send_signal(signum)
         time.sleep(0.05)
         proc.send_signal(signum)  # a second one, typically during the save
