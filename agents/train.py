@@ -39,7 +39,9 @@ file                  content
 ``replay.rrd``        with ``--replay``: a Rerun recording of a few evaluation episodes
 ====================  ==========================================================================
 
-The training clock counts ``model.learn`` without the periodic evaluations and checkpoints.
+The training clock counts ``model.learn`` without the periodic evaluations and checkpoints; ``metrics.json``
+splits it into ``rollout_seconds`` (stepping the envs and the policy, and the advantages) and the rest, the PPO
+updates.
 """
 
 from __future__ import annotations
@@ -101,8 +103,9 @@ from quadcopter_env.tasks import hover_action
 BASELINES = ("lqr", "balanced")
 #: Env steps between periodic evaluations when the config does not say.
 DEFAULT_EVAL_FREQ = 32_768
-#: Called after each periodic evaluation (and its checkpoint) with the run's summary and the evaluation.
-EvaluationCallback = Callable[["TrainingSummary", Evaluation], None]
+#: Called after each periodic evaluation with the run's summary and the evaluation; a true return value once the
+#: criterion is met stops training there (as ``stop_at_criterion`` does at its threshold).
+EvaluationCallback = Callable[["TrainingSummary", Evaluation], "bool | None"]
 #: PPO keyword arguments taken from the config as they are.
 PPO_KEYS = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef")
 
@@ -116,6 +119,7 @@ class TrainingSummary:
     n_timesteps: int  #: the budget
     num_timesteps: int = 0  #: env steps trained
     train_seconds: float = 0.0  #: training clock (evaluations and checkpoints excluded)
+    rollout_seconds: float = 0.0  #: the part of the clock spent collecting rollouts (the rest: PPO updates)
     status: str = "running"  #: running, finished, stopped_at_criterion or interrupted
     criterion_timesteps: int | None = None  #: env steps when a periodic evaluation first met the criterion
     criterion_seconds: float | None = None  #: training clock then
@@ -344,12 +348,23 @@ class TrainingMonitor(BaseCallback):
         self._paused = 0.0
         self._stopped = False
         self._seconds_before = summary.train_seconds
+        self._rollout_started: float | None = None
+        self._rollout_paused = 0.0
 
     def _on_training_start(self) -> None:
         self._next_eval = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
         self._started = time.perf_counter()
         self._paused = 0.0
         self._stopped = False
+
+    def _on_rollout_start(self) -> None:
+        self._rollout_started, self._rollout_paused = time.perf_counter(), self._paused
+
+    def _on_rollout_end(self) -> None:
+        if self._rollout_started is not None:
+            pauses = self._paused - self._rollout_paused  # evaluations during the rollout are off the clock
+            self.summary.rollout_seconds += time.perf_counter() - self._rollout_started - pauses
+            self._rollout_started = None
 
     def clock(self) -> float:
         return self._seconds_before + time.perf_counter() - self._started - self._paused
@@ -373,14 +388,22 @@ class TrainingMonitor(BaseCallback):
             self.summary.criterion_seconds = self.summary.train_seconds
         stop = self.stop_at_criterion and result.passed and result.successes >= self.stop_successes
         if stop:
-            self.summary.status = "stopped_at_criterion"
-            self.summary.stop_timesteps = self.num_timesteps
-            self.summary.stop_seconds = self.summary.train_seconds
+            self.stop_here()
         self.checkpoint()
-        if self.on_evaluation is not None:
-            self.on_evaluation(self.summary, result)
+        # After the checkpoint: the caller (a Tune trial) may never return if it is ended at this report.
+        asked = self.on_evaluation is not None and self.on_evaluation(self.summary, result)
+        if asked and self.summary.criterion_met and not stop:
+            stop = True
+            self.stop_here()
+            self.run.write_training(self.summary)
         self._paused += time.perf_counter() - pause
         return not stop
+
+    def stop_here(self) -> None:
+        """Training ends at this evaluation, at the criterion."""
+        self.summary.status = "stopped_at_criterion"
+        self.summary.stop_timesteps = self.num_timesteps
+        self.summary.stop_seconds = self.summary.train_seconds
 
     def _on_training_end(self) -> None:
         self.stop_clock()
@@ -540,7 +563,8 @@ def train(
     run's own ``config.yaml``, with at most ``n_timesteps`` changed (:func:`check_resume`). Everything is
     checked before the run folder is made; a resumed run writes only into its own folder.
     ``on_evaluation(summary, evaluation)`` is called after each periodic evaluation, once the run folder holds
-    it (``agents.sweep`` reports to Ray Tune there).
+    it (``agents.sweep`` reports to Ray Tune there); once the criterion is met, a true return value stops
+    training at that evaluation.
     """
     torch.set_num_threads(1)  # 2.5-4x faster than 2 threads for this small network on 2 cores
     config = validate_config(config)
@@ -731,7 +755,8 @@ def _exit_interrupted(summary: TrainingSummary, note: str, program: bool) -> Non
 def _summary_line(summary: TrainingSummary) -> str:
     lines = [
         f"trained {summary.num_timesteps:,} env steps in {summary.train_seconds:.1f} s of training "
-        f"({summary.steps_per_second:,.0f} env steps/s)"
+        f"({summary.steps_per_second:,.0f} env steps/s): {summary.rollout_seconds:.1f} s collecting rollouts, "
+        f"{summary.train_seconds - summary.rollout_seconds:.1f} s in PPO updates"
     ]
     if not summary.criterion_met:
         lines.append("the hover criterion was not met")
