@@ -89,7 +89,14 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.common import DEFAULT_CONFIG, apply_overrides, atomic_write_text, load_config, validate_config
+from agents.common import (
+    DEFAULT_CONFIG,
+    apply_overrides,
+    atomic_write_text,
+    load_config,
+    read_json_document,
+    validate_config,
+)
 from agents.evaluate import EVAL_SEED, HoverCriterion, evaluate_controller, metrics_document, write_metrics
 from quadcopter_env.params import CONFIG_DIR, read_yaml_mapping
 
@@ -828,9 +835,30 @@ def write_best_config(plan: Plan, row: Mapping[str, Any]) -> Path:
     return path
 
 
+def mark_early_stopped(plan: Plan, rows: Sequence[Mapping[str, Any]]) -> None:
+    """Mark the runs the scheduler ended as ``"early_stopped"`` in their ``metrics.json``.
+
+    Tune ends such a trial inside its report, so its run never writes how it ended and would stay
+    ``"running"``; the driver records it for the run folders it can see (on a cluster, those of this machine).
+    """
+    runs = Path(plan.folder) / "runs"
+    for row in rows:
+        if row["status"] != "early_stopped":
+            continue
+        for run_dir in [runs / row["trial"], *runs.glob(f"{row['trial']}_seed*")]:
+            path = run_dir / "metrics.json"
+            if not path.is_file():
+                continue
+            document = read_json_document(path)
+            if document.get("training", {}).get("status") == "running":
+                document["training"]["status"] = "early_stopped"
+                atomic_write_text(path, json.dumps(document, indent=2) + "\n")
+
+
 def report_sweep(plan: Plan, trials: Sequence[Mapping[str, Any]], extra: Mapping[str, Any]) -> list[dict[str, Any]]:
     folder = Path(plan.folder)
     rows = sweep_rows(plan, trials)
+    mark_early_stopped(plan, rows)
     columns = [
         "rank",
         "trial",

@@ -120,7 +120,7 @@ class TrainingSummary:
     num_timesteps: int = 0  #: env steps trained
     train_seconds: float = 0.0  #: training clock (evaluations and checkpoints excluded)
     rollout_seconds: float = 0.0  #: the part of the clock spent collecting rollouts (the rest: PPO updates)
-    status: str = "running"  #: running, finished, stopped_at_criterion or interrupted
+    status: str = "running"  #: running, finished, stopped_at_criterion, interrupted (early_stopped: by a sweep)
     criterion_timesteps: int | None = None  #: env steps when a periodic evaluation first met the criterion
     criterion_seconds: float | None = None  #: training clock then
     stop_timesteps: int | None = None  #: with stop_at_criterion: env steps when training stopped

@@ -210,6 +210,8 @@ def test_sweep_completes_stops_the_loser_early_and_its_best_config_trains(local_
     # ASHA stops the full-throttle start at its first rung, on its first seed, long before its budget.
     assert loser["status"] == "early_stopped" and loser["timesteps"] == 1024 and loser["best_successes"] == 0
     assert loser["seeds"] == [0] and loser["objective"] > UNMET_S
+    stopped = json.loads((folder / "runs" / f"{loser['trial']}_seed0" / "metrics.json").read_text())
+    assert stopped["training"]["status"] == "early_stopped"  # not left "running" by Tune's stop
     printed = capsys.readouterr().out
     assert "criterion_met" in printed and "early_stopped" in printed and "best.yaml" in printed
     assert "1024/1024" in printed  # the per-seed figures
