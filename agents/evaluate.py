@@ -29,9 +29,9 @@ suite        first seed       env keywords
 ===========  ===============  ===========================================================================
 
 In ``robust`` and ``thrown`` a run keeps its own controller keywords (:data:`CONTROLLER_KEYWORDS`: observation
-mode, action history, delay, control rate) unless the suite fixes one; a run whose observation differs from
-the suite's is refused with one line. Baselines are built for the suite's env (``lqr`` and ``lqr_lag`` read
-either observation mode). ``all`` flies every suite and ends with a table of successes per suite.
+mode, action history, position error integral, delay, control rate) unless the suite fixes one; a run whose
+observation differs from the suite's is refused with one line. Baselines are built for the suite's env (``lqr``
+and ``lqr_lag`` read either observation mode). ``all`` flies every suite and ends with a table of successes per suite.
 
 Episodes are seeded ``seed, seed + 1, ...``. The suites' seed ranges (:data:`MAX_SUITE_EPISODES` each) are
 never used by training: training envs are seeded from the training seed (small numbers; ``agents.train``
@@ -73,6 +73,7 @@ MAX_SUITE_EPISODES = 1000
 CONTROLLER_KEYWORDS: tuple[str, ...] = (
     "observation",
     "action_history",
+    "position_error_integral",
     "observation_delay_steps",
     "imu",
     "control_hz",
@@ -141,7 +142,12 @@ def suite_env_kwargs(
     own = dict(own)
     if suite.name == "nominal":
         return {k: v for k, v in own.items() if k not in PERTURBATION_KEYWORDS}
-    defaults = {"observation": "euler", "action_history": 0, "observation_delay_steps": 0}
+    defaults = {
+        "observation": "euler",
+        "action_history": 0,
+        "position_error_integral": None,
+        "observation_delay_steps": 0,
+    }
     for key, value in suite.env.items():
         if not adapts and key in CONTROLLER_KEYWORDS and own.get(key, defaults.get(key)) != value:
             raise ValueError(

@@ -330,6 +330,19 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Euler rates are ``J^-1 w_C``; termination at ``max_tilt_rad < pi/2`` keeps ``|b|`` away from gimbal lock.
 
+    The realism keywords extend it, in this order: the measurement of ``observation`` (12 or 18 entries),
+    then with ``position_error_integral=b`` three entries, then with ``action_history=K`` the last K actions
+    (4 K entries, oldest first):
+
+    | Num          | Observation                                              | Unit | Frame | Min | Max |
+    |--------------|----------------------------------------------------------|------|-------|-----|-----|
+    | M, M+1, M+2  | ``sum dt (x - x*)``, ``... (y - y*)``, ``... (z - z*)``  | m s  | N     | -b  | b   |
+
+    (M = 12, or 18 with ``"rotation_matrix"``.) Each entry adds the position error the policy observes
+    (after noise and delay, as in the measurement) times the control period at every step, clipped to
+    ``+-b`` (anti-windup); it is 0 in the first observation of every episode. A vehicle's firmware computes
+    the same sum from its state estimate.
+
     ## Rewards
 
     The reward is the sum of named, weighted terms (weights from ``reward_weights``; each term is also in
@@ -407,6 +420,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | disturbance             | None                 | None, ``"l2f"``, mapping: constant force, torque, OU gust |
     | observation             | ``"euler"``          | ``"euler"`` (12), ``"rotation_matrix"`` (18) or ``"imu"`` (12) |
     | action_history          | 0                    | the last K actions appended to the observation, oldest first |
+    | position_error_integral | None                 | None, or b > 0 (m s): the observed position error's   |
+    |                         |                      | integral appended, each axis clipped to +-b           |
     | observation_noise       | None                 | None, ``"l2f"`` or a mapping of Gaussian sigmas per component |
     | observation_delay_steps | 0                    | the policy sees the measurement of k control steps ago |
     | randomize               | None                 | None, ``"cf2x"``, mapping name -> (low, high) |
@@ -438,6 +453,9 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     - v0, later: a leaner step path, every result bit for bit the same. In the native vector env,
       ``infos["termination"]`` of a step that reports no reason (all ``""``) is one read-only array shared by
       such steps, as the masks of one step are one read-only array.
+    - v0, later: the realism option ``position_error_integral`` (the clipped integral of the observed position
+      error, 3 entries after the measurement, before the action history), off by default: the default
+      trajectories and every existing option's observations are bit for bit unchanged.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 100}
@@ -642,7 +660,8 @@ def observation_space(realism: RealismSettings | None = None) -> gym.spaces.Box:
     """The observation space of one vehicle.
 
     Euler angles are bounded by their branch and rotation-matrix entries by 1 (without noise, which may
-    push them beyond), the action history by the action space; the rest is unbounded.
+    push them beyond), the position error integral by its clip bound, the action history by the action
+    space; the rest is unbounded.
     """
     realism = realism or RealismSettings()
     low = np.full(realism.obs_size, -np.inf, dtype=np.float32)
@@ -652,6 +671,9 @@ def observation_space(realism: RealismSettings | None = None) -> gym.spaces.Box:
     elif realism.observation == "rotation_matrix" and not noisy:
         low[:9] = -1.0
     low[realism.measurement_size :] = -1.0
+    if realism.position_error_integral is not None:
+        size = realism.measurement_size
+        low[size : size + realism.integral_size] = -realism.position_error_integral
     return gym.spaces.Box(low, -low, dtype=np.float32)
 
 

@@ -15,6 +15,9 @@ keyword                       meaning
                               optional Ornstein-Uhlenbeck gust force
 ``observation``               ``"euler"`` (default), ``"rotation_matrix"`` or ``"imu"``
 ``action_history``            K >= 0: the last K actions appended to the observation, oldest first
+``position_error_integral``   None, or a bound b > 0 (m s): the integral of the observed position error
+                              (``sum e dt`` over the episode, each axis clipped to ``+-b``, 0 at the
+                              start) appended after the measurement, before the action history
 ``observation_noise``         None, ``"l2f"`` or a mapping of :class:`ObservationNoise` fields
 ``observation_delay_steps``   k >= 0: the policy sees the measurement of k control steps ago
 ``randomize``                 None, ``"cf2x"`` or a mapping of parameter name to ``(low, high)``
@@ -84,7 +87,9 @@ O_ACCEL_LSB, O_GYRO_LSB = 16, 17  # LSB per g, LSB per dps
 O_ACCEL_SIGMA, O_GYRO_SIGMA = 18, 19  # g, dps
 O_RANDOMIZE = 20  # 1 with randomisation
 O_RANGES = 21  # (low, high) pairs in RANDOMIZABLE order; NaN pairs are not drawn
-OPTIONS_SIZE = O_RANGES + 2 * len(RANDOMIZABLE)
+O_INTEGRAL_BOUND = O_RANGES + 2 * len(RANDOMIZABLE)  # m s: the position error integral's clip; 0 = off
+O_CONTROL_DT = O_INTEGRAL_BOUND + 1  # s: the control period the integral multiplies
+OPTIONS_SIZE = O_CONTROL_DT + 1
 
 # Vehicle rows (one per vehicle): the episode's packed QuadParams row first, so that the physics reads it
 # with the P_* columns of params.py, then the realism state; the observation buffers close the row.
@@ -96,7 +101,8 @@ V_DIST_CONST = V_DIST + 6  # 6 the episode's constant part
 V_GUST = V_DIST_CONST + 6  # 3 the gust force (N, frame N)
 V_RING_POS = V_GUST + 3  # slot of the newest measurement in the delay ring
 V_HIST_POS = V_RING_POS + 1  # slot of the newest action in the history ring
-V_RING = V_HIST_POS + 1  # (delay + 1) measurements, then the action history ring (K x 4 float32)
+V_INTEGRAL = V_HIST_POS + 1  # 3 the integral of the observed position error (m s, frame N)
+V_RING = V_INTEGRAL + 3  # (delay + 1) measurements, then the action history ring (K x 4 float32)
 
 
 def _number(value: Any, name: str, what: str, lower: float = 0.0, strict: bool = False) -> float:
@@ -241,6 +247,7 @@ KEYWORDS: tuple[str, ...] = (
     "disturbance",
     "observation",
     "action_history",
+    "position_error_integral",
     "observation_noise",
     "observation_delay_steps",
     "randomize",
@@ -255,6 +262,7 @@ class RealismSettings:
     disturbance: Disturbance | None = None
     observation: str = "euler"
     action_history: int = 0
+    position_error_integral: float | None = None
     observation_noise: ObservationNoise | None = None
     observation_delay_steps: int = 0
     randomize: dict[str, tuple[float, float]] | None = None
@@ -266,6 +274,7 @@ class RealismSettings:
         disturbance: Any = None,
         observation: Any = "euler",
         action_history: Any = 0,
+        position_error_integral: Any = None,
         observation_noise: Any = None,
         observation_delay_steps: Any = 0,
         randomize: Any = None,
@@ -281,6 +290,14 @@ class RealismSettings:
             disturbance=_fields_from(Disturbance, disturbance, "disturbance", DISTURBANCE_PROFILES),
             observation=observation,
             action_history=_count(action_history, "action_history", "the number of past actions observed"),
+            position_error_integral=None
+            if position_error_integral is None
+            else _number(
+                position_error_integral,
+                "position_error_integral",
+                "the clip bound of each axis of the observed position error integral, m s; None: off",
+                strict=True,
+            ),
             observation_noise=_fields_from(ObservationNoise, observation_noise, "observation_noise", NOISE_PROFILES),
             observation_delay_steps=_count(observation_delay_steps, "observation_delay_steps", "control steps"),
             randomize=_randomize(randomize),
@@ -294,6 +311,7 @@ class RealismSettings:
             self.disturbance is not None
             or self.observation != "euler"
             or self.action_history > 0
+            or self.position_error_integral is not None
             or self.observation_noise is not None
             or self.observation_delay_steps > 0
             or self.randomize is not None
@@ -304,9 +322,14 @@ class RealismSettings:
         return MEASUREMENT_SIZES[self.observation]
 
     @property
+    def integral_size(self) -> int:
+        """Entries of the position error integral in the observation (3 or 0)."""
+        return 0 if self.position_error_integral is None else 3
+
+    @property
     def obs_size(self) -> int:
-        """Observation length: one measurement plus the action history."""
-        return self.measurement_size + 4 * self.action_history
+        """Observation length: one measurement, the position error integral, then the action history."""
+        return self.measurement_size + self.integral_size + 4 * self.action_history
 
     @property
     def vehicle_width(self) -> int:
@@ -348,7 +371,9 @@ class RealismSettings:
         o[O_GYRO_LSB] = self.imu.gyro_lsb_per_dps
         accel_sigma_g, gyro_sigma_dps = noise_sigmas(self.imu, dataclasses.replace(params, g=9.81))
         o[O_ACCEL_SIGMA], o[O_GYRO_SIGMA] = float(np.max(accel_sigma_g)), float(np.max(gyro_sigma_dps))
-        o[O_RANGES:] = np.nan
+        o[O_RANGES:O_INTEGRAL_BOUND] = np.nan
+        o[O_INTEGRAL_BOUND] = 0.0 if self.position_error_integral is None else self.position_error_integral
+        o[O_CONTROL_DT] = dt
         if self.randomize is not None:
             o[O_RANDOMIZE] = 1.0
             for j, name in enumerate(RANDOMIZABLE):

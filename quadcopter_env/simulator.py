@@ -54,6 +54,7 @@ from quadcopter_env.params import (
 from quadcopter_env.realism import (
     O_ACCEL_LSB,
     O_ACCEL_SIGMA,
+    O_CONTROL_DT,
     O_DELAY,
     O_DISTURB,
     O_FLAGS_ANY,
@@ -64,6 +65,7 @@ from quadcopter_env.realism import (
     O_GYRO_LSB,
     O_GYRO_SIGMA,
     O_HISTORY,
+    O_INTEGRAL_BOUND,
     O_MEASURE_SIZE,
     O_MODE,
     O_NOISE,
@@ -80,6 +82,7 @@ from quadcopter_env.realism import (
     V_GUST,
     V_HIST_POS,
     V_HOVER_ACTION,
+    V_INTEGRAL,
     V_MOTOR,
     V_OMEGA_HOVER,
     V_RING,
@@ -269,11 +272,29 @@ def _observe_realism_s(
 
 
 @njit(cache=True, inline="always")
+def _integrate_error_s(v: np.ndarray, options: np.ndarray, obs: np.ndarray, start: bool) -> None:
+    """Add the observed position error times the control period to the vehicle's integral (each axis
+    clipped to the bound: anti-windup; 0 at the start) and write it after the measurement in ``obs``.
+
+    It integrates what the policy observes (after noise and delay, as a float32 observation), as a
+    vehicle's firmware would from its state estimate.
+    """
+    bound = options[O_INTEGRAL_BOUND]
+    if bound == 0.0:
+        return
+    size, dt = int(options[O_MEASURE_SIZE]), options[O_CONTROL_DT]
+    for j in range(3):  # the position error is the measurement's entries size - 6 .. size - 4 in every mode
+        total = 0.0 if start else min(bound, max(-bound, v[V_INTEGRAL + j] + obs[size - 6 + j] * dt))
+        v[V_INTEGRAL + j] = total
+        obs[size + j] = total
+
+
+@njit(cache=True, inline="always")
 def _push_history_s(
     v: np.ndarray, options: np.ndarray, obs: np.ndarray, a0: float, a1: float, a2: float, a3: float, start: bool
 ) -> None:
     """Push the action ``(a0..a3)`` into the history ring (at the start: fill it) and copy the history,
-    oldest first, after the measurement in ``obs``.
+    oldest first, after the measurement (and the position error integral, if on) in ``obs``.
 
     The ring holds float32, as the observation does (two per float64 column of the row): the same values,
     half the memory, and the copy runs over two contiguous spans.
@@ -291,7 +312,7 @@ def _push_history_s(
         ring[slot], ring[slot + 1], ring[slot + 2], ring[slot + 3] = a0, a1, a2, a3
     split = hist + 4 * (pos + 1)
     end = hist + 4 * history
-    out = size
+    out = size + (3 if options[O_INTEGRAL_BOUND] != 0.0 else 0)
     for j in range(split, end):  # the oldest actions, then the newest
         obs[out] = ring[j]
         out += 1
@@ -383,6 +404,7 @@ def begin_episode_s(
         observe_s(x[i], target[i], obs[i])
     else:
         _observe_realism_s(x[i], target[i], v, options, next_double, rng, obs[i], True)
+        _integrate_error_s(v, options, obs[i], True)
         a_h = v[V_HOVER_ACTION]  # the motors start at the hover speed: so does the action history
         _push_history_s(v, options, obs[i], a_h, a_h, a_h, a_h, True)
 
@@ -438,6 +460,7 @@ def step_vehicle_s(
     else:
         yaw = euler_from_quat_s(x_i[6], x_i[7], x_i[8], x_i[9])[2]
         _observe_realism_s(x_i, target_i, p, options, next_double, rng_states[i], obs[i], False)
+        _integrate_error_s(p, options, obs[i], False)
         _push_history_s(p, options, obs[i], a[0], a[1], a[2], a[3], False)
     tilt = tilt_s(x_i)
     code = termination_code_s(x_i, target_i, limits, tilt)

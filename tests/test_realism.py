@@ -47,6 +47,14 @@ EACH = {
     "noise": {"observation_noise": "l2f"},
     "delay": {"observation_delay_steps": 3},
     "randomize": {"randomize": "cf2x", "model": "cf2x"},
+    # the integral of the observed error: noisy and delayed, before a history, and a bound it reaches
+    "integral": {
+        "position_error_integral": 0.02,
+        "observation_noise": "l2f",
+        "observation_delay_steps": 2,
+        "action_history": 2,
+        "disturbance": "l2f",
+    },
     "all": ALL_ON,
 }
 
@@ -285,6 +293,88 @@ def test_delay_and_action_history_contents():
         np.testing.assert_array_equal(obs[12:], np.concatenate(past).astype(np.float32))
 
 
+def _integral_reference(observed_errors: np.ndarray, dt: float, bound: float) -> np.ndarray:
+    """The clipped running sum of ``observed_errors`` (T, 3) x dt, 0 at the first observation."""
+    total, out = np.zeros(3), [np.zeros(3)]
+    for e in observed_errors[1:]:
+        total = np.clip(total + e.astype(np.float64) * dt, -bound, bound)
+        out.append(total)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("observation", ["euler", "rotation_matrix"])
+def test_position_error_integral_is_the_clipped_sum_of_the_observed_errors(observation):
+    bound, K = 0.01, 2
+    kwargs = {**EACH["integral"], "position_error_integral": bound, "observation": observation}
+    env = QuadcopterEnv(**kwargs, episode_seconds=0.6)
+    size = {"euler": 12, "rotation_matrix": 18}[observation]
+    assert env.observation_space.shape == (size + 3 + 4 * K,)
+    np.testing.assert_array_equal(env.observation_space.high[size : size + 3], np.float32(bound))
+    rng = np.random.default_rng(3)
+    for episode in range(2):
+        obs, _ = env.reset(seed=11 if episode == 0 else None)
+        seen, actions, done = [obs], [], False
+        while not done:
+            a = (0.3 + 0.2 * rng.uniform(-1, 1, 4)).astype(np.float32)
+            obs, _, terminated, truncated, _ = env.step(a)
+            seen.append(obs)
+            actions.append(a)
+            done = terminated or truncated
+        seen = np.array(seen)
+        integral = _integral_reference(seen[:, size - 6 : size - 3], env.unwrapped.dt, bound)
+        np.testing.assert_array_equal(seen[:, size : size + 3], integral.astype(np.float32))
+        assert np.all(integral[0] == 0.0) and np.any(np.abs(integral) == bound)  # starts at 0, reaches the clip
+        np.testing.assert_array_equal(seen[-1, size + 3 :], np.concatenate(actions[-K:]))  # history after it
+
+
+def test_position_error_integral_restarts_at_every_autoreset():
+    n, bound = 3, 0.5
+    kwargs = {**EACH["integral"], "position_error_integral": bound, "episode_seconds": 0.2}
+    for mode in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
+        envs = QuadcopterVectorEnv(n, autoreset_mode=mode, **kwargs)
+        obs, _ = envs.reset(seed=4)
+        seen, dt = [[o] for o in obs], envs.dt
+        np.testing.assert_array_equal(obs[:, 12:15], 0.0)
+        starts, pending = 0, np.zeros(n, bool)
+        for _ in range(65):
+            obs, _, term, trunc, infos = envs.step(np.full((n, 4), 0.2, np.float32))
+            for i in range(n):
+                ended = term[i] or trunc[i]
+                if pending[i] or (ended and mode == AutoresetMode.SAME_STEP):
+                    last = infos["final_obs"][i] if ended else None
+                    if last is not None:
+                        seen[i].append(last)
+                    ref = _integral_reference(np.array(seen[i])[:, 6:9], dt, bound)
+                    np.testing.assert_array_equal(np.array(seen[i])[:, 12:15], ref.astype(np.float32))
+                    np.testing.assert_array_equal(obs[i, 12:15], 0.0)  # the new episode starts at 0
+                    seen[i], pending[i] = [obs[i]], False
+                    starts += 1
+                    continue
+                seen[i].append(obs[i])
+                pending[i] = ended
+        assert starts >= 2 * n
+
+
+def test_parallel_kernel_equals_the_serial_one_with_the_position_error_integral(monkeypatch):
+    import numba
+
+    from quadcopter_env import vector_env
+
+    if numba.get_num_threads() < 2:
+        pytest.skip("Numba has one thread here: parallel=True always steps with the serial kernel")
+    n = 64
+    monkeypatch.setattr(vector_env, "PARALLEL_MIN_VEHICLES_PER_THREAD", 8)  # let 64 vehicles take the threads
+    kwargs = {**EACH["integral"], "episode_seconds": 0.25}
+    serial = QuadcopterVectorEnv(n, **kwargs)
+    threaded = QuadcopterVectorEnv(n, parallel=True, **kwargs)
+    threaded._kernels = vector_env.FasterKernel(candidates=(1,))
+    assert_same(serial.reset(seed=1), threaded.reset(seed=1))
+    actions = np.random.default_rng(2).uniform(-0.3, 0.9, (40, n, 4)).astype(np.float32)
+    for a in actions:
+        assert_same(serial.step(a), threaded.step(a))
+    assert threaded._kernels.calls == [0, 40]
+
+
 def test_imu_observation_equals_the_sensor_model_of_the_same_state():
     config = sensors.SensorConfig(gyro_fs_sel=3, accel_fs_sel=2, noise="none")
     env = QuadcopterEnv(model="cf2x", observation="imu", imu=config)
@@ -383,7 +473,7 @@ def test_same_seed_same_trajectory_with_every_option():
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP])
-@pytest.mark.parametrize("name", ["all", "imu", "gust"])
+@pytest.mark.parametrize("name", ["all", "imu", "gust", "integral"])
 def test_sub_env_i_equals_single_env_seeded_seed_plus_i(mode, name):
     n, seed, steps = 3, 40, 90
     kwargs = {**EACH[name], "episode_seconds": 0.25}
@@ -477,6 +567,9 @@ def test_pickled_envs_continue_the_same_trajectory():
         ({"randomize": {"mass": (0.03, 0.02)}}, r"randomize 'mass' must be a pair \(low, high\)"),
         ({"randomize": {"motor_tau_up_s": (0.05, 0.09)}}, r"give both motor_tau_up_s and motor_tau_down_s"),
         ({"imu": "icm"}, r"imu must be a quadcopter_env.sensors.SensorConfig"),
+        ({"position_error_integral": 0.0}, r"position_error_integral must be a finite number > 0"),
+        ({"position_error_integral": "0.5"}, r"position_error_integral must be a finite number > 0"),
+        ({"position_error_integral": True}, r"position_error_integral must be a finite number > 0"),
     ],
 )
 def test_bad_option_values_are_rejected_at_construction(kwargs, match):
