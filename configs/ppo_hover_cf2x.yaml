@@ -1,13 +1,15 @@
 # PPO for the Crazyflie 2.x (cf2x preset: X airframe, identified asymmetric motor lag), trained
 # under the robust suite's perturbations (agents.evaluate --suite robust) with its own training seeds.
-# Measured (agents.evaluate <run> --suite all, 100 episodes each; 6M env steps, 350-450 s of training at load 3-5):
-# seeds 0, 1, 2 hover nominal cf2x 100, 99, 100/100 and robust 43, 34, 38/100 (steady offsets of about 6 cm;
-# the criterion asks a mean under 5 cm), thrown 31, 24, 34/100: it does not pass robust. README "Robustness suites".
+# Measured (agents.evaluate <run> --suite all, 100 episodes each; 6M env steps, 186-230 s of training at load 0.4-2.4):
+# seeds 0, 1, 2 hover nominal cf2x 100, 99, 100/100 and robust 98, 95, 99/100 (steady error 21-26 mm mean),
+# thrown 21, 9, 17/100: it passes nominal cf2x and robust. The position error integral gives it integral action on
+# position (without it robust was 34-43/100: steady offsets). README "Robustness suites".
 env_id: Quadcopter-v0
 env:
   model: cf2x
   observation: rotation_matrix   # 18 values; no gimbal lock, so the same policy can fly the thrown suite
   action_history: 16             # last 16 actions: the lagging motor speeds it cannot see, and its integrator
+  position_error_integral: 0.5   # sum of the observed position error x dt (m s, each axis clipped to 0.5)
   randomize:                     # a new vehicle every episode: the cf2x profile's ranges, with the
     mass: [0.027, 0.031]         # thrust-to-weight widened to 2.5 so that the nominal vehicle (2.25) is inside
     # (k_force: the profile's range rounded to 5 digits)

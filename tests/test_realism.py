@@ -321,7 +321,7 @@ def test_position_error_integral_is_the_clipped_sum_of_the_observed_errors(obser
             actions.append(a)
             done = terminated or truncated
         seen = np.array(seen)
-        integral = _integral_reference(seen[:, size - 6 : size - 3], env.unwrapped.dt, bound)
+        integral = _integral_reference(seen[:, size - 6 : size - 3], env.settings.dt, bound)
         np.testing.assert_array_equal(seen[:, size : size + 3], integral.astype(np.float32))
         assert np.all(integral[0] == 0.0) and np.any(np.abs(integral) == bound)  # starts at 0, reaches the clip
         np.testing.assert_array_equal(seen[-1, size + 3 :], np.concatenate(actions[-K:]))  # history after it
@@ -333,7 +333,7 @@ def test_position_error_integral_restarts_at_every_autoreset():
     for mode in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
         envs = QuadcopterVectorEnv(n, autoreset_mode=mode, **kwargs)
         obs, _ = envs.reset(seed=4)
-        seen, dt = [[o] for o in obs], envs.dt
+        seen, dt = [[o] for o in obs], envs.settings.dt
         np.testing.assert_array_equal(obs[:, 12:15], 0.0)
         starts, pending = 0, np.zeros(n, bool)
         for _ in range(65):
