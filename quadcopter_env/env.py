@@ -485,7 +485,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self._steps = 0
         self._max_steps = s.max_steps
         self._rng_states = np.zeros(1, dtype=np.uintp)
-        self._next_double: int | None = None
+        self._kernel_args: tuple[Any, ...] | None = None  # set by _bind_rng
         self._bound: Any = None  # the bit generator the kernels draw from
         self._was_reset = False
         # The kernels' machine code, resolved once (compiled_entry): the step's by action dtype.
@@ -536,10 +536,10 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             self._x[0] = self.settings.start_state(self.np_random, options)
         self._bind_rng()
         self._steps = 0
-        obs, state, omega = np.empty(self._obs_size, np.float32), np.empty(13), np.empty(4)
+        obs, state, omega = _empty(self._obs_size, _FLOAT32), _empty(13), _empty(4)
         if self._reset_kernel is None:
-            self._reset_kernel = compiled_entry(single_reset_kernel, draw, *self._kernel_state(), obs, state, omega)
-        self._reset_kernel(draw, *self._kernel_state(), obs, state, omega)
+            self._reset_kernel = compiled_entry(single_reset_kernel, draw, *self._kernel_args, obs, state, omega)
+        self._reset_kernel(draw, *self._kernel_args, obs, state, omega)
         self._was_reset = True
         info = _info_dict(_NO_TERMS, state, omega, "")  # state, omega: this call's own arrays, as a step's
         if self._extra_info:
@@ -547,56 +547,59 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if self._next_double is None:
-            self._prepare_first_step()
         given, kernel = action, None
-        if type(action) is np.ndarray and action.shape == (4,) and action.flags.c_contiguous:
-            kernel = self._step_kernels.get(action.dtype)  # float32 or float64, once compiled for it
+        if type(action) is np.ndarray and action.shape == (4,):
+            # Compiled for the dtype (any strides) once the env is reset and bound: else the slow path.
+            kernel = self._step_kernels.get(action.dtype)
         if kernel is None:
             action, kernel = self._step_kernel_for(action)
         # New arrays each step, written by the kernel: a caller may keep every observation and info.
-        obs, state, omega = np.empty(self._obs_size, np.float32), np.empty(13), np.empty(4)
-        code, reward, terms = kernel(
-            action, self._x, self._vehicle, self._constants, self._work, self._next_double, self._rng_states, obs,
-            state, omega,
-        )  # fmt: skip
+        obs, state, omega = _empty(self._obs_size, _FLOAT32), _empty(13), _empty(4)
+        code, reward, terms = kernel(action, *self._kernel_args, obs, state, omega)
         if code < 0:
             raise ValueError(f"action must be finite, got {given!r}")
-        self._steps += 1
-        info = _info_dict(terms, state, omega, TERMINATION_REASONS[code])
+        self._steps = steps = self._steps + 1
+        # One dict display in _INFO_KEYS order (inline: a call costs as much as a third of building it).
+        alive, position, velocity, attitude, yaw, body_rate, effort, crash = terms
+        info = {
+            "reward_alive": alive,
+            "reward_position": position,
+            "reward_velocity": velocity,
+            "reward_attitude": attitude,
+            "reward_yaw": yaw,
+            "reward_body_rate": body_rate,
+            "reward_effort": effort,
+            "reward_crash": crash,
+            "state": state,
+            "motor_speeds_rad_s": omega,
+            "termination": TERMINATION_REASONS[code],
+        }
         if self._extra_info:
             self._add_realism_info(info)
-        return obs, reward, code != 0, self._steps >= self._max_steps, info
-
-    def _prepare_first_step(self) -> None:
-        """Before a step with no generator bound: refuse if never reset, else bind it (after unpickling)."""
-        if not self._was_reset:
-            raise RuntimeError("call reset() before step(): the env has no state yet")
-        self._bind_rng()
+        return obs, reward, code != 0, steps >= self._max_steps, info
 
     def _step_kernel_for(self, action: Any) -> tuple[np.ndarray, Any]:
-        """The action as the kernel takes it (a C-contiguous float32 or float64 ``(4,)`` array, else a new
-        float64 one, or a ``ValueError`` saying why not) and the step kernel compiled for its dtype."""
+        """The action as the kernel takes it (a float32 or float64 ``(4,)`` array, else a new float64 one, or
+        a ``ValueError`` saying why not) and the step kernel compiled for its dtype; before the first step
+        after a reset or unpickling, refuse if never reset, else bind the generator."""
+        if self._kernel_args is None:
+            if not self._was_reset:
+                raise RuntimeError("call reset() before step(): the env has no state yet")
+            self._bind_rng()
         if not (
             type(action) is np.ndarray
             and action.shape == (4,)
             and (action.dtype == np.float32 or action.dtype == np.float64)
-            and action.flags.c_contiguous
         ):
-            # A new float64 array, or a ValueError; contiguous, as the compiled entry reads it.
-            action = np.ascontiguousarray(check_action_shape(action, (4,)))
+            action = check_action_shape(action, (4,))  # a new float64 array, or a ValueError
         kernel = self._step_kernels.get(action.dtype)
         if kernel is None:
-            # Typed from a writeable array of the dtype: one overload serves read-only actions too (not written).
-            example = np.empty(4, dtype=action.dtype)
+            # Typed for any strides and writeable: one entry serves views and read-only actions too (read only).
+            example = np.empty(8, dtype=action.dtype)[::2]  # strided: Numba types it with any layout
             outputs = (np.empty(self._obs_size, dtype=np.float32), np.empty(13), np.empty(4))
-            kernel = compiled_entry(single_step_kernel, example, *self._kernel_state(), *outputs)
+            kernel = compiled_entry(single_step_kernel, example, *self._kernel_args, *outputs)
             self._step_kernels[action.dtype] = kernel
         return action, kernel
-
-    def _kernel_state(self) -> tuple[Any, ...]:
-        """The kernels' arguments between the action and the outputs (state, rows, constants, generator)."""
-        return self._x, self._vehicle, self._constants, self._work, self._next_double, self._rng_states
 
     def _add_realism_info(self, info: dict[str, Any]) -> None:
         """Add the keys of the realism options that report one (copies: a kept info never changes)."""
@@ -609,15 +612,23 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     def _bind_rng(self) -> None:
         """Point the kernel at the generator's C interface (the realism draws come from ``np_random``)."""
         bit_generator = self.np_random.bit_generator
-        if bit_generator is self._bound and self._next_double is not None:
+        if bit_generator is self._bound and self._kernel_args is not None:
             return  # the same generator as at the last reset (a new seed makes a new one)
         self._bound = bit_generator
         self._rng_states[0] = bit_generator.ctypes.state_address
-        self._next_double = next_double_address(bit_generator)
+        # The kernels' arguments between the action and the outputs, bound once per generator.
+        self._kernel_args = (
+            self._x,
+            self._vehicle,
+            self._constants,
+            self._work,
+            next_double_address(bit_generator),
+            self._rng_states,
+        )
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_next_double"] = None  # C addresses are per process: bound again on the next reset or step
+        state["_kernel_args"] = None  # C addresses are per process: bound again on the next reset or step
         state["_step_kernels"], state["_reset_kernel"] = {}, None  # machine code: resolved again when used
         return state
 
@@ -631,6 +642,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
 
 _INFO_KEYS = (*(f"reward_{name}" for name in REWARD_TERMS), "state", "motor_speeds_rad_s", "termination")
+_empty, _FLOAT32 = np.empty, np.float32  # bound once: the step allocates three arrays
 
 
 def _info_dict(terms: tuple[float, ...], state: np.ndarray, omega: np.ndarray, reason: str) -> dict[str, Any]:

@@ -264,13 +264,18 @@ def test_kept_observations_and_infos_never_change_and_the_action_is_left_alone(k
 
 
 def test_strided_read_only_and_list_actions_step_as_a_plain_array():
-    # The step's compiled entry reads C-contiguous arrays: every other form is converted first.
+    # The step's compiled entry reads arrays of any strides (reversed too) and read-only ones as they are;
+    # lists and other dtypes are converted first.
     plain = np.array([0.3, -0.2, 0.5, 0.1])
     strided = np.zeros(8)
     strided[::2] = plain
     read_only = plain.astype(np.float32)
     read_only.flags.writeable = False
-    for action, same in ((strided[::2], plain), (read_only, read_only.copy()), (plain.tolist(), plain)):
+    cases = (
+        (strided[::2], plain), (strided[-2::-2], plain[::-1].copy()), (read_only, read_only.copy()),
+        (plain.tolist(), plain), (plain.astype(np.float16), plain.astype(np.float16).astype(np.float64)),
+    )  # fmt: skip
+    for action, same in cases:
         a, b = QuadcopterEnv(), QuadcopterEnv()
         a.reset(seed=3)
         b.reset(seed=3)
