@@ -836,6 +836,7 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
         final_state: np.ndarray,
         final_omega: np.ndarray,
         ended_rows: np.ndarray,
+        ended_mask: np.ndarray,
     ) -> int:
         for i in range(action.shape[0]):
             for j in range(4):
@@ -879,7 +880,9 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
         # Counted after the loop: a reduction over prange would allocate, which these kernels cannot.
         ended = 0
         for i in range(action.shape[0]):
-            if terminated[i] or truncated[i]:
+            end = terminated[i] or truncated[i]
+            ended_mask[i] = end
+            if end:
                 ended_rows[ended] = i
                 ended += 1
         return ended
@@ -890,8 +893,9 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
 #: Step N vehicles by one control period, counting steps and autoresetting ended episodes, in place.
 #:
 #: Called as ``vector_step_kernel(*model, *state, action, h, substeps, max_steps, same_step, next_step,
-#: reset_first, next_double, rng_states, *out, *final, ended_rows)`` with a :class:`VectorModel`, a :class:`VectorState`
-#: (updated in place), a :class:`VectorStepOut` and a :class:`VectorFinal` of ``(N, ...)`` buffers:
+#: reset_first, next_double, rng_states, *out, *final, ended_rows, ended_mask)`` with a :class:`VectorModel`,
+#: a :class:`VectorState` (updated in place), a :class:`VectorStepOut` and a :class:`VectorFinal` of
+#: ``(N, ...)`` buffers:
 #:
 #: - ``action``: ``(N, 4)`` actions, clipped to [-1, 1] in place;
 #: - ``h``, ``substeps``: RK4 step (s) and steps per control period;
@@ -901,7 +905,8 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
 #: - ``reset_first``: ``(N,)`` bool, vehicles to reset instead of step (next-step autoreset), rewritten;
 #: - ``next_double``, ``rng_states``: the C interface of the sub-envs' generators (one state address each).
 #:
-#: - ``ended_rows``: ``(N,)`` int64, written: the indices of the sub-envs whose episode ended, ascending.
+#: - ``ended_rows``: ``(N,)`` int64, written: the indices of the sub-envs whose episode ended, ascending;
+#: - ``ended_mask``: ``(N,)`` bool, written: which sub-envs' episode ended.
 #:
 #: Every row of ``out`` is written; of ``final``, only the rows of episodes that ended. Returns how many
 #: episodes ended on this step (none are counted for the sub-envs that only reset), or ``-1 - i`` with

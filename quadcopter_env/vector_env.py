@@ -180,6 +180,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         )
         self._h = s.dt / s.substeps
         self._action = np.zeros((n, 4))
+        self._action_shape = (n, 4)
         self._obs_size = s.obs_size
         self._final = _final_buffers(n, s.obs_size)  # written by the kernel only for episodes that end
         # The last observation of every sub-env (a reset returns it for the sub-envs it does not reset).
@@ -192,12 +193,14 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._all_started = False
         self._same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         self._ended_rows = np.zeros(n, dtype=np.int64)  # written by the kernel: the sub-envs whose episode ended
+        self._ended_mask = np.zeros(n, dtype=bool)  # the same as a mask (each step of step_arrays)
         self._realism_info = s.realism.disturbance is not None or s.realism.randomize is not None
         # Bound on the first step: the kernel's leading arguments, its machine code (both per process).
         self._kernel_inputs: tuple[Any, ...] = ()
         self._serial_kernel: Any = None
         self._unwritten_final: VectorFinal | None = None  # same-step finals of a step on which nothing ended
         self._no_final = VectorFinal(*(_read_only(b[:0].copy()) for b in self._final))
+        self._everyone = _read_only_ones(n)  # the mask of the infos every sub-env reports
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._seeds: list[int | None] = [None] * n
         self._rng_states = np.zeros(n, dtype=np.uintp)
@@ -311,14 +314,15 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         # Same-step autoreset: the kernel writes how episodes ended straight into new arrays of zeros, which
         # are then final_info's values as they are (zeros for the sub-envs that did not end, as SyncVectorEnv
         # fills them); the observations and codes, copied out by rows, stay in the env's own buffers.
-        final = self._final
+        final, ended_mask = self._final, self._ended_mask
         if same_step:
             final, self._unwritten_final = self._unwritten_final or self._new_final_info_buffers(), None
-        out, ended = self._advance(actions, final)
+            ended_mask = np.empty(n, _BOOL)  # final_info's mask, if an episode ends
+        out, ended = self._advance(actions, final, ended_mask)
         if same_step and not ended:
             self._unwritten_final = final  # still all zeros and never handed out: the next step's
-        # One fresh read-only mask for every key: shared, yet nobody can change it under a caller who keeps it.
-        everyone = _read_only_ones(n)
+        # One read-only mask for every key of every step: shared, yet nobody can change it under a caller.
+        everyone = self._everyone
         # Reasons are all "" when nothing ended, or (same-step autoreset) every ended sub-env was reset.
         reasons = _flying(n) if ended == 0 or same_step else _REASONS[out.termination]  # _flying: read-only
         infos = _info_dict(out.terms, reasons, out.state, out.omega, everyone)
@@ -326,14 +330,13 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             self._realism_infos(infos, None, everyone)
         if same_step and ended:
             rows = self._ended_rows[:ended]  # indexes only
-            ended_mask = _read_only(_spread_mask(rows, n))
-            final_obs = np.empty(n, dtype=object)  # filled with None
-            final_reasons = np.empty(n, dtype=object)
-            codes = final.termination[rows].tolist()
-            # Gymnasium's format: one array per sub-env, the rows of a new copy (the buffer is the env's).
-            for i, row, code in zip(rows.tolist(), final.obs[rows], codes, strict=True):
-                final_obs[i] = row
-                final_reasons[i] = TERMINATION_REASONS[code]
+            ended_mask = _read_only(ended_mask)
+            final_obs, final_reasons = np.empty(n, _OBJECT), np.empty(n, _OBJECT)  # filled with None
+            # Gymnasium's format: one array per sub-env, a copy of its row (the buffer is the env's).
+            obs, codes = final.obs, final.termination
+            for i in rows.tolist():
+                final_obs[i] = obs[i].copy()
+                final_reasons[i] = TERMINATION_REASONS[codes[i]]
             infos["final_obs"], infos["_final_obs"] = final_obs, ended_mask
             infos["final_info"] = _info_dict(final.terms, final_reasons, final.state, final.omega, ended_mask)
             infos["_final_info"] = ended_mask
@@ -346,40 +349,41 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         were reset within this step (same-step mode; none in next-step mode) their sub-env indices and how
         they ended.
         """
-        out, ended = self._advance(actions, self._final)
+        out, ended = self._advance(actions, self._final, self._ended_mask)
         if not (self._same_step and ended):
             return VectorStep(out, _NO_ROWS, self._no_final)
-        rows = self._ended_rows[:ended].copy()
-        return VectorStep(out, rows, VectorFinal(*(buffer[rows] for buffer in self._final)))
+        rows, f = self._ended_rows[:ended].copy(), self._final
+        final = VectorFinal(f.obs[rows], f.terms[rows], f.termination[rows], f.state[rows], f.omega[rows])
+        return VectorStep(out, rows, final)
 
     def _new_final_info_buffers(self) -> VectorFinal:
         """Same-step finals for :meth:`step`: new zeros for the values final_info hands out as they are."""
-        n, own = self.num_envs, self._final
-        zeros = np.zeros
-        return VectorFinal(own.obs, zeros((n, len(REWARD_TERMS))), own.termination, zeros((n, 13)), zeros((n, 4)))
+        n, own, zeros, f64 = self.num_envs, self._final, np.zeros, _F64
+        terms, state, omega = zeros((n, _NUM_TERMS), f64), zeros((n, 13), f64), zeros((n, 4), f64)
+        return VectorFinal(own.obs, terms, own.termination, state, omega)
 
-    def _advance(self, actions: np.ndarray, final: VectorFinal) -> tuple[VectorStepOut, int]:
+    def _advance(self, actions: np.ndarray, final: VectorFinal, ended_mask: np.ndarray) -> tuple[VectorStepOut, int]:
         """Step the kernel into new output arrays (and ``final``'s rows of the episodes that end, same-step
-        autoreset); return the outputs and how many episodes ended."""
+        autoreset, and ``ended_mask``); return the outputs and how many episodes ended."""
         if not self._all_started:
             if not self._started.all():
                 missing = np.flatnonzero(~self._started)
                 raise RuntimeError(f"call reset() before step(): sub-env(s) {missing[:10].tolist()} were never reset")
             self._all_started = True
-        if type(actions) is np.ndarray and actions.shape == self._action.shape and actions.dtype.kind == "f":
-            np.copyto(self._action, actions)  # one pass, casting on the way
+        if type(actions) is np.ndarray and actions.shape == self._action_shape and actions.dtype.kind == "f":
+            self._action[...] = actions  # one pass, casting on the way (twice as fast as np.copyto)
         else:
-            np.copyto(self._action, check_action_shape(actions, self._action.shape))
+            self._action[...] = check_action_shape(actions, self._action_shape)
         out = _new_out(self.num_envs, self._obs_size)
         inputs = self._kernel_inputs or self._bind_kernel_inputs()
         choice = self._kernels
         if choice is None:
             kernel = self._serial_kernel or self._resolve_serial_kernel(out)
-            ended = kernel(*inputs, *out, *final, self._ended_rows)
+            ended = kernel(*inputs, *out, *final, self._ended_rows, ended_mask)
         else:
             kernel = choice.next()
             start = time.perf_counter()
-            ended = kernel(*inputs, *out, *final, self._ended_rows)
+            ended = kernel(*inputs, *out, *final, self._ended_rows, ended_mask)
             choice.record(time.perf_counter() - start)
         if ended < 0:
             bad = -1 - ended
@@ -401,7 +405,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     def _resolve_serial_kernel(self, out: VectorStepOut) -> Any:
         """The serial step kernel's machine code for this env's argument types (:func:`compiled_entry`)."""
         self._serial_kernel = compiled_entry(
-            vector_step_kernel, *self._kernel_inputs, *out, *self._final, self._ended_rows
+            vector_step_kernel, *self._kernel_inputs, *out, *self._final, self._ended_rows, self._ended_mask
         )  # fmt: skip
         return self._serial_kernel
 
@@ -459,8 +463,9 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        # Unpickled arrays are writeable again: the shared empty finals must not be.
+        # Unpickled arrays are writeable again: the shared empty finals and mask must not be.
         self._no_final = VectorFinal(*(_read_only(b[:0].copy()) for b in self._final))
+        self._everyone = _read_only_ones(self.num_envs)
         self._rng_states = np.zeros(self.num_envs, dtype=np.uintp)
         self._next_double = None
         for i, rng in enumerate(self._rngs):
@@ -635,17 +640,17 @@ def _seed_list(seed: int | Sequence[int | None] | None, n: int) -> np.ndarray:
 
 
 def _new_out(n: int, obs_size: int) -> VectorStepOut:
-    e = np.empty
+    # Positional dtype objects and fields: keywords cost more than the allocations (3.5 us against 1.5 us).
+    e, f64 = np.empty, _F64
     return VectorStepOut(
-        obs=e((n, obs_size), dtype=np.float32),
-        reward=e(n),
-        terminated=e(n, dtype=bool),
-        truncated=e(n, dtype=bool),
-        terms=e((n, len(REWARD_TERMS))),
-        termination=e(n, dtype=np.int8),
-        state=e((n, 13)),
-        omega=e((n, 4)),
-    )
+        e((n, obs_size), _F32), e(n, f64), e(n, _BOOL), e(n, _BOOL), e((n, _NUM_TERMS), f64), e(n, _I8),
+        e((n, 13), f64), e((n, 4), f64),
+    )  # fmt: skip
+
+
+_F64, _F32, _BOOL, _I8 = np.dtype(np.float64), np.dtype(np.float32), np.dtype(bool), np.dtype(np.int8)
+_OBJECT = np.dtype(object)
+_NUM_TERMS = len(REWARD_TERMS)
 
 
 def _final_buffers(n: int, obs_size: int) -> VectorFinal:
@@ -668,24 +673,25 @@ def _info_dict(
     ``SyncVectorEnv`` fills keys that only some sub-envs report. ``mask`` (read-only, shared by every key) says
     which rows hold values.
     """
-    # One dict display: several times faster than filling the dict key by key.
-    alive, position, velocity, attitude, yaw, body_rate, effort, crash = terms.T  # REWARD_TERMS order
+    # One dict display: several times faster than filling the dict key by key; the columns indexed one by
+    # one (REWARD_TERMS order): unpacking them through the array's iterator takes 60% longer.
+    by_term = terms.T
     return {
-        "reward_alive": alive,
+        "reward_alive": by_term[0],
         "_reward_alive": mask,
-        "reward_position": position,
+        "reward_position": by_term[1],
         "_reward_position": mask,
-        "reward_velocity": velocity,
+        "reward_velocity": by_term[2],
         "_reward_velocity": mask,
-        "reward_attitude": attitude,
+        "reward_attitude": by_term[3],
         "_reward_attitude": mask,
-        "reward_yaw": yaw,
+        "reward_yaw": by_term[4],
         "_reward_yaw": mask,
-        "reward_body_rate": body_rate,
+        "reward_body_rate": by_term[5],
         "_reward_body_rate": mask,
-        "reward_effort": effort,
+        "reward_effort": by_term[6],
         "_reward_effort": mask,
-        "reward_crash": crash,
+        "reward_crash": by_term[7],
         "_reward_crash": mask,
         "state": state,
         "_state": mask,

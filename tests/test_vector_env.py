@@ -289,12 +289,14 @@ def test_results_are_new_arrays_every_call_and_the_reward_is_the_sum_of_its_term
         final = infos.get("final_info", infos)
         terms = sum(np.where(ended, final[f"reward_{n}"], infos[f"reward_{n}"]) for n in REWARD_TERMS)
         assert np.allclose(reward, terms, rtol=0, atol=1e-12)
+        # Every writeable array is new; read-only ones (the masks) may be shared, since nobody can change them.
         for old in (first, previous):
             if old is None:
                 continue
             old_arrays = [a for a in leaves(old) if isinstance(a, np.ndarray) and a.dtype != object]
             for a in (a for a in leaves(result) if isinstance(a, np.ndarray) and a.dtype != object):
-                assert not any(np.shares_memory(a, b) for b in old_arrays)
+                assert a.flags.writeable or a.dtype == bool  # only masks are read-only
+                assert not a.flags.writeable or not any(np.shares_memory(a, b) for b in old_arrays)
         previous = result
 
 
