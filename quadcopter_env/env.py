@@ -536,7 +536,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             self._x[0] = self.settings.start_state(self.np_random, options)
         self._bind_rng()
         self._steps = 0
-        obs, state, omega = _empty(self._obs_size, _FLOAT32), _empty(13), _empty(4)
+        obs, state, omega = _empty(self._obs_size, _F32), _empty(13, _F64), _empty(4, _F64)
         if self._reset_kernel is None:
             self._reset_kernel = compiled_entry(single_reset_kernel, draw, *self._kernel_args, obs, state, omega)
         self._reset_kernel(draw, *self._kernel_args, obs, state, omega)
@@ -548,19 +548,21 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         given, kernel = action, None
-        if type(action) is np.ndarray and action.shape == (4,):
-            # Compiled for the dtype (any strides) once the env is reset and bound: else the slow path.
+        if type(action) is np.ndarray and action.ndim == 1:
+            # Compiled for the dtype (any strides; it checks the length) once the env is reset and bound.
             kernel = self._step_kernels.get(action.dtype)
         if kernel is None:
             action, kernel = self._step_kernel_for(action)
         # New arrays each step, written by the kernel: a caller may keep every observation and info.
-        obs, state, omega = _empty(self._obs_size, _FLOAT32), _empty(13), _empty(4)
-        code, reward, terms = kernel(action, *self._kernel_args, obs, state, omega)
+        obs, state, omega = _empty(self._obs_size, _F32), _empty(13, _F64), _empty(4, _F64)
+        code, reward, alive, position, velocity, attitude, yaw, body_rate, effort, crash = kernel(
+            action, *self._kernel_args, obs, state, omega
+        )
         if code < 0:
+            check_action_shape(given, (4,))  # raises if the length is wrong
             raise ValueError(f"action must be finite, got {given!r}")
         self._steps = steps = self._steps + 1
         # One dict display in _INFO_KEYS order (inline: a call costs as much as a third of building it).
-        alive, position, velocity, attitude, yaw, body_rate, effort, crash = terms
         info = {
             "reward_alive": alive,
             "reward_position": position,
@@ -642,7 +644,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
 
 _INFO_KEYS = (*(f"reward_{name}" for name in REWARD_TERMS), "state", "motor_speeds_rad_s", "termination")
-_empty, _FLOAT32 = np.empty, np.float32  # bound once: the step allocates three arrays
+# Bound once, dtypes as objects (a third faster to allocate with): the step allocates three arrays.
+_empty, _F32, _F64 = np.empty, np.dtype(np.float32), np.dtype(np.float64)
 
 
 def _info_dict(terms: tuple[float, ...], state: np.ndarray, omega: np.ndarray, reason: str) -> dict[str, Any]:

@@ -565,15 +565,15 @@ def single_constants(
     return np.concatenate(parts).astype(np.float64)
 
 
-# The single env's kernels return their scalars as one tuple, which Numba boxes in one go (about as fast as
-# one int): the termination code, the reward, then the weighted reward terms in REWARD_TERMS order.
+# The single env's step kernel returns its scalars as one flat tuple, which Numba boxes in one go: the
+# termination code, the reward, then the weighted reward terms in REWARD_TERMS order.
 assert _NUM_TERMS == 8, "_single_result spells out one tuple entry per reward term"
 
 
 @njit(cache=True, inline="always")
-def _single_result(code: int, work: np.ndarray) -> tuple[int, float, tuple[float, ...]]:
+def _single_result(code: int, work: np.ndarray) -> tuple[Any, ...]:  # (int, then 9 floats)
     t = work[W_TERMS:W_REWARD]
-    return code, work[W_REWARD], (t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7])
+    return code, work[W_REWARD], t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7]
 
 
 @njit(cache=True, inline="always")
@@ -640,7 +640,7 @@ def single_step_kernel(
     every call), called through :func:`compiled_entry`.
 
     Args:
-        action: ``(4,)`` the caller's action (float32 or float64), not modified.
+        action: the caller's action, a 1-d float32 or float64 array of any strides, not modified.
         x, vehicle: ``(1, 13)`` state and ``(1, W)`` vehicle row, updated in place.
         constants: :func:`single_constants`.
         work: ``(WORK_SIZE,)`` float64 (``W_*`` columns), written.
@@ -649,9 +649,12 @@ def single_step_kernel(
         state_out, omega_out: ``(13,)`` and ``(4,)`` float64, written: the state after the step and the motor
             speeds (rad/s).
 
-    Returns ``(code, reward, terms)``: the termination code (0 while flying), the reward and the weighted
-    reward terms (REWARD_TERMS order); the code is -1, with nothing changed, if the action is not finite.
+    Returns ``(code, reward, *terms)``: the termination code (0 while flying), the reward and the 8 weighted
+    reward terms (REWARD_TERMS order); with nothing changed, the code is -2 if the action does not hold 4
+    numbers, -1 if one is not finite.
     """
+    if action.shape[0] != 4:
+        return _single_result(-2, work)
     for j in range(4):
         if not np.isfinite(action[j]):
             return _single_result(-1, work)

@@ -673,33 +673,29 @@ def _info_dict(
     ``SyncVectorEnv`` fills keys that only some sub-envs report. ``mask`` (read-only, shared by every key) says
     which rows hold values.
     """
-    # One dict display: several times faster than filling the dict key by key; the columns indexed one by
-    # one (REWARD_TERMS order): unpacking them through the array's iterator takes 60% longer.
-    by_term = terms.T
-    return {
-        "reward_alive": by_term[0],
-        "_reward_alive": mask,
-        "reward_position": by_term[1],
-        "_reward_position": mask,
-        "reward_velocity": by_term[2],
-        "_reward_velocity": mask,
-        "reward_attitude": by_term[3],
-        "_reward_attitude": mask,
-        "reward_yaw": by_term[4],
-        "_reward_yaw": mask,
-        "reward_body_rate": by_term[5],
-        "_reward_body_rate": mask,
-        "reward_effort": by_term[6],
-        "_reward_effort": mask,
-        "reward_crash": by_term[7],
-        "_reward_crash": mask,
-        "state": state,
-        "_state": mask,
-        "motor_speeds_rad_s": omega,
-        "_motor_speeds_rad_s": mask,
-        "termination": reasons,
-        "_termination": mask,
-    }
+    # A copy of the 22 keys in order, then assignments: 30% faster than one dict display of them (which
+    # grows its table as it goes). The columns are indexed one by one (REWARD_TERMS order): unpacking them
+    # through the array's iterator takes 60% longer.
+    infos, by_term = _INFO_KEYS.copy(), terms.T
+    infos["reward_alive"], infos["_reward_alive"] = by_term[0], mask
+    infos["reward_position"], infos["_reward_position"] = by_term[1], mask
+    infos["reward_velocity"], infos["_reward_velocity"] = by_term[2], mask
+    infos["reward_attitude"], infos["_reward_attitude"] = by_term[3], mask
+    infos["reward_yaw"], infos["_reward_yaw"] = by_term[4], mask
+    infos["reward_body_rate"], infos["_reward_body_rate"] = by_term[5], mask
+    infos["reward_effort"], infos["_reward_effort"] = by_term[6], mask
+    infos["reward_crash"], infos["_reward_crash"] = by_term[7], mask
+    infos["state"], infos["_state"] = state, mask
+    infos["motor_speeds_rad_s"], infos["_motor_speeds_rad_s"] = omega, mask
+    infos["termination"], infos["_termination"] = reasons, mask
+    return infos
+
+
+_INFO_KEYS: dict[str, None] = dict.fromkeys(
+    name
+    for key in (*(f"reward_{term}" for term in REWARD_TERMS), "state", "motor_speeds_rad_s", "termination")
+    for name in (key, f"_{key}")
+)
 
 
 def _flying(n: int) -> np.ndarray:
