@@ -4,15 +4,15 @@
  * It does what the env's step kernel does for the physics and nothing else: for every control period and
  * every vehicle, clip the held motor speeds to the motor limits, form the wrench once (zero-order hold), take
  * `substeps` RK4 steps of `h` seconds, renormalising the quaternion after each. No action map, observation,
- * reward, termination check, step counter or reset. quadcopter_env.dynamics.rk4_step computes the same states
- * (tests/test_c_limit.py checks them to 1e-12).
+ * reward, termination check, step counter or reset. quadcopter_env.dynamics.rk4_step computes the same states,
+ * bit for bit, when this file is built without floating-point contraction (tests/test_c_limit.py).
  *
  * Layout as NumPy's C order: x is (n, 13) [p_N, v_N, q_NC (w, x, y, z), w_C], omega is (n, 4) rad/s in the
  * order (front, left, back, right), params is one packed QuadParams row (mass, arm_length, g, k_force,
  * k_torque, omega_min, omega_max), shared by all vehicles.
  *
- * Built by benchmarks/throughput.py as a shared library (cc -O3 -march=native -shared -fPIC) and called
- * through ctypes; the call overhead (about a microsecond) is outside the timed loop's per-vehicle work. */
+ * Built by benchmarks/throughput.py as a shared library (cc -O3 -march=native -ffp-contract=off -shared -fPIC)
+ * and called through ctypes; the call overhead (about a microsecond) is outside the timed loop's per-vehicle work. */
 #include <math.h>
 
 enum { MASS, ARM, G, K_FORCE, K_TORQUE, OMEGA_MIN, OMEGA_MAX };

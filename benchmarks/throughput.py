@@ -4,7 +4,12 @@ Prints a Markdown table (``--json PATH`` also writes every figure as JSON), medi
 
 - ``c_limit``: ``benchmarks/c_limit.c`` (the same model and classical RK4 in plain C, one thread, held motor
   speeds, no observation, reward, checks or resets), built here with the system C compiler into
-  ``benchmarks/_build/`` and called through ctypes; N vehicles, the env's substep count (and 1);
+  ``benchmarks/_build/`` and called through ctypes; N vehicles, the env's substep count (and 1). It is built
+  without floating-point contraction (``-ffp-contract=off``), so that it computes the env's arithmetic: the
+  same states as ``dynamics.rk4_step``, bit for bit (tests/test_c_limit.py). GCC's default fuses multiplies
+  and adds into FMA instructions where the CPU has them: other numbers, which depend on the machine, and
+  which the env cannot compute without changing its trajectories (``--c-flags '-O3 -march=native'`` builds
+  that variant, about 8% faster);
 - ``single_env``: ``gym.make("Quadcopter-v0")`` with its default wrappers, steps/s, beside a trivial Gymnasium
   env through ``gym.make`` (a float32 Box observation, an info dict, same wrappers): the wrapper ceiling;
 - ``vector_env``: ``gym.make_vec("Quadcopter-v0", num_envs=N)``, serial, ``step`` (infos included) and
@@ -40,6 +45,7 @@ import ctypes
 import json
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import sys
@@ -62,6 +68,9 @@ from quadcopter_env.vector_env import FasterKernel
 ROOT = Path(__file__).resolve().parents[1]
 C_SOURCE = ROOT / "benchmarks" / "c_limit.c"
 BUILD_DIR = ROOT / "benchmarks" / "_build"
+#: The C limit's compiler flags, the first set that builds: no contraction of ``a * b + c`` into FMA, so that
+#: it rounds as the env does (``-march=native`` where the compiler takes it).
+C_FLAG_SETS = [["-O3", "-march=native", "-ffp-contract=off"], ["-O3", "-ffp-contract=off"]]
 PPO_CONFIG = ROOT / "configs" / "ppo_hover.yaml"
 SIZES = (1, 16, 128, 1024, 4096)
 THREAD_SIZES = (128, 1024, 4096)
@@ -75,7 +84,7 @@ COARSE_RK4 = {"substeps": 1, "allow_coarse_rk4": True}
 def main() -> None:
     args = parse_args()
     run = Run(seconds=0.1 if args.quick else 0.3, repeats=args.repeats or (3 if args.quick else 5))
-    c = CLimit.build()
+    c = CLimit.build(flag_sets=[shlex.split(args.c_flags)] if args.c_flags is not None else C_FLAG_SETS)
     sections: dict[str, Callable[[], Any]] = {
         "single_env": lambda: single_env_figures(run, c),
         "vector_env": lambda: vector_env_figures(run, c, DEFAULT_SUBSTEPS),
@@ -94,7 +103,8 @@ def main() -> None:
     report = {
         "command": "python benchmarks/throughput.py"
         + (" --quick" if args.quick else "")
-        + (" --cpu-time" if args.cpu_time else ""),
+        + (" --cpu-time" if args.cpu_time else "")
+        + (f" --c-flags {shlex.quote(args.c_flags)}" if args.c_flags is not None else ""),
         "clock": "process CPU time (threads section: wall time)" if args.cpu_time else "wall time",
         "machine": machine_info(),
         "repeats": run.repeats,
@@ -119,6 +129,10 @@ def parse_args() -> argparse.Namespace:
         help="time in this process's CPU time, so other processes' load drops out (threads section: wall time)",
     )
     parser.add_argument("--only", action="append", metavar="SECTION", help="measure only this section (repeatable)")
+    parser.add_argument(
+        "--c-flags", default=None, help="build the C limit with these compiler flags instead (default: the first of "
+        + " or ".join(f"'{' '.join(flags)}'" for flags in C_FLAG_SETS) + " that builds)",
+    )  # fmt: skip
     parser.add_argument(
         "--ppo-config", type=Path, default=PPO_CONFIG, help="YAML with n_envs, n_steps, batch_size, n_epochs"
     )
@@ -212,9 +226,11 @@ class CLimit:
             self.params = PRESETS["crazyflie"].as_array()[0]
 
     @classmethod
-    def build(cls, source: Path = C_SOURCE, build_dir: Path = BUILD_DIR) -> CLimit:
+    def build(
+        cls, source: Path = C_SOURCE, build_dir: Path = BUILD_DIR, flag_sets: list[list[str]] = C_FLAG_SETS
+    ) -> CLimit:
         """Compile ``source`` with the first C compiler found ($CC, cc, gcc, clang); without one, say so."""
-        library, how = build_c_library(source, build_dir)
+        library, how = build_c_library(source, build_dir, flag_sets)
         if library is None:
             print(f"C limit not built: {how}; the figures below have no ratio to it", file=sys.stderr)
             return cls(None, how)
@@ -256,8 +272,9 @@ class CLimit:
         return {"compiler": self.compiler, "agent_steps_per_s": rates}
 
 
-def build_c_library(source: Path, build_dir: Path) -> tuple[Path | None, str]:
-    """``(library, "command")`` built from ``source``, or ``(None, reason)``; ``-march=native`` where it works."""
+def build_c_library(source: Path, build_dir: Path, flag_sets: list[list[str]] = C_FLAG_SETS) -> tuple[Path | None, str]:
+    """``(library, "command")`` built from ``source`` with the first of ``flag_sets`` that works, or
+    ``(None, reason)``."""
     names = [os.environ.get("CC"), "cc", "gcc", "clang"]
     compilers = [path for name in names if name and (path := shutil.which(name))]
     if not compilers:
@@ -266,7 +283,7 @@ def build_c_library(source: Path, build_dir: Path) -> tuple[Path | None, str]:
     library = build_dir / "c_limit.so"
     errors = []
     for compiler in dict.fromkeys(compilers):
-        for flags in (["-O3", "-march=native"], ["-O3"]):
+        for flags in flag_sets:
             cmd = [compiler, *flags, "-shared", "-fPIC", str(source), "-o", str(library), "-lm"]
             result = subprocess.run(cmd, capture_output=True, text=True)
             if result.returncode == 0:

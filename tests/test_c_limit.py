@@ -1,4 +1,5 @@
-"""The throughput benchmark's C limit integrates the library's model: the same states as dynamics.rk4_step."""
+"""The throughput benchmark's C limit integrates the library's model: the states of dynamics.rk4_step, bit for
+bit (it is built without floating-point contraction, so it rounds as the env does)."""
 
 from __future__ import annotations
 
@@ -36,7 +37,7 @@ def test_c_limit_steps_the_states_of_rk4_step(c_limit, substeps):
         x = dynamics.rk4_step(x, omega, p, 0.01, substeps)
         c_limit.run(x_c, omega, 0.01 / substeps, substeps, 1)
     assert np.abs(x).max() > 1.0  # the flights went somewhere
-    np.testing.assert_allclose(x_c, x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(x_c, x)
 
 
 def test_c_limit_holds_the_motor_speeds_over_several_steps(c_limit):
@@ -47,7 +48,7 @@ def test_c_limit_holds_the_motor_speeds_over_several_steps(c_limit):
     c_limit.run(x_c, omega, 0.0025, 4, 30)
     for _ in range(30):
         x = dynamics.rk4_step(x, omega, p, 0.01, 4)
-    np.testing.assert_allclose(x_c, x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(x_c, x)
 
 
 def test_no_compiler_is_one_clear_sentence(monkeypatch, tmp_path):
