@@ -806,6 +806,7 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
 
     @_kernel(parallel=parallel)
     def vector_step(
+        actions: np.ndarray,
         params: np.ndarray,
         options: np.ndarray,
         target: np.ndarray,
@@ -843,8 +844,10 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
     ) -> int:
         for i in range(action.shape[0]):
             for j in range(4):
-                if not np.isfinite(action[i, j]):
-                    return -1 - i  # before any vehicle moves
+                a = actions[i, j]
+                if not np.isfinite(a):
+                    return -1 - i  # before any vehicle moves (``action`` is scratch)
+                action[i, j] = a
         for i in loop(action.shape[0]):
             reset = reset_first[i]
             if not reset:
@@ -895,12 +898,13 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
 
 #: Step N vehicles by one control period, counting steps and autoresetting ended episodes, in place.
 #:
-#: Called as ``vector_step_kernel(*model, *state, action, h, substeps, max_steps, same_step, next_step,
+#: Called as ``vector_step_kernel(actions, *model, *state, action, h, substeps, max_steps, same_step, next_step,
 #: reset_first, next_double, rng_states, *out, *final, ended_rows, ended_mask)`` with a :class:`VectorModel`,
 #: a :class:`VectorState` (updated in place), a :class:`VectorStepOut` and a :class:`VectorFinal` of
 #: ``(N, ...)`` buffers:
 #:
-#: - ``action``: ``(N, 4)`` actions, clipped to [-1, 1] in place;
+#: - ``actions``: ``(N, 4)`` the caller's actions (float32 or float64, any strides), not modified;
+#: - ``action``: ``(N, 4)`` float64, written: the actions, then clipped to [-1, 1];
 #: - ``h``, ``substeps``: RK4 step (s) and steps per control period;
 #: - ``max_steps``: the step budget; an episode is truncated on its ``max_steps``-th step;
 #: - ``same_step``: reset an ended episode within the step that ended it (its ``final`` rows keep the end);

@@ -197,7 +197,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._realism_info = s.realism.disturbance is not None or s.realism.randomize is not None
         # Bound on the first step: the kernel's leading arguments, its machine code (both per process).
         self._kernel_inputs: tuple[Any, ...] = ()
-        self._serial_kernel: Any = None
+        self._serial_kernels: dict[np.dtype, Any] = {}  # by the actions' dtype
         self._unwritten_final: VectorFinal | None = None  # same-step finals of a step on which nothing ended
         self._no_final = VectorFinal(*(_read_only(b[:0].copy()) for b in self._final))
         self._everyone = _read_only_ones(n)  # the mask of the infos every sub-env reports
@@ -370,20 +370,26 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
                 missing = np.flatnonzero(~self._started)
                 raise RuntimeError(f"call reset() before step(): sub-env(s) {missing[:10].tolist()} were never reset")
             self._all_started = True
-        if type(actions) is np.ndarray and actions.shape == self._action_shape and actions.dtype.kind == "f":
-            self._action[...] = actions  # one pass, casting on the way (twice as fast as np.copyto)
-        else:
-            self._action[...] = check_action_shape(actions, self._action_shape)
         out = _new_out(self.num_envs, self._obs_size)
         inputs = self._kernel_inputs or self._bind_kernel_inputs()
         choice = self._kernels
         if choice is None:
-            kernel = self._serial_kernel or self._resolve_serial_kernel(out)
-            ended = kernel(*inputs, *out, *final, self._ended_rows, ended_mask)
+            # The kernel reads float32 and float64 arrays of any strides as they are (and copies them).
+            kernel = None
+            if type(actions) is np.ndarray and actions.shape == self._action_shape:
+                kernel = self._serial_kernels.get(actions.dtype)
+            if kernel is None:
+                actions, kernel = self._serial_kernel_for(actions, out)
+            ended = kernel(actions, *inputs, *out, *final, self._ended_rows, ended_mask)
         else:
+            # Numba's dispatchers type each call: one float64 array, the env's own, keeps them to one overload.
+            if type(actions) is np.ndarray and actions.shape == self._action_shape and actions.dtype.kind == "f":
+                self._action[...] = actions  # one pass, casting on the way (twice as fast as np.copyto)
+            else:
+                self._action[...] = check_action_shape(actions, self._action_shape)
             kernel = choice.next()
             start = time.perf_counter()
-            ended = kernel(*inputs, *out, *final, self._ended_rows, ended_mask)
+            ended = kernel(self._action, *inputs, *out, *final, self._ended_rows, ended_mask)
             choice.record(time.perf_counter() - start)
         if ended < 0:
             bad = -1 - ended
@@ -402,12 +408,26 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         )  # fmt: skip
         return self._kernel_inputs
 
-    def _resolve_serial_kernel(self, out: VectorStepOut) -> Any:
-        """The serial step kernel's machine code for this env's argument types (:func:`compiled_entry`)."""
-        self._serial_kernel = compiled_entry(
-            vector_step_kernel, *self._kernel_inputs, *out, *self._final, self._ended_rows, self._ended_mask
-        )  # fmt: skip
-        return self._serial_kernel
+    def _serial_kernel_for(self, actions: Any, out: VectorStepOut) -> tuple[np.ndarray, Any]:
+        """The actions as the serial kernel reads them (a float32 or float64 ``(N, 4)`` array, else a new
+        float64 one, or a ``ValueError`` saying why not) and the kernel's machine code for their dtype and
+        this env's other argument types (:func:`compiled_entry`), resolved once."""
+        if not (
+            type(actions) is np.ndarray
+            and actions.shape == self._action_shape
+            and (actions.dtype == np.float32 or actions.dtype == np.float64)
+        ):
+            actions = check_action_shape(actions, self._action_shape)  # float64, or a ValueError
+        kernel = self._serial_kernels.get(actions.dtype)
+        if kernel is None:
+            # Typed for any strides and writeable: one entry serves views and read-only actions too (read only).
+            example = np.empty((self.num_envs, 8), dtype=actions.dtype)[:, ::2]
+            kernel = compiled_entry(
+                vector_step_kernel, example, *self._kernel_inputs, *out, *self._final, self._ended_rows,
+                self._ended_mask,
+            )  # fmt: skip
+            self._serial_kernels[actions.dtype] = kernel
+        return actions, kernel
 
     def _realism_infos(self, infos: dict[str, Any], rows: np.ndarray | None, everyone: Any = None) -> None:
         """Add the disturbance and the drawn parameters (when those options are on) to ``infos``."""
@@ -458,7 +478,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         state = self.__dict__.copy()
         # C addresses and function pointers are per process; __setstate__ takes them from the generators.
         del state["_rng_states"], state["_next_double"]
-        state["_kernel_inputs"], state["_serial_kernel"] = (), None
+        state["_kernel_inputs"], state["_serial_kernels"] = (), {}
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:

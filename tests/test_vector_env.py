@@ -207,6 +207,29 @@ def test_out_of_range_actions_are_clipped_as_in_the_single_env():
     assert np.array_equal(infos["motor_speeds_rad_s"][1], [CF.omega_max] * 4)
 
 
+def test_actions_of_any_strides_dtype_or_form_step_as_a_plain_array_and_are_not_modified():
+    # The serial kernel reads float32 and float64 arrays of any strides as they are (and never writes them);
+    # lists and other dtypes are converted first.
+    plain = wild_actions(1)[0] * 3.0  # beyond [-1, 1]: the kernel clips its own copy
+    wide = np.zeros((N, 8))
+    wide[:, ::2] = plain
+    read_only = plain.astype(np.float32)
+    read_only.flags.writeable = False
+    cases = (
+        (wide[:, ::2], plain), (wide[:, -2::-2], plain[:, ::-1].copy()), (read_only, read_only.astype(np.float64)),
+        (plain.tolist(), plain), (plain.astype(np.float16), plain.astype(np.float16).astype(np.float64)),
+        (np.asfortranarray(plain), plain),
+    )  # fmt: skip
+    for actions, same in cases:
+        a, b = QuadcopterVectorEnv(N), QuadcopterVectorEnv(N)
+        a.reset(seed=3)
+        b.reset(seed=3)
+        before = np.array(actions, copy=True)
+        for _ in range(3):
+            assert_same(a.step(actions), b.step(same.copy()))
+        assert np.array_equal(np.asarray(actions), before)  # not clipped in place
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
