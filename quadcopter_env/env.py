@@ -25,6 +25,7 @@ from quadcopter_env.rotations import (
 )
 from quadcopter_env.simulator import (
     W_CODE,
+    W_MAX_STEPS,
     W_OMEGA,
     WORK_SIZE,
     compiled_entry,
@@ -482,8 +483,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self._x = np.zeros((1, 13))
         self._work = np.zeros(WORK_SIZE)  # W_* columns: clipped action, reward terms, reward, motor speeds
         self._obs_size = s.obs_size
-        self._steps = 0
-        self._max_steps = s.max_steps
+        self._set_max_steps(s.max_steps)
         self._rng_states = np.zeros(1, dtype=np.uintp)
         self._kernel_args: tuple[Any, ...] | None = None  # set by _bind_rng
         self._bound: Any = None  # the bit generator the kernels draw from
@@ -506,9 +506,14 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         if spec is not None and spec.max_episode_steps is None:
             given = _max_episode_steps_of_make()
             if given is not None:
-                self._max_steps = given
+                self._set_max_steps(given)
             spec = dataclasses.replace(spec, max_episode_steps=self._max_steps)
         self._spec = spec
+
+    def _set_max_steps(self, steps: int) -> None:
+        """The episode's step budget, which the step kernel compares its step count with."""
+        self._max_steps = steps
+        self._work[W_MAX_STEPS] = steps
 
     @property
     def params(self) -> QuadParams:
@@ -535,7 +540,6 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         if not draw:
             self._x[0] = self.settings.start_state(self.np_random, options)
         self._bind_rng()
-        self._steps = 0
         obs, state, omega = _empty(self._obs_size, _F32), _empty(13, _F64), _empty(4, _F64)
         if self._reset_kernel is None:
             self._reset_kernel = compiled_entry(single_reset_kernel, draw, *self._kernel_args, obs, state, omega)
@@ -555,13 +559,13 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             action, kernel = self._step_kernel_for(action)
         # New arrays each step, written by the kernel: a caller may keep every observation and info.
         obs, state, omega = _empty(self._obs_size, _F32), _empty(13, _F64), _empty(4, _F64)
-        code, reward, alive, position, velocity, attitude, yaw, body_rate, effort, crash = kernel(
+        # The kernel counts the episode's steps: truncated, once they reach the budget.
+        code, truncated, reward, alive, position, velocity, attitude, yaw, body_rate, effort, crash = kernel(
             action, *self._kernel_args, obs, state, omega
         )
         if code < 0:
             check_action_shape(given, (4,))  # raises if the length is wrong
             raise ValueError(f"action must be finite, got {given!r}")
-        self._steps = steps = self._steps + 1
         # One dict display in _INFO_KEYS order (inline: a call costs as much as a third of building it).
         info = {
             "reward_alive": alive,
@@ -578,7 +582,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         }
         if self._extra_info:
             self._add_realism_info(info)
-        return obs, reward, code != 0, steps >= self._max_steps, info
+        return obs, reward, code != 0, truncated, info
 
     def _step_kernel_for(self, action: Any) -> tuple[np.ndarray, Any]:
         """The action as the kernel takes it (a float32 or float64 ``(4,)`` array, else a new float64 one, or

@@ -541,13 +541,16 @@ S_OPTIONS = S_WEIGHTS + _NUM_TERMS
 S_RANGES = S_OPTIONS + OPTIONS_SIZE
 S_PARAMS = S_RANGES + 12
 #: Columns of the single env's work row: the clipped action, the weighted reward terms, the reward, the
-#: applied motor speeds (rad/s), the termination code, 12 uniform draws of a start state.
+#: applied motor speeds (rad/s), the termination code, 12 uniform draws of a start state, the episode's step
+#: count and its step budget (set by the env).
 W_ACTION, W_TERMS = 0, 4
 W_REWARD = W_TERMS + _NUM_TERMS
 W_OMEGA = W_REWARD + 1
 W_CODE = W_OMEGA + 4
 W_UNIFORM = W_CODE + 1
-WORK_SIZE = W_UNIFORM + 12
+W_STEPS = W_UNIFORM + 12
+W_MAX_STEPS = W_STEPS + 1
+WORK_SIZE = W_MAX_STEPS + 1
 
 
 def single_constants(
@@ -566,14 +569,15 @@ def single_constants(
 
 
 # The single env's step kernel returns its scalars as one flat tuple, which Numba boxes in one go: the
-# termination code, the reward, then the weighted reward terms in REWARD_TERMS order.
+# termination code, whether the step budget ran out, the reward, then the weighted reward terms in
+# REWARD_TERMS order.
 assert _NUM_TERMS == 8, "_single_result spells out one tuple entry per reward term"
 
 
 @njit(cache=True, inline="always")
-def _single_result(code: int, work: np.ndarray) -> tuple[Any, ...]:  # (int, then 9 floats)
+def _single_result(code: int, truncated: bool, work: np.ndarray) -> tuple[Any, ...]:  # int, bool, 9 floats
     t = work[W_TERMS:W_REWARD]
-    return code, work[W_REWARD], t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7]
+    return code, truncated, work[W_REWARD], t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7]
 
 
 @njit(cache=True, inline="always")
@@ -603,23 +607,25 @@ def single_reset_kernel(
     With ``draw``, first draw the start state into ``x`` from the generator, as
     :meth:`~quadcopter_env.tasks.HoverTask.sample_start` does (``rng.uniform(-1, 1, 12)`` is ``-1 + 2 *
     next_double()`` each, bit for bit); else ``x`` holds it already. Zeroes the reward terms, sets the motor
-    speeds to the hover speed, and writes the observation, state and motor speeds as a step does.
+    speeds to the hover speed and the step count to 0, and writes the observation, state and motor speeds as
+    a step does.
     """
-    target = constants[S_TARGET : S_TARGET + 3].reshape((1, 3))
+    target = constants[None, S_TARGET : S_TARGET + 3]
     if draw:
         u = work[W_UNIFORM : W_UNIFORM + 12]
         for j in range(12):
             u[j] = -1.0 + 2.0 * next_double_s(next_double, rng_states[0])
         start_state_s(u, target[0], constants[S_RANGES:S_PARAMS].reshape((4, 3)), x[0])
-    params = constants[S_PARAMS : S_PARAMS + _NUM_COLUMNS].reshape((1, _NUM_COLUMNS))
+    params = constants[None, S_PARAMS : S_PARAMS + _NUM_COLUMNS]
     begin_episode_s(
         0, x, params, vehicle, constants[S_OPTIONS:S_RANGES], target, next_double, rng_states,
-        obs.reshape((1, obs.shape[0])),
+        obs[None, :],
     )  # fmt: skip
     for j in range(_NUM_TERMS):
         work[W_TERMS + j] = 0.0
     for j in range(4):
         work[W_OMEGA + j] = vehicle[0, V_MOTOR + j]
+    work[W_STEPS] = 0.0
     _write_single_info(x, work[W_OMEGA:W_CODE], state_out, omega_out)
 
 
@@ -649,26 +655,29 @@ def single_step_kernel(
         state_out, omega_out: ``(13,)`` and ``(4,)`` float64, written: the state after the step and the motor
             speeds (rad/s).
 
-    Returns ``(code, reward, *terms)``: the termination code (0 while flying), the reward and the 8 weighted
-    reward terms (REWARD_TERMS order); with nothing changed, the code is -2 if the action does not hold 4
-    numbers, -1 if one is not finite.
+    Returns ``(code, truncated, reward, *terms)``: the termination code (0 while flying), whether the
+    episode's step budget ran out (its steps count in ``work``), the reward and the 8 weighted reward terms
+    (REWARD_TERMS order); with nothing changed, the code is -2 if the action does not hold 4 numbers, -1 if
+    one is not finite.
     """
     if action.shape[0] != 4:
-        return _single_result(-2, work)
+        return _single_result(-2, False, work)
     for j in range(4):
         if not np.isfinite(action[j]):
-            return _single_result(-1, work)
+            return _single_result(-1, False, work)
     for j in range(4):
         work[W_ACTION + j] = action[j]
-    target = constants[S_TARGET : S_TARGET + 3].reshape((1, 3))
+    # (1, k) views by indexing with None: a reshape calls one of Numba's helper functions, each time.
+    target = constants[None, S_TARGET : S_TARGET + 3]
     step_vehicle_s(
-        0, x, work[W_ACTION : W_ACTION + 4].reshape((1, 4)), vehicle, constants[S_OPTIONS:S_RANGES], target,
+        0, x, work[None, W_ACTION : W_ACTION + 4], vehicle, constants[S_OPTIONS:S_RANGES], target,
         constants[S_H], int(constants[S_SUBSTEPS]), constants[S_WEIGHTS:S_OPTIONS], constants[S_LIMITS:S_WEIGHTS],
-        next_double, rng_states, obs.reshape((1, obs.shape[0])), work[W_TERMS:W_REWARD].reshape((1, _NUM_TERMS)),
-        work[W_REWARD:W_OMEGA], work[W_CODE:WORK_SIZE], work[W_OMEGA:W_CODE].reshape((1, 4)),
+        next_double, rng_states, obs[None, :], work[None, W_TERMS:W_REWARD],
+        work[W_REWARD:W_OMEGA], work[W_CODE:W_UNIFORM], work[None, W_OMEGA:W_CODE],
     )  # fmt: skip
     _write_single_info(x, work[W_OMEGA:W_CODE], state_out, omega_out)
-    return _single_result(int(work[W_CODE]), work)
+    work[W_STEPS] += 1.0
+    return _single_result(int(work[W_CODE]), work[W_STEPS] >= work[W_MAX_STEPS], work)
 
 
 @njit(cache=True)
