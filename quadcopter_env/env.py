@@ -485,7 +485,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self._obs_size = s.obs_size
         self._set_max_steps(s.max_steps)
         self._rng_states = np.zeros(1, dtype=np.uintp)
-        self._kernel_args: tuple[Any, ...] | None = None  # set by _bind_rng
+        self._next_double: int | None = None  # the generator's C function, set by _bind_rng
         self._bound: Any = None  # the bit generator the kernels draw from
         self._was_reset = False
         # The kernels' machine code, resolved once (compiled_entry): the step's by action dtype.
@@ -542,8 +542,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self._bind_rng()
         obs, state, omega = _empty(self._obs_size, _F32), _empty(13, _F64), _empty(4, _F64)
         if self._reset_kernel is None:
-            self._reset_kernel = compiled_entry(single_reset_kernel, draw, *self._kernel_args, obs, state, omega)
-        self._reset_kernel(draw, *self._kernel_args, obs, state, omega)
+            self._reset_kernel = compiled_entry(single_reset_kernel, draw, *self._kernel_state(), obs, state, omega)
+        self._reset_kernel(draw, *self._kernel_state(), obs, state, omega)
         self._was_reset = True
         info = _info_dict(_NO_TERMS, state, omega, "")  # state, omega: this call's own arrays, as a step's
         if self._extra_info:
@@ -559,10 +559,12 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             action, kernel = self._step_kernel_for(action)
         # New arrays each step, written by the kernel: a caller may keep every observation and info.
         obs, state, omega = _empty(self._obs_size, _F32), _empty(13, _F64), _empty(4, _F64)
-        # The kernel counts the episode's steps: truncated, once they reach the budget.
+        # The kernel counts the episode's steps (truncated once they reach the budget). The arguments are
+        # spelled out: a fifth faster to pass than *self._kernel_state().
         code, truncated, reward, alive, position, velocity, attitude, yaw, body_rate, effort, crash = kernel(
-            action, *self._kernel_args, obs, state, omega
-        )
+            action, self._x, self._vehicle, self._constants, self._work, self._next_double, self._rng_states, obs,
+            state, omega,
+        )  # fmt: skip
         if code < 0:
             check_action_shape(given, (4,))  # raises if the length is wrong
             raise ValueError(f"action must be finite, got {given!r}")
@@ -588,7 +590,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         """The action as the kernel takes it (a float32 or float64 ``(4,)`` array, else a new float64 one, or
         a ``ValueError`` saying why not) and the step kernel compiled for its dtype; before the first step
         after a reset or unpickling, refuse if never reset, else bind the generator."""
-        if self._kernel_args is None:
+        if self._next_double is None:
             if not self._was_reset:
                 raise RuntimeError("call reset() before step(): the env has no state yet")
             self._bind_rng()
@@ -603,7 +605,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             # Typed for any strides and writeable: one entry serves views and read-only actions too (read only).
             example = np.empty(8, dtype=action.dtype)[::2]  # strided: Numba types it with any layout
             outputs = (np.empty(self._obs_size, dtype=np.float32), np.empty(13), np.empty(4))
-            kernel = compiled_entry(single_step_kernel, example, *self._kernel_args, *outputs)
+            kernel = compiled_entry(single_step_kernel, example, *self._kernel_state(), *outputs)
             self._step_kernels[action.dtype] = kernel
         return action, kernel
 
@@ -615,26 +617,22 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         if randomize:
             info["episode_params"] = self._vehicle[0, : len(COLUMNS)].copy()
 
+    def _kernel_state(self) -> tuple[Any, ...]:
+        """The kernels' arguments between the action and the outputs (state, rows, constants, generator)."""
+        return self._x, self._vehicle, self._constants, self._work, self._next_double, self._rng_states
+
     def _bind_rng(self) -> None:
         """Point the kernel at the generator's C interface (the realism draws come from ``np_random``)."""
         bit_generator = self.np_random.bit_generator
-        if bit_generator is self._bound and self._kernel_args is not None:
+        if bit_generator is self._bound and self._next_double is not None:
             return  # the same generator as at the last reset (a new seed makes a new one)
         self._bound = bit_generator
         self._rng_states[0] = bit_generator.ctypes.state_address
-        # The kernels' arguments between the action and the outputs, bound once per generator.
-        self._kernel_args = (
-            self._x,
-            self._vehicle,
-            self._constants,
-            self._work,
-            next_double_address(bit_generator),
-            self._rng_states,
-        )
+        self._next_double = next_double_address(bit_generator)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_kernel_args"] = None  # C addresses are per process: bound again on the next reset or step
+        state["_next_double"] = None  # C addresses are per process: bound again on the next reset or step
         state["_step_kernels"], state["_reset_kernel"] = {}, None  # machine code: resolved again when used
         return state
 
