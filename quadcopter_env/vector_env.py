@@ -201,6 +201,8 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._unwritten_final: VectorFinal | None = None  # same-step finals of a step on which nothing ended
         self._no_final = VectorFinal(*(_read_only(b[:0].copy()) for b in self._final))
         self._everyone = _read_only_ones(n)  # the mask of the infos every sub-env reports
+        self._flying = _flying(n)  # read-only: the termination reasons of a step on which nothing ended
+        self._out_shapes = _out_shapes(n, s.obs_size)
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._seeds: list[int | None] = [None] * n
         self._rng_states = np.zeros(n, dtype=np.uintp)
@@ -324,7 +326,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         # One read-only mask for every key of every step: shared, yet nobody can change it under a caller.
         everyone = self._everyone
         # Reasons are all "" when nothing ended, or (same-step autoreset) every ended sub-env was reset.
-        reasons = _flying(n) if ended == 0 or same_step else _REASONS[out.termination]  # _flying: read-only
+        reasons = self._flying if ended == 0 or same_step else _REASONS[out.termination]
         infos = _info_dict(out.terms, reasons, out.state, out.omega, everyone)
         if self._realism_info:
             self._realism_infos(infos, None, everyone)
@@ -358,9 +360,10 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     def _new_final_info_buffers(self) -> VectorFinal:
         """Same-step finals for :meth:`step`: new zeros for the values final_info hands out as they are."""
-        n, own, zeros, f64 = self.num_envs, self._final, np.zeros, _F64
-        terms, state, omega = zeros((n, _NUM_TERMS), f64), zeros((n, 13), f64), zeros((n, 4), f64)
-        return VectorFinal(own.obs, terms, own.termination, state, omega)
+        own, zeros, f64 = self._final, np.zeros, _F64
+        _, terms, state, omega = self._out_shapes
+        arrays = (own.obs, zeros(terms, f64), own.termination, zeros(state, f64), zeros(omega, f64))
+        return _tuple_new(VectorFinal, arrays)
 
     def _advance(self, actions: np.ndarray, final: VectorFinal, ended_mask: np.ndarray) -> tuple[VectorStepOut, int]:
         """Step the kernel into new output arrays (and ``final``'s rows of the episodes that end, same-step
@@ -370,7 +373,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
                 missing = np.flatnonzero(~self._started)
                 raise RuntimeError(f"call reset() before step(): sub-env(s) {missing[:10].tolist()} were never reset")
             self._all_started = True
-        out = _new_out(self.num_envs, self._obs_size)
+        out = _new_out(self.num_envs, self._out_shapes)
         inputs = self._kernel_inputs or self._bind_kernel_inputs()
         choice = self._kernels
         if choice is None:
@@ -483,9 +486,9 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        # Unpickled arrays are writeable again: the shared empty finals and mask must not be.
+        # Unpickled arrays are writeable again: the shared empty finals, mask and reasons must not be.
         self._no_final = VectorFinal(*(_read_only(b[:0].copy()) for b in self._final))
-        self._everyone = _read_only_ones(self.num_envs)
+        self._everyone, self._flying = _read_only_ones(self.num_envs), _flying(self.num_envs)
         self._rng_states = np.zeros(self.num_envs, dtype=np.uintp)
         self._next_double = None
         for i, rng in enumerate(self._rngs):
@@ -659,13 +662,21 @@ def _seed_list(seed: int | Sequence[int | None] | None, n: int) -> np.ndarray:
     return out
 
 
-def _new_out(n: int, obs_size: int) -> VectorStepOut:
-    # Positional dtype objects and fields: keywords cost more than the allocations (3.5 us against 1.5 us).
+def _out_shapes(n: int, obs_size: int) -> tuple[tuple[int, int], ...]:
+    """The shapes of :func:`_new_out`'s 2-d arrays, built once per env."""
+    return (n, obs_size), (n, _NUM_TERMS), (n, 13), (n, 4)
+
+
+def _new_out(n: int, shapes: tuple[tuple[int, int], ...]) -> VectorStepOut:
+    # Shapes built once, dtypes as objects, the tuple made directly (as the named tuple's own __new__ does,
+    # without its Python frame): together a third faster; keywords would cost more than the allocations.
     e, f64 = np.empty, _F64
-    return VectorStepOut(
-        e((n, obs_size), _F32), e(n, f64), e(n, _BOOL), e(n, _BOOL), e((n, _NUM_TERMS), f64), e(n, _I8),
-        e((n, 13), f64), e((n, 4), f64),
-    )  # fmt: skip
+    obs, terms, state, omega = shapes
+    arrays = (e(obs, _F32), e(n, f64), e(n, _BOOL), e(n, _BOOL), e(terms, f64), e(n, _I8), e(state, f64), e(omega, f64))
+    return _tuple_new(VectorStepOut, arrays)
+
+
+_tuple_new = tuple.__new__
 
 
 _F64, _F32, _BOOL, _I8 = np.dtype(np.float64), np.dtype(np.float32), np.dtype(bool), np.dtype(np.int8)
