@@ -457,6 +457,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     - v0, later: the realism option ``position_error_integral`` (the clipped integral of the observed position
       error, 3 entries after the measurement, before the action history), off by default: the default
       trajectories and every existing option's observations are bit for bit unchanged.
+    - v0, later: a leaner step path again, every result bit for bit the same. In the native vector env, the
+      all-True info mask is one read-only array shared by every step (it was one per step).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 100}

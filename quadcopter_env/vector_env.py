@@ -91,8 +91,9 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     each reward term, ``state`` ``(N, 13)`` (true states ``p_N, v_N, q_NC, w_C``), ``motor_speeds_rad_s``
     ``(N, 4)``, ``termination`` ``(N,)`` (reason, ``""`` while flying). After an autoreset these rows
     describe the new episode, as the single env's ``reset`` info does. Every call returns new arrays, but
-    for read-only ones: the masks of one call are one array shared by its keys, and ``termination`` of a step
-    that reports no reason (all ``""``: nothing ended, or same-step autoreset) one array shared by such steps.
+    for read-only ones: the masks of one call are one array shared by its keys (the all-True mask one array
+    shared by every step), and ``termination`` of a step that reports no reason (all ``""``: nothing ended,
+    or same-step autoreset) one array shared by such steps.
 
     ## Seeding
 
