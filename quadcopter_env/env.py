@@ -547,7 +547,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             self._reset_kernel = compiled_entry(single_reset_kernel, draw, *self._kernel_state(), obs, state, omega)
         self._reset_kernel(draw, *self._kernel_state(), obs, state, omega)
         self._was_reset = True
-        info = _info_dict(_NO_TERMS, state, omega, "")  # state, omega: this call's own arrays, as a step's
+        info = _RESET_INFO.copy()  # the keys of a step's info, in order
+        info["state"], info["motor_speeds_rad_s"] = state, omega  # this call's own arrays, as a step's
         if self._extra_info:
             self._add_realism_info(info)
         return obs, info
@@ -570,7 +571,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         if code < 0:
             check_action_shape(given, (4,))  # raises if the length is wrong
             raise ValueError(f"action must be finite, got {given!r}")
-        # One dict display in _INFO_KEYS order (inline: a call costs as much as a third of building it).
+        # One dict display in _INFO_KEYS order (inline: a call costs as much as a third of building it; a
+        # copy of a template and 11 assignments, 60% more).
         info = {
             "reward_alive": alive,
             "reward_position": position,
@@ -652,26 +654,13 @@ _INFO_KEYS = (*(f"reward_{name}" for name in REWARD_TERMS), "state", "motor_spee
 _empty, _F32, _F64 = np.empty, np.dtype(np.float32), np.dtype(np.float64)
 
 
-def _info_dict(terms: tuple[float, ...], state: np.ndarray, omega: np.ndarray, reason: str) -> dict[str, Any]:
-    """The info keys every step and reset reports, in :data:`_INFO_KEYS` order, from the reward terms."""
-    # One dict display: several times faster than dict(zip(_INFO_KEYS, ...)).
-    alive, position, velocity, attitude, yaw, body_rate, effort, crash = terms
-    return {
-        "reward_alive": alive,
-        "reward_position": position,
-        "reward_velocity": velocity,
-        "reward_attitude": attitude,
-        "reward_yaw": yaw,
-        "reward_body_rate": body_rate,
-        "reward_effort": effort,
-        "reward_crash": crash,
-        "state": state,
-        "motor_speeds_rad_s": omega,
-        "termination": reason,
-    }
-
-
-_NO_TERMS = (0.0,) * len(REWARD_TERMS)  # the reward terms a reset reports
+#: A reset's info, but for its new state and motor speed arrays: no reward, no termination.
+_RESET_INFO: dict[str, Any] = {
+    **dict.fromkeys(_INFO_KEYS, 0.0),
+    "state": None,
+    "motor_speeds_rad_s": None,
+    "termination": "",
+}
 _OBS_LOW = np.array([-np.pi, -np.pi / 2, -np.pi] + [-np.inf] * 9, dtype=np.float32)
 
 

@@ -100,8 +100,10 @@ def test_step_integrates_the_documented_model_exactly():
 
 
 def test_info_has_reward_terms_state_and_motor_speeds_and_reward_is_their_sum():
+    keys = (*(f"reward_{name}" for name in REWARD_TERMS), "state", "motor_speeds_rad_s", "termination")
     env = gym.make("Quadcopter-v0")
-    env.reset(seed=0)
+    _, first = env.reset(seed=0)
+    resets = [first]
     rng = np.random.default_rng(1)
     for _ in range(300):
         _obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
@@ -109,14 +111,16 @@ def test_info_has_reward_terms_state_and_motor_speeds_and_reward_is_their_sum():
         assert reward == pytest.approx(math.fsum(terms), abs=1e-12)
         assert info["state"].shape == (13,) and info["motor_speeds_rad_s"].shape == (4,)
         assert info["termination"] in TERMINATION_REASONS
-        assert tuple(info) == (
-            *(f"reward_{name}" for name in REWARD_TERMS),
-            "state",
-            "motor_speeds_rad_s",
-            "termination",
-        )
+        assert tuple(info) == keys
         if terminated or truncated:
-            env.reset()
+            resets.append(env.reset()[1])
+    # A reset reports the same keys: no reward, no termination, its own state and motor speeds.
+    assert len(resets) > 2
+    for info in resets:
+        assert tuple(info) == keys and info["termination"] == ""
+        assert all(info[f"reward_{name}"] == 0.0 for name in REWARD_TERMS)
+        assert np.all(info["motor_speeds_rad_s"] == env.unwrapped.params.omega_hover)
+    assert len({id(info["state"]) for info in resets}) == len(resets)
 
 
 def test_reward_weights_scale_their_terms():
