@@ -542,7 +542,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         if not draw:
             self._x[0] = self.settings.start_state(self.np_random, options)
         self._bind_rng()
-        obs, state, omega = _empty(self._obs_size, _F32), _empty(13, _F64), _empty(4, _F64)
+        obs, state, omega = _empty(self._obs_size, _F32), _empty(13), _empty(4)
         if self._reset_kernel is None:
             self._reset_kernel = compiled_entry(single_reset_kernel, draw, *self._kernel_state(), obs, state, omega)
         self._reset_kernel(draw, *self._kernel_state(), obs, state, omega)
@@ -561,7 +561,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         if kernel is None:
             action, kernel = self._step_kernel_for(action)
         # New arrays each step, written by the kernel: a caller may keep every observation and info.
-        obs, state, omega = _empty(self._obs_size, _F32), _empty(13, _F64), _empty(4, _F64)
+        obs, state, omega = _empty(self._obs_size, _F32), _empty(13), _empty(4)
         # The kernel counts the episode's steps (truncated once they reach the budget). The arguments are
         # spelled out: a fifth faster to pass than *self._kernel_state().
         code, truncated, reward, alive, position, velocity, attitude, yaw, body_rate, effort, crash = kernel(
@@ -650,8 +650,9 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
 
 _INFO_KEYS = (*(f"reward_{name}" for name in REWARD_TERMS), "state", "motor_speeds_rad_s", "termination")
-# Bound once, dtypes as objects (a third faster to allocate with): the step allocates three arrays.
-_empty, _F32, _F64 = np.empty, np.dtype(np.float32), np.dtype(np.float64)
+# Bound once (a module attribute lookup is a quarter of np.empty's time), float32 as a dtype object (30% faster
+# to allocate with than np.float32; float64, the default, fastest without one): the step allocates three arrays.
+_empty, _F32 = np.empty, np.dtype(np.float32)
 
 
 #: A reset's info, but for its new state and motor speed arrays: no reward, no termination.

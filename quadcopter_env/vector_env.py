@@ -361,9 +361,9 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     def _new_final_info_buffers(self) -> VectorFinal:
         """Same-step finals for :meth:`step`: new zeros for the values final_info hands out as they are."""
-        own, zeros, f64 = self._final, np.zeros, _F64
+        own, zeros = self._final, np.zeros
         _, terms, state, omega = self._out_shapes
-        arrays = (own.obs, zeros(terms, f64), own.termination, zeros(state, f64), zeros(omega, f64))
+        arrays = (own.obs, zeros(terms), own.termination, zeros(state), zeros(omega))
         return _tuple_new(VectorFinal, arrays)
 
     def _advance(self, actions: np.ndarray, final: VectorFinal, ended_mask: np.ndarray) -> tuple[VectorStepOut, int]:
@@ -669,18 +669,19 @@ def _out_shapes(n: int, obs_size: int) -> tuple[tuple[int, int], ...]:
 
 
 def _new_out(n: int, shapes: tuple[tuple[int, int], ...]) -> VectorStepOut:
-    # Shapes built once, dtypes as objects, the tuple made directly (as the named tuple's own __new__ does,
-    # without its Python frame): together a third faster; keywords would cost more than the allocations.
-    e, f64 = np.empty, _F64
+    # Shapes built once, dtypes as objects (float64, the default, fastest without one), the tuple made
+    # directly (as the named tuple's own __new__ does, without its Python frame): together a third faster;
+    # keywords would cost more than the allocations.
+    e = np.empty
     obs, terms, state, omega = shapes
-    arrays = (e(obs, _F32), e(n, f64), e(n, _BOOL), e(n, _BOOL), e(terms, f64), e(n, _I8), e(state, f64), e(omega, f64))
+    arrays = (e(obs, _F32), e(n), e(n, _BOOL), e(n, _BOOL), e(terms), e(n, _I8), e(state), e(omega))
     return _tuple_new(VectorStepOut, arrays)
 
 
 _tuple_new = tuple.__new__
 
 
-_F64, _F32, _BOOL, _I8 = np.dtype(np.float64), np.dtype(np.float32), np.dtype(bool), np.dtype(np.int8)
+_F32, _BOOL, _I8 = np.dtype(np.float32), np.dtype(bool), np.dtype(np.int8)
 _OBJECT = np.dtype(object)
 _NUM_TERMS = len(REWARD_TERMS)
 
