@@ -276,6 +276,19 @@ def check_action_shape(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     return array
 
 
+def kernel_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``action`` itself if it is a float32 or float64 array of ``shape`` (any strides: the compiled steps read
+    it as it is and never write it), else a new float64 array of it, or a ``ValueError`` saying why not."""
+    if type(action) is np.ndarray and action.shape == shape and (action.dtype == _F32 or action.dtype == _F64):
+        return action
+    return check_action_shape(action, shape)
+
+
+def any_strides_example(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
+    """An array of ``shape`` and ``dtype`` that Numba types with any layout (``A``), to compile a step for."""
+    return np.empty((*shape[:-1], 2 * shape[-1]), dtype=dtype)[..., ::2]
+
+
 class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     """
     ## Description
@@ -598,16 +611,11 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             if not self._was_reset:
                 raise RuntimeError("call reset() before step(): the env has no state yet")
             self._bind_rng()
-        if not (
-            type(action) is np.ndarray
-            and action.shape == (4,)
-            and (action.dtype == np.float32 or action.dtype == np.float64)
-        ):
-            action = check_action_shape(action, (4,))  # a new float64 array, or a ValueError
+        action = kernel_action(action, (4,))
         kernel = self._step_kernels.get(action.dtype)
         if kernel is None:
             # Typed for any strides and writeable: one entry serves views and read-only actions too (read only).
-            example = np.empty(8, dtype=action.dtype)[::2]  # strided: Numba types it with any layout
+            example = any_strides_example((4,), action.dtype)
             outputs = (np.empty(self._obs_size, dtype=np.float32), np.empty(13), np.empty(4))
             kernel = compiled_entry(single_step_kernel, example, *self._kernel_state(), *outputs)
             self._step_kernels[action.dtype] = kernel
@@ -653,6 +661,7 @@ _INFO_KEYS = (*(f"reward_{name}" for name in REWARD_TERMS), "state", "motor_spee
 # Bound once (a module attribute lookup is a quarter of np.empty's time), float32 as a dtype object (30% faster
 # to allocate with than np.float32; float64, the default, fastest without one): the step allocates three arrays.
 _empty, _F32 = np.empty, np.dtype(np.float32)
+_F64 = np.dtype(np.float64)
 
 
 #: A reset's info, but for its new state and motor speed arrays: no reward, no termination.

@@ -18,7 +18,14 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from quadcopter_env._first_use import announce_compilation
-from quadcopter_env.env import EnvSettings, check_action_shape, observation_space, params_from_row
+from quadcopter_env.env import (
+    EnvSettings,
+    any_strides_example,
+    check_action_shape,
+    kernel_action,
+    observation_space,
+    params_from_row,
+)
 from quadcopter_env.params import COLUMNS, FIELDS, QuadParams
 from quadcopter_env.realism import V_DIST, V_MOTOR
 from quadcopter_env.simulator import (
@@ -416,16 +423,11 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         """The actions as the serial kernel reads them (a float32 or float64 ``(N, 4)`` array, else a new
         float64 one, or a ``ValueError`` saying why not) and the kernel's machine code for their dtype and
         this env's other argument types (:func:`compiled_entry`), resolved once."""
-        if not (
-            type(actions) is np.ndarray
-            and actions.shape == self._action_shape
-            and (actions.dtype == np.float32 or actions.dtype == np.float64)
-        ):
-            actions = check_action_shape(actions, self._action_shape)  # float64, or a ValueError
+        actions = kernel_action(actions, self._action_shape)
         kernel = self._serial_kernels.get(actions.dtype)
         if kernel is None:
             # Typed for any strides and writeable: one entry serves views and read-only actions too (read only).
-            example = np.empty((self.num_envs, 8), dtype=actions.dtype)[:, ::2]
+            example = any_strides_example(self._action_shape, actions.dtype)
             kernel = compiled_entry(
                 vector_step_kernel, example, *self._kernel_inputs, *out, *self._final, self._ended_rows,
                 self._ended_mask,
