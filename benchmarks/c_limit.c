@@ -5,7 +5,8 @@
  * every vehicle, clip the held motor speeds to the motor limits, form the wrench once (zero-order hold), take
  * `substeps` RK4 steps of `h` seconds, renormalising the quaternion after each. No action map, observation,
  * reward, termination check, step counter or reset. quadcopter_env.dynamics.rk4_step computes the same states,
- * bit for bit, when this file is built without floating-point contraction (tests/test_c_limit.py).
+ * to rounding, when this file is built without floating-point contraction (tests/test_c_limit.py says why not
+ * always bit for bit).
  *
  * Layout as NumPy's C order: x is (n, 13) [p_N, v_N, q_NC (w, x, y, z), w_C], omega is (n, 4) rad/s in the
  * order (front, left, back, right), params is one packed QuadParams row (mass, arm_length, g, k_force,

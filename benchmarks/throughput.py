@@ -6,7 +6,8 @@ Prints a Markdown table (``--json PATH`` also writes every figure as JSON), medi
   speeds, no observation, reward, checks or resets), built here with the system C compiler into
   ``benchmarks/_build/`` and called through ctypes; N vehicles, the env's substep count (and 1). It is built
   without floating-point contraction (``-ffp-contract=off``), so that it computes the env's arithmetic: the
-  same states as ``dynamics.rk4_step``, bit for bit (tests/test_c_limit.py). GCC's default fuses multiplies
+  same states as ``dynamics.rk4_step`` to rounding (tests/test_c_limit.py; bit for bit where GCC's vectorizer
+  fuses nothing, as for the Intel machines here, not for AMD's ``znver1``). GCC's default fuses multiplies
   and adds into FMA instructions where the CPU has them: other numbers, which depend on the machine, and
   which the env cannot compute without changing its trajectories (``--c-flags '-O3 -march=native'`` builds
   that variant, about 8% faster);
@@ -69,7 +70,7 @@ ROOT = Path(__file__).resolve().parents[1]
 C_SOURCE = ROOT / "benchmarks" / "c_limit.c"
 BUILD_DIR = ROOT / "benchmarks" / "_build"
 #: The C limit's compiler flags, the first set that builds: no contraction of ``a * b + c`` into FMA, so that
-#: it rounds as the env does (``-march=native`` where the compiler takes it).
+#: it rounds (nearly) as the env does (``-march=native`` where the compiler takes it).
 C_FLAG_SETS = [["-O3", "-march=native", "-ffp-contract=off"], ["-O3", "-ffp-contract=off"]]
 PPO_CONFIG = ROOT / "configs" / "ppo_hover.yaml"
 SIZES = (1, 16, 128, 1024, 4096)
