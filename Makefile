@@ -12,7 +12,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[train,replay,video,notebooks,export,sweep,dev,rllib]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[train,replay,video,human,notebooks,export,sweep,dev,rllib]'
 	$(BIN)/python -m ipykernel install --sys-prefix --name python3 >/dev/null
 	$(BIN)/python -m quadcopter_env.first_use  # compile the kernels now, so the first gym.make is fast
 	touch $(STAMP)

@@ -4,9 +4,11 @@
 ``gym.make("quadcopter_env:Quadcopter-v0")`` without a prior import.
 """
 
+from quadcopter_env._first_use import install_compile_notice
 from quadcopter_env._kernel_cache import drop_stale_kernels
 
 drop_stale_kernels()  # before any kernel is loaded from Numba's cache
+install_compile_notice()  # a line on stderr when kernels compile, so the wait is not taken for a hang
 
 from quadcopter_env.env import QuadcopterEnv  # noqa: E402
 from quadcopter_env.params import PRESETS, QuadParams, load_params  # noqa: E402

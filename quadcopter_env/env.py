@@ -14,7 +14,6 @@ import gymnasium as gym
 import numpy as np
 
 from quadcopter_env._checks import positive_integer, real_number
-from quadcopter_env._first_use import announce_compilation
 from quadcopter_env.params import COLUMNS, FIELDS, P_IXX, P_IYY, P_IZZ, QuadParams, resolve_params
 from quadcopter_env.realism import KEYWORDS as REALISM_KEYWORDS
 from quadcopter_env.realism import V_DIST, V_HOVER_ACTION, V_MOTOR, V_OMEGA_HOVER, RealismSettings
@@ -344,6 +343,25 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Euler rates are ``J^-1 w_C``; termination at ``max_tilt_rad < pi/2`` keeps ``|b|`` away from gimbal lock.
 
+    ``observation="rotation_matrix"`` (18 entries: no gimbal lock, so tilts up to pi can be flown) and
+    ``observation="imu"`` (12 entries: what the vehicle's ICM-20948 measures, through its noise and int16
+    registers, :mod:`quadcopter_env.sensors`) replace the attitude entries; position error and velocity stay
+    the last six entries of every mode:
+
+    | Num (rotation_matrix) | Observation                                   | Unit  | Frame  |
+    |-----------------------|-----------------------------------------------|-------|--------|
+    | 0-8                   | ``R_NC`` row-major: ``R_00, R_01, ..., R_22`` | -     | N <- C |
+    | 9-11                  | body rates ``w_C`` (x, y, z)                  | rad/s | C      |
+    | 12-14                 | ``x - x*``, ``y - y*``, ``z - z*``            | m     | N      |
+    | 15-17                 | ``vx``, ``vy``, ``vz``                        | m/s   | N      |
+
+    | Num (imu) | Observation                                                     | Unit  | Frame |
+    |-----------|-----------------------------------------------------------------|-------|-------|
+    | 0-2       | accelerometer: specific force ``(0, 0, T/m) + R_NC^T F_dist / m`` | m/s^2 | C     |
+    | 3-5       | gyroscope: body rates ``w_C``                                   | rad/s | C     |
+    | 6-8       | ``x - x*``, ``y - y*``, ``z - z*``                              | m     | N     |
+    | 9-11      | ``vx``, ``vy``, ``vz``                                          | m/s   | N     |
+
     The realism keywords extend it, in this order: the measurement of ``observation`` (12 or 18 entries),
     then with ``position_error_integral=b`` three entries, then with ``action_history=K`` the last K actions
     (4 K entries, oldest first):
@@ -385,8 +403,9 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     (``start_velocity_m_s``), body rates ``+-1`` rad/s per axis (``start_body_rate_rad_s``), all from the
     seeded generator. ``reset(options=...)`` sets any of ``position`` (m, N), ``velocity`` (m/s, N),
     ``euler`` (rad), and ``euler_rates`` (rad/s) or ``body_rates`` (rad/s, C) exactly; the rest is drawn. A
-    start state that would already terminate raises ``ValueError`` naming the reason; so does ``step``
-    before the first ``reset`` (``RuntimeError``).
+    start state that would already terminate raises ``ValueError`` naming the reason. ``step`` before the
+    first ``reset`` raises: through ``gym.make`` Gymnasium's ``OrderEnforcing`` wrapper raises
+    ``gymnasium.error.ResetNeeded``; the bare class raises ``RuntimeError``.
 
     ## Episode End
 
@@ -413,7 +432,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     | Keyword                 | Default              | Meaning                                               |
     |-------------------------|----------------------|-------------------------------------------------------|
-    | model                   | ``"crazyflie"``      | preset (``"crazyflie"``, ``"seed"``), YAML path, QuadParams |
+    | model                   | ``"crazyflie"``      | preset (``"crazyflie"``, ``"seed"``, ``"cf2x"``), YAML |
+    |                         |                      | path, or QuadParams                                   |
     | control_hz              | 100.0                | control rate (Hz)                                     |
     | substeps                | None (4 at 100 Hz)   | RK4 steps per control period; None: the fewest within |
     |                         |                      | MAX_RK4_STEP_S; more may be given, fewer are refused  |
@@ -430,7 +450,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | start_velocity_m_s      | 0.5                  | start velocity range (m/s), scalar or 3               |
     | start_body_rate_rad_s   | 1.0                  | start body-rate range (rad/s), scalar or 3            |
     | reward_weights          | see Rewards          | mapping of term name to weight, or ``RewardWeights``  |
-    | render_mode             | None                 | None, or ``"rgb_array"``: ``render()`` returns an RGB frame |
+    | render_mode             | None                 | None; ``"rgb_array"``: ``render()`` returns an RGB frame; |
+    |                         |                      | ``"human"``: a pygame window shows every step         |
     | disturbance             | None                 | None, ``"l2f"``, mapping: constant force, torque, OU gust |
     | observation             | ``"euler"``          | ``"euler"`` (12), ``"rotation_matrix"`` (18) or ``"imu"`` (12) |
     | action_history          | 0                    | the last K actions appended to the observation, oldest first |
@@ -464,17 +485,16 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
       2 m/s, yaw 1 rad, body rate 5 rad/s, effort 1), so that every step alive earns more than a crash. Under
       the first weights (unbounded penalties) an agent more than 0.6 m from the target earned more by
       crashing at once than by flying on. Same terms, info keys, spaces and dynamics.
-    - v0, later: a leaner step path, every result bit for bit the same. In the native vector env,
-      ``infos["termination"]`` of a step that reports no reason (all ``""``) is one read-only array shared by
-      such steps, as the masks of one step are one read-only array.
+    - v0, later: in the native vector env, ``infos["termination"]`` of a step that reports no reason (all
+      ``""``) is one read-only array shared by such steps, as the masks of one step are one read-only array.
     - v0, later: the realism option ``position_error_integral`` (the clipped integral of the observed position
       error, 3 entries after the measurement, before the action history), off by default: the default
       trajectories and every existing option's observations are bit for bit unchanged.
-    - v0, later: a leaner step path again, every result bit for bit the same. In the native vector env, the
-      all-True info mask is one read-only array shared by every step (it was one per step).
+    - v0, later: in the native vector env, the all-True info mask is one read-only array shared by every step
+      (it was one per step).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 100}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         self.settings = EnvSettings.from_kwargs(**kwargs)
@@ -483,6 +503,11 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": self.settings.control_hz}
+        self._window: Any = None
+        if render_mode == "human":
+            from quadcopter_env.render import HumanWindow
+
+            self._window = HumanWindow(self.settings.control_hz)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
         self.observation_space = observation_space(self.settings.realism)
 
@@ -549,8 +574,6 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        if self._reset_kernel is None:
-            announce_compilation("env")
         draw = options is None  # else: the start state with the options applied, drawn the same way
         if not draw:
             self._x[0] = self.settings.start_state(self.np_random, options)
@@ -564,6 +587,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         info["state"], info["motor_speeds_rad_s"] = state, omega  # this call's own arrays, as a step's
         if self._extra_info:
             self._add_realism_info(info)
+        if self._window is not None:
+            self._window.show(self._frame())
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -601,6 +626,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         }
         if self._extra_info:
             self._add_realism_info(info)
+        if self._window is not None:
+            self._window.show(self._frame())
         return obs, reward, code != 0, truncated, info
 
     def _step_kernel_for(self, action: Any) -> tuple[np.ndarray, Any]:
@@ -646,15 +673,32 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         state = self.__dict__.copy()
         state["_next_double"] = None  # C addresses are per process: bound again on the next reset or step
         state["_step_kernels"], state["_reset_kernel"] = {}, None  # machine code: resolved again when used
+        state["_window"] = None  # a window is this process's: a copy opens its own
         return state
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if self.render_mode == "human":
+            from quadcopter_env.render import HumanWindow
+
+            self._window = HumanWindow(self.settings.control_hz)
+
     def render(self) -> np.ndarray | None:
-        """With ``render_mode="rgb_array"``: the current state drawn without a display, ``(H, W, 3)`` uint8."""
+        """With ``render_mode="rgb_array"``: the current state drawn without a display, ``(H, W, 3)`` uint8.
+        With ``"human"`` the window shows every reset and step by itself; this returns None."""
         if self.render_mode != "rgb_array":
             return None
+        return self._frame()
+
+    def _frame(self) -> np.ndarray:
         from quadcopter_env.render import render_frame
 
         return render_frame(self._x[0], self._work[W_OMEGA:W_CODE], self.params, self.settings.task)
+
+    def close(self) -> None:
+        if self._window is not None:
+            self._window.close()
+        super().close()
 
 
 _INFO_KEYS = (*(f"reward_{name}" for name in REWARD_TERMS), "state", "motor_speeds_rad_s", "termination")

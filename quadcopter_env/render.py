@@ -1,4 +1,5 @@
-"""Software drawing of one vehicle for ``render_mode="rgb_array"``: numpy and PIL, no display, no OpenGL.
+"""Software drawing of one vehicle for ``render_mode="rgb_array"``: numpy and PIL, no display, no OpenGL; and
+the window of ``render_mode="human"`` (:class:`HumanWindow`, pygame), which shows the same frames.
 
 A fixed pinhole camera looks at the target from a corner of the flight volume. The frame shows the ground
 grid, the target, the vehicle's shadow, its arms (the front arm red), the four rotors coloured by speed
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 
@@ -224,3 +226,41 @@ def _draw_ground(draw, camera: Camera, task: HoverTask, hw: np.ndarray) -> None:
 def _draw_target(draw, camera: Camera, target_N: np.ndarray, size_m: float) -> None:
     for axis in np.eye(3):
         _draw_line(draw, camera, target_N - size_m * axis, target_N + size_m * axis, TARGET_RGB, 2)
+
+
+class HumanWindow:
+    """A pygame window that shows frames at ``fps`` (``render_mode="human"``); opened by the first frame.
+
+    Made at construction, so that a missing pygame is one clear error before anything runs.
+    """
+
+    def __init__(self, fps: float) -> None:
+        try:
+            import pygame
+        except ImportError:
+            raise ValueError(
+                'render_mode="human" opens a window with pygame, which is not installed: '
+                "pip install 'quadcopter_env[human]', or use render_mode=\"rgb_array\" for frames without a window"
+            ) from None
+        self._pygame, self.fps = pygame, float(fps)
+        self._screen: Any = None
+        self._clock: Any = None
+
+    def show(self, frame: np.ndarray) -> None:
+        """Draw an ``(H, W, 3)`` uint8 frame, then wait for the frame's slot at ``fps``."""
+        pygame = self._pygame
+        if self._screen is None:
+            pygame.init()
+            pygame.display.set_caption("Quadcopter-v0")
+            self._screen = pygame.display.set_mode((frame.shape[1], frame.shape[0]))
+            self._clock = pygame.time.Clock()
+        self._screen.blit(pygame.surfarray.make_surface(np.swapaxes(frame, 0, 1)), (0, 0))
+        pygame.event.pump()
+        pygame.display.flip()
+        self._clock.tick(self.fps)
+
+    def close(self) -> None:
+        if self._screen is not None:
+            self._pygame.display.quit()
+            self._pygame.quit()
+            self._screen = None

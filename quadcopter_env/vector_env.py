@@ -17,7 +17,6 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from quadcopter_env._first_use import announce_compilation
 from quadcopter_env.env import (
     EnvSettings,
     any_strides_example,
@@ -279,7 +278,6 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset all sub-envs (or those of ``options["reset_mask"]``); return all observations and infos."""
-        announce_compilation("parallel vector env" if self.parallel else "vector env")
         n = self.num_envs
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"reset options must be a dict (reset_mask and the single env's options), got {options!r}")

@@ -179,33 +179,92 @@ def test_gym_make_max_episode_steps_shortens_the_episode():
 
 
 FIRST_USE = """
+import time
+
 import gymnasium as gym
 import numpy as np
 import quadcopter_env
+from quadcopter_env import PRESETS, dynamics
+from quadcopter_env._first_use import QUIET_SECONDS
 
 env = gym.make("Quadcopter-v0")
 env.reset(seed=0)
 env.step(np.zeros(4, dtype=np.float32))
 env.reset(seed=1)
 gym.make("Quadcopter-v0").reset(seed=2)
+time.sleep(QUIET_SECONDS + 0.5)  # a later compilation is announced again
+params = PRESETS["crazyflie"]  # the README's dynamics snippet
+x = dynamics.make_state(p_N=(0, 0, 1), euler=(0.1, 0, 0))
+dynamics.rk4_step(x, np.full(4, params.omega_hover), params, dt=0.01, substeps=4)
 """
 
 
-def test_compiling_at_run_time_is_announced_once_and_a_cached_start_is_silent(tmp_path):
+def test_compiling_at_run_time_is_announced_each_time_and_a_cached_start_is_silent(tmp_path):
     import subprocess
     import sys
     from pathlib import Path
+
+    from quadcopter_env._first_use import NOTICE
 
     root = Path(__file__).resolve().parent.parent
     env = {"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin", "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
 
     def run() -> str:
         result = subprocess.run(
-            [sys.executable, "-c", FIRST_USE], cwd=root, env=env, capture_output=True, text=True, timeout=600
+            [sys.executable, "-c", FIRST_USE], cwd=root, env=env, capture_output=True, text=True, timeout=900
         )
         assert result.returncode == 0, result.stderr
         return result.stderr
 
-    first = run()  # an empty cache: the kernels compile now
-    assert first.count("compiling Quadcopter-v0 kernels, first use only, about ") == 1, first
+    first = run()  # an empty cache: the env's kernels compile, then the dynamics'
+    assert first.splitlines() == [NOTICE, NOTICE], first
     assert "compiling" not in run()  # loaded from the cache
+
+
+def _compile_event(status, module: str):
+    from types import SimpleNamespace
+
+    from numba.core import event
+
+    dispatcher = SimpleNamespace(py_func=SimpleNamespace(__module__=module))
+    return event.Event("numba:compile", status, data={"dispatcher": dispatcher})
+
+
+def test_the_notice_counts_nested_compilations_once_and_ignores_other_packages(monkeypatch):
+    import io
+
+    from numba.core.event import EventStatus
+
+    from quadcopter_env import _first_use
+
+    clock = [100.0]
+    monkeypatch.setattr(_first_use.time, "monotonic", lambda: clock[0])
+    out = io.StringIO()
+    notice = _first_use.CompileNotice(stream=out)
+    for status, module in [
+        (EventStatus.START, "numba.cpython.builtins"),  # Numba's own: never announced
+        (EventStatus.START, "quadcopter_env.simulator"),
+        (EventStatus.START, "quadcopter_env.dynamics"),  # compiled as part of the first
+        (EventStatus.END, "quadcopter_env.dynamics"),
+        (EventStatus.END, "quadcopter_env.simulator"),
+    ]:
+        notice.notify(_compile_event(status, module))
+    assert out.getvalue() == _first_use.NOTICE + "\n"
+    clock[0] += _first_use.QUIET_SECONDS / 2  # the same burst
+    notice.notify(_compile_event(EventStatus.START, "quadcopter_env.tasks"))
+    notice.notify(_compile_event(EventStatus.END, "quadcopter_env.tasks"))
+    clock[0] += 2 * _first_use.QUIET_SECONDS  # a new one
+    notice.notify(_compile_event(EventStatus.START, "quadcopter_env.vector_env"))
+    assert notice.notices == 2 and out.getvalue().count(_first_use.NOTICE) == 2
+
+
+def test_the_setup_steps_the_threaded_vector_kernel(monkeypatch):
+    from quadcopter_env._first_use import compile_kernels, parallel_vehicles
+    from quadcopter_env.vector_env import FasterKernel
+
+    if not parallel_vehicles():
+        pytest.skip("one Numba thread here: parallel=True never steps on threads")
+    used, next_kernel = [], FasterKernel.next
+    monkeypatch.setattr(FasterKernel, "next", lambda self: used.append(next_kernel(self)) or used[-1])
+    compile_kernels(["parallel vector env"])
+    assert FasterKernel.KERNELS[1] in used  # compiled (or loaded from the cache) by make setup

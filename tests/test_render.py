@@ -77,6 +77,29 @@ def test_render_without_rgb_array_mode_returns_none_and_bad_modes_raise():
         QuadcopterEnv(render_mode="ansi")
 
 
+def test_human_mode_shows_every_reset_and_step_in_a_window(monkeypatch):
+    pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # a window without a display
+    env = gym.make("Quadcopter-v0", render_mode="human")
+    assert type(env.unwrapped) is QuadcopterEnv  # no HumanRendering wrapper: the env draws itself
+    shown = []
+    window = env.unwrapped._window
+    monkeypatch.setattr(window, "show", lambda frame, show=window.show: (shown.append(frame), show(frame)))
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(np.zeros(4, dtype=np.float32))
+    assert env.render() is None and len(shown) == 4
+    assert shown[0].shape == env.unwrapped._frame().shape and shown[0].dtype == np.uint8
+    env.close()
+
+
+def test_human_mode_without_pygame_is_one_line_at_construction(monkeypatch):
+    monkeypatch.setitem(sys.modules, "pygame", None)
+    with pytest.raises(ValueError, match=r"^render_mode=\"human\" opens a window with pygame.*\[human\]") as error:
+        gym.make("Quadcopter-v0", render_mode="human")
+    assert "\n" not in str(error.value)
+
+
 def test_rotor_colours_and_thrust_follow_the_motor_speed():
     params = PRESETS["crazyflie"]
     omega = np.array([params.omega_min, params.omega_hover, params.omega_max, params.omega_hover])
