@@ -1,10 +1,14 @@
 """Evaluate a trained run or a baseline on the hover criterion, 100 episodes at once.
 
-    python -m agents.evaluate runs/ppo_hover-seed0 lqr balanced    # table; writes the run's metrics.json
+    python -m agents.evaluate runs/ppo_hover-seed0 lqr balanced    # table; into the run's metrics.json
     python -m agents.evaluate lqr -o lqr.json                       # a baseline writes metrics only if asked
     python -m agents.evaluate lqr --plot lqr.png                    # ... and a PNG of a few episodes
     python -m agents.evaluate lqr --set start_position_m=1.0        # env keywords, as for gym.make
-    python -m agents.evaluate runs/ppo_hover_cf2x-seed0 lqr lqr_lag --suite all   # every robustness suite
+    python -m agents.evaluate runs/ppo_hover-seed0 lqr --suite nominal robust     # several suites (or nominal,robust)
+    python -m agents.evaluate runs/ppo_hover_cf2x-seed0 lqr lqr_lag --suite all   # every suite each one can fly
+
+**A run folder is code.** Loading one unpickles its ``vecnormalize.pkl`` and ``model.zip``, which runs whatever
+its author put there, as running their script would: evaluate only run folders you made or trust.
 
 **The hover criterion.** The default ``Quadcopter-v0`` (or the run's env keywords), 10 s episodes from the
 seeded start distribution, the deterministic policy. An episode succeeds if it is not terminated and, over
@@ -29,9 +33,17 @@ suite        first seed       env keywords
 ===========  ===============  ===========================================================================
 
 In ``robust`` and ``thrown`` a run keeps its own controller keywords (:data:`CONTROLLER_KEYWORDS`: observation
-mode, action history, position error integral, delay, control rate) unless the suite fixes one; a run whose
-observation differs from the suite's is refused with one line. Baselines are built for the suite's env (``lqr``
-and ``lqr_lag`` read either observation mode). ``all`` flies every suite and ends with a table of successes per suite.
+mode, action history, position error integral, delay, control rate) unless the suite fixes one. A run the suite
+cannot fly is refused with one line: its observation differs from the suite's, or the suite's model has another
+airframe layout than the run's (a '+' policy's four actions would drive other motors of the X-layout cf2x; it
+is not remapped, since its observation, yaw and body frame are the '+' frame's). Baselines are built for the
+suite's env (``lqr`` and ``lqr_lag`` read either observation mode). ``--suite`` takes several names (``nominal
+robust`` or ``nominal,robust``); ``all`` flies every suite, skipping with a one-line note each suite a
+controller cannot fly, and ends with a table of successes per suite.
+
+**Where results go.** Into the first run folder's ``metrics.json`` (or ``--output``), section ``suites``: one
+entry per suite (criterion, env keywords, results by controller, skipped controllers), the suite's latest
+evaluation. The other sections are kept, ``evaluation`` (the final evaluation of ``agents.train``) among them.
 
 Episodes are seeded ``seed, seed + 1, ...``. The suites' seed ranges (:data:`MAX_SUITE_EPISODES` each) are
 never used by training: training envs are seeded from the training seed (small numbers; ``agents.train``
@@ -53,7 +65,16 @@ from typing import Any
 import numpy as np
 
 from agents.common import atomic_write_text, parse_env_overrides, read_json_document
-from agents.policies import Controller, baseline_names, check_source, load_controller
+from agents.policies import (
+    MOTOR_ORDER,
+    TRUST_NOTICE,
+    Controller,
+    baseline_names,
+    check_layout,
+    check_source,
+    env_layout,
+    load_controller,
+)
 from quadcopter_env.rotations import tilt_angle
 from quadcopter_env.tasks import TERMINATION_REASONS, hover_action
 from quadcopter_env.vector_env import QuadcopterVectorEnv
@@ -65,7 +86,8 @@ VALIDATION_SEED = 2_000_000
 #: First episode seeds of the ``robust`` and ``thrown`` suites: held out from every training run.
 ROBUST_SEED = 3_000_000
 THROWN_SEED = 4_000_000
-#: Episodes a suite can fly (``--episodes``); training keeps its seeds clear of this many from each suite seed.
+#: Episodes a suite can fly (``--episodes``, in every suite); training keeps its seeds clear of this many from
+#: each suite seed.
 MAX_SUITE_EPISODES = 1000
 
 #: Env keywords that belong to the controller (how it observes and how often it acts): a suite takes them
@@ -83,6 +105,10 @@ CONTROLLER_KEYWORDS: tuple[str, ...] = (
 )
 #: Env keywords the ``nominal`` suite leaves out of a run's config: it flies the nominal vehicle.
 PERTURBATION_KEYWORDS: tuple[str, ...] = ("randomize", "disturbance", "observation_noise")
+
+
+class SuiteMismatchError(ValueError):
+    """A controller the suite cannot fly (its observation or airframe differs); ``--suite all`` skips it."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,8 +162,8 @@ def suite_env_kwargs(
 ) -> dict[str, Any]:
     """The env keywords ``who`` flies in ``suite``, given its own (a run's ``config.yaml`` ``env``).
 
-    Raises ``ValueError`` (one line) when the suite fixes a controller keyword to another value than its own,
-    unless the controller ``adapts`` (a baseline, built for the suite's env).
+    Raises :class:`SuiteMismatchError` (one line) when the suite fixes a controller keyword to another value than its
+    own, unless the controller ``adapts`` (a baseline, built for the suite's env).
     """
     own = dict(own)
     if suite.name == "nominal":
@@ -150,7 +176,7 @@ def suite_env_kwargs(
     }
     for key, value in suite.env.items():
         if not adapts and key in CONTROLLER_KEYWORDS and own.get(key, defaults.get(key)) != value:
-            raise ValueError(
+            raise SuiteMismatchError(
                 f"{who} was made for {key}={own.get(key, defaults.get(key))!r}, but the {suite.name} suite flies "
                 f"{key}={value!r}: train with --set env.{key}={value} (or leave the {suite.name} suite out)"
             )
@@ -188,7 +214,8 @@ class Rollout:
 
     ``error_m`` is the distance to the target, ``tilt_rad`` the angle of c_z from n_z, ``euler_rad`` the
     paper's roll, pitch, yaw, ``omega_rad_s`` the applied motor speeds, ``reward`` the per-step reward. Rows
-    after an episode's end (``steps_flown``) belong to no episode and are zero.
+    after an episode's end (``steps_flown``) belong to no episode and are zero. ``layout`` is the airframe's
+    (:data:`~agents.policies.MOTOR_ORDER` names the motors of ``omega_rad_s``).
     """
 
     dt: float
@@ -201,6 +228,7 @@ class Rollout:
     steps_flown: np.ndarray  #: (n,) int, the episode's length in control steps
     terminated: np.ndarray  #: (n,) bool
     termination: np.ndarray  #: (n,) str, the reason ("" when not terminated)
+    layout: str = "plus"
 
     @property
     def num_steps(self) -> int:
@@ -277,6 +305,7 @@ def rollout(
         steps_flown=steps_flown,
         terminated=code != 0,
         termination=np.asarray(TERMINATION_REASONS)[code],
+        layout=str(p.layout),
     )
 
 
@@ -377,33 +406,60 @@ def evaluate_controller(
 # Reporting
 
 
+def format_columns(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    """Lines of a plain-text table: the header, a rule under each column, the rows; two spaces between columns.
+
+    The first column is aligned left (names), the others right (figures).
+    """
+    widths = [max(len(h), *(len(row[k]) for row in rows)) for k, h in enumerate(headers)]
+
+    def line(cells: Sequence[str]) -> str:
+        first, *rest = cells
+        return "  ".join([f"{first:<{widths[0]}}", *(f"{c:>{w}}" for c, w in zip(rest, widths[1:], strict=True))])
+
+    return [line(headers), "  ".join("-" * w for w in widths), *(line(row) for row in rows)]
+
+
+#: Columns of :func:`format_table`, units in brackets.
+TABLE_HEADERS: tuple[str, ...] = (
+    "controller",
+    "hover",
+    "pass",
+    "crash",
+    "ss error mean (m)",
+    "ss error max (m)",
+    "ss tilt max (deg)",
+    "motor effort",
+)
+
+
 def format_table(results: Sequence[Evaluation]) -> str:
-    """A plain-text table of evaluations, one row each."""
+    """A plain-text table of evaluations, one row each (:data:`TABLE_HEADERS`), and what its columns mean."""
 
-    def metres(v: float) -> str:
-        return "-" if math.isnan(v) else f"{v:.3g} m"
+    def figure(v: float) -> str:
+        return "-" if math.isnan(v) else f"{v:.3g}"
 
-    width = max(10, *(len(r.name) for r in results))
-    header = (
-        f"{'controller':<{width}} {'hover':>9} {'pass':>4} {'crash':>6} {'ss error mean':>14} "
-        f"{'ss error max':>13} {'ss tilt max':>11} {'motor effort':>12}"
-    )
-    lines = [header, "-" * len(header)]
-    for r in results:
-        tilt = "-" if math.isnan(r.ss_tilt_max_deg) else f"{r.ss_tilt_max_deg:.3g} deg"
-        lines.append(
-            f"{r.name:<{width}} {f'{r.successes}/{r.episodes}':>9} {'yes' if r.passed else 'no':>4} "
-            f"{r.crash_rate:>6.0%} {metres(r.ss_error_mean_m):>14} {metres(r.ss_error_max_m):>13} "
-            f"{tilt:>11} {r.motor_effort:>12.3g}"
+    rows = [
+        (
+            r.name,
+            f"{r.successes}/{r.episodes}",
+            "yes" if r.passed else "no",
+            f"{r.crash_rate:.0%}",
+            figure(r.ss_error_mean_m),
+            figure(r.ss_error_max_m),
+            figure(r.ss_tilt_max_deg),
+            f"{r.motor_effort:.3g}",
         )
+        for r in results
+    ]
     criterion = HoverCriterion()
-    lines.append(
+    legend = (
         f"hover: not terminated, and over the last {criterion.window_s:g} s within {criterion.max_error_m} m of "
         f"the target (mean {criterion.mean_error_m} m) and {criterion.max_tilt_deg:g} deg of level; pass: "
         f"{criterion.success_fraction:.0%} of episodes. ss: over that window, episodes not terminated. "
         "motor effort: mean |omega - omega_hover| / omega_hover."
     )
-    return "\n".join(lines)
+    return "\n".join([*format_columns(TABLE_HEADERS, rows), legend])
 
 
 def metrics_document(results: Sequence[Evaluation], env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
@@ -424,6 +480,20 @@ def write_metrics(path: str | Path, evaluation: Mapping[str, Any], **sections: A
     document = read_json_document(path)
     document.update(sections)
     document["evaluation"] = dict(evaluation)
+    return atomic_write_text(path, json.dumps(document, indent=2) + "\n")
+
+
+def write_suite_metrics(path: str | Path, suites: Mapping[str, Mapping[str, Any]]) -> Path:
+    """Merge suites' evaluations into the ``suites`` section of ``metrics.json``, atomically.
+
+    ``suites`` maps a suite name to its :func:`metrics_document`; it replaces that suite's entry. The other
+    suites' entries and every other section (``training``, and ``evaluation``: the final evaluation of
+    ``agents.train``) are kept.
+    """
+    path = Path(path)
+    document = read_json_document(path)
+    kept = document.get("suites")
+    document["suites"] = {**(kept if isinstance(kept, dict) else {}), **{k: dict(v) for k, v in suites.items()}}
     return atomic_write_text(path, json.dumps(document, indent=2) + "\n")
 
 
@@ -455,7 +525,12 @@ def plot_rollouts(rollouts: Mapping[str, Rollout], path: str | Path, episodes: i
         axes[2, col].set_xlabel("time (s)")
     axes[0, 0].set_ylabel("distance to target (m)")
     axes[1, 0].set_ylabel("roll -, pitch --, yaw : (deg)")
-    axes[2, 0].set_ylabel("motor speed (rad/s)\nfront -, left --, back :, right -.")
+    for col, name in enumerate(names):  # each airframe's own motor names, on the first column of each layout
+        layout = rollouts[name].layout
+        if col == 0 or layout != rollouts[names[col - 1]].layout:
+            styles = zip(MOTOR_ORDER[layout], ("-", "--", ":", "-."), strict=True)
+            motors = ", ".join(f"{motor.split()[0]} {style}" for motor, style in styles)  # "front", "M1", ...
+            axes[2, col].set_ylabel(f"motor speed (rad/s)\n{motors}")
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     path = Path(path)
@@ -470,34 +545,57 @@ def plot_rollouts(rollouts: Mapping[str, Rollout], path: str | Path, episodes: i
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     """Run the command line; returns the evaluations by controller name (``suite/name`` for several suites)."""
-    parser = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0], epilog=TRUST_NOTICE
+    )
     parser.add_argument(
-        "sources", nargs="+", help=f"run folders (from agents.train) and/or baselines: {', '.join(baseline_names())}"
+        "sources", nargs="*", help=f"run folders (from agents.train) and/or baselines: {', '.join(baseline_names())}"
     )
     parser.add_argument(
         "--suite",
-        default="nominal",
-        help=f"{', '.join(SUITE_NAMES)} or all (default nominal: the hover criterion on the run's own env)",
+        nargs="+",
+        default=["nominal"],
+        metavar="SUITE",
+        help=f"one or more of {', '.join(SUITE_NAMES)} (space- or comma-separated), or all: every suite, each "
+        "controller skipped with a note where it cannot fly (default nominal: the hover criterion on the run's env)",
     )
-    parser.add_argument("--episodes", "-n", type=int, default=100, help="episodes per controller (default 100)")
+    parser.add_argument(
+        "--episodes",
+        "-n",
+        type=int,
+        default=100,
+        help=f"episodes per controller and suite (default 100, at most {MAX_SUITE_EPISODES})",
+    )
     parser.add_argument("--seed", type=int, help=f"first episode seed (default: the suite's; nominal {EVAL_SEED})")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="env keyword override")
     parser.add_argument(
-        "--output", "-o", type=Path, help="metrics file to write (default: the first run folder's metrics.json; none)"
+        "--output",
+        "-o",
+        type=Path,
+        help="metrics file to write, section suites (default: the first run folder's metrics.json; none)",
     )
     parser.add_argument("--plot", type=Path, metavar="PNG", help="also plot a few episodes of each controller")
     parser.add_argument("--plot-episodes", type=int, default=4, help="episodes per controller in the plot")
     args = parser.parse_args(argv)
 
     try:
-        suites = _check_suite(args.suite, args.episodes)
+        suites, strict = parse_suites(args.suite)
+        check_episodes(args.episodes)
+        if not args.sources:
+            raise ValueError(f"give at least one run folder or baseline ({', '.join(baseline_names())})")
         output = _check_outputs(args)
         overrides = parse_env_overrides(args.set)
         for source in args.sources:
             check_source(source)
-        plan = _plan(args.sources, suites, overrides)  # every controller and env, checked before any episode flies
+        # Every controller and env, checked before any episode flies.
+        plan, skipped = _plan(args.sources, suites, overrides, strict=strict)
+        if not plan:
+            reasons = "; ".join(skipped.values())
+            raise ValueError(f"no controller can fly {', '.join(s.name for s in suites)}: {reasons}")
     except (ValueError, TypeError, FileNotFoundError, ImportError) as err:
         parser.error(str(err))
+    for (suite_name, name), reason in skipped.items():
+        print(f"skipped {name} in suite {suite_name}: {reason}")
 
     results: dict[str, list[Evaluation]] = {}
     rollouts, env_used = {}, {}
@@ -507,20 +605,20 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
         results.setdefault(suite.name, []).append(judge(run, name=name, seed=seed))
         rollouts[name if len(suites) == 1 else f"{suite.name}/{name}"] = run
         env_used.setdefault(suite.name, env_kwargs)
-    for suite in suites:
+    flown = [suite for suite in suites if suite.name in results]
+    for suite in flown:
         if len(suites) > 1 or suite.name != "nominal":
             first = suite.seed if args.seed is None else args.seed
             print(f"\nsuite {suite.name}: {suite.description}; seeds from {first}")
         print(format_table(results[suite.name]))
     if len(suites) > 1:
-        print("\n" + format_suite_summary(results))
+        print("\n" + format_suite_summary({s.name: results.get(s.name, []) for s in suites}))
     if output is not None:
-        if [s.name for s in suites] == ["nominal"]:
-            write_metrics(output, metrics_document(results["nominal"], env_used["nominal"]))
-        else:
-            document = {s.name: metrics_document(results[s.name], env_used[s.name]) for s in suites}
-            write_metrics(output, {"criterion": dataclasses.asdict(HoverCriterion()), "suites": document})
-        print(f"wrote {output}")
+        documents = {}
+        for suite in flown:
+            documents[suite.name] = metrics_document(results[suite.name], env_used[suite.name])
+            documents[suite.name]["skipped"] = {n: why for (s, n), why in skipped.items() if s == suite.name}
+        print(f"wrote {write_suite_metrics(output, documents)} (section suites: {', '.join(documents)})")
     if args.plot:
         print(f"wrote {plot_rollouts(rollouts, args.plot, args.plot_episodes)}")
     if len(suites) == 1:
@@ -529,64 +627,92 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
 
 
 def format_suite_summary(results: Mapping[str, Sequence[Evaluation]]) -> str:
-    """Successes of every controller (rows) on every suite (columns), ``*`` where it passes."""
+    """Successes of every controller (rows) on every suite (columns), ``*`` where it passes, ``-`` not flown."""
     suites = list(results)
     names = list(dict.fromkeys(r.name for rows in results.values() for r in rows))
-    width = max(10, *(len(n) for n in names))
-    lines = [f"{'controller':<{width}} " + " ".join(f"{s:>10}" for s in suites)]
-    lines.append("-" * len(lines[0]))
+    rows = []
     for name in names:
-        cells = []
+        cells = [name]
         for suite in suites:
             r = next((r for r in results[suite] if r.name == name), None)
             cells.append("-" if r is None else f"{r.successes}/{r.episodes}{'*' if r.passed else ' '}")
-        lines.append(f"{name:<{width}} " + " ".join(f"{c:>10}" for c in cells))
-    lines.append("successes per suite; * passes (95%)")
-    return "\n".join(lines)
+        rows.append(cells)
+    legend = "successes per suite; * passes (95%); - not flown (skipped)"
+    return "\n".join([*format_columns(["controller", *suites], rows), legend])
 
 
-def _check_suite(name: str, episodes: int) -> list[Suite]:
-    if name == "all":
-        suites = list(SUITES.values())
-    elif name in SUITES:
-        suites = [SUITES[name]]
-    else:
-        raise ValueError(f"--suite must be one of {', '.join(SUITE_NAMES)} or all, got {name!r}")
-    if any(s.name != "nominal" for s in suites) and episodes > MAX_SUITE_EPISODES:
-        raise ValueError(f"--episodes: a suite holds {MAX_SUITE_EPISODES} held-out episodes, got {episodes}")
-    return suites
+def parse_suites(items: Sequence[str]) -> tuple[list[Suite], set[str]]:
+    """The suites of ``--suite`` (names, space- or comma-separated, or ``all``), and those named explicitly.
+
+    A suite named explicitly refuses a controller that cannot fly it; one that only ``all`` brings in skips it.
+    """
+    names = [name.strip() for item in items for name in item.split(",") if name.strip()]
+    for name in names:
+        if name != "all" and name not in SUITES:
+            try:
+                check_source(name)
+                hint = ": give the run folders and baselines before --suite"
+            except (ValueError, FileNotFoundError):
+                hint = ""
+            raise ValueError(f"--suite must be one of {', '.join(SUITE_NAMES)} or all, got {name!r}{hint}")
+    if not names:
+        raise ValueError(f"--suite needs a name: {', '.join(SUITE_NAMES)} or all")
+    strict = {name for name in names if name != "all"}
+    chosen = set(SUITE_NAMES) if "all" in names else strict
+    return [SUITES[name] for name in SUITE_NAMES if name in chosen], strict
+
+
+def check_episodes(episodes: int) -> None:
+    """``--episodes``: from 1 to :data:`MAX_SUITE_EPISODES` in every suite (each holds that many held-out seeds)."""
+    if episodes < 1:
+        raise ValueError(f"--episodes must be at least 1, got {episodes}")
+    if episodes > MAX_SUITE_EPISODES:
+        raise ValueError(
+            f"--episodes: a suite holds {MAX_SUITE_EPISODES} held-out episodes, got {episodes}: "
+            f"give at most {MAX_SUITE_EPISODES}"
+        )
 
 
 def _plan(
-    sources: Sequence[str], suites: Sequence[Suite], overrides: Mapping[str, Any]
-) -> list[tuple[Suite, str, Controller, dict[str, Any]]]:
+    sources: Sequence[str], suites: Sequence[Suite], overrides: Mapping[str, Any], strict: set[str] | None = None
+) -> tuple[list[tuple[Suite, str, Controller, dict[str, Any]]], dict[tuple[str, str], str]]:
     """``(suite, name, controller, env keywords)`` for every suite and source, each env built once to check it.
 
     A run flies its own controller keywords (its ``config.yaml``); a baseline flies the vehicle of the first
-    run folder given (or the default env), observing what the suite observes. ``--set`` goes on top.
+    run folder given (or the default env), observing what the suite observes. ``--set`` goes on top. A run a
+    suite cannot fly (:class:`SuiteMismatchError`) is refused in the suites named in ``strict`` (default: every
+    suite) and skipped in the others; the second result gives the reason of each skip by ``(suite, name)``.
     """
     from agents.policies import PPOController, read_run_config
 
+    strict = {s.name for s in suites} if strict is None else strict
     runs = [s for s in sources if Path(s).is_dir()]
     run_env = {k: v for k, v in (read_run_config(runs[0]).get("env") or {}).items()} if runs else {}
     loaded: dict[str, Any] = {}
-    plan = []
+    plan, skipped = [], {}
     for suite in suites:
         for source in sources:
             is_run = Path(source).is_dir()
             name = Path(source).name if is_run else str(source)
-            if is_run:
-                own = dict(read_run_config(source).get("env") or {})
-                kwargs = suite_env_kwargs(suite, own, who=str(source))
-                kwargs.update(overrides)
-                if source not in loaded:
-                    loaded[source] = PPOController(source)
-                controller = loaded[source]
-            else:
-                own = {k: v for k, v in run_env.items() if k not in CONTROLLER_KEYWORDS or k == "control_hz"}
-                kwargs = suite_env_kwargs(suite, own, who=name, adapts=True)
-                kwargs.update(overrides)
-                controller, _ = load_controller(source, kwargs)
+            try:
+                if is_run:
+                    own = dict(read_run_config(source).get("env") or {})
+                    kwargs = suite_env_kwargs(suite, own, who=str(source))
+                    kwargs.update(overrides)
+                    _check_run_layout(str(source), own, kwargs, suite, overrides)
+                    if source not in loaded:
+                        loaded[source] = PPOController(source)
+                    controller = loaded[source]
+                else:
+                    own = {k: v for k, v in run_env.items() if k not in CONTROLLER_KEYWORDS or k == "control_hz"}
+                    kwargs = suite_env_kwargs(suite, own, who=name, adapts=True)
+                    kwargs.update(overrides)
+                    controller, _ = load_controller(source, kwargs)
+            except SuiteMismatchError as err:
+                if suite.name in strict:
+                    raise
+                skipped[(suite.name, name)] = str(err)
+                continue
             env = QuadcopterVectorEnv(1, **kwargs)
             size = env.single_observation_space.shape[0]
             env.close()
@@ -597,14 +723,32 @@ def _plan(
                     "its observation keywords differ from its training (check --set)"
                 )
             plan.append((suite, name, controller, kwargs))
-    return plan
+    return plan, skipped
+
+
+def _check_run_layout(
+    source: str, own: Mapping[str, Any], kwargs: Mapping[str, Any], suite: Suite, overrides: Mapping[str, Any]
+) -> None:
+    """Refuse a run whose airframe layout differs from the one it would fly in ``suite``.
+
+    Through ``--set model=...``: a ``ValueError``, never skipped; through the suite's model:
+    :class:`SuiteMismatchError`.
+    """
+    trained, flown = env_layout(own), env_layout(kwargs)
+    where = f"the {suite.name} suite"
+    if "model" in overrides:
+        check_layout(source, trained, flown, f"{where} with model={overrides['model']!r}", "leave model out of --set")
+    fix = f"train it on that airframe (--set env.model={kwargs.get('model')}) or leave the {suite.name} suite out"
+    try:
+        check_layout(source, trained, flown, where, fix)
+    except ValueError as err:
+        raise SuiteMismatchError(str(err)) from None
 
 
 def _check_outputs(args: argparse.Namespace) -> Path | None:
     """The metrics file to write (None: none), after checking every output path, before any work."""
-    for option, value in (("--episodes", args.episodes), ("--plot-episodes", args.plot_episodes)):
-        if value < 1:
-            raise ValueError(f"{option} must be at least 1, got {value}")
+    if args.plot_episodes < 1:
+        raise ValueError(f"--plot-episodes must be at least 1, got {args.plot_episodes}")
     run_dirs = [Path(s) for s in args.sources if Path(s).is_dir()]
     output = args.output or (run_dirs[0] / "metrics.json" if run_dirs else None)
     for option, path in (("--output", output), ("--plot", args.plot)):

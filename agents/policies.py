@@ -16,12 +16,16 @@ file                  content
 
 Baselines are named: ``lqr`` (designed with instant motors), ``lqr_lag`` (designed with the model's motor lag)
 and the paper's constant controllers (``balanced``, ``zero``, ...). Every controller takes a batch of
-observations ``(n, obs_size)`` and returns actions ``(n, 4)`` in [-1, 1].
+observations ``(n, obs_size)`` and returns actions ``(n, 4)`` in [-1, 1], one per motor in the order of the
+model's airframe layout (:data:`MOTOR_ORDER`).
+
+**A run folder is code.** Loading one unpickles ``vecnormalize.pkl`` and ``model.zip`` (SB3's loader), and
+unpickling runs whatever its author put there: load only run folders you made or trust (:data:`TRUST_NOTICE`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +34,47 @@ import numpy as np
 from quadcopter_env.params import QuadParams
 
 Controller = Callable[[np.ndarray], np.ndarray]
+
+#: What every command that loads a run folder says in its ``--help`` (and the README): loading runs its code.
+TRUST_NOTICE = (
+    "A run folder is code: loading it unpickles vecnormalize.pkl and model.zip, which runs whatever its author "
+    "put there, as running their script would. Load only run folders you made or trust."
+)
+
+#: The motor each of an action's four entries drives, by airframe layout (``QuadParams.layout``; the README's
+#: Conventions and Realism sections draw both).
+MOTOR_ORDER: dict[str, tuple[str, str, str, str]] = {
+    "plus": ("front", "left", "back", "right"),
+    "x": ("M1 front-right", "M2 back-right", "M3 back-left", "M4 front-left"),
+}
+#: Each layout as one line says it.
+LAYOUT_NAMES: dict[str, str] = {"plus": "'+' layout", "x": "X layout"}
+
+
+def describe_layout(layout: str) -> str:
+    """The layout and its motor order in words, e.g. ``"X layout (motors M1 front-right, ..., M4 front-left)"``."""
+    return f"{LAYOUT_NAMES[layout]} (motors {', '.join(MOTOR_ORDER[layout])})"
+
+
+def env_layout(env_kwargs: Mapping[str, Any]) -> str:
+    """The airframe layout (``"plus"`` or ``"x"``) of the model that the env keywords ``env_kwargs`` build."""
+    from quadcopter_env.env import EnvSettings
+
+    return str(EnvSettings.from_kwargs(**dict(env_kwargs)).params.layout)
+
+
+def check_layout(who: str, trained: str, flown: str, where: str, fix: str) -> None:
+    """Raise the one-line ``ValueError`` when a controller made for layout ``trained`` would fly ``flown``.
+
+    A policy's four outputs drive the motors of its training airframe; on another layout they drive other
+    motors (every episode a crash), so it is refused rather than flown. ``where`` names the env (``"the robust
+    suite"``), ``fix`` says what to do.
+    """
+    if trained != flown:
+        raise ValueError(
+            f"{who} was trained on the {describe_layout(trained)}, but {where} flies the {describe_layout(flown)}: "
+            f"its actions would drive other motors; {fix}"
+        )
 
 
 def read_run_config(run_dir: str | Path) -> dict[str, Any]:
@@ -140,15 +185,19 @@ def baseline_controller(
 def load_controller(source: str | Path, env_kwargs: dict[str, Any] | None = None) -> tuple[Controller, dict[str, Any]]:
     """A controller and the env keywords it was made for, from a run folder or a baseline name.
 
-    For a run folder the env keywords come from its ``config.yaml``; for a baseline they are
-    ``env_kwargs`` (default: the env's defaults), and the baseline is derived for that env's model.
+    For a run folder the env keywords come from its ``config.yaml``, updated with ``env_kwargs``; a ``model``
+    among them of another airframe layout than the run's is refused (:func:`check_layout`). For a baseline they
+    are ``env_kwargs`` (default: the env's defaults), and the baseline is derived for that env's model.
     """
     from quadcopter_env.env import EnvSettings
 
     path = Path(source)
     if path.is_dir():
-        kwargs = dict(read_run_config(path).get("env") or {})
-        kwargs.update(env_kwargs or {})
+        own = dict(read_run_config(path).get("env") or {})
+        kwargs = {**own, **(env_kwargs or {})}
+        if "model" in kwargs and kwargs.get("model") != own.get("model"):
+            where = f"model={kwargs['model']!r}"
+            check_layout(str(source), env_layout(own), env_layout(kwargs), where, "fly it on its own model")
         return PPOController(path), kwargs
     check_source(source)
     kwargs = dict(env_kwargs or {})

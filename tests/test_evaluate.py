@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
+import itertools
 import json
+import re
+import sys
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from run_helpers import untrained_run
 
 import quadcopter_env  # noqa: F401 (registers the ids)
 from agents import evaluate as ev
+from agents import export as export_cli
+from agents import replay as replay_cli
 from agents.evaluate import EVAL_SEED, HoverCriterion, Rollout, evaluate_controller, judge, rollout
-from agents.policies import baseline_controller
+from agents.policies import TRUST_NOTICE, baseline_controller
 from quadcopter_env.params import PRESETS
 
 CRAZYFLIE = PRESETS["crazyflie"]
@@ -128,10 +134,10 @@ def test_cli_prints_the_table_writes_metrics_and_plots(tmp_path, capsys):
     results = ev.main(["lqr", "balanced", "-n", "10", "--output", str(metrics), "--plot", str(png)])
     out = capsys.readouterr().out
     assert "lqr" in out and "balanced" in out and "10/10" in out and "0/10" in out
-    document = json.loads(metrics.read_text())
-    assert set(document["evaluation"]["results"]) == {"lqr", "balanced"}
-    assert document["evaluation"]["results"]["lqr"]["successes"] == results["lqr"].successes == 10
-    assert document["evaluation"]["results"]["balanced"]["ss_error_mean_m"] is None  # NaN is not JSON
+    nominal = json.loads(metrics.read_text())["suites"]["nominal"]
+    assert set(nominal["results"]) == {"lqr", "balanced"} and nominal["skipped"] == {}
+    assert nominal["results"]["lqr"]["successes"] == results["lqr"].successes == 10
+    assert nominal["results"]["balanced"]["ss_error_mean_m"] is None  # NaN is not JSON
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -147,4 +153,54 @@ def test_env_keywords_reach_the_evaluation(tmp_path):
     results = ev.main(["lqr", "-n", "3", "--set", "episode_seconds=6.0", "--output", str(tmp_path / "m.json")])
     assert results["lqr"].successes == 3
     document = json.loads((tmp_path / "m.json").read_text())
-    assert document["evaluation"]["env"] == {"episode_seconds": 6.0}
+    assert document["suites"]["nominal"]["env"] == {"episode_seconds": 6.0}
+
+
+def test_evaluate_writes_beside_the_training_evaluation_and_keeps_each_suites_latest(tmp_path, capsys):
+    run = untrained_run(tmp_path / "run", {"episode_seconds": 5.0})
+    training = {"training": {"status": "finished"}, "evaluation": {"results": {"ppo": {"episodes": 100}}}}
+    metrics = run / "metrics.json"
+    metrics.write_text(json.dumps(training))
+
+    ev.main([str(run), "-n", "2"])  # into the run's own metrics.json
+    ev.main(["lqr", "--suite", "robust", "-n", "3", "-o", str(metrics)])
+    document = json.loads(metrics.read_text())
+    assert {k: document[k] for k in training} == training  # what training wrote is all there
+    assert set(document["suites"]) == {"nominal", "robust"}
+    assert document["suites"]["nominal"]["results"]["run"]["episodes"] == 2
+    assert document["suites"]["robust"]["results"]["lqr"]["seed"] == ev.ROBUST_SEED
+
+    ev.main([str(run), "lqr", "-n", "4"])  # the suite's latest evaluation replaces its entry, the others stay
+    document = json.loads(metrics.read_text())
+    assert {k: document[k] for k in training} == training
+    assert set(document["suites"]["nominal"]["results"]) == {"run", "lqr"}
+    assert document["suites"]["nominal"]["results"]["run"]["episodes"] == 4
+    assert document["suites"]["robust"]["results"]["lqr"]["episodes"] == 3
+    assert f"wrote {metrics} (section suites: nominal)" in capsys.readouterr().out
+
+
+def test_the_table_separates_its_columns_and_names_their_units():
+    error = np.full((1000, 3), 0.02)
+    survivors = judge(synthetic(error), name="a_long_controller_name")
+    crashed = judge(synthetic(error, terminated=np.ones(3, dtype=bool)), name="x")
+    header, rule, *rows, legend = ev.format_table([survivors, crashed]).splitlines()
+    assert re.split(r" {2,}", header) == list(ev.TABLE_HEADERS)
+    assert "ss error mean (m)" in header and "ss tilt max (deg)" in header
+    # Each column has its own rule, two spaces apart, and every cell lies within its column's rule.
+    spans = [m.span() for m in re.finditer(r"-+", rule)]
+    assert len(spans) == len(ev.TABLE_HEADERS) and all(b[0] - a[1] == 2 for a, b in itertools.pairwise(spans))
+    for line in (header, *rows):
+        assert all(line[a[1] : b[0]] == "  " for a, b in itertools.pairwise(spans)), line
+        assert len(line) == spans[-1][1]
+    cells = [line.split() for line in rows]
+    assert cells[0][:4] == ["a_long_controller_name", "3/3", "yes", "0%"] and cells[0][4] == "0.02"
+    assert cells[1] == ["x", "0/3", "no", "100%", "-", "-", "-", "0"]
+    assert legend.startswith("hover: not terminated")
+
+
+@pytest.mark.parametrize("cli", [ev.main, replay_cli.main, export_cli.main], ids=["evaluate", "replay", "export"])
+def test_every_command_that_loads_a_run_folder_says_in_its_help_that_it_runs_its_code(cli, capsys):
+    with pytest.raises(SystemExit):
+        cli(["--help"])
+    assert TRUST_NOTICE in " ".join(capsys.readouterr().out.split())
+    assert "**A run folder is code.**" in sys.modules[cli.__module__].__doc__

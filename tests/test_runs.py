@@ -298,7 +298,7 @@ def test_evaluate_of_a_baseline_writes_metrics_only_where_asked(tmp_path, monkey
     results = evaluate_cli.main(["lqr", "-n", "3", "--set", "episode_seconds=5.0"])
     assert set(results) == {"lqr"} and list(tmp_path.iterdir()) == []
     evaluate_cli.main(["lqr", "-n", "3", "--set", "episode_seconds=5.0", "-o", "lqr.json"])
-    assert json.loads((tmp_path / "lqr.json").read_text())["evaluation"]["results"]["lqr"]["episodes"] == 3
+    assert json.loads((tmp_path / "lqr.json").read_text())["suites"]["nominal"]["results"]["lqr"]["episodes"] == 3
 
 
 def test_replay_checks_its_output_and_episodes_first(tmp_path, capsys):

@@ -3,17 +3,21 @@
 from __future__ import annotations
 
 import itertools
+import json
 import math
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from run_helpers import untrained_run
 
 import agents.evaluate as ev
+from agents import replay as replay_cli
 from agents.evaluate import SUITES, evaluate_controller, suite_env_kwargs
+from agents.policies import MOTOR_ORDER
 from agents.train import check_seed
 from quadcopter_env.controllers import LagLQRController, LQRController, euler_layout
-from quadcopter_env.params import resolve_params
+from quadcopter_env.params import LAYOUTS, resolve_params
 from quadcopter_env.tasks import TERMINATION_REASONS
 from quadcopter_env.vector_env import QuadcopterVectorEnv
 
@@ -99,9 +103,72 @@ def test_cli_flies_every_suite_and_refuses_a_bad_suite(tmp_path, capsys):
     with pytest.raises(SystemExit):
         ev.main(["lqr", "--suite", "windy"])
     assert "--suite must be one of nominal, robust, thrown or all, got 'windy'" in capsys.readouterr().err
+    for suite in ("robust", "nominal"):  # one rule for every suite
+        with pytest.raises(SystemExit):
+            ev.main(["lqr", "--suite", suite, "-n", "1001"])
+        line = capsys.readouterr().err.strip().splitlines()[-1]
+        assert line.endswith("--episodes: a suite holds 1000 held-out episodes, got 1001: give at most 1000")
+
+
+@pytest.fixture(scope="module")
+def plus_run(tmp_path_factory):
+    """An untrained '+'-layout run (the crazyflie default, Euler observation), as ``make train`` makes."""
+    return untrained_run(tmp_path_factory.mktemp("plus") / "plus_run", {"episode_seconds": 5.0})
+
+
+def usage_line(capsys, *argv: str) -> str:
+    with pytest.raises(SystemExit) as exit_info:
+        ev.main(list(argv))
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    return err.strip().splitlines()[-1]
+
+
+def test_suite_takes_several_names_space_or_comma_separated(tmp_path, capsys):
+    spaced = ev.main(["lqr", "--suite", "nominal", "robust", "-n", "2", "-o", str(tmp_path / "m.json")])
+    comma = ev.main(["lqr", "--suite", "robust,nominal", "-n", "2"])
+    assert set(spaced) == set(comma) == {"nominal/lqr", "robust/lqr"}
+    assert spaced["robust/lqr"].success.tolist() == comma["robust/lqr"].success.tolist()
+    assert set(json.loads((tmp_path / "m.json").read_text())["suites"]) == {"nominal", "robust"}
+    capsys.readouterr()
+    line = usage_line(capsys, "--suite", "robust", "lqr")  # sources after --suite are read as suites
+    assert line.endswith("got 'lqr': give the run folders and baselines before --suite")
+
+
+def test_all_skips_with_a_note_each_suite_a_run_cannot_fly_and_flies_the_rest(plus_run, capsys):
+    """The README's robustness command on a '+' Euler run: nominal flies, robust and thrown are skipped."""
+    results = ev.main([str(plus_run), "lqr", "lqr_lag", "--suite", "all", "-n", "2", "--set", "episode_seconds=5.0"])
+    out = capsys.readouterr().out
+    notes = [line for line in out.splitlines() if line.startswith("skipped ")]
+    assert len(notes) == 2, notes
+    assert notes[0].startswith(f"skipped plus_run in suite robust: {plus_run} was trained on the '+' layout")
+    assert notes[1].startswith(f"skipped plus_run in suite thrown: {plus_run} was made for observation='euler'")
+    assert set(results) == {"nominal/plus_run"} | {f"{s}/{c}" for s in SUITES for c in ("lqr", "lqr_lag")}
+    suites = json.loads((plus_run / "metrics.json").read_text())["suites"]
+    assert set(suites["robust"]["results"]) == {"lqr", "lqr_lag"} and set(suites["robust"]["skipped"]) == {"plus_run"}
+    assert suites["nominal"]["skipped"] == {}
+    # Named explicitly, a suite the run cannot fly is refused, before any episode flies.
+    line = usage_line(capsys, str(plus_run), "--suite", "nominal", "thrown")
+    assert "the thrown suite flies observation='rotation_matrix'" in line
+
+
+def test_a_plus_layout_run_is_refused_on_the_x_layout_in_one_line(plus_run, tmp_path, capsys):
+    assert set(MOTOR_ORDER) == set(LAYOUTS)
+    files = {p.name: p.read_bytes() for p in plus_run.iterdir()}
+    line = usage_line(capsys, str(plus_run), "--suite", "robust", "-n", "2")
+    assert line.endswith(
+        f"{plus_run} was trained on the '+' layout (motors front, left, back, right), but the robust suite flies "
+        "the X layout (motors M1 front-right, M2 back-right, M3 back-left, M4 front-left): its actions would "
+        "drive other motors; train it on that airframe (--set env.model=cf2x) or leave the robust suite out"
+    )
+    line = usage_line(capsys, str(plus_run), "-n", "2", "--set", "model=cf2x")  # nominal, another model asked
+    assert "but the nominal suite with model='cf2x' flies the X layout" in line
+    assert line.endswith("leave model out of --set")
     with pytest.raises(SystemExit):
-        ev.main(["lqr", "--suite", "robust", "-n", "1001"])
-    assert "a suite holds 1000 held-out episodes" in capsys.readouterr().err
+        replay_cli.main([str(plus_run), "-o", str(tmp_path / "r.rrd"), "--set", "model=cf2x"])
+    assert "but model='cf2x' flies the X layout" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in plus_run.iterdir()} == files and list(tmp_path.iterdir()) == []
 
 
 def test_a_replay_records_the_rotation_matrix_observation_and_the_action_history(tmp_path):
