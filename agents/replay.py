@@ -1,13 +1,18 @@
 """Roll out episodes of a trained run or a baseline controller and write them as one Rerun recording.
 
-    python -m agents.replay runs/hover --output hover.rrd              # a run folder of agents.train
-    python -m agents.replay lqr --output lqr.rrd --episodes 8          # a baseline by name
+    python -m agents.replay runs/hover                                 # a run folder: writes runs/hover/replay.rrd
+    python -m agents.replay lqr --output lqr.rrd --episodes 8          # a baseline by name (--output needed)
     python -m agents.replay balanced --output b.rrd --set episode_seconds=3
-    rerun hover.rrd                                                    # open it in the viewer
+    .venv/bin/python -m rerun runs/hover/replay.rrd                    # open it in the viewer
 
 By default the episodes fly side by side, one vehicle each (``vehicle_0``, ``vehicle_1``, ...), from the
 seeds ``seed, seed+1, ...``; ``--sequential`` puts them one after another on one vehicle. ``--spawn`` opens
-the viewer on the written file when a display exists.
+the viewer on the written file when a display exists; otherwise the command prints one that opens it
+(:func:`viewer_command`: this interpreter's ``-m rerun``, which works without the virtual environment on the
+``PATH``).
+
+**A run folder is code.** Loading one unpickles its ``vecnormalize.pkl`` and ``model.zip``, which runs whatever
+its author put there, as running their script would: replay only run folders you made or trust.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import subprocess
 import sys
 import time
@@ -27,7 +33,7 @@ import numpy as np
 
 import quadcopter_env  # noqa: F401  (registers Quadcopter-v0)
 from agents.common import parse_env_overrides
-from agents.policies import Controller, baseline_names, check_source, load_controller
+from agents.policies import TRUST_NOTICE, Controller, baseline_names, check_source, load_controller
 from quadcopter_env.replay import Trajectory, TrajectoryBuilder, chain_episodes, write_recording
 
 
@@ -72,6 +78,25 @@ def rollout(controller: Controller, env_kwargs: dict[str, Any], episodes: int, s
     return [b.build() for b in builders]
 
 
+#: The recording a run folder's replay is written to (``agents.train --replay`` writes it too).
+REPLAY_FILE = "replay.rrd"
+
+
+def viewer_command(path: str | Path) -> list[str]:
+    """The command that opens ``path`` in the Rerun viewer: this interpreter's ``-m rerun`` (no ``PATH`` needed)."""
+    return [sys.executable, "-m", "rerun", str(path)]
+
+
+def default_output(source: str | Path) -> Path:
+    """Where the replay of ``source`` goes without ``--output``: a run folder's :data:`REPLAY_FILE`.
+
+    A baseline has no folder of its own: ``ValueError`` asking for ``--output``.
+    """
+    if Path(source).is_dir():
+        return Path(source) / REPLAY_FILE
+    raise ValueError(f"{source} is a baseline, with no run folder to write into: give --output FILE.rrd")
+
+
 def has_display() -> bool:
     """Whether a viewer window can open here (macOS and Windows always; Linux with X11 or Wayland)."""
     if sys.platform in ("darwin", "win32"):
@@ -114,9 +139,16 @@ def write_replay(
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the command line; returns the summary it prints (JSON)."""
-    parser = argparse.ArgumentParser(prog="python -m agents.replay", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m agents.replay", description=__doc__.split("\n\n")[0], epilog=TRUST_NOTICE
+    )
     parser.add_argument("source", help=f"a run folder (from agents.train) or a baseline: {', '.join(baseline_names())}")
-    parser.add_argument("--output", "-o", required=True, type=Path, help="the .rrd file to write")
+    parser.add_argument(
+        "--output",
+        "-o",
+        type=Path,
+        help=f"the .rrd file to write (default for a run folder: its {REPLAY_FILE}, replaced; a baseline needs one)",
+    )
     parser.add_argument("--episodes", "-n", type=int, default=4, help="episodes to roll out (default 4)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
     parser.add_argument("--sequential", action="store_true", help="episodes one after another on one vehicle")
@@ -126,13 +158,15 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--spawn", action="store_true", help="open the Rerun viewer on the file (needs a display)")
     args = parser.parse_args(argv)
     try:
+        check_source(args.source)
+        if args.output is None:
+            args.output = default_output(args.source)
         if args.output.suffix != ".rrd":
             raise ValueError(f"--output must end in .rrd, got {str(args.output)!r}")
         if not args.output.parent.is_dir():
             raise FileNotFoundError(f"--output {args.output}: the folder {args.output.parent} does not exist")
         if args.episodes < 1:
             raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
-        check_source(args.source)
         env_kwargs = parse_env_overrides(args.set) or None
         _, checked_kwargs = load_controller(args.source, env_kwargs)  # a damaged run folder, before any work
         from quadcopter_env.env import EnvSettings
@@ -155,11 +189,15 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     print(json.dumps(summary, indent=2))
     path = summary["output"]
     if args.spawn and has_display():
-        subprocess.Popen([sys.executable, "-m", "rerun", path])
+        subprocess.Popen(viewer_command(path))
     elif args.spawn:
-        print(f"no display here: copy {path} to a machine with one and run `rerun {Path(path).name}`", file=sys.stderr)
+        print(
+            f"no display here: copy {path} to a machine with one and open it with `rerun {Path(path).name}` "
+            "(the viewer of rerun-sdk, pip install 'quadcopter_env[replay]')",
+            file=sys.stderr,
+        )
     else:
-        print(f"open it with: rerun {path}", file=sys.stderr)
+        print(f"open it with: {shlex.join(viewer_command(path))}", file=sys.stderr)
     return summary
 
 

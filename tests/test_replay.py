@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import shlex
 import subprocess
 import sys
 import textwrap
@@ -13,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import rerun as rr
+from run_helpers import untrained_run
 from scipy.spatial.transform import Rotation
 
 import quadcopter_env  # noqa: F401  (registers Quadcopter-v0)
@@ -466,23 +468,35 @@ def test_bad_inputs_raise_clear_errors(tmp_path, lqr_episode, monkeypatch):
 
 def test_agents_replay_reads_a_run_folder_through_load_controller(tmp_path):
     """The run-folder path: an (untrained) SB3 PPO saved in the run-folder layout of agents.policies."""
-    import torch
-    import yaml
-    from stable_baselines3 import PPO
-
-    torch.set_num_threads(1)
-    run = tmp_path / "run"
-    run.mkdir()
-    env_kwargs = {"episode_seconds": 0.2, "target_N": [0.0, 0.0, 1.5]}
-    model = PPO("MlpPolicy", gym.make("Quadcopter-v0", **env_kwargs), n_steps=64, batch_size=64, seed=0, device="cpu")
-    model.save(run / "model.zip")
-    (run / "config.yaml").write_text(yaml.safe_dump({"env": env_kwargs}))
-
+    run = untrained_run(tmp_path / "run", {"episode_seconds": 0.2, "target_N": [0.0, 0.0, 1.5]})
     summary = replay_cli.main([str(run), "--output", str(tmp_path / "run.rrd"), "-n", "2"])
     assert all(e["steps"] <= 20 for e in summary["episodes"])
     data = read_recording(tmp_path / "run.rrd")
     _, target = data["/world/targets/vehicle_0"]["Points3D:positions"]
     np.testing.assert_array_equal(target[0][0], np.float32([0.0, 0.0, 1.5]))
+
+
+def test_a_run_replays_into_its_folder_and_the_printed_viewer_command_works_as_printed(tmp_path, capsys):
+    run = untrained_run(tmp_path / "run", {"episode_seconds": 0.2})
+    summary = replay_cli.main([str(run), "-n", "1"])
+    assert summary["output"] == str(run / "replay.rrd") == str(run / replay_cli.REPLAY_FILE)  # as train --replay
+    hint = capsys.readouterr().err.strip().splitlines()[-1]
+    assert hint.startswith("open it with: ")
+    command = shlex.split(hint.removeprefix("open it with: "))
+    assert command == replay_cli.viewer_command(run / "replay.rrd")
+    # The printed command, with the viewer's file argument swapped for its headless check, outside the venv's PATH.
+    result = subprocess.run(
+        [*command[:-1], "rrd", "verify", command[-1]],
+        env={"PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    with pytest.raises(SystemExit):
+        replay_cli.main(["lqr", "-n", "1"])  # a baseline has no folder to write into
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line.endswith("error: lqr is a baseline, with no run folder to write into: give --output FILE.rrd")
 
 
 UNCLOSED_RECORDER = """
