@@ -8,9 +8,14 @@ run's ``VecNormalize`` statistics (if training normalised observations), the act
 (the deterministic action; for a ``residual_history`` policy the network's output plus the mean of the
 observation's action history) clipped to the action space as SB3's ``predict`` clips it, and the action map to
 motor speeds (rad/s) from the run's model, ``omega = omega_min + (action + 1) / 2 (omega_max - omega_min)``,
-motors in the env's order (front, left, back, right). The observation size is the model's. After writing, the
-command checks the export against SB3's ``predict`` on observations recorded from the policy's own flights
-and prints the largest difference (for C this needs a C compiler, ``gcc`` or ``$CC``).
+motors in the order of the airframe the run was trained on (:data:`~agents.policies.MOTOR_ORDER`: front, left,
+back, right on the '+' layout; M1 front-right, M2 back-right, M3 back-left, M4 front-left on the X layout of
+``cf2x``), which the header names. The observation size is the model's. After writing, the command checks the
+export against SB3's ``predict`` on observations recorded from the policy's own flights and prints the largest
+difference (for C this needs a C compiler, ``gcc`` or ``$CC``).
+
+**A run folder is code.** Loading one unpickles its ``vecnormalize.pkl`` and ``model.zip``, which runs whatever
+its author put there, as running their script would: export only run folders you made or trust.
 
 ===============  ============================================================================================
 format           file
@@ -47,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.policies import Controller
+from agents.policies import LAYOUT_NAMES, MOTOR_ORDER, TRUST_NOTICE, Controller
 
 FORMATS = ("c", "onnx")
 #: File written for each format, in the output folder.
@@ -98,6 +103,13 @@ class ExportedPolicy:
     #: K > 0: the network's output is added to the mean of the observation's K-action history (its last 4 K
     #: entries), as ``HoverPolicy(residual_history=K)`` acts
     residual_history: int = 0
+    #: the airframe layout of the run's model (``QuadParams.layout``): the motor each action entry drives
+    layout: str = "plus"
+
+    @property
+    def motors(self) -> tuple[str, ...]:
+        """The motor of each action entry, in order (:data:`~agents.policies.MOTOR_ORDER` of :attr:`layout`)."""
+        return MOTOR_ORDER[self.layout]
 
     @property
     def widths(self) -> tuple[int, ...]:
@@ -196,6 +208,7 @@ def load_policy(run_dir: str | Path) -> ExportedPolicy:
         controller=controller,
         env_kwargs=dict(env_kwargs),
         residual_history=int(getattr(model.policy, "residual_history", 0)),
+        layout=str(settings.params.layout),
     )
 
 
@@ -330,7 +343,8 @@ def c_header(policy: ExportedPolicy) -> str:
  *
  * quad_policy_action(obs, action): the deterministic action of the trained SB3 PPO policy
  *   obs     float[QUAD_POLICY_OBS_SIZE], the env's observation (layout and units: docs/export.md);
- *   action  float[QUAD_POLICY_ACTION_SIZE] in [-1, 1], motors front, left, back, right.
+ *   action  float[QUAD_POLICY_ACTION_SIZE] in [-1, 1], one per motor of the {LAYOUT_NAMES[policy.layout]} the policy
+ *           was trained on, in this order: {", ".join(policy.motors)}.
  * quad_policy_motor_speeds(action, omega_rad_s): the env's action map to motor speeds (rad/s).
  * quad_policy_step(obs, omega_rad_s): both.
  *
@@ -684,6 +698,7 @@ def export(run_dir: str | Path, fmt: str, output_dir: str | Path | None = None, 
         "activation": policy.activation,
         "normalized_obs": policy.obs_mean is not None,
         "parameters": policy.num_parameters,
+        "motors": list(policy.motors),
     }
     if check:
         summary.update(check_export(policy, path, fmt))
@@ -704,7 +719,9 @@ def check_export(policy: ExportedPolicy, path: Path, fmt: str, observations: int
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the command line; returns the export summary."""
-    parser = argparse.ArgumentParser(prog="python -m agents.export", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m agents.export", description=__doc__.split("\n\n")[0], epilog=TRUST_NOTICE
+    )
     parser.add_argument("run", type=Path, help="run folder written by python -m agents.train")
     # Not argparse choices: a bad format gets the same one-line error as every other bad argument.
     parser.add_argument("--format", "-f", required=True, metavar="{c,onnx}", help="c (a C99 header) or onnx")
@@ -719,7 +736,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         f"wrote {summary['file']} ({summary['bytes']:,} bytes): network "
         f"{' -> '.join(map(str, summary['network']))}, {summary['activation'].lower()}, "
         f"{summary['parameters']:,} parameters, observation normalisation "
-        f"{'yes' if summary['normalized_obs'] else 'none'}"
+        f"{'yes' if summary['normalized_obs'] else 'none'}; actions drive motors {', '.join(summary['motors'])}"
     )
     if summary.get("checked"):
         print(

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from run_helpers import untrained_run
 
 from agents.common import apply_overrides, load_config
 from agents.evaluate import evaluate_controller, judge
@@ -27,7 +28,7 @@ from agents.export import (
     record_observations,
     reference_actions,
 )
-from agents.policies import load_controller
+from agents.policies import MOTOR_ORDER, load_controller
 from agents.train import train
 from quadcopter_env.params import PRESETS
 from quadcopter_env.tasks import motor_speeds_from_action
@@ -247,6 +248,29 @@ def test_export_writes_into_the_run_folder_by_default_and_checks_itself(runs, ca
     assert summary["network"] == [12, 24, 16, 8, 4] and summary["normalized_obs"]
     assert summary["checked"] and summary["observations"] == 1000 and summary["max_abs_error"] < 1e-5
     assert "checked against SB3's predict on 1000 recorded observations" in out
+
+
+@pytest.mark.parametrize(
+    ("model", "motors"),
+    [
+        ("crazyflie", "'+' layout the policy was trained on, in this order: front, left, back, right."),
+        (
+            "cf2x",
+            "X layout the policy was trained on, in this order: M1 front-right, M2 back-right, M3 back-left, "
+            "M4 front-left.",
+        ),
+    ],
+)
+def test_the_header_names_the_motor_order_of_the_runs_own_airframe(model, motors, tmp_path, capsys):
+    run = untrained_run(tmp_path / model, {"model": model, "episode_seconds": 5.0})
+    summary = main([str(run), "--format", "c", "--no-check"])
+    header = (run / "policy.h").read_text()
+    comment = " ".join(header[: header.index("*/")].replace("*", " ").split())
+    assert f"action float[QUAD_POLICY_ACTION_SIZE] in [-1, 1], one per motor of the {motors}" in comment
+    order = MOTOR_ORDER[load_policy(run).layout]
+    assert summary["motors"] == list(order) and motors.endswith(f"{', '.join(order)}.")
+    assert f"actions drive motors {', '.join(order)}" in capsys.readouterr().out
+    compile_object(run / "policy.h", run, "int main(void) { return 0; }")
 
 
 def damaged_copies(run, tmp_path):
