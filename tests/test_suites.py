@@ -129,11 +129,14 @@ def test_suite_takes_several_names_space_or_comma_separated(tmp_path, capsys):
     spaced = ev.main(["lqr", "--suite", "nominal", "robust", "-n", "2", "-o", str(tmp_path / "m.json")])
     comma = ev.main(["lqr", "--suite", "robust,nominal", "-n", "2"])
     assert set(spaced) == set(comma) == {"nominal/lqr", "robust/lqr"}
-    assert spaced["robust/lqr"].success.tolist() == comma["robust/lqr"].success.tolist()
+    np.testing.assert_array_equal(spaced["robust/lqr"].episode_error_mean_m, comma["robust/lqr"].episode_error_mean_m)
     assert set(json.loads((tmp_path / "m.json").read_text())["suites"]) == {"nominal", "robust"}
     capsys.readouterr()
     line = usage_line(capsys, "--suite", "robust", "lqr")  # sources after --suite are read as suites
     assert line.endswith("got 'lqr': give the run folders and baselines before --suite")
+    assert usage_line(capsys, "--suite", "robust").endswith(
+        "error: give at least one run folder or baseline (lqr, lqr_lag, zero, low, balanced, high, roll, pitch, yaw)"
+    )
 
 
 def test_all_skips_with_a_note_each_suite_a_run_cannot_fly_and_flies_the_rest(plus_run, capsys):
