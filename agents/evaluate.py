@@ -4,7 +4,7 @@
     python -m agents.evaluate lqr -o lqr.json                       # a baseline writes metrics only if asked
     python -m agents.evaluate lqr --plot lqr.png                    # ... and a PNG of a few episodes
     python -m agents.evaluate lqr --set start_position_m=1.0        # env keywords, as for gym.make
-    python -m agents.evaluate runs/ppo_hover-seed0 lqr --suite nominal robust     # several suites (or nominal,robust)
+    python -m agents.evaluate runs/ppo_hover_cf2x-seed0 lqr_lag --suite nominal robust   # or nominal,robust
     python -m agents.evaluate runs/ppo_hover_cf2x-seed0 lqr lqr_lag --suite all   # every suite each one can fly
 
 **A run folder is code.** Loading one unpickles its ``vecnormalize.pkl`` and ``model.zip``, which runs whatever
