@@ -1,0 +1,64 @@
+"""Benchmark scripts on tiny budgets: their figures are consistent, not fast (benchmarks are never timed tests)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from agents.common import CONFIG_DIR, apply_overrides, load_config
+from benchmarks.train_profile import PARTS, flop_per_env_step, format_report, profile_training
+
+#: A few thousand env steps of the cf2x recipe: two rollouts of 32 x 64 steps, an evaluation at the end.
+TINY_CF2X = ["n_envs=32", "n_steps=64", "batch_size=1024", "n_timesteps=4096", "eval_freq=4096"]
+
+
+def test_the_flop_count_of_a_tiny_network_is_the_hand_count():
+    # 3 -> 2 -> 1 for actor and critic: 3*2 + 2*1 = 8 multiply-adds each, 16 forward per sample. Backward: the
+    # gradients of the inputs and of the weights, 2 * 16, less the first layers' input gradients (3*2 each): 20.
+    # Per env step: 1 forward in the rollout, 2 epochs of forward and backward: 16 + 2 * 36 = 88 multiply-adds.
+    flop = flop_per_env_step([3, 2, 1], [3, 2, 1], n_epochs=2)
+    assert flop["forward_macs_per_sample"] == 16
+    assert flop["backward_macs_per_sample"] == 20
+    assert flop["rollout_flop"] == 32
+    assert flop["update_flop"] == 144
+    assert flop["total_flop"] == 176
+
+
+@pytest.mark.slow
+def test_the_training_profile_adds_up_to_the_whole(capsys):
+    torch = pytest.importorskip("torch")
+    config = apply_overrides(load_config(CONFIG_DIR / "ppo_hover_cf2x.yaml"), TINY_CF2X)
+    report = profile_training(config, env_seconds=0.05)
+    threads = torch.get_num_threads()
+
+    assert report["env_steps"] == 4096 and report["torch_threads"] == threads == 1
+    parts = {p["key"]: p for p in report["parts"]}
+    assert list(parts) == [key for key, _, _ in PARTS] + ["other"]
+    # The parts and the remainder are the whole, PPO.learn's wall clock; so are the groups.
+    whole = report["whole_seconds"]
+    assert whole > 0 and report["whole_cpu_seconds"] > 0
+    assert math.isclose(sum(p["seconds"] for p in parts.values()), whole, rel_tol=1e-9)
+    assert math.isclose(sum(report["groups"].values()), whole, rel_tol=1e-9)
+    assert math.isclose(sum(p["share"] for p in parts.values()), 1.0, rel_tol=1e-9)
+    # Every part ran (SB3's logging too: once per rollout); the remainder is PPO.learn's own loop, a sliver.
+    assert all(p["seconds"] > 0 and p["calls"] > 0 for p in parts.values()), parts
+    assert parts["evaluation"]["calls"] == 1 and parts["checkpoint"]["calls"] == 1
+    assert parts["kernel"]["calls"] == 2 * 64 and parts["rollout_forward"]["calls"] == 2 * 64
+    assert parts["optimizer_step"]["calls"] == parts["backward"]["calls"] == 2 * 10 * 2  # updates x epochs x batches
+    assert parts["other"]["share"] < 0.05
+    assert all(rate > 0 for rate in report["env_steps_per_s"].values())
+    # Each sample went once through the policy in the rollout and once per epoch in the update.
+    passes = report["sample_passes_per_env_step"]["measured"]
+    assert passes["rollout_forward"] == 1.0 and passes["update_forward"] == 10.0
+    assert 0 < passes["rollout_values"] < 1
+    # The recipe's 85-64-64 networks: 9,792 + 9,600 forward multiply-adds per sample.
+    assert report["networks"] == {"actor": [85, 64, 64, 4], "critic": [85, 64, 64, 1], "n_epochs": 10}
+    flop = report["flop_per_env_step"]
+    assert flop["forward_macs_per_sample"] == 85 * 64 + 64 * 64 + 64 * 4 + 85 * 64 + 64 * 64 + 64
+    assert flop["total_flop"] == 2 * (11 * 19_392 + 10 * (2 * 19_392 - 2 * 85 * 64))
+    assert report["update_gflop_per_s"] > 0
+
+    table = format_report(report, "header")
+    assert all(f"| {p['what']} | {p['seconds']:.2f} |" in table for p in parts.values())
+    assert "| **whole: `PPO.learn`** |" in table
