@@ -53,7 +53,8 @@ STATE_OBSERVATIONS: tuple[str, ...] = ("euler", "rotation_matrix")
 
 def euler_layout(obs: np.ndarray, observation: str = "euler", action_history: int = 0) -> np.ndarray:
     """The 12 values of the default observation, ``(..., 12)`` float64, from an observation of ``observation``
-    mode with ``action_history`` past actions appended (ignored).
+    mode with what the realism keywords append (ignored): the 3 entries of ``position_error_integral``, if the
+    env has them (told by the length), then ``action_history`` past actions.
 
     ``"rotation_matrix"`` (``R_NC`` row-major, ``w_C``, position error, velocity): Euler angles
     ``b = asin R02, a = atan2(-R12, R22), c = atan2(-R01, R00)`` and Euler rates ``J^-1 w_C``, singular at
@@ -64,7 +65,13 @@ def euler_layout(obs: np.ndarray, observation: str = "euler", action_history: in
             f"the LQR reads the observation modes {', '.join(map(repr, STATE_OBSERVATIONS))}, not {observation!r}"
         )
     size = (12 if observation == "euler" else 18) + 4 * int(action_history)
-    obs = _check_obs(obs, size)
+    shape = np.shape(obs)
+    if shape[-1:] not in ((size,), (size + 3,)):
+        raise ValueError(
+            f"observations must have shape (..., {size}), or (..., {size + 3}) with position_error_integral, "
+            f"got {shape}"
+        )
+    obs = np.asarray(obs, dtype=np.float64)
     if observation == "euler":
         return obs[..., :12].copy()
     R = obs[..., :9].reshape(*obs.shape[:-1], 3, 3)

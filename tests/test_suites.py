@@ -66,6 +66,25 @@ def test_rotation_matrix_observation_reads_as_the_euler_one():
         LQRController(CF2X, observation="imu")
 
 
+def test_the_lqrs_read_past_the_position_error_integral():
+    """Its 3 entries lie between the measurement and the action history: the LQRs read the same state."""
+    kw = {"model": "cf2x", "randomize": "cf2x", "observation": "rotation_matrix", "action_history": 2}
+    plain, integral = gym.make("Quadcopter-v0", **kw), gym.make("Quadcopter-v0", position_error_integral=0.5, **kw)
+    p_obs, _ = plain.reset(seed=3)
+    i_obs, _ = integral.reset(seed=3)
+    for _ in range(5):
+        p_obs, i_obs = plain.step(np.full(4, 0.3, np.float32))[0], integral.step(np.full(4, 0.3, np.float32))[0]
+    assert i_obs.shape == (18 + 3 + 2 * 4,) and np.all(i_obs[18:21] != 0)
+    np.testing.assert_array_equal(euler_layout(i_obs, "rotation_matrix", 2), euler_layout(p_obs, "rotation_matrix", 2))
+    mode = {"observation": "rotation_matrix", "action_history": 2}
+    for design in (LQRController, LagLQRController):  # one each: the lag-aware one keeps a state
+        np.testing.assert_array_equal(design(CF2X, **mode)(i_obs[None]), design(CF2X, **mode)(p_obs[None]))
+    with pytest.raises(
+        ValueError, match=r"\(\.\.\., 26\), or \(\.\.\., 29\) with position_error_integral, got \(28,\)"
+    ):
+        euler_layout(i_obs[:-1], "rotation_matrix", 2)
+
+
 def test_lag_lqr_predicts_the_motor_speeds_the_env_applies():
     env = gym.make("Quadcopter-v0", model="cf2x")
     lqr = LagLQRController(CF2X)

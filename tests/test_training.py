@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,9 +25,10 @@ from agents.common import (
 from agents.evaluate import EVAL_SEED, VALIDATION_SEED
 from agents.policies import load_controller
 from agents.train import build_model, check_seed, main, make_training_env, stop_successes, train
-from quadcopter_env.params import PRESETS
+from quadcopter_env.params import CONFIG_DIR, PRESETS
 from quadcopter_env.tasks import RewardWeights, hover_action
 
+ROOT = Path(__file__).resolve().parent.parent
 CRAZYFLIE = PRESETS["crazyflie"]
 HOVER_ACTION = hover_action(CRAZYFLIE.omega_hover, CRAZYFLIE.omega_min, CRAZYFLIE.omega_max)
 #: A few seconds of everything the trainer does: two rollouts, evaluations of 10 short episodes.
@@ -66,6 +70,33 @@ def test_shipped_config_learns_to_hover_from_a_fixed_seed(tmp_path, capsys):
     assert fresh["ppo"]["seed"] == EVAL_SEED  # seeds neither training nor its evaluations used
     assert fresh["ppo"]["successes"] >= 95 and fresh["ppo"]["passed"], out
     assert fresh["lqr"]["passed"] and not fresh["balanced"]["passed"]
+
+
+@pytest.mark.slow
+def test_the_cf2x_recipe_command_runs_to_its_end_final_evaluation_included(tmp_path):
+    """The README's robust recipe as a user runs it, on a budget of one rollout: it trains, saves, and its final
+    table flies the policy, LQR and balanced on the recipe's own env (whose observation has the integral)."""
+    recipe = load_config(CONFIG_DIR / "ppo_hover_cf2x.yaml")
+    rollout = recipe["n_envs"] * recipe["n_steps"]
+    assert recipe["env"]["position_error_integral"] and recipe["eval_freq"] > rollout  # no periodic evaluation
+    command = ["-m", "agents.train", "--config", "configs/ppo_hover_cf2x.yaml", "--set", f"n_timesteps={rollout}"]
+    run = tmp_path / "cf2x"
+    done = subprocess.run(
+        [sys.executable, *command, "--output-dir", str(tmp_path), "--run-name", run.name],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+    for name in ("ppo", "lqr", "balanced"):
+        assert re.search(rf"^{name}\s+\d+/100", done.stdout, re.MULTILINE), done.stdout
+    assert done.stdout.rstrip().endswith(f"run folder: {run}")
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["training"]["status"] == "finished" and metrics["training"]["num_timesteps"] == rollout
+    results = metrics["evaluation"]["results"]
+    assert set(results) == {"ppo", "lqr", "balanced"}
+    assert {(r["episodes"], r["seed"]) for r in results.values()} == {(100, EVAL_SEED)}
 
 
 # ----------------------------------------------------------------------------------------------------
