@@ -453,6 +453,17 @@ def atomic_write(path: str | Path, write: Callable[[Path], Any]) -> Path:
     return path
 
 
+def check_parent_folder(path: str | Path, option: str) -> Path:
+    """``path``, a folder to make files in (it may not exist yet); ``FileExistsError`` naming ``option`` if it,
+    or the nearest of its parents that exists, is a file."""
+    path = Path(path)
+    existing = next(p for p in (path, *path.parents) if p.exists())
+    if not existing.is_dir():
+        where = f"{option} {path}" if existing == path else f"{option} {path}: {existing}"
+        raise FileExistsError(f"{where} is a file, not a folder: choose another {option}")
+    return path
+
+
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (see :func:`atomic_write`)."""
     return atomic_write(path, lambda tmp: tmp.write_text(text))

@@ -15,13 +15,21 @@ training ends at the first evaluation that meets the criterion with ``stop_succe
 it uses the config's whole budget (``n_timesteps``), which buys precision. At the end the saved policy, the
 LQR baseline and the open-loop
 ``balanced`` controller fly the criterion on fresh seeds (:data:`~agents.evaluate.EVAL_SEED`) and the table is
-printed. Ctrl-C and SIGTERM save the latest model and mark the run ``interrupted`` (a second signal waits for
-the save); ``--resume`` continues from it, with the next block of env seeds (so a resumed run is reproducible,
-but not bit-for-bit the run it would have been uninterrupted). A resumed run keeps its own ``config.yaml``
-(only the budget ``n_timesteps`` may change; a run that trained its budget needs a larger one), writes only
-into its folder and continues its ``progress.csv``. The folder stores no paths, so it can be moved or copied.
-Every config value, output path and optional package is checked before the folder is made. The same seed and
-config give the same policy bit for bit.
+printed. PPO collects whole rollouts of ``n_envs x n_steps`` env steps before each update, so it trains the
+budget rounded up to a whole number of rollouts (the start line and the progress bar count those steps).
+
+Ctrl-C and SIGTERM save the latest model and mark the run ``interrupted`` (a second signal waits for the
+save); ``--resume`` continues from it, with the next block of env seeds (so a resumed run is reproducible,
+but not bit-for-bit the run it would have been uninterrupted). A signal before the run folder is made (while
+the libraries load, the envs compile or the model is built; resuming: before the folder changes) ends the
+command with nothing written; one while the folder is made stops it before training, marked ``interrupted``.
+Each exits with 128 + the signal's number (130 for Ctrl-C). A resumed run keeps its own ``config.yaml``
+(only the budget ``n_timesteps`` may change; it must lie above the steps trained), writes only into its
+folder and continues its ``progress.csv``. The learning-rate schedule spans the budget, as SB3's does when
+``learn`` continues a model (``reset_num_timesteps=False``): a new budget re-times an annealed rate, and the
+resume says in one line how the rate changes. The folder stores no paths, so it can be moved or copied.
+Every config value, output path, optional package and, on resume, the saved model and statistics are checked
+before any work starts. The same seed and config give the same policy bit for bit.
 
 The run folder (``runs/<name>`` or ``--output-dir DIR``); every file is written atomically:
 
@@ -52,52 +60,62 @@ import csv
 import dataclasses
 import importlib.util
 import json
+import pickle
 import shlex
 import signal
 import sys
 import threading
 import time
+import warnings
+import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch
-import yaml
-from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.logger import CSVOutputFormat, Logger, make_output_format
-from stable_baselines3.common.utils import set_random_seed
-from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+try:  # the libraries load for seconds: a Ctrl-C meanwhile ends the command in one line, not a traceback
+    import numpy as np
+    import torch
+    import yaml
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
+    from stable_baselines3.common.logger import CSVOutputFormat, Logger, make_output_format
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-from agents.common import (
-    DEFAULT_CONFIG,
-    LearningRateSchedule,
-    apply_overrides,
-    atomic_write,
-    atomic_write_text,
-    load_config,
-    policy_arguments,
-    read_json_document,
-    validate_config,
-)
-from agents.evaluate import (
-    EVAL_SEED,
-    MAX_SUITE_EPISODES,
-    ROBUST_SEED,
-    THROWN_SEED,
-    VALIDATION_SEED,
-    Evaluation,
-    HoverCriterion,
-    evaluate_controller,
-    format_table,
-    metrics_document,
-    write_metrics,
-)
-from agents.policies import Controller, load_controller
-from quadcopter_env.env import EnvSettings
-from quadcopter_env.sb3 import make_sb3_vec_env
-from quadcopter_env.tasks import hover_action
+    from agents.common import (
+        DEFAULT_CONFIG,
+        LearningRateSchedule,
+        apply_overrides,
+        atomic_write,
+        atomic_write_text,
+        check_parent_folder,
+        load_config,
+        policy_arguments,
+        read_json_document,
+        validate_config,
+    )
+    from agents.evaluate import (
+        EVAL_SEED,
+        MAX_SUITE_EPISODES,
+        ROBUST_SEED,
+        THROWN_SEED,
+        VALIDATION_SEED,
+        Evaluation,
+        HoverCriterion,
+        evaluate_controller,
+        format_table,
+        metrics_document,
+        write_metrics,
+    )
+    from agents.policies import Controller, load_controller
+    from quadcopter_env.env import EnvSettings
+    from quadcopter_env.sb3 import make_sb3_vec_env
+    from quadcopter_env.tasks import hover_action
+except KeyboardInterrupt:
+    if __name__ != "__main__":
+        raise
+    print("stopped by SIGINT while the libraries loaded: nothing was written", file=sys.stderr)
+    raise SystemExit(128 + signal.SIGINT) from None
 
 #: Baselines flown beside the trained policy in the final table.
 BASELINES = ("lqr", "balanced")
@@ -442,9 +460,7 @@ class TrainingMonitor(BaseCallback):
 
 def plan_run_dir(output_dir: str | Path, name: str | None, config_name: str, seed: int) -> Path:
     """The folder a new run will use (nothing is created); ``FileExistsError`` if ``name`` is taken."""
-    output_dir = Path(output_dir)
-    if output_dir.exists() and not output_dir.is_dir():
-        raise FileExistsError(f"--output-dir {output_dir} is a file, not a folder")
+    output_dir = check_parent_folder(output_dir, "--output-dir")
     base = name or f"{config_name}-seed{seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     path, k = output_dir / base, 2
     while path.exists():
@@ -474,13 +490,55 @@ def check_resume(run_dir: str | Path, config: Mapping[str, Any]) -> TrainingSumm
             f"{', '.join(changed)}: only n_timesteps (the budget) may change, or start a new run"
         )
     summary = TrainingSummary.from_dict(data, run_dir)
-    if summary.num_timesteps >= config["n_timesteps"]:
-        raise ValueError(
-            f"--resume {run_dir}: the run has trained {summary.num_timesteps:,} env steps of its budget of "
-            f"{summary.n_timesteps:,} ({summary.status}); to train on, raise the budget, e.g. "
-            f"--set n_timesteps={2 * summary.num_timesteps}"
+    trained, budget = summary.num_timesteps, config["n_timesteps"]
+    if trained >= budget:
+        reason = (
+            f"the run has trained {trained:,} env steps of its budget of {budget:,} ({summary.status})"
+            if budget == summary.n_timesteps
+            else f"the budget n_timesteps={budget} is not above the {trained:,} env steps the run has trained"
         )
+        larger = summary.n_timesteps if summary.n_timesteps > trained else 2 * trained
+        raise ValueError(
+            f"--resume {run_dir}: {reason}; to train on, raise the budget, e.g. --set n_timesteps={larger}"
+        )
+    check_run_files(run_dir)
     return summary
+
+
+def check_run_files(run_dir: Path) -> None:
+    """``ValueError`` naming ``model.zip`` or ``vecnormalize.pkl`` of ``run_dir`` if it cannot be read back."""
+    for path, what, problem in (
+        (run_dir / "model.zip", "a readable SB3 model", _model_problem),
+        (run_dir / "vecnormalize.pkl", "readable VecNormalize statistics", _statistics_problem),
+    ):
+        found = problem(path) if path.is_file() else None
+        if found:
+            raise ValueError(
+                f"--resume {run_dir}: {path} is not {what} ({found}): restore it from a copy of the run, "
+                "or start a new run"
+            )
+
+
+def _model_problem(path: Path) -> str | None:
+    """What makes ``path`` no SB3 archive: the checksums catch a torn or damaged file, the entries a foreign one."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            damaged = archive.testzip()
+            missing = sorted({"data", "policy.pth"} - set(archive.namelist()))
+    except Exception as err:  # a torn or foreign file fails in zipfile in several ways
+        return f"{type(err).__name__}: {err}"
+    if damaged:
+        return f"its entry {damaged} is damaged"
+    return f"it has no {' or '.join(missing)}" if missing else None
+
+
+def _statistics_problem(path: Path) -> str | None:
+    try:
+        with path.open("rb") as f:
+            statistics = pickle.load(f)
+    except Exception as err:  # unpickling a damaged file can raise almost anything
+        return f"{type(err).__name__}: {err}"
+    return None if isinstance(statistics, VecNormalize) else f"it holds a {type(statistics).__name__}"
 
 
 def check_options(*, tensorboard: bool = False, replay: bool = False) -> None:
@@ -498,10 +556,12 @@ def _installed(module: str) -> bool:
 class SignalGuard:
     """While active (``with guard:``), SIGINT and SIGTERM stop the work as ``KeyboardInterrupt``, once.
 
-    SIGTERM (``timeout``, ``kill``, a job scheduler) thus stops a run as Ctrl-C does: both save it and mark it
-    interrupted. Only the first signal raises; any later one, and any signal inside ``with guard.holding():``,
-    is noted and waits, so a second Ctrl-C cannot tear the save that follows the first. ``received`` is the
-    first signal (None: none came). Outside the main thread (where Python cannot set handlers) it does nothing.
+    SIGTERM (``timeout``, ``kill``, a job scheduler) thus stops a run as Ctrl-C does. Only the first signal
+    raises; any later one, and any signal inside ``with guard.holding():``, is noted and waits, so a second
+    Ctrl-C cannot tear the save that follows the first. Inside ``with guard.raising():`` (within a holding block)
+    the first signal raises again, at once on entry if one was noted before: the phases a signal may stop are
+    the raising blocks. ``received`` is the first signal (None: none came). Outside the main thread (where
+    Python cannot set handlers) it does nothing.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -524,19 +584,32 @@ class SignalGuard:
     @contextlib.contextmanager
     def holding(self) -> Iterator[None]:
         """Within the block, signals are noted, not raised."""
-        before, self._holding = self._holding, True
+        with self._hold(True):
+            yield
+
+    @contextlib.contextmanager
+    def raising(self) -> Iterator[None]:
+        """Within the block the first signal raises ``KeyboardInterrupt`` (on entry, if it came before)."""
+        with self._hold(False):
+            if self.received is not None:
+                raise KeyboardInterrupt
+            yield
+
+    @contextlib.contextmanager
+    def _hold(self, holding: bool) -> Iterator[None]:
+        before, self._holding = self._holding, holding
         try:
             yield
         finally:
             self._holding = before
 
     def _handle(self, signum: int, frame: Any) -> None:
-        if self.received is None:
+        first = self.received is None
+        if first:
             self.received = signum
-        if self._holding:
+        if self._holding or not first:  # the first signal interrupts; later ones wait for the save
             print("saving the run: it stops once its files are complete", file=sys.stderr, flush=True)
             return
-        self._holding = True  # the first signal interrupts; later ones wait for the save
         raise KeyboardInterrupt
 
 
@@ -556,6 +629,7 @@ def train(
     tensorboard: bool = False,
     argv: Sequence[str] = (),
     on_evaluation: EvaluationCallback | None = None,
+    guard: SignalGuard | None = None,
 ) -> TrainingSummary:
     """Train (or, with ``resume``, continue) one run; returns its summary. Ctrl-C or SIGTERM saves and returns.
 
@@ -565,6 +639,12 @@ def train(
     ``on_evaluation(summary, evaluation)`` is called after each periodic evaluation, once the run folder holds
     it (``agents.sweep`` reports to Ray Tune there); once the criterion is met, a true return value stops
     training at that evaluation.
+
+    A signal (SIGINT, SIGTERM) while the envs and the model are built, before the run folder is made (resuming:
+    before anything in it changes), raises ``KeyboardInterrupt`` with nothing written. From then on it stops
+    training at once, saves the run and marks it ``interrupted`` (``--resume`` continues it), and train returns.
+    ``guard``: the caller's active :class:`SignalGuard`, which notes the signals that come after the save
+    (default: one of its own for the call).
     """
     torch.set_num_threads(1)  # 2.5-4x faster than 2 threads for this small network on 2 cores
     config = validate_config(config)
@@ -572,49 +652,106 @@ def train(
     check_options(tensorboard=tensorboard)
     seed = int(config.get("seed", 0))
 
-    if resume is None:
-        path = plan_run_dir(output_dir, run_name, config_name, seed)
-        summary = TrainingSummary(run_dir=path, seed=seed, n_timesteps=config["n_timesteps"])
-        set_random_seed(seed)
-        venv = make_training_env(config, seed)
-        model = build_model(config, venv, seed)
-        path.mkdir(parents=True)
-        run = RunFolder(path)
-    else:
-        summary = check_resume(resume, config)
+    with SignalGuard() if guard is None else contextlib.nullcontext(guard) as guard, guard.holding():
+        with guard.raising():  # nothing is written yet: a signal stops here without a trace
+            if resume is None:
+                summary = TrainingSummary(
+                    run_dir=plan_run_dir(output_dir, run_name, config_name, seed),
+                    seed=seed,
+                    n_timesteps=config["n_timesteps"],
+                )
+                set_random_seed(seed)
+                venv = make_training_env(config, seed)
+                model = build_model(config, venv, seed)
+            else:
+                summary = check_resume(resume, config)
+                print_schedule_change(summary, config)
+                summary.resumes += 1
+                summary.status, summary.stop_signal = "running", None
+                summary.n_timesteps = config["n_timesteps"]
+                # Fresh episodes for the continuation: the next block of seeds after the ones used so far.
+                env_seed = seed + summary.resumes * config["n_envs"]
+                check_seed(env_seed, config["n_envs"], config.get("eval_episodes", 100))
+                set_random_seed(env_seed)
+                venv, model = _load_for_resume(RunFolder(summary.run_dir), config, env_seed)
+        # Held: the folder is made whole (its config and command) before a signal can stop the run.
         run = RunFolder(summary.run_dir)
-        summary.resumes += 1
-        summary.status, summary.stop_signal = "running", None
-        summary.n_timesteps = config["n_timesteps"]
-        # Fresh episodes for the continuation: the next block of seeds after the ones used so far.
-        env_seed = seed + summary.resumes * config["n_envs"]
-        check_seed(env_seed, config["n_envs"], config.get("eval_episodes", 100))
-        set_random_seed(env_seed)
-        venv, model = _load_for_resume(run, config, env_seed)
-    run.write_config(config)
-    run.add_command(argv)
-    model.set_logger(run.logger(tensorboard))
-
-    remaining = config["n_timesteps"] - model.num_timesteps
-    monitor = TrainingMonitor(summary, run, venv, config, stop_at_criterion, on_evaluation)
-    print(f"training {run.path} for {remaining:,} env steps ({config['n_envs']} envs, seed {seed})", flush=True)
-    with SignalGuard() as guard:
+        run.path.mkdir(parents=True, exist_ok=resume is not None)
+        run.write_config(config)
+        run.add_command(argv)
+        model.set_logger(run.logger(tensorboard))
+        monitor = TrainingMonitor(summary, run, venv, config, stop_at_criterion, on_evaluation)
+        steps = steps_to_train(config, model.num_timesteps)
+        callback = [monitor, RolloutProgressBar(steps)] if progress_bar else monitor
         try:
-            if remaining > 0:
-                model.learn(remaining, callback=monitor, reset_num_timesteps=False, progress_bar=progress_bar)
+            with guard.raising():  # a signal noted while the folder was made stops the run here, before training
+                print(training_line(run.path, config, model.num_timesteps), flush=True)
+                if steps > 0:
+                    budget = config["n_timesteps"] - model.num_timesteps
+                    model.learn(budget, callback=callback, reset_num_timesteps=False)
             if summary.status == "running":
                 summary.status = "finished"
         except KeyboardInterrupt:
             summary.status = "interrupted"
-        with guard.holding():
-            monitor.stop_clock()
-            if guard.received is not None:
-                summary.stop_signal = signal.Signals(guard.received).name
-            run.save_policy(model, venv)
-            run.write_training(summary)
-            model.logger.close()
-            venv.close()
+        monitor.stop_clock()
+        if guard.received is not None:
+            summary.stop_signal = signal.Signals(guard.received).name
+        run.save_policy(model, venv)
+        run.write_training(summary)
+        model.logger.close()
+        venv.close()
     return summary
+
+
+def steps_to_train(config: Mapping[str, Any], trained: int) -> int:
+    """The env steps PPO trains from ``trained`` to the budget: whole rollouts of ``n_envs x n_steps``, so a
+    budget that is not a multiple of a rollout is passed by less than one."""
+    rollout = config["n_envs"] * config["n_steps"]
+    remaining = config["n_timesteps"] - trained
+    return -(-remaining // rollout) * rollout if remaining > 0 else 0
+
+
+def training_line(path: Path, config: Mapping[str, Any], trained: int) -> str:
+    """What is about to be trained, and why it passes the budget when it does."""
+    steps, budget = steps_to_train(config, trained), config["n_timesteps"] - trained
+    line = f"training {path} for {steps:,} env steps ({config['n_envs']} envs, seed {config.get('seed', 0)})"
+    if steps > budget:
+        line += (
+            f": the budget's {budget:,} rounded up to whole rollouts of {config['n_envs']} envs x "
+            f"{config['n_steps']} steps, which PPO collects before each update"
+        )
+    return line
+
+
+class RolloutProgressBar(ProgressBarCallback):
+    """SB3's progress bar, its total the env steps PPO trains (:func:`steps_to_train`; SB3's own bar counts to
+    the budget and ends past it when the budget is not a multiple of a rollout)."""
+
+    def __init__(self, total_steps: int) -> None:
+        super().__init__()
+        self.total_steps = total_steps
+
+    def _on_training_start(self) -> None:
+        from tqdm import TqdmExperimentalWarning
+        from tqdm.rich import tqdm  # SB3's bar (the train extra installs it)
+
+        with warnings.catch_warnings():  # tqdm calls its rich bar experimental; SB3 silences that too
+            warnings.simplefilter("ignore", TqdmExperimentalWarning)
+            self.pbar = tqdm(total=self.total_steps)
+
+
+def print_schedule_change(summary: TrainingSummary, config: Mapping[str, Any]) -> None:
+    """Say how a new budget re-times an annealed learning rate (the schedule spans the budget, as in SB3)."""
+    schedule = learning_rate_schedule(config)
+    old, new, trained = summary.n_timesteps, config["n_timesteps"], summary.num_timesteps
+    if schedule.kind == "constant" or new == old:
+        return
+    print(
+        f"the {schedule.kind} learning-rate schedule spans the new budget of {new:,} env steps (it spanned "
+        f"{old:,}): at the {trained:,} trained, the rate goes from {schedule(1 - trained / old):.3g} to "
+        f"{schedule(1 - trained / new):.3g}",
+        flush=True,
+    )
 
 
 def _load_for_resume(run: RunFolder, config: Mapping[str, Any], env_seed: int) -> tuple[Any, Any]:
@@ -672,6 +809,45 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
     )
     args = parser.parse_args(argv)
 
+    guard = SignalGuard()
+    summary: TrainingSummary | None = None
+    with guard, guard.holding():  # signals are noted, not lost; the phases a signal may stop raise them
+        try:
+            with guard.raising():  # before train() makes the run folder, a signal leaves nothing behind
+                config, config_name = _checked_config(parser, args)
+            summary = train(
+                config,
+                output_dir=args.output_dir or "runs",
+                run_name=args.run_name,
+                config_name=config_name,
+                stop_at_criterion=args.stop_at_criterion,
+                resume=args.resume,
+                progress_bar=args.progress_bar,
+                tensorboard=args.tensorboard,
+                argv=argv,
+                guard=guard,
+            )
+        except KeyboardInterrupt:
+            pass  # before the run folder was made, or a resumed one changed
+        stopped = summary is None or summary.status == "interrupted" or guard.received is not None
+        if not stopped:
+            print(_summary_line(summary))
+            try:
+                with guard.raising():
+                    _final_outputs(args, summary, config["env"])
+            except KeyboardInterrupt:
+                stopped = True
+    if summary is None:
+        _exit_before_start(args.resume, argv, guard.received, program)
+    if stopped:
+        summary.stop_signal = summary.stop_signal or signal.Signals(guard.received or signal.SIGINT).name
+        _exit_interrupted(summary, program)
+    print(f"run folder: {summary.run_dir}")
+    return summary
+
+
+def _checked_config(parser: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    """The run's config and name, everything checked before any work: or the one-line usage error."""
     try:
         config, config_name = _config_from_args(args)
         check_config(config)
@@ -682,41 +858,20 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
             plan_run_dir(args.output_dir or "runs", args.run_name, config_name, int(config.get("seed", 0)))
     except (ValueError, TypeError, FileNotFoundError, FileExistsError, ImportError) as err:
         parser.error(str(err))
-    outer = SignalGuard()
-    with outer, outer.holding():  # a signal after train() saved: noted here, not lost, not fatal
-        summary = train(
-            config,
-            output_dir=args.output_dir or "runs",
-            run_name=args.run_name,
-            config_name=config_name,
-            stop_at_criterion=args.stop_at_criterion,
-            resume=args.resume,
-            progress_bar=args.progress_bar,
-            tensorboard=args.tensorboard,
-            argv=argv,
-        )
-        if outer.received is not None and summary.stop_signal is None:
-            summary.stop_signal = signal.Signals(outer.received).name
-    if summary.status == "interrupted" or summary.stop_signal:
-        _exit_interrupted(summary, "", program)
-    print(_summary_line(summary))
-    guard = SignalGuard()
-    try:
-        with guard:
-            if not args.no_eval:
-                results = final_evaluation(summary.run_dir, config["env"])
-                print(format_table(results))
-                write_metrics(summary.run_dir / "metrics.json", metrics_document(results, config["env"]))
-            if args.replay:
-                from agents.replay import write_replay
+    return config, config_name
 
-                replay = write_replay(summary.run_dir, summary.run_dir / "replay.rrd", episodes=4, seed=EVAL_SEED)
-                print(f"wrote {replay['output']}: open it with rerun {replay['output']}")
-    except KeyboardInterrupt:
-        summary.stop_signal = signal.Signals(guard.received or signal.SIGINT).name
-        _exit_interrupted(summary, " (training is complete; the final evaluation was not written)", program)
-    print(f"run folder: {summary.run_dir}")
-    return summary
+
+def _final_outputs(args: argparse.Namespace, summary: TrainingSummary, env_kwargs: Mapping[str, Any]) -> None:
+    """The final evaluation (unless ``--no-eval``) and, with ``--replay``, the replay."""
+    if not args.no_eval:
+        results = final_evaluation(summary.run_dir, env_kwargs)
+        print(format_table(results))
+        write_metrics(summary.run_dir / "metrics.json", metrics_document(results, env_kwargs))
+    if args.replay:
+        from agents.replay import write_replay
+
+        replay = write_replay(summary.run_dir, summary.run_dir / "replay.rrd", episodes=4, seed=EVAL_SEED)
+        print(f"wrote {replay['output']}: open it with rerun {replay['output']}")
 
 
 def _config_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
@@ -737,18 +892,35 @@ def _config_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     return apply_overrides(load_config(args.resume / "config.yaml"), overrides), args.resume.name
 
 
-def _exit_interrupted(summary: TrainingSummary, note: str, program: bool) -> None:
-    """Say how to continue the saved run and exit with 128 + the signal's number (a program: ignoring later
-    signals, as the run is saved and the process ends)."""
+def _exit_before_start(resume: Path | None, argv: Sequence[str], signum: int | None, program: bool) -> None:
+    """A signal before the run folder was made (resuming: before it changed): say so and exit with 128 + its
+    number."""
+    signame = signal.Signals(signum or signal.SIGINT).name
+    if resume is None:
+        where = "nothing was written"
+    else:
+        where = f"{resume} is unchanged; continue it with: {shlex.join(['python', '-m', 'agents.train', *argv])}"
+    _exit(signame, f"stopped by {signame} before training started: {where}", program)
+
+
+def _exit_interrupted(summary: TrainingSummary, program: bool) -> None:
+    """Say how to go on with the saved run and exit with 128 + the signal's number."""
+    signame = summary.stop_signal or "SIGINT"
+    if summary.status == "interrupted":
+        done, then = "", f"continue with: python -m agents.train --resume {summary.run_dir}"
+    else:  # the signal came after training: the final evaluation is what is missing
+        done = " (training is complete; the final evaluation was not written)"
+        then = f"evaluate it with: python -m agents.evaluate {summary.run_dir} {' '.join(BASELINES)}"
+    line = f"stopped by {signame} after {summary.num_timesteps:,} env steps{done}"
+    _exit(signame, f"{line}: saved {summary.run_dir / 'model.zip'}; {then}", program)
+
+
+def _exit(signame: str, line: str, program: bool) -> None:
+    """Print ``line`` and exit with 128 + the signal's number (a program: ignoring later signals, as it ends)."""
     if program and threading.current_thread() is threading.main_thread():
         for s in SignalGuard.SIGNALS:
             signal.signal(s, signal.SIG_IGN)
-    signame = summary.stop_signal or "SIGINT"
-    print(
-        f"stopped by {signame} after {summary.num_timesteps:,} env steps{note}: saved {summary.run_dir / 'model.zip'}; "
-        f"continue with: python -m agents.train --resume {summary.run_dir}",
-        file=sys.stderr,
-    )
+    print(line, file=sys.stderr)
     raise SystemExit(128 + signal.Signals[signame].value)
 
 

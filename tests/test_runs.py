@@ -23,7 +23,7 @@ from test_training import TINY  # the tiny training budget, one definition
 import agents.train as train_module
 from agents import evaluate as evaluate_cli
 from agents import replay as replay_cli
-from agents.common import apply_overrides, load_config
+from agents.common import LearningRateSchedule, apply_overrides, load_config
 from agents.policies import baseline_names, load_controller
 from agents.train import SignalGuard, main
 
@@ -103,7 +103,9 @@ def test_a_finished_run_resumes_only_with_a_larger_budget(finished_run, tmp_path
     line = usage_error(capsys, main, "--resume", str(copy), "--no-progress-bar")
     assert "has trained 2,048 env steps of its budget of 2,048 (finished)" in line
     assert "raise the budget, e.g. --set n_timesteps=4096" in line
-    assert "budget of 2,048" in usage_error(capsys, main, "--resume", str(copy), "--set", "n_timesteps=1024")
+    line = usage_error(capsys, main, "--resume", str(copy), "--set", "n_timesteps=1024")
+    assert "the budget n_timesteps=1024 is not above the 2,048 env steps the run has trained" in line
+    assert "e.g. --set n_timesteps=4096" in line
     assert {p.name: p.read_bytes() for p in copy.iterdir()} == before  # not even command.txt changed
 
 
@@ -131,6 +133,59 @@ def test_resume_of_a_folder_that_is_not_a_run(tmp_path, capsys):
     (tmp_path / "half").mkdir()
     (tmp_path / "half" / "config.yaml").write_text(yaml.safe_dump(load_config()))
     assert "no model.zip" in usage_error(capsys, main, "--resume", str(tmp_path / "half"))
+
+
+@pytest.mark.parametrize("damage", ["torn model.zip", "foreign model.zip", "torn vecnormalize.pkl"])
+def test_resume_of_a_damaged_run_names_the_file_before_any_work(finished_run, tmp_path, capsys, monkeypatch, damage):
+    copy = tmp_path / "copy"
+    shutil.copytree(finished_run, copy)
+    kind, name = damage.split()
+    if kind == "foreign":
+        shutil.make_archive(str(copy / "model"), "zip", copy, "config.yaml")  # a zip, but not of SB3
+    else:
+        data = (copy / name).read_bytes()
+        (copy / name).write_bytes(data[: len(data) // 2])
+    before = {p.name: p.read_bytes() for p in copy.iterdir()}
+    monkeypatch.setattr(train_module, "make_training_env", lambda *a: pytest.fail("work started"))
+    line = usage_error(capsys, main, "--resume", str(copy), "--set", "n_timesteps=4096")
+    what = "a readable SB3 model" if name == "model.zip" else "readable VecNormalize statistics"
+    assert f"--resume {copy}: {copy / name} is not {what} (" in line
+    assert line.endswith("restore it from a copy of the run, or start a new run")
+    assert kind != "foreign" or "(it has no data or policy.pth)" in line
+    assert {p.name: p.read_bytes() for p in copy.iterdir()} == before
+
+
+def test_resume_below_the_steps_trained_names_that_reason(tmp_path, capsys, monkeypatch):
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_module, "evaluate_controller", interrupt)  # stopped at 1,024 of its 2,048 steps
+    with pytest.raises(SystemExit):
+        main(tiny_argv(tmp_path, "--run-name", "half"))
+    monkeypatch.undo()
+    line = usage_error(capsys, main, "--resume", str(tmp_path / "half"), "--set", "n_timesteps=512")
+    assert "the budget n_timesteps=512 is not above the 1,024 env steps the run has trained" in line
+    assert line.endswith("raise the budget, e.g. --set n_timesteps=2048")  # its own budget
+
+
+def test_a_new_budget_on_resume_retimes_the_learning_rate_schedule_and_says_so(finished_run, tmp_path, capsys):
+    """The schedule spans the budget, as SB3's does when learn continues a model: the rates logged show it."""
+    copy = tmp_path / "copy"
+    shutil.copytree(finished_run, copy)
+    main(["--resume", str(copy), "--set", "n_timesteps=4096", "--no-eval", "--no-progress-bar"])
+    config = load_config(copy / "config.yaml")
+    schedule = LearningRateSchedule(config["learning_rate"], config["learning_rate_schedule"])
+    assert schedule.kind == "quadratic" and schedule(0.5) > 0
+    line = (
+        "the quadratic learning-rate schedule spans the new budget of 4,096 env steps (it spanned 2,048): at the "
+        f"2,048 trained, the rate goes from 0 to {schedule(0.5):.3g}"
+    )
+    assert line in capsys.readouterr().out.splitlines()
+    # SB3 logs an update's rate in the next update's row: the rates of the updates at 1,024 and 3,072 steps.
+    rollout = config["n_envs"] * config["n_steps"]
+    rates = {int(row["time/total_timesteps"]) - rollout: float(row["train/learning_rate"])
+             for row in progress_rows(copy) if row["train/learning_rate"]}  # fmt: skip
+    assert rates == pytest.approx({1024: schedule(1 - 1024 / 2048), 3072: schedule(1 - 3072 / 4096)}, rel=1e-12)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -171,6 +226,86 @@ def test_a_signal_saves_the_run_and_marks_it_interrupted_and_a_second_one_is_har
     controller, _ = load_controller(run)
     assert controller(np.zeros((1, 12), dtype=np.float32)).shape == (1, 4)
     assert not [p for p in run.iterdir() if p.name.startswith(".")]  # no torn temporary file
+
+
+#: ``python -c`` script: the command ``agents.train ARGS...`` that sends itself signal SIGNUM when it calls
+#: ``agents.train.POINT`` (a function, or ``Class.method``): a signal at an exact moment of the start on any machine.
+SIGNAL_AT = """
+import os, sys
+import agents.train as train
+point, signum, *args = sys.argv[1:]
+owner_name, _, name = point.rpartition(".")
+owner = getattr(train, owner_name) if owner_name else train
+called = getattr(owner, name)
+def signalled(*a, **kw):
+    os.kill(os.getpid(), int(signum))
+    return called(*a, **kw)
+setattr(owner, name, signalled)
+sys.argv = ["agents.train", *args]
+train.main()
+"""
+
+
+def train_signalled_at(point: str, signum: int, *args: str) -> subprocess.CompletedProcess:
+    command = [sys.executable, "-c", SIGNAL_AT, point, str(int(signum)), *args]
+    return subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def test_a_ctrl_c_while_the_libraries_load_ends_the_command_in_one_line(tmp_path):
+    # -X importtime writes a line as each module is loaded: numpy is among the first of the libraries.
+    command = [sys.executable, "-X", "importtime", "-m", "agents.train", *tiny_argv(tmp_path)]
+    proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for line in proc.stderr:
+            if line.rstrip().endswith("| numpy"):
+                break
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    lines = [line for line in err.splitlines() if not line.startswith("import time:")]
+    assert proc.returncode == 130 and lines == ["stopped by SIGINT while the libraries loaded: nothing was written"]
+    assert out == "" and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("point", "signum"),
+    [("make_training_env", signal.SIGINT), ("build_model", signal.SIGTERM)],
+    ids=["building the envs, SIGINT", "building the model, SIGTERM"],
+)
+def test_a_signal_before_the_run_folder_exists_stops_at_once_with_nothing_written(tmp_path, point, signum):
+    done = train_signalled_at(point, signum, *tiny_argv(tmp_path, "--run-name", "s"))
+    name = signal.Signals(signum).name
+    assert done.returncode == 128 + signum, done.stderr
+    assert done.stderr.splitlines() == [f"stopped by {name} before training started: nothing was written"]
+    assert "training " not in done.stdout and list(tmp_path.iterdir()) == []
+
+
+def test_a_signal_while_the_run_folder_is_made_stops_before_training_and_resume_continues_it(tmp_path, capsys):
+    done = train_signalled_at("RunFolder.add_command", signal.SIGINT, *tiny_argv(tmp_path, "--run-name", "s"))
+    run = tmp_path / "s"
+    assert done.returncode == 130 and "Traceback" not in done.stderr, done.stderr
+    assert f"stopped by SIGINT after 0 env steps: saved {run / 'model.zip'}" in done.stderr
+    assert "training " not in done.stdout  # it stopped before training
+    training = json.loads((run / "metrics.json").read_text())["training"]
+    assert training["status"] == "interrupted" and training["stop_signal"] == "SIGINT"
+    assert training["num_timesteps"] == 0 and (run / "config.yaml").is_file() and (run / "command.txt").is_file()
+    summary = main(["--resume", str(run), "--no-eval", "--no-progress-bar"])
+    assert summary.status == "finished" and summary.num_timesteps == 2048 and summary.resumes == 1
+
+
+def test_a_signal_while_a_resumed_run_loads_leaves_its_folder_unchanged(finished_run, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(finished_run, copy)
+    before = {p.name: p.read_bytes() for p in copy.iterdir()}
+    args = ["--resume", str(copy), "--set", "n_timesteps=4096", "--no-progress-bar"]
+    done = train_signalled_at("_load_for_resume", signal.SIGINT, *args)
+    assert done.returncode == 130, done.stderr
+    again = f"python -m agents.train {' '.join(args)}"
+    assert done.stderr.splitlines() == [
+        f"stopped by SIGINT before training started: {copy} is unchanged; continue it with: {again}"
+    ]
+    assert {p.name: p.read_bytes() for p in copy.iterdir()} == before
 
 
 def test_only_the_first_signal_interrupts_and_signals_during_a_save_are_held():
@@ -225,6 +360,18 @@ def test_every_ppo_value_is_checked_before_a_folder_is_made(tmp_path, capsys, it
 def test_the_shipped_config_passes_the_checks():
     config = load_config()
     assert apply_overrides(config, []) == config
+
+
+def test_an_output_dir_under_a_file_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
+    (tmp_path / "file.txt").write_text("")
+    monkeypatch.setattr(train_module, "make_training_env", lambda *a: pytest.fail("work started"))
+    line = usage_error(capsys, main, *tiny_argv(tmp_path / "file.txt" / "runs"))
+    assert line.endswith(
+        f"--output-dir {tmp_path / 'file.txt' / 'runs'}: {tmp_path / 'file.txt'} is a file, not a folder: "
+        "choose another --output-dir"
+    )
+    assert "--output-dir" in usage_error(capsys, main, *tiny_argv(tmp_path / "file.txt"))
+    assert [p.name for p in tmp_path.iterdir()] == ["file.txt"]
 
 
 def test_missing_optional_packages_and_taken_run_names_are_reported_first(tmp_path, capsys, monkeypatch):

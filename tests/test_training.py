@@ -304,6 +304,23 @@ def test_main_writes_a_complete_run_folder_and_prints_ppo_lqr_and_balanced(tmp_p
     assert actions.shape == (3, 4) and np.all(np.abs(actions) <= 1.0)
 
 
+def test_the_start_line_and_the_progress_bar_count_the_whole_rollouts_ppo_trains(tmp_path, monkeypatch, capsys):
+    bars = []
+
+    class RecordedBar(train_module.RolloutProgressBar):
+        def _on_training_end(self) -> None:
+            bars.append((self.pbar.n, self.pbar.total))
+            super()._on_training_end()
+
+    monkeypatch.setattr(train_module, "RolloutProgressBar", RecordedBar)
+    argv = tiny_argv(tmp_path, "--run-name", "p", "--set", "n_timesteps=1500", "--progress-bar", "--no-eval")
+    summary = main(argv)
+    assert summary.num_timesteps == 2048  # two rollouts of 16 envs x 64 steps
+    line = f"training {tmp_path / 'p'} for 2,048 env steps (16 envs, seed 0): the budget's 1,500 rounded up to whole "
+    assert line + "rollouts of 16 envs x 64 steps, which PPO collects before each update" in capsys.readouterr().out
+    assert bars == [(2048, 2048)]
+
+
 def test_resume_continues_the_run_to_its_new_budget(tmp_path, capsys):
     first = main(tiny_argv(tmp_path, "--run-name", "r", "--no-eval"))
     second = main(["--resume", str(first.run_dir), "--set", "n_timesteps=4096", "--no-eval", "--no-progress-bar"])
@@ -330,6 +347,22 @@ def test_ctrl_c_saves_the_latest_model_and_exits_with_130(tmp_path, monkeypatch,
     assert metrics["training"]["status"] == "interrupted" and metrics["training"]["num_timesteps"] == 1024
     controller, _ = load_controller(tmp_path / "c")
     assert controller(np.zeros((1, 12), dtype=np.float32)).shape == (1, 4)
+
+
+def test_ctrl_c_in_the_final_evaluation_says_how_to_evaluate_the_trained_run(tmp_path, monkeypatch, capsys):
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_module, "final_evaluation", interrupt)
+    with pytest.raises(SystemExit) as exit_info:
+        main(tiny_argv(tmp_path, "--run-name", "e"))
+    assert exit_info.value.code == 130
+    run = tmp_path / "e"
+    assert capsys.readouterr().err.splitlines() == [
+        f"stopped by SIGINT after 2,048 env steps (training is complete; the final evaluation was not written): "
+        f"saved {run / 'model.zip'}; evaluate it with: python -m agents.evaluate {run} lqr balanced"
+    ]
+    assert json.loads((run / "metrics.json").read_text())["training"]["status"] == "finished"
 
 
 def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
