@@ -14,7 +14,10 @@ Tune, so a scheduler (ASHA or median stopping) can end hopeless trials early.
 trial that has not met it scores :data:`UNMET_S` (more seconds than any trial trains) plus the smallest
 :func:`failure_penalty` of its evaluations (100 per episode that did not hover, then crashes and steady
 error): failures rank after every success, by their best evaluation. A sweep trial ends when the criterion is
-first met (its objective is then final), when the scheduler stops it, or at its budget.
+first met (its objective is then final), when the scheduler stops it, or at its budget. Tune's progress table
+and this command's show it as ``objective``: below 10,000 it is seconds; 10,000 and above is a trial that has
+not met the criterion, e.g. 20,000.2: no episode of its best evaluation hovered, none crashed, and their steady
+error was 0.2 m (the command prints this key before Tune starts and under its table).
 
 With ``seeds_per_trial: k`` a trial trains k runs, the config's ``seed`` and the k - 1 after it, one after the
 other (each ends as a one-seed trial does), and scores the median of their objectives. With k even, the mean
@@ -93,6 +96,7 @@ from agents.common import (
     DEFAULT_CONFIG,
     apply_overrides,
     atomic_write_text,
+    check_parent_folder,
     load_config,
     read_json_document,
     validate_config,
@@ -381,6 +385,17 @@ def failure_penalty(evaluation: Mapping[str, Any]) -> float:
     return 100.0 * missing + 10.0 * evaluation["crash_rate"] + (1.0 if error is None else min(error, 1.0))
 
 
+def objective_note() -> str:
+    """The objective in one line: the key to Tune's table, this command's and its help."""
+    example = UNMET_S + failure_penalty({"episodes": 100, "successes": 0, "crash_rate": 0.0, "ss_error_mean_m": 0.2})
+    return (
+        f"objective (lower is better): below {UNMET_S:,.0f}, the training seconds until a periodic evaluation first "
+        f"met the hover criterion; from {UNMET_S:,.0f}, not met: {UNMET_S:,.0f} + the best evaluation's shortfall "
+        f"(100 per episode that did not hover, 10 x its crash rate, its survivors' steady error in m; {example:,.1f}: "
+        "none of 100 hovered, none crashed, 0.2 m)"
+    )
+
+
 def objective(summary: Any) -> float:
     """A run's score (lower is better): seconds to the criterion, or else ``UNMET_S`` + the best penalty."""
     if summary.criterion_met:
@@ -443,8 +458,9 @@ def trial_metrics(summary: Any, **extra: Any) -> dict[str, Any]:
     """One Tune result: the objective and how the run stands (the last evaluation, the best one)."""
     last = summary.evaluations[-1] if summary.evaluations else {}
     best = min(summary.evaluations, key=failure_penalty, default={})
-    return {
+    return {  # Tune's table shows a result's first four numbers: the objective, then what explains it
         "objective": objective(summary),
+        "best_successes": best.get("successes"),
         "criterion_met": summary.criterion_met,
         "criterion_seconds": summary.criterion_seconds,
         "criterion_timesteps": summary.criterion_timesteps,
@@ -452,7 +468,6 @@ def trial_metrics(summary: Any, **extra: Any) -> dict[str, Any]:
         "train_seconds": summary.train_seconds,
         "evaluations": len(summary.evaluations),
         "successes": last.get("successes"),
-        "best_successes": best.get("successes"),
         "ss_error_mean_m": last.get("ss_error_mean_m"),
         "status": summary.status,
         **extra,
@@ -703,12 +718,15 @@ def sweep_rows(plan: Plan, trials: Sequence[Mapping[str, Any]]) -> list[dict[str
     rows = []
     for trial in trials:
         m = trial["metrics"]
+        status = trial_status(trial, k)
         per_seed = {key: m.get(key) for key in SEED_COLUMNS} if k > 1 else {}
+        if per_seed and status == "early_stopped":  # Tune ended the seed at hand inside a report made "running"
+            per_seed["seed_status"] = ["early_stopped" if s == "running" else s for s in per_seed["seed_status"]]
         run_dir = Path(plan.folder) / "runs" / trial["trial"]
         rows.append(
             {
                 "trial": trial["trial"],
-                "status": trial_status(trial, k),
+                "status": status,
                 "objective": _round(m.get("objective"), 3),
                 "criterion_seconds": _round(m.get("criterion_seconds"), 2),
                 "criterion_timesteps": m.get("criterion_timesteps"),
@@ -873,6 +891,7 @@ def report_sweep(plan: Plan, trials: Sequence[Mapping[str, Any]], extra: Mapping
         *plan.search,
     ]
     print(text_table(rows, columns))
+    print(objective_note())
     write_csv(folder / "trials.csv", rows)
     atomic_write_text(folder / "trials.json", json.dumps({**extra, "trials": rows}, indent=2) + "\n")
     print(f"wrote {folder / 'trials.csv'} and {folder / 'trials.json'}")
@@ -918,6 +937,10 @@ def report_study(plan: Plan, trials: Sequence[Mapping[str, Any]], extra: Mapping
 
 
 def _new_folder(output_dir: Path, name: str | None, default: str) -> Path:
+    try:
+        check_parent_folder(output_dir, "--output-dir")
+    except FileExistsError as err:
+        raise SweepConfigError(str(err)) from None
     path = output_dir / (name or f"{default}-{time.strftime('%Y%m%d-%H%M%S')}")
     if path.exists():
         raise SweepConfigError(f"sweep folder {path} exists: pick another --name, or continue it with --resume")
@@ -927,7 +950,9 @@ def _new_folder(output_dir: Path, name: str | None, default: str) -> Path:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the command line; returns the sweep's rows or the study's document (and the folder)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(prog="python -m agents.sweep", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m agents.sweep", description=__doc__.split("\n\n")[0], epilog=objective_note()
+    )
     parser.add_argument(
         "--config",
         type=Path,
@@ -943,12 +968,19 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--name", help="name of the sweep folder (default: config-time)")
     parser.add_argument("--resume", type=Path, metavar="FOLDER", help="continue the sweep or study in this folder")
     parser.add_argument("--address", help="join the Ray cluster at this address (default: start Ray here)")
-    parser.add_argument("--cpus", type=int, help="local Ray: CPUs to use (default: all)")
+    parser.add_argument("--cpus", type=int, help="local Ray: CPUs to use, one per trial at once (default: all)")
     args = parser.parse_args(argv)
 
     try:
         if args.max_concurrent is not None and args.max_concurrent < 1:
             raise SweepConfigError(f"--max-concurrent must be at least 1, got {args.max_concurrent}")
+        if args.cpus is not None and args.cpus < 1:
+            raise SweepConfigError(f"--cpus must be at least 1 (every trial trains on one CPU), got {args.cpus}")
+        if args.cpus is not None and args.address:
+            raise SweepConfigError(
+                "--cpus sets the CPUs of the Ray this command starts; with --address the trials use the "
+                "cluster's: leave out --cpus"
+            )
         if args.resume is not None:
             if args.config or args.seeds or args.set:
                 raise SweepConfigError("--resume continues a sweep as it was planned: give no --config/--seeds/--set")
@@ -982,6 +1014,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         if plan.kind == "sweep":
             shutil.copyfile(args.config or DEFAULT_SWEEP, folder / "sweep.yaml")
     load_before, started = os.getloadavg()[0], time.perf_counter()
+    print(objective_note(), flush=True)  # the key to the objective column of Tune's table
     owns_ray = start_ray(args.address, args.cpus)
     try:
         import ray

@@ -8,6 +8,7 @@ throttle crashes every episode: a clear best and a clear loser for the scheduler
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import re
@@ -30,6 +31,7 @@ from agents.sweep import (
     failure_penalty,
     main,
     median_objective,
+    objective_note,
     parse_seeds,
 )
 from agents.train import main as train_main
@@ -134,7 +136,12 @@ def test_bad_sweep_configs_fail_in_one_line_before_ray_starts(tmp_path, monkeypa
 def test_bad_seeds_and_a_training_config_given_as_a_sweep_fail_in_one_line(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(sweep_module, "start_ray", lambda *a: pytest.fail("Ray started for a bad command"))
     out = ["--output-dir", str(tmp_path)]
+    (tmp_path / "file.txt").write_text("")
+    under_a_file = tmp_path / "file.txt" / "sweeps"
     for argv, match in [
+        (["--seeds", "0-1", "--cpus", "0", *out], "--cpus must be at least 1 (every trial trains on one CPU), got 0"),
+        (["--seeds", "0-1", "--cpus", "1", "--address", "head:6379", *out], "with --address the trials use the"),
+        (["--seeds", "0-1", "--output-dir", str(under_a_file)], f"{tmp_path / 'file.txt'} is a file, not a folder"),
         (["--seeds", "3-1", *out], "--seeds takes a range or list such as 0-9"),
         (["--seeds", "0,0", *out], "a seed is listed twice"),
         (["--seeds", "999990-999999", *out], "overlaps the EVAL_SEED episodes"),
@@ -145,6 +152,7 @@ def test_bad_seeds_and_a_training_config_given_as_a_sweep_fail_in_one_line(tmp_p
         with pytest.raises(SystemExit):
             main(argv)
         assert match in capsys.readouterr().err.strip().splitlines()[-1]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt", "planned"]  # no sweep folder was made
 
 
 def _planned_only(tmp_path: Path) -> Path:
@@ -210,15 +218,19 @@ def test_sweep_completes_stops_the_loser_early_and_its_best_config_trains(local_
     # ASHA stops the full-throttle start at its first rung, on its first seed, long before its budget.
     assert loser["status"] == "early_stopped" and loser["timesteps"] == 1024 and loser["best_successes"] == 0
     assert loser["seeds"] == [0] and loser["objective"] > UNMET_S
+    assert loser["seed_status"] == ["early_stopped"]  # not the "running" of the report Tune ended it in
     stopped = json.loads((folder / "runs" / f"{loser['trial']}_seed0" / "metrics.json").read_text())
     assert stopped["training"]["status"] == "early_stopped"  # not left "running" by Tune's stop
     printed = capsys.readouterr().out
     assert "criterion_met" in printed and "early_stopped" in printed and "best.yaml" in printed
     assert "1024/1024" in printed  # the per-seed figures
+    assert printed.count(objective_note()) == 2  # the objective's key: before Tune's table and under this one
 
     table = json.loads((folder / "trials.json").read_text())
     assert [t["trial"] for t in table["trials"]] == [best["trial"], loser["trial"]]
     assert (folder / "trials.csv").read_text().splitlines()[0].startswith("rank,trial,status,objective")
+    csv_rows = list(csv.DictReader((folder / "trials.csv").open()))
+    assert csv_rows[0]["rank"] == "1" and csv_rows[1]["seed_status"] == "['early_stopped']"
     for row in rows:  # every trial is an agents.train run folder
         run = Path(row["run_dir"])
         assert (run / "model.zip").is_file() and (run / "config.yaml").is_file()
