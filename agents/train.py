@@ -868,10 +868,10 @@ def _final_outputs(args: argparse.Namespace, summary: TrainingSummary, env_kwarg
         print(format_table(results))
         write_metrics(summary.run_dir / "metrics.json", metrics_document(results, env_kwargs))
     if args.replay:
-        from agents.replay import write_replay
+        from agents.replay import viewer_command, write_replay
 
         replay = write_replay(summary.run_dir, summary.run_dir / "replay.rrd", episodes=4, seed=EVAL_SEED)
-        print(f"wrote {replay['output']}: open it with rerun {replay['output']}")
+        print(f"wrote {replay['output']}: open it with {shlex.join(viewer_command(replay['output']))}")
 
 
 def _config_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], str]:

@@ -377,3 +377,14 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
     with pytest.raises(OSError, match="disk full"):
         atomic_write(path, failing)
     assert path.read_text() == "old\n" and [p.name for p in tmp_path.iterdir()] == ["config.yaml"]
+
+
+def test_train_with_replay_writes_it_into_the_run_and_prints_the_viewer_command(tmp_path, capsys):
+    import shlex
+    import sys
+
+    summary = main(tiny_argv(tmp_path, "--replay"))
+    replay = summary.run_dir / "replay.rrd"
+    line = next(line for line in capsys.readouterr().out.splitlines() if line.startswith(f"wrote {replay}"))
+    assert shlex.split(line.split(": open it with ", 1)[1]) == [sys.executable, "-m", "rerun", str(replay)]
+    assert replay.stat().st_size > 0
