@@ -22,7 +22,7 @@ from numba.core import event
 NOTICE = "compiling Quadcopter-v0 kernels: once per install or update, later runs load them from Numba's cache"
 #: One notice for a burst of compilations: none if the last of the package's kernels finished compiling this
 #: recently (s).
-QUIET_SECONDS = 2.0
+QUIET_SECONDS = 5.0
 
 
 class CompileNotice(event.Listener):

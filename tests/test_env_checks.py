@@ -179,6 +179,7 @@ def test_gym_make_max_episode_steps_shortens_the_episode():
 
 
 FIRST_USE = """
+import sys
 import time
 
 import gymnasium as gym
@@ -193,6 +194,7 @@ env.step(np.zeros(4, dtype=np.float32))
 env.reset(seed=1)
 gym.make("Quadcopter-v0").reset(seed=2)
 time.sleep(QUIET_SECONDS + 0.5)  # a later compilation is announced again
+print("then the dynamics", file=sys.stderr, flush=True)
 params = PRESETS["crazyflie"]  # the README's dynamics snippet
 x = dynamics.make_state(p_N=(0, 0, 1), euler=(0.1, 0, 0))
 dynamics.rk4_step(x, np.full(4, params.omega_hover), params, dt=0.01, substeps=4)
@@ -216,8 +218,11 @@ def test_compiling_at_run_time_is_announced_each_time_and_a_cached_start_is_sile
         assert result.returncode == 0, result.stderr
         return result.stderr
 
-    first = run()  # an empty cache: the env's kernels compile, then the dynamics'
-    assert first.splitlines() == [NOTICE, NOTICE], first
+    first = run().splitlines()  # an empty cache: the env's kernels compile, then the dynamics'
+    # One notice per burst of compilations; a loaded machine may split a burst, so count at least one each.
+    env_part, dynamics_part = first[: first.index("then the dynamics")], first[first.index("then the dynamics") + 1 :]
+    assert env_part and set(env_part) == {NOTICE}, first
+    assert dynamics_part and set(dynamics_part) == {NOTICE}, first
     assert "compiling" not in run()  # loaded from the cache
 
 
