@@ -75,8 +75,9 @@ from agents.policies import (
     env_layout,
     load_controller,
 )
-from quadcopter_env.rotations import tilt_angle
-from quadcopter_env.tasks import TERMINATION_REASONS, hover_action
+from agents.rollout import Flight
+from quadcopter_env.rotations import euler_from_quat, tilt_angle
+from quadcopter_env.tasks import TERMINATION_REASONS
 from quadcopter_env.vector_env import QuadcopterVectorEnv
 
 #: First episode seed of the final evaluation (``seed, seed + 1, ...``); no training run uses this range.
@@ -213,8 +214,9 @@ class Rollout:
     """What ``n`` lockstep episodes of ``T`` control steps recorded (time-major arrays, SI units).
 
     ``error_m`` is the distance to the target, ``tilt_rad`` the angle of c_z from n_z, ``euler_rad`` the
-    paper's roll, pitch, yaw, ``omega_rad_s`` the applied motor speeds, ``reward`` the per-step reward. Rows
-    after an episode's end (``steps_flown``) belong to no episode and are zero. ``layout`` is the airframe's
+    paper's roll, pitch, yaw of the true state (in every observation mode), ``omega_rad_s`` the applied motor
+    speeds, ``reward`` the per-step reward. Rows after an episode's end (``steps_flown``) belong to no episode
+    and are zero. ``layout`` is the airframe's
     (:data:`~agents.policies.MOTOR_ORDER` names the motors of ``omega_rad_s``).
     """
 
@@ -246,18 +248,12 @@ def rollout(
     """Fly ``episodes`` full episodes of ``Quadcopter-v0`` at once (episode ``i`` seeded ``seed + i``).
 
     The controller gets the observations of the episodes still flying, ``(n_flying, obs_size)`` float32, and
-    returns actions ``(n_flying, 4)``. A controller with state (``stateful = True``, such as
-    :class:`~quadcopter_env.controllers.LagLQRController`) is ``reset(episodes)`` first and then gets every
-    episode's row at every step, so that its rows stay the episodes'.
+    returns actions ``(n_flying, 4)``; a controller with state gets every episode's row (:mod:`agents.rollout`).
+    The attitude is read from the true state, whatever the observation mode.
     """
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-    # Next-step autoreset: the observation of an episode's last step is the one returned, not a reset's.
-    env = QuadcopterVectorEnv(episodes, autoreset_mode="NextStep", **dict(env_kwargs or {}))
-    settings = env.settings
-    steps = env.max_episode_steps
+    flight = Flight(controller, env_kwargs, episodes, seed)
+    settings, steps = flight.settings, flight.max_steps
     p = settings.params
-    idle_action = np.float32(hover_action(p.omega_hover, p.omega_min, p.omega_max))
     target = settings.task.target_N
 
     error = np.zeros((steps, episodes))
@@ -267,33 +263,17 @@ def rollout(
     reward = np.zeros((steps, episodes))
     steps_flown = np.full(episodes, steps)
     code = np.zeros(episodes, dtype=np.int64)
-    flying = np.ones(episodes, dtype=bool)
-    actions = np.empty((episodes, 4), dtype=np.float32)
-
-    stateful = bool(getattr(controller, "stateful", False))
-    if stateful:
-        controller.reset(episodes)  # type: ignore[attr-defined]
-    obs, _ = env.reset(seed=seed)
-    for t in range(steps):
-        actions[:] = idle_action  # ended episodes: any finite action (the env resets them)
-        if stateful:  # keeps one state per episode: it sees every row, the ended ones' actions are dropped
-            actions[flying] = np.asarray(controller(obs), dtype=np.float32).reshape(-1, 4)[flying]
-        elif flying.any():
-            actions[flying] = np.asarray(controller(obs[flying]), dtype=np.float32).reshape(-1, 4)
-        out, _, _ = env.step_arrays(actions)
-        rows = np.flatnonzero(flying)
+    for step in flight:
+        t, rows, out = step.t, step.rows, step.out
         state = out.state[rows]
         error[t, rows] = np.linalg.norm(state[:, 0:3] - target, axis=1)
         tilt[t, rows] = tilt_angle(state[:, 6:10])
-        euler[t, rows] = out.obs[rows, 0:3]
+        euler[t, rows] = euler_from_quat(state[:, 6:10])
         omega[t, rows] = out.omega[rows]
         reward[t, rows] = out.reward[rows]
-        ended = flying & out.terminated
+        ended = rows[out.terminated[rows]]
         steps_flown[ended] = t + 1
         code[ended] = out.termination[ended]
-        flying &= ~out.terminated
-        obs = out.obs
-    env.close()
     return Rollout(
         dt=settings.dt,
         omega_hover=float(p.omega_hover),

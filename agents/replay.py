@@ -28,53 +28,38 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
-import numpy as np
-
-import quadcopter_env  # noqa: F401  (registers Quadcopter-v0)
 from agents.common import parse_env_overrides
 from agents.policies import TRUST_NOTICE, Controller, baseline_names, check_source, load_controller
+from agents.rollout import Flight
 from quadcopter_env.replay import Trajectory, TrajectoryBuilder, chain_episodes, write_recording
+from quadcopter_env.tasks import REWARD_TERMS, TERMINATION_REASONS
 
 
 def rollout(controller: Controller, env_kwargs: dict[str, Any], episodes: int, seed: int = 0) -> list[Trajectory]:
-    """Fly ``episodes`` episodes of ``Quadcopter-v0`` (env ``i`` reset with ``seed + i``) under ``controller``.
+    """Fly ``episodes`` episodes of ``Quadcopter-v0`` (episode ``i`` reset with ``seed + i``) under ``controller``.
 
-    The episodes step in lockstep, so the controller gets one batch ``(n_flying, obs_size)`` per control step.
-    Episode ``i`` is vehicle ``vehicle_{i}``, starting at time 0.
+    The episodes step in lockstep (:class:`agents.rollout.Flight`), so the controller gets one batch
+    ``(n_flying, obs_size)`` per control step. Episode ``i`` is vehicle ``vehicle_{i}``, starting at time 0.
     """
-    if episodes < 1:
-        raise ValueError(f"episodes must be at least 1, got {episodes}")
-    envs = [gym.make("Quadcopter-v0", **env_kwargs) for _ in range(episodes)]
-    builders, obs = [], []
-    for i, env in enumerate(envs):
-        s = env.unwrapped.settings
+    flight = Flight(controller, env_kwargs, episodes, seed)
+    s = flight.settings
+    builders = []
+    for i in range(episodes):
         builder = TrajectoryBuilder(
             s.dt, s.params, s.task, vehicle=f"vehicle_{i}", observation_mode=s.realism.observation
         )
-        o, info = env.reset(seed=seed + i)
-        builder.reset(o, info)
+        builder.reset(flight.start_obs[i], {"state": flight.start_info["state"][i]})
         builders.append(builder)
-        obs.append(o)
-    flying = list(range(episodes))
-    stateful = bool(getattr(controller, "stateful", False))
-    if stateful:  # one state per episode: it sees every episode's row at every step
-        controller.reset(episodes)  # type: ignore[attr-defined]
-    while flying:
-        if stateful:
-            actions = np.asarray(controller(np.stack(obs)), dtype=np.float32)[flying]
-        else:
-            actions = np.asarray(controller(np.stack([obs[i] for i in flying])), dtype=np.float32)
-        still = []
-        for action, i in zip(actions, flying, strict=True):
-            o, reward, terminated, truncated, info = envs[i].step(action)
-            builders[i].step(o, reward, terminated, truncated, info)
-            obs[i] = o
-            if not (terminated or truncated):
-                still.append(i)
-        flying = still
-    for env in envs:
-        env.close()
+    for step in flight:
+        out = step.out
+        for i in step.rows.tolist():
+            info = {
+                "state": out.state[i],
+                "motor_speeds_rad_s": out.omega[i],
+                "termination": TERMINATION_REASONS[out.termination[i]],
+                **{f"reward_{name}": out.terms[i, k] for k, name in enumerate(REWARD_TERMS)},
+            }
+            builders[i].step(out.obs[i], out.reward[i], out.terminated[i], out.truncated[i], info)
     return [b.build() for b in builders]
 
 

@@ -118,6 +118,27 @@ def test_rollout_gives_ended_episodes_no_more_steps_and_counts_their_length():
     assert not run.error_m[after].any() and not run.omega_rad_s[after].any()
 
 
+def test_rollout_reads_the_attitude_from_the_state_in_every_observation_mode():
+    from agents.policies import load_controller
+
+    runs, seen = {}, []
+    for mode in ("euler", "rotation_matrix"):
+        lqr, kwargs = load_controller("lqr", {"episode_seconds": 0.5, "observation": mode})
+
+        def recording(obs: np.ndarray, lqr=lqr, mode=mode) -> np.ndarray:
+            if mode == "euler":
+                seen.append(obs.copy())
+            return lqr(obs)
+
+        runs[mode] = rollout(recording, kwargs, episodes=3, seed=EVAL_SEED)
+    euler = runs["euler"].euler_rad
+    assert np.abs(euler).max() > 0.05  # the starts are not level: the comparison means something
+    # In the euler observation mode the observation's first three entries are these angles ...
+    np.testing.assert_allclose(np.stack(seen[1:])[..., 0:3], euler[: len(seen) - 1], atol=1e-6)
+    # ... and with the rotation matrix observed (its first row in those entries) the plot shows the same flight.
+    np.testing.assert_allclose(runs["rotation_matrix"].euler_rad, euler, atol=1e-4)
+
+
 def test_evaluation_is_deterministic_and_a_short_episode_is_refused():
     lqr = baseline_controller("lqr", CRAZYFLIE)
     a = rollout(lqr, episodes=5, seed=7)

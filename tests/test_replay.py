@@ -432,6 +432,27 @@ def test_agents_replay_rollout_is_deterministic():
     assert a[0].state.tobytes() != a[1].state.tobytes()
 
 
+def test_agents_replay_rollout_records_what_single_envs_fly():
+    lqr = LQRController(CRAZYFLIE)
+
+    def controller(obs: np.ndarray) -> np.ndarray:  # row by row: the same actions in a batch and alone
+        return np.concatenate([lqr(row[None]) for row in obs])
+
+    trajectories = replay_cli.rollout(controller, SHORT, episodes=2, seed=11)
+    for i, tr in enumerate(trajectories):
+        env = gym.make("Quadcopter-v0", **SHORT)
+        builder = TrajectoryBuilder(tr.dt_s, tr.params, tr.task, vehicle=tr.vehicle)
+        obs, info = env.reset(seed=11 + i)
+        builder.reset(obs, info)
+        while not builder.done:
+            obs, reward, terminated, truncated, info = env.step(np.asarray(controller(obs[None]))[0])
+            builder.step(obs, reward, terminated, truncated, info)
+        single = builder.build()
+        for field in ("state", "observation", "motor_speeds_rad_s", "reward_terms", "reward"):
+            assert getattr(tr, field).tobytes() == getattr(single, field).tobytes(), field
+        assert (tr.termination, tr.truncated, tr.vehicle) == (single.termination, single.truncated, f"vehicle_{i}")
+
+
 def test_chain_episodes_puts_them_one_control_period_apart(lqr_episode):
     tr = lqr_episode[0]
     chained = chain_episodes([tr, tr, tr], vehicle="solo")
