@@ -1,0 +1,123 @@
+"""The ONNX export: ``policy.onnx`` of an :class:`~agents.export_policy.ExportedPolicy` by ``torch.onnx.export``,
+and :class:`OnnxPolicyController`, which runs it with onnxruntime."""
+
+from __future__ import annotations
+
+import copy
+import logging
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.export_policy import ExportedPolicy, ExportError
+
+#: ONNX opset of the export: the one the dynamo-based exporter builds in (torch 2.13), so no conversion runs.
+ONNX_OPSET = 18
+
+
+def check_onnx_installed() -> None:
+    missing = []
+    for name in ("onnx", "onnxscript", "onnxruntime"):
+        try:
+            __import__(name)
+        except ImportError:
+            missing.append(name)
+    if missing:
+        raise ExportError(
+            f"--format onnx needs {', '.join(missing)}: pip install 'quadcopter_env[export]' (or make setup)"
+        )
+
+
+def onnx_module(policy: ExportedPolicy) -> Any:
+    """A ``torch.nn.Module`` ``obs -> (action, motor_speeds_rad_s)`` around copies of the SB3 actor's modules."""
+    import torch
+
+    class DeployedPolicy(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            sb3 = policy.model.policy
+            self.features = copy.deepcopy(sb3.pi_features_extractor).cpu()
+            self.policy_net = copy.deepcopy(sb3.mlp_extractor.policy_net).cpu()
+            self.action_net = copy.deepcopy(sb3.action_net).cpu()
+            self.normalize = policy.obs_mean is not None
+            if self.normalize:
+                self.register_buffer("obs_mean", torch.as_tensor(policy.obs_mean))
+                self.register_buffer("obs_std", torch.as_tensor(policy.obs_std))
+                self.clip_obs = float(policy.clip_obs)
+            self.register_buffer("action_low", torch.as_tensor(policy.action_low))
+            self.register_buffer("action_high", torch.as_tensor(policy.action_high))
+            self.omega_min = float(np.float32(policy.omega_min_rad_s))
+            self.omega_span = float(np.float32(policy.omega_max_rad_s) - np.float32(policy.omega_min_rad_s))
+            self.residual_history = policy.residual_history
+
+        def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            x = obs
+            if self.normalize:
+                x = torch.clamp((x - self.obs_mean) / self.obs_std, -self.clip_obs, self.clip_obs)
+            mean = self.action_net(self.policy_net(self.features(x)))
+            if self.residual_history:  # as HoverPolicy.history_mean
+                k = self.residual_history
+                mean = mean + obs[:, policy.obs_size - 4 * k :].reshape(-1, k, 4).mean(dim=1)
+            action = torch.minimum(torch.maximum(mean, self.action_low), self.action_high)
+            u = torch.clamp(action, -1.0, 1.0)
+            return action, self.omega_min + (u + 1.0) * 0.5 * self.omega_span
+
+    return DeployedPolicy().eval()
+
+
+def write_onnx(policy: ExportedPolicy, path: str | Path) -> Path:
+    """Export :func:`onnx_module` with ``torch.onnx.export`` (the dynamo-based exporter), batch size dynamic."""
+    import torch
+
+    check_onnx_installed()
+    path = Path(path)
+    module = onnx_module(policy)
+    example = torch.zeros((2, policy.obs_size), dtype=torch.float32)
+    batch = torch.export.Dim("batch")
+    # The exporter logs that torchvision's operators are skipped and warns about its own internals: quiet them.
+    exporter_log = logging.getLogger("torch.onnx")
+    level = exporter_log.level
+    exporter_log.setLevel(logging.ERROR)
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        program = torch.onnx.export(
+            module,
+            (example,),
+            input_names=["obs"],
+            output_names=["action", "motor_speeds_rad_s"],
+            dynamic_shapes={"obs": {0: batch}},
+            opset_version=ONNX_OPSET,
+            dynamo=True,
+            external_data=False,
+            verbose=False,
+        )
+    exporter_log.setLevel(level)
+    program.save(str(path))
+    import onnx
+
+    onnx.checker.check_model(str(path), full_check=True)
+    return path
+
+
+class OnnxPolicyController:
+    """An exported ``policy.onnx`` run by onnxruntime, as a controller (observations to actions)."""
+
+    def __init__(self, path: str | Path) -> None:
+        import onnxruntime
+
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads = 1
+        options.inter_op_num_threads = 1
+        self.path = Path(path)
+        self.session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+    def outputs(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(action, motor_speeds_rad_s)`` for observations ``(n, obs_size)``."""
+        action, omega = self.session.run(None, {"obs": np.ascontiguousarray(obs, dtype=np.float32)})
+        return action, omega
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.outputs(obs)[0]
