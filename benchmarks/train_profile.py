@@ -185,6 +185,7 @@ def instrumented(profile: Profile, captured: dict[str, Any]) -> Iterator[None]:
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
     from torch.optim.optimizer import register_optimizer_step_post_hook, register_optimizer_step_pre_hook
 
+    import agents.callbacks
     import agents.train
     from agents.common import hover_policy_class
     from quadcopter_env.sb3 import QuadcopterSB3VecEnv
@@ -216,7 +217,7 @@ def instrumented(profile: Profile, captured: dict[str, Any]) -> Iterator[None]:
         (PPO, "_update_info_buffer", "info_buffer", {}),
         (PPO, "dump_logs", "logging", {}),
         (PPO, "train", "update_loss", {}),
-        (agents.train, "evaluate_controller", "evaluation", {"opaque": True}),
+        (agents.callbacks, "evaluate_controller", "evaluation", {"opaque": True}),
         (agents.train.TrainingMonitor, "checkpoint", "checkpoint", {"opaque": True}),
         (torch.Tensor, "backward", "backward", {}),
         (torch.nn.utils, "clip_grad_norm_", "grad_clip", {}),

@@ -20,6 +20,7 @@ import pytest
 import yaml
 from test_training import TINY  # the tiny training budget, one definition
 
+import agents.callbacks as callbacks_module
 import agents.train as train_module
 from agents import evaluate as evaluate_cli
 from agents import replay as replay_cli
@@ -159,7 +160,7 @@ def test_resume_below_the_steps_trained_names_that_reason(tmp_path, capsys, monk
     def interrupt(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(train_module, "evaluate_controller", interrupt)  # stopped at 1,024 of its 2,048 steps
+    monkeypatch.setattr(callbacks_module, "evaluate_controller", interrupt)  # stopped at 1,024 of its 2,048 steps
     with pytest.raises(SystemExit):
         main(tiny_argv(tmp_path, "--run-name", "half"))
     monkeypatch.undo()
@@ -252,12 +253,13 @@ def train_signalled_at(point: str, signum: int, *args: str) -> subprocess.Comple
 
 
 def test_a_ctrl_c_while_the_libraries_load_ends_the_command_in_one_line(tmp_path):
-    # -X importtime writes a line as each module is loaded: numpy is among the first of the libraries.
+    # -X importtime writes a line as each module is loaded (nested ones indented): numpy is among the first of the
+    # libraries.
     command = [sys.executable, "-X", "importtime", "-m", "agents.train", *tiny_argv(tmp_path)]
     proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         for line in proc.stderr:
-            if line.rstrip().endswith("| numpy"):
+            if line.rpartition("|")[2].strip() == "numpy":
                 break
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=300)

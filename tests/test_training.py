@@ -13,6 +13,7 @@ import pytest
 import torch
 import yaml
 
+import agents.callbacks as callbacks_module
 import agents.train as train_module
 from agents.common import (
     DEFAULT_CONFIG,
@@ -337,7 +338,7 @@ def test_ctrl_c_saves_the_latest_model_and_exits_with_130(tmp_path, monkeypatch,
     def interrupt(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(train_module, "evaluate_controller", interrupt)  # Ctrl-C at the first evaluation
+    monkeypatch.setattr(callbacks_module, "evaluate_controller", interrupt)  # Ctrl-C at the first evaluation
     with pytest.raises(SystemExit) as exit_info:
         main(tiny_argv(tmp_path, "--run-name", "c"))
     assert exit_info.value.code == 130

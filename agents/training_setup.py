@@ -1,0 +1,103 @@
+"""What PPO trains on and with, built from a validated config: the seeds and stop threshold checked, the SB3
+VecEnv, the PPO model and its learning-rate schedule, and the model being trained as a controller."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+from agents.common import LearningRateSchedule, policy_arguments
+from agents.evaluate import EVAL_SEED, MAX_SUITE_EPISODES, ROBUST_SEED, THROWN_SEED, VALIDATION_SEED, HoverCriterion
+from agents.policies import Controller
+from quadcopter_env.env import EnvSettings
+from quadcopter_env.sb3 import make_sb3_vec_env
+from quadcopter_env.tasks import hover_action
+
+#: PPO keyword arguments taken from the config as they are.
+PPO_KEYS = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef")
+
+
+def check_seed(seed: int, n_envs: int, eval_episodes: int) -> None:
+    """Training envs are seeded ``seed .. seed + n_envs - 1``: keep them clear of the evaluation seeds."""
+    ranges = {
+        "EVAL_SEED": (EVAL_SEED, EVAL_SEED + MAX_SUITE_EPISODES),
+        "VALIDATION_SEED": (VALIDATION_SEED, VALIDATION_SEED + max(100, eval_episodes)),
+        "ROBUST_SEED": (ROBUST_SEED, ROBUST_SEED + MAX_SUITE_EPISODES),
+        "THROWN_SEED": (THROWN_SEED, THROWN_SEED + MAX_SUITE_EPISODES),
+    }
+    if seed < 0:
+        raise ValueError(f"seed must be >= 0, got {seed}")
+    for name, (lo, hi) in ranges.items():
+        if seed < hi and lo < seed + n_envs:
+            raise ValueError(
+                f"training seed {seed} seeds envs {seed}..{seed + n_envs - 1}, which overlaps the {name} "
+                f"episodes {lo}..{hi - 1}: choose a seed below {EVAL_SEED - n_envs}"
+            )
+
+
+def check_config(config: Mapping[str, Any]) -> None:
+    """Fail before training on what only shows at run time: the env keywords, seeds and stop threshold."""
+    EnvSettings.from_kwargs(**config["env"])
+    check_seed(int(config.get("seed", 0)), config["n_envs"], config.get("eval_episodes", 100))
+    stop_successes(config)
+
+
+def stop_successes(config: Mapping[str, Any]) -> int:
+    """Successes of a periodic evaluation at which ``--stop-at-criterion`` stops (``stop_successes``).
+
+    At least what the criterion asks (95 of 100). A margin above it pays: the first evaluation to reach 95
+    was partly lucky in its 100 start states, and the stopped policy must hover on fresh ones too.
+    """
+    episodes = int(config.get("eval_episodes", 100))
+    required = HoverCriterion().required_successes(episodes)
+    value = int(config.get("stop_successes", required))
+    if not required <= value <= episodes:
+        raise ValueError(
+            f"stop_successes must lie between the criterion's {required} and eval_episodes ({episodes}), got {value}"
+        )
+    return value
+
+
+def make_training_env(config: Mapping[str, Any], seed: int) -> Any:
+    """The SB3 VecEnv PPO trains on: the native vector env, a monitor, and ``VecNormalize``."""
+    venv = VecMonitor(make_sb3_vec_env(config["n_envs"], seed=seed, **config["env"]))
+    normalize = {"norm_obs": False, "norm_reward": False, **config.get("normalize", {})}
+    return VecNormalize(venv, gamma=config.get("gamma", 0.99), **normalize)
+
+
+def build_model(config: Mapping[str, Any], venv: Any, seed: int) -> Any:
+    """A new PPO model for ``venv`` from a validated config."""
+    params = EnvSettings.from_kwargs(**config["env"]).params
+    initial_action = hover_action(params.omega_hover, params.omega_min, params.omega_max)
+    policy, policy_kwargs = policy_arguments(config, initial_action)
+    return PPO(
+        policy,
+        venv,
+        learning_rate=learning_rate_schedule(config),
+        max_grad_norm=config.get("max_grad_norm", 0.5),
+        policy_kwargs=policy_kwargs,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+        **{k: config[k] for k in PPO_KEYS if k in config},
+    )
+
+
+def learning_rate_schedule(config: Mapping[str, Any]) -> LearningRateSchedule:
+    return LearningRateSchedule(float(config["learning_rate"]), config.get("learning_rate_schedule", "constant"))
+
+
+def live_controller(model: Any, venv: Any) -> Controller:
+    """The model being trained as a deterministic controller (observations normalised as in training)."""
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        if venv.norm_obs:
+            obs = venv.normalize_obs(obs)
+        actions, _ = model.predict(obs, deterministic=True)
+        return np.clip(actions, -1.0, 1.0)
+
+    return act
