@@ -250,15 +250,24 @@ def apply_overrides(config: Mapping[str, Any], items: Sequence[str], source: str
             value = yaml.safe_load(text)
         except yaml.YAMLError as err:
             raise ValueError(f"{source} {item!r}: the value is not valid YAML ({err})") from err
-        *parents, leaf = key.split(".")
-        node = config
-        for part in parents:
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise ValueError(f"{source} {item!r}: {part!r} is not a mapping, so it has no key {leaf!r}")
-            node = child
-        node[leaf] = value
+        try:
+            set_dotted_key(config, key, value)
+        except ValueError as err:
+            raise ValueError(f"{source} {item!r}: {err}") from None
     return validate_config(config, source=f"the config after {source} overrides")
+
+
+def set_dotted_key(config: dict[str, Any], key: str, value: Any) -> None:
+    """Set ``key`` of ``config`` in place, a dotted key reaching into mappings (``policy_kwargs.log_std_init``;
+    missing ones are made); ``ValueError`` if a part of the way is not a mapping."""
+    *parents, leaf = key.split(".")
+    node = config
+    for part in parents:
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ValueError(f"{part!r} is not a mapping, so it has no key {leaf!r}")
+        node = child
+    node[leaf] = value
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -88,19 +88,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from agents.common import (
-    DEFAULT_CONFIG,
-    atomic_write_text,
-    check_parent_folder,
-)
-from agents.sweep_plan import (
-    DEFAULT_SWEEP,
-    Plan,
-    SweepConfigError,
-    parse_seeds,
-    plan_study,
-    plan_sweep,
-)
+from agents.common import DEFAULT_CONFIG, atomic_write_text, check_parent_folder
+from agents.sweep_plan import DEFAULT_SWEEP, Plan, SweepConfigError, parse_seeds, plan_study, plan_sweep
 from agents.sweep_tables import distribution, report_study, report_sweep
 from agents.sweep_trial import UNMET_S, failure_penalty, median_objective, objective, objective_note
 from agents.sweep_tune import LOCAL_OBJECT_STORE_BYTES, require_ray, run_tune, start_ray

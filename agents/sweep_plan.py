@@ -12,11 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.common import (
-    apply_overrides,
-    load_config,
-    validate_config,
-)
+from agents.common import apply_overrides, load_config, set_dotted_key, validate_config
 from quadcopter_env.params import CONFIG_DIR, read_yaml_mapping
 
 #: The shipped sweep config.
@@ -77,14 +73,10 @@ def with_values(config: Mapping[str, Any], values: Mapping[str, Any], source: st
     """``config`` with each dotted key of ``values`` set (``policy_kwargs.log_std_init``), validated."""
     config = copy.deepcopy(dict(config))
     for key, value in values.items():
-        *parents, leaf = key.split(".")
-        node = config
-        for part in parents:
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise SweepConfigError(f"{source}: {part!r} is not a mapping, so it has no key {leaf!r}")
-            node = child
-        node[leaf] = plain_value(value)
+        try:
+            set_dotted_key(config, key, plain_value(value))
+        except ValueError as err:
+            raise SweepConfigError(f"{source}: {err}") from None
     return validate_config(config, source=source)
 
 

@@ -13,11 +13,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.common import (
-    atomic_write_text,
-    load_config,
-    read_json_document,
-)
+from agents.common import atomic_write_text, load_config, read_json_document
 from agents.evaluate import HoverCriterion
 from agents.sweep_plan import Plan, trial_seeds
 from agents.sweep_trial import UNMET_S, objective_note

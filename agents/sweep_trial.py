@@ -9,9 +9,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from agents.common import (
-    load_config,
-)
+from agents.common import load_config
 from agents.evaluate import EVAL_SEED, evaluate_controller, metrics_document, write_metrics
 from agents.sweep_plan import Plan, plain_value, trial_seeds, with_values
 
