@@ -17,14 +17,16 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Iterator, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from agents.policies import Controller
-from quadcopter_env.simulator import VectorStepOut
 from quadcopter_env.tasks import hover_action
 from quadcopter_env.vector_env import QuadcopterVectorEnv
+
+if TYPE_CHECKING:
+    from quadcopter_env.simulator import VectorStepOut
 
 
 @dataclasses.dataclass(frozen=True)
