@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from quadcopter_env._batch import apply_rows
-from quadcopter_env.params import (
+from quadcopter_env.layout import (
     P_ARM,
     P_G,
     P_IXX,
@@ -41,8 +41,10 @@ from quadcopter_env.params import (
     P_TAU_UP,
     P_WMAX,
     P_WMIN,
-    QuadParams,
+    STATE,
+    STATE_SIZE,
 )
+from quadcopter_env.params import QuadParams
 from quadcopter_env.rotations import (
     body_rates_from_euler_rates,
     euler_from_quat,
@@ -50,8 +52,7 @@ from quadcopter_env.rotations import (
     quat_from_euler,
 )
 
-STATE_SIZE = 13
-P_N, V_N, Q_NC, W_C = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
+P_N, V_N, Q_NC, W_C = STATE["p_N"], STATE["v_N"], STATE["q_NC"], STATE["w_C"]
 
 
 @njit(cache=True, inline="always")
@@ -293,6 +294,66 @@ def _lag_wrench_t(u0: float, u1: float, u2: float, u3: float, c: tuple) -> tuple
 
 
 @njit(cache=True, inline="always")
+def lag_constants_t(p: np.ndarray, dist: np.ndarray) -> tuple:
+    """The per-period constants of :func:`_lag_wrench_t` for the model row ``p`` and the disturbance ``dist``."""
+    m, L = p[P_MASS], p[P_ARM]
+    if p[P_IXX] == 0.0:
+        i_x = i_y = 0.5 * m * L * L
+        i_z = m * L * L
+    else:
+        i_x, i_y, i_z = p[P_IXX], p[P_IYY], p[P_IZZ]
+    x_layout = p[P_LAYOUT_X] != 0.0
+    k = p[P_K]
+    return (
+        p[P_WMIN], p[P_WMAX], k, p[P_KT], k * L * (_SQRT_HALF if x_layout else 1.0), x_layout,
+        1.0 / m, 1.0 / i_x, 1.0 / i_y, 1.0 / i_z,
+        (i_z - i_y) / i_x, (i_z - i_x) / i_y, (i_y - i_x) / i_z, p[P_G],
+        dist[3], dist[4], dist[5], dist[0] / m, dist[1] / m, dist[2] / m,
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def lag_begin_t(omega: np.ndarray, cmd: np.ndarray, p: np.ndarray, h: float, c: tuple) -> tuple:
+    """The motors ``omega`` (rad/s) setting out towards ``cmd`` over RK4 steps of ``h`` s: one flat tuple of
+    the commands, each motor's decay per half step, its distance to the command, then the wrench now (``c``:
+    :func:`lag_constants_t`), for :func:`lag_substep_t` (flat floats: Numba's parallel analysis takes those)."""
+    c0, c1, c2, c3 = cmd[0], cmd[1], cmd[2], cmd[3]
+    # exp(-(h/2) / tau): the decay over half an RK4 step, rising or falling per motor.
+    r_up, r_down = math.exp(-0.5 * h / p[P_TAU_UP]), math.exp(-0.5 * h / p[P_TAU_DOWN])
+    r0 = r_up if c0 > omega[0] else r_down
+    r1 = r_up if c1 > omega[1] else r_down
+    r2 = r_up if c2 > omega[2] else r_down
+    r3 = r_up if c3 > omega[3] else r_down
+    e0, e1, e2, e3 = omega[0] - c0, omega[1] - c1, omega[2] - c2, omega[3] - c3
+    start = _lag_wrench_t(c0 + e0, c1 + e1, c2 + e2, c3 + e3, c)
+    return (c0, c1, c2, c3, r0, r1, r2, r3, e0, e1, e2, e3) + start  # noqa: RUF005 (Numba)
+
+
+@njit(cache=True, inline="always")
+def lag_substep_t(x: np.ndarray, c: tuple, lag: tuple, h: float) -> tuple:
+    """One RK4 step of ``h`` s of the state ``x`` (in place) with the motors of ``lag`` (:func:`lag_begin_t`)
+    on their way; returns ``lag`` at the step's end."""
+    c0, c1, c2, c3, r0, r1, r2, r3 = lag[0], lag[1], lag[2], lag[3], lag[4], lag[5], lag[6], lag[7]
+    e0, e1, e2, e3 = lag[8] * r0, lag[9] * r1, lag[10] * r2, lag[11] * r3
+    wr_half = _lag_wrench_t(c0 + e0, c1 + e1, c2 + e2, c3 + e3, c)
+    e0, e1, e2, e3 = e0 * r0, e1 * r1, e2 * r2, e3 * r3
+    wr_end = _lag_wrench_t(c0 + e0, c1 + e1, c2 + e2, c3 + e3, c)
+    s = _load(x)
+    k1 = derivative_t(s, lag[12:])
+    k2 = derivative_t(_axpy(s, 0.5 * h, k1), wr_half)
+    k3 = derivative_t(_axpy(s, 0.5 * h, k2), wr_half)
+    k4 = derivative_t(_axpy(s, h, k3), wr_end)
+    _rk4_stage_update(x, s, h, k1, k2, k3, k4)
+    return (c0, c1, c2, c3, r0, r1, r2, r3, e0, e1, e2, e3) + wr_end  # noqa: RUF005 (Numba)
+
+
+@njit(cache=True, inline="always")
+def lag_speeds_t(lag: tuple) -> tuple[float, float, float, float]:
+    """The motor speeds (rad/s) of ``lag`` (:func:`lag_begin_t`) now."""
+    return lag[0] + lag[8], lag[1] + lag[9], lag[2] + lag[10], lag[3] + lag[11]
+
+
+@njit(cache=True, inline="always")
 def rk4_motor_s(
     x: np.ndarray, omega: np.ndarray, cmd: np.ndarray, p: np.ndarray, dist: np.ndarray, h: float, substeps: int
 ) -> None:
@@ -304,42 +365,11 @@ def rk4_motor_s(
     The motor speeds are therefore evaluated exactly at the RK4 stage times, and the body is RK4 of the
     augmented ODE with that time-varying wrench.
     """
-    m, L = p[P_MASS], p[P_ARM]
-    if p[P_IXX] == 0.0:
-        i_x = i_y = 0.5 * m * L * L
-        i_z = m * L * L
-    else:
-        i_x, i_y, i_z = p[P_IXX], p[P_IYY], p[P_IZZ]
-    x_layout = p[P_LAYOUT_X] != 0.0
-    k = p[P_K]
-    c = (
-        p[P_WMIN], p[P_WMAX], k, p[P_KT], k * L * (_SQRT_HALF if x_layout else 1.0), x_layout,
-        1.0 / m, 1.0 / i_x, 1.0 / i_y, 1.0 / i_z,
-        (i_z - i_y) / i_x, (i_z - i_x) / i_y, (i_y - i_x) / i_z, p[P_G],
-        dist[3], dist[4], dist[5], dist[0] / m, dist[1] / m, dist[2] / m,
-    )  # fmt: skip
-    c0, c1, c2, c3 = cmd[0], cmd[1], cmd[2], cmd[3]
-    # exp(-(h/2) / tau): the decay over half an RK4 step, rising or falling per motor.
-    r_up, r_down = math.exp(-0.5 * h / p[P_TAU_UP]), math.exp(-0.5 * h / p[P_TAU_DOWN])
-    r0 = r_up if c0 > omega[0] else r_down
-    r1 = r_up if c1 > omega[1] else r_down
-    r2 = r_up if c2 > omega[2] else r_down
-    r3 = r_up if c3 > omega[3] else r_down
-    e0, e1, e2, e3 = omega[0] - c0, omega[1] - c1, omega[2] - c2, omega[3] - c3
-    wr_start = _lag_wrench_t(c0 + e0, c1 + e1, c2 + e2, c3 + e3, c)
+    c = lag_constants_t(p, dist)
+    lag = lag_begin_t(omega, cmd, p, h, c)
     for _ in range(substeps):
-        e0, e1, e2, e3 = e0 * r0, e1 * r1, e2 * r2, e3 * r3
-        wr_half = _lag_wrench_t(c0 + e0, c1 + e1, c2 + e2, c3 + e3, c)
-        e0, e1, e2, e3 = e0 * r0, e1 * r1, e2 * r2, e3 * r3
-        wr_end = _lag_wrench_t(c0 + e0, c1 + e1, c2 + e2, c3 + e3, c)
-        s = _load(x)
-        k1 = derivative_t(s, wr_start)
-        k2 = derivative_t(_axpy(s, 0.5 * h, k1), wr_half)
-        k3 = derivative_t(_axpy(s, 0.5 * h, k2), wr_half)
-        k4 = derivative_t(_axpy(s, h, k3), wr_end)
-        _rk4_stage_update(x, s, h, k1, k2, k3, k4)
-        wr_start = wr_end
-    omega[0], omega[1], omega[2], omega[3] = c0 + e0, c1 + e1, c2 + e2, c3 + e3
+        lag = lag_substep_t(x, c, lag, h)
+    omega[0], omega[1], omega[2], omega[3] = lag_speeds_t(lag)
 
 
 @njit(cache=True)

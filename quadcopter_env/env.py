@@ -6,6 +6,7 @@ import dataclasses
 import math
 import numbers
 import sys
+import types
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar
@@ -13,27 +14,32 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
+from quadcopter_env import actuators
 from quadcopter_env._checks import positive_integer, real_number
 from quadcopter_env._first_use import announce_compilation
-from quadcopter_env.params import COLUMNS, FIELDS, P_IXX, P_IYY, P_IZZ, QuadParams, resolve_params
+from quadcopter_env.layout import (
+    C_MAX_STEPS,
+    C_TASK,
+    CONSTANTS,
+    P_IXX,
+    P_IYY,
+    P_IZZ,
+    W_OMEGA,
+    W_TERMS,
+    Layout,
+    observation_low,
+    vehicle_width,
+)
+from quadcopter_env.params import COLUMNS, FIELDS, QuadParams, resolve_params
 from quadcopter_env.realism import KEYWORDS as REALISM_KEYWORDS
 from quadcopter_env.realism import V_DIST, V_HOVER_ACTION, V_MOTOR, V_OMEGA_HOVER, RealismSettings
+from quadcopter_env.registration import TASKS
 from quadcopter_env.rotations import (
     body_rates_from_euler_rates_s,
     euler_from_quat_s,
     quat_from_euler_s,
 )
-from quadcopter_env.simulator import (
-    W_CODE,
-    W_MAX_STEPS,
-    W_OMEGA,
-    WORK_SIZE,
-    compiled_entry,
-    next_double_address,
-    single_constants,
-    single_reset_kernel,
-    single_step_kernel,
-)
+from quadcopter_env.simulator import compiled_entry, compose, next_double_address
 from quadcopter_env.tasks import (
     REWARD_TERMS,
     TERMINATION_REASONS,
@@ -97,12 +103,17 @@ class EnvSettings:
         episode_seconds: float = 10.0,
         reward_weights: RewardWeights | Mapping[str, float] | None = None,
         allow_coarse_rk4: bool = False,
+        task: str = "hover",
         **task_kwargs: Any,
     ) -> EnvSettings:
-        """Build settings from the env's constructor keywords (task keywords go to :class:`HoverTask`, realism
-        keywords to :class:`~quadcopter_env.realism.RealismSettings`)."""
+        """Build settings from the env's constructor keywords (``task`` names a registered task, its keywords
+        go to its settings class, :class:`HoverTask` by default; realism keywords to
+        :class:`~quadcopter_env.realism.RealismSettings`)."""
+        if not isinstance(task, str) or task not in TASKS:
+            raise ValueError(f"task must be one of {', '.join(map(repr, TASKS))}, got {task!r}")
+        component = TASKS[task]
         realism = {key: task_kwargs.pop(key) for key in REALISM_KEYWORDS if key in task_kwargs}
-        fields = {f.name for f in dataclasses.fields(HoverTask)}
+        fields = {f.name for f in dataclasses.fields(component.SETTINGS)}
         unknown = sorted(set(task_kwargs) - fields)
         if unknown:
             known = ", ".join(
@@ -113,6 +124,7 @@ class EnvSettings:
                     "episode_seconds",
                     "reward_weights",
                     "allow_coarse_rk4",
+                    "task",
                     *sorted(fields),
                     *REALISM_KEYWORDS,
                 ]
@@ -123,8 +135,8 @@ class EnvSettings:
             control_hz=control_hz,
             substeps=substeps,
             episode_seconds=episode_seconds,
-            task=HoverTask(**task_kwargs),
-            reward_weights=RewardWeights.from_any(reward_weights),
+            task=component.SETTINGS(**task_kwargs),
+            reward_weights=component.WEIGHTS.from_any(reward_weights),
             allow_coarse_rk4=allow_coarse_rk4,
             realism=RealismSettings.from_kwargs(**realism),
         )
@@ -139,20 +151,39 @@ class EnvSettings:
         """Control steps after which an episode is truncated."""
         return max(1, round(self.episode_seconds * self.control_hz))
 
-    def kernel_arrays(self, n: int) -> dict[str, np.ndarray]:
-        """The read-only arrays the step kernel takes for ``n`` vehicles."""
-        return {
-            "params": self.params.as_array(n),
-            "options": self.realism.options_array(self.params, self.dt),
-            "target": np.tile(self.task.target_N, (n, 1)),
-            "weights": self.reward_weights.as_array(),
-            "limits": self.task.limits(),
-        }
+    @property
+    def task_component(self) -> types.ModuleType:
+        """The task's compiled component: the module of the task's settings class (:mod:`quadcopter_env.tasks`)."""
+        return sys.modules[type(self.task).__module__]
+
+    @property
+    def actuator_component(self) -> types.ModuleType:
+        """The actuator's compiled component (:mod:`quadcopter_env.actuators`: motor speeds)."""
+        return actuators
+
+    def constants(self, max_steps: int) -> np.ndarray:
+        """The kernels' constants row (:data:`~quadcopter_env.layout.CONSTANTS`, then the task's and the
+        actuator's rows), with the nominal model of vehicle 0 and the step budget ``max_steps``."""
+        task = self.task_component
+        row = CONSTANTS.pack(
+            np.zeros(C_TASK + task.ROW_SIZE + self.actuator_component.ROW_SIZE),
+            h_s=self.dt / self.substeps,
+            substeps=self.substeps,
+            max_steps=max_steps,
+            options=self.realism.options_array(self.params, self.dt),
+            params=self.params.as_array()[0],
+        )
+        row[C_TASK : C_TASK + task.ROW_SIZE] = task.row(self.task, self.reward_weights)
+        return row
 
     def vehicle_rows(self, n: int) -> np.ndarray:
         """The ``(n, W)`` vehicle rows of the kernels (``V_*`` columns) for the nominal model, motors at hover."""
-        p = self.params
-        rows = np.zeros((n, self.realism.vehicle_width))
+        p, r = self.params, self.realism
+        width = vehicle_width(
+            r.measurement_size, r.observation_delay_steps, r.action_history, self.task_component.STATE_SIZE,
+            self.actuator_component.STATE_SIZE,
+        )  # fmt: skip
+        rows = np.zeros((n, width))
         rows[:, : len(COLUMNS)] = p.as_array(n)
         rows[:, V_HOVER_ACTION] = hover_action(p.omega_hover, p.omega_min, p.omega_max)
         rows[:, V_OMEGA_HOVER] = p.omega_hover
@@ -160,9 +191,14 @@ class EnvSettings:
         return rows
 
     @property
+    def observation_layout(self) -> Layout:
+        """The observation's blocks (:func:`quadcopter_env.layout.observation_layout`) with the task's."""
+        return self.realism.observation_layout_with(self.task_component.OBSERVATION)
+
+    @property
     def obs_size(self) -> int:
         """Length of one observation."""
-        return self.realism.obs_size
+        return self.observation_layout.size
 
     def start_state(self, rng: np.random.Generator, options: Mapping[str, Any] | None) -> np.ndarray:
         """A start state: drawn from the task's start distribution, then overridden by ``reset`` options.
@@ -413,13 +449,15 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     | Keyword                 | Default              | Meaning                                               |
     |-------------------------|----------------------|-------------------------------------------------------|
-    | model                   | ``"crazyflie"``      | preset (``"crazyflie"``, ``"seed"``), YAML path, QuadParams |
+    | model                   | ``"crazyflie"``      | preset (``"crazyflie"``, ``"cf2x"``, ``"seed"``), YAML |
+    |                         |                      | path, or QuadParams                                   |
     | control_hz              | 100.0                | control rate (Hz)                                     |
     | substeps                | None (4 at 100 Hz)   | RK4 steps per control period; None: the fewest within |
     |                         |                      | MAX_RK4_STEP_S; more may be given, fewer are refused  |
     | allow_coarse_rk4        | False                | True: accept fewer substeps (larger error), e.g. one  |
     |                         |                      | RK4 step per control step for a comparison            |
     | episode_seconds         | 10.0                 | episode length before truncation (s)                  |
+    | task                    | ``"hover"``          | a registered task (docs/extending.md); its keywords follow |
     | target_N                | (0, 0, 1)            | target position (m, N)                                |
     | max_tilt_rad            | 1.0                  | tilt that terminates (rad), in (0, pi/2); up to pi    |
     |                         |                      | (never) with a non-Euler observation                  |
@@ -484,21 +522,22 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": self.settings.control_hz}
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
-        self.observation_space = observation_space(self.settings.realism)
+        self.observation_space = observation_space(self.settings.realism, self.settings.task_component.OBSERVATION)
 
         s = self.settings
-        self._kernel = s.kernel_arrays(1)
+        self._kernels = compose(s.task_component, s.actuator_component)
+        self._constants = s.constants(s.max_steps)
         self._vehicle = s.vehicle_rows(1)
-        self._h = s.dt / s.substeps
-        k = self._kernel
-        self._constants = single_constants(
-            self._h, s.substeps, k["target"][0], k["limits"], k["weights"], k["options"], s.task.start_ranges(),
-            k["params"],
-        )  # fmt: skip
         self._x = np.zeros((1, 13))
-        self._work = np.zeros(WORK_SIZE)  # W_* columns: clipped action, reward terms, reward, motor speeds
+        self._work = np.zeros(W_TERMS + s.task_component.NUM_TERMS)  # W_* columns, then the reward terms
         self._obs_size = s.obs_size
         self._set_max_steps(s.max_steps)
+        task = s.task_component
+        self._reasons = task.TERMINATION_REASONS
+        # The reward terms' info keys of a task other than hover (whose info step() spells out), else None.
+        keys = tuple(f"reward_{name}" for name in task.REWARD_TERMS)
+        self._term_keys = None if keys == _INFO_KEYS[: len(keys)] and task.NUM_TERMS == 8 else keys
+        self._reset_info = {**dict.fromkeys(keys, 0.0), "state": None, "motor_speeds_rad_s": None, "termination": ""}
         self._rng_states = np.zeros(1, dtype=np.uintp)
         self._next_double: int | None = None  # the generator's C function, set by _bind_rng
         self._bound: Any = None  # the bit generator the kernels draw from
@@ -528,7 +567,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     def _set_max_steps(self, steps: int) -> None:
         """The episode's step budget, which the step kernel compares its step count with."""
         self._max_steps = steps
-        self._work[W_MAX_STEPS] = steps
+        self._constants[C_MAX_STEPS] = steps
 
     @property
     def params(self) -> QuadParams:
@@ -557,10 +596,11 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self._bind_rng()
         obs, state, omega = _empty(self._obs_size, _F32), _empty(13), _empty(4)
         if self._reset_kernel is None:
-            self._reset_kernel = compiled_entry(single_reset_kernel, draw, *self._kernel_state(), obs, state, omega)
+            reset = self._kernels.single_reset
+            self._reset_kernel = compiled_entry(reset, draw, *self._kernel_state(), obs, state, omega)
         self._reset_kernel(draw, *self._kernel_state(), obs, state, omega)
         self._was_reset = True
-        info = _RESET_INFO.copy()  # the keys of a step's info, in order
+        info = self._reset_info.copy()  # the keys of a step's info, in order
         info["state"], info["motor_speeds_rad_s"] = state, omega  # this call's own arrays, as a step's
         if self._extra_info:
             self._add_realism_info(info)
@@ -577,15 +617,17 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         obs, state, omega = _empty(self._obs_size, _F32), _empty(13), _empty(4)
         # The kernel counts the episode's steps (truncated once they reach the budget). The arguments are
         # spelled out: a fifth faster to pass than *self._kernel_state().
-        code, truncated, reward, alive, position, velocity, attitude, yaw, body_rate, effort, crash = kernel(
+        result = kernel(
             action, self._x, self._vehicle, self._constants, self._work, self._next_double, self._rng_states, obs,
             state, omega,
         )  # fmt: skip
+        if self._term_keys is not None:
+            return self._step_result(given, result, obs, state, omega)
+        code, truncated, reward, alive, position, velocity, attitude, yaw, body_rate, effort, crash = result
         if code < 0:
-            check_action_shape(given, (4,))  # raises if the length is wrong
-            raise ValueError(f"action must be finite, got {given!r}")
-        # One dict display in _INFO_KEYS order (inline: a call costs as much as a third of building it; a
-        # copy of a template and 11 assignments, 60% more).
+            self._refuse(given)
+        # The hover task's info: one dict display in _INFO_KEYS order (inline: a call costs as much as a
+        # third of building it; a copy of a template and 11 assignments, 60% more).
         info = {
             "reward_alive": alive,
             "reward_position": position,
@@ -603,6 +645,25 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             self._add_realism_info(info)
         return obs, reward, code != 0, truncated, info
 
+    def _step_result(
+        self, given: Any, result: tuple[Any, ...], obs: np.ndarray, state: np.ndarray, omega: np.ndarray
+    ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """:meth:`step`'s result for a task other than hover, whose reward terms it names from the task."""
+        code, truncated, reward = result[0], result[1], result[2]
+        if code < 0:
+            self._refuse(given)
+        info = dict(zip(self._term_keys, result[3:], strict=True))
+        info["state"], info["motor_speeds_rad_s"] = state, omega
+        info["termination"] = self._reasons[code]
+        if self._extra_info:
+            self._add_realism_info(info)
+        return obs, reward, code != 0, truncated, info
+
+    @staticmethod
+    def _refuse(given: Any) -> None:
+        check_action_shape(given, (4,))  # raises if the length is wrong
+        raise ValueError(f"action must be finite, got {given!r}")
+
     def _step_kernel_for(self, action: Any) -> tuple[np.ndarray, Any]:
         """The action as the kernel takes it (a float32 or float64 ``(4,)`` array, else a new float64 one, or
         a ``ValueError`` saying why not) and the step kernel compiled for its dtype; before the first step
@@ -617,7 +678,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             # Typed for any strides and writeable: one entry serves views and read-only actions too (read only).
             example = any_strides_example((4,), action.dtype)
             outputs = (np.empty(self._obs_size, dtype=np.float32), np.empty(13), np.empty(4))
-            kernel = compiled_entry(single_step_kernel, example, *self._kernel_state(), *outputs)
+            kernel = compiled_entry(self._kernels.single_step, example, *self._kernel_state(), *outputs)
             self._step_kernels[action.dtype] = kernel
         return action, kernel
 
@@ -646,7 +707,12 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         state = self.__dict__.copy()
         state["_next_double"] = None  # C addresses are per process: bound again on the next reset or step
         state["_step_kernels"], state["_reset_kernel"] = {}, None  # machine code: resolved again when used
+        state["_kernels"] = None  # the dispatchers: composed again on unpickling
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._kernels = compose(self.settings.task_component, self.settings.actuator_component)
 
     def render(self) -> np.ndarray | None:
         """With ``render_mode="rgb_array"``: the current state drawn without a display, ``(H, W, 3)`` uint8."""
@@ -654,7 +720,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             return None
         from quadcopter_env.render import render_frame
 
-        return render_frame(self._x[0], self._work[W_OMEGA:W_CODE], self.params, self.settings.task)
+        return render_frame(self._x[0], self._work[W_OMEGA : W_OMEGA + 4], self.params, self.settings.task)
 
 
 _INFO_KEYS = (*(f"reward_{name}" for name in REWARD_TERMS), "state", "motor_speeds_rad_s", "termination")
@@ -664,17 +730,7 @@ _empty, _F32 = np.empty, np.dtype(np.float32)
 _F64 = np.dtype(np.float64)
 
 
-#: A reset's info, but for its new state and motor speed arrays: no reward, no termination.
-_RESET_INFO: dict[str, Any] = {
-    **dict.fromkeys(_INFO_KEYS, 0.0),
-    "state": None,
-    "motor_speeds_rad_s": None,
-    "termination": "",
-}
-_OBS_LOW = np.array([-np.pi, -np.pi / 2, -np.pi] + [-np.inf] * 9, dtype=np.float32)
-
-
-def observation_space(realism: RealismSettings | None = None) -> gym.spaces.Box:
+def observation_space(realism: RealismSettings | None = None, task: Layout | None = None) -> gym.spaces.Box:
     """The observation space of one vehicle.
 
     Euler angles are bounded by their branch and rotation-matrix entries by 1 (without noise, which may
@@ -682,16 +738,9 @@ def observation_space(realism: RealismSettings | None = None) -> gym.spaces.Box:
     space; the rest is unbounded.
     """
     realism = realism or RealismSettings()
-    low = np.full(realism.obs_size, -np.inf, dtype=np.float32)
     noisy = realism.observation_noise is not None
-    if realism.observation == "euler" and not noisy:
-        low[:12] = _OBS_LOW
-    elif realism.observation == "rotation_matrix" and not noisy:
-        low[:9] = -1.0
-    low[realism.measurement_size :] = -1.0
-    if realism.position_error_integral is not None:
-        size = realism.measurement_size
-        low[size : size + realism.integral_size] = -realism.position_error_integral
+    layout = realism.observation_layout if task is None else realism.observation_layout_with(task)
+    low = observation_low(layout, noisy, realism.position_error_integral)
     return gym.spaces.Box(low, -low, dtype=np.float32)
 
 

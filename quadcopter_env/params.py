@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from quadcopter_env.layout import P_IXX, P_IZZ, P_LAYOUT_X, PARAMS
+
 #: Field order of the packed parameter array handed to the compiled kernels.
 FIELDS: tuple[str, ...] = (
     "mass",
@@ -28,12 +30,10 @@ FIELDS: tuple[str, ...] = (
     "motor_tau_up_s",
     "motor_tau_down_s",
 )
-#: Columns of a packed row: the fields, then the inertia (0: the point mass of m and L) and the layout.
-COLUMNS: tuple[str, ...] = (*FIELDS, "inertia_xx", "inertia_yy", "inertia_zz", "layout_x")
-#: Column of each field in a packed row.
-P_MASS, P_ARM, P_G, P_K, P_KT, P_WMIN, P_WMAX, P_TAU_UP, P_TAU_DOWN, P_IXX, P_IYY, P_IZZ, P_LAYOUT_X = range(
-    len(COLUMNS)
-)
+#: Columns of a packed row (:data:`quadcopter_env.layout.PARAMS`): the fields, then the inertia (0: the point
+#: mass of m and L) and the layout.
+COLUMNS: tuple[str, ...] = PARAMS.names()
+assert COLUMNS[: len(FIELDS)] == FIELDS, "layout.PARAMS starts with the QuadParams fields, in order"
 #: Airframe layouts: '+' (motors front, left, back, right) and 'x' (the Crazyflie's M1..M4).
 LAYOUTS: tuple[str, ...] = ("plus", "x")
 

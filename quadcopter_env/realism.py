@@ -34,75 +34,60 @@ from typing import Any
 
 import numpy as np
 
-from quadcopter_env.params import COLUMNS, QuadParams
+from quadcopter_env.layout import (  # noqa: F401 (re-exported: the kernels' columns, by their old home)
+    MEASUREMENT_SIZES,
+    MEASUREMENTS,
+    O_ACCEL_LSB,
+    O_ACCEL_SIGMA,
+    O_CONTROL_DT,
+    O_DELAY,
+    O_DISTURB,
+    O_FLAGS_ANY,
+    O_FORCE_SIGMA,
+    O_GUST_DECAY,
+    O_GUST_DRIVE,
+    O_GUST_SIGMA,
+    O_GYRO_LSB,
+    O_GYRO_SIGMA,
+    O_HISTORY,
+    O_INTEGRAL_BOUND,
+    O_MEASURE_SIZE,
+    O_MODE,
+    O_NOISE,
+    O_NOISE_ORI,
+    O_NOISE_POS,
+    O_NOISE_RATE,
+    O_NOISE_VEL,
+    O_RANDOMIZE,
+    O_RANGES,
+    O_TORQUE_SIGMA,
+    OBSERVATION_MODES,
+    OPTIONS_SIZE,
+    RANDOMIZABLE,
+    V_DIST,
+    V_DIST_CONST,
+    V_GUST,
+    V_HIST_POS,
+    V_HOVER_ACTION,
+    V_INTEGRAL,
+    V_MOTOR,
+    V_OMEGA_HOVER,
+    V_RING_POS,
+    Layout,
+    observation_layout,
+    vehicle_width,
+)
+from quadcopter_env.params import QuadParams
 from quadcopter_env.sensors import SensorConfig, noise_sigmas
 
-OBSERVATION_MODES: tuple[str, ...] = ("euler", "rotation_matrix", "imu")
-#: Size of one measurement (before the action history) in each observation mode.
-MEASUREMENT_SIZES: dict[str, int] = {"euler": 12, "rotation_matrix": 18, "imu": 12}
-#: Names of the measurement entries per mode (units in the names), the env docstring repeats them.
-MEASUREMENT_NAMES: dict[str, tuple[str, ...]] = {
-    "euler": (
-        "roll_a_rad", "pitch_b_rad", "yaw_c_rad",
-        "roll_rate_a_dot_rad_s", "pitch_rate_b_dot_rad_s", "yaw_rate_c_dot_rad_s",
-        "x_error_m", "y_error_m", "z_error_m", "vx_m_s", "vy_m_s", "vz_m_s",
-    ),
-    "rotation_matrix": (
-        *(f"R_NC_{r}{c}" for r in range(3) for c in range(3)),
-        "wx_C_rad_s", "wy_C_rad_s", "wz_C_rad_s",
-        "x_error_m", "y_error_m", "z_error_m", "vx_m_s", "vy_m_s", "vz_m_s",
-    ),
-    "imu": (
-        "accel_x_C_m_s2", "accel_y_C_m_s2", "accel_z_C_m_s2",
-        "gyro_x_C_rad_s", "gyro_y_C_rad_s", "gyro_z_C_rad_s",
-        "x_error_m", "y_error_m", "z_error_m", "vx_m_s", "vy_m_s", "vz_m_s",
-    ),
-}  # fmt: skip
+#: Entries of each mode's measurement, by name (units in the names): :data:`quadcopter_env.layout.MEASUREMENTS`.
+MEASUREMENT_NAMES: dict[str, tuple[str, ...]] = {mode: m.names() for mode, m in MEASUREMENTS.items()}
 
 #: Quantities ``randomize`` can draw, each uniformly in its ``(low, high)`` per episode, in draw order.
 #: ``inertia_scale`` multiplies the nominal inertia; ``thrust_to_weight`` sets ``omega_max`` so that four
 #: motors at full speed lift that multiple of the drawn weight.
-RANDOMIZABLE: tuple[str, ...] = (
-    "mass",
-    "inertia_scale",
-    "arm_length",
-    "k_force",
-    "k_torque",
-    "motor_tau_up_s",
-    "motor_tau_down_s",
-    "thrust_to_weight",
-)
-
-# ------------------------------------------------------------------------------------------------
-# Packed columns. Options (one array per env):
-O_FLAGS_ANY = 0  # 1 when any option below is on (else the kernel takes the paper's path)
-O_DISTURB = 1  # 1 with a disturbance
-O_FORCE_SIGMA, O_TORQUE_SIGMA = 2, 3  # N, N m: per-axis sigma of the episode's constant force and torque
-O_GUST_SIGMA, O_GUST_DECAY, O_GUST_DRIVE = 4, 5, 6  # N; exp(-dt/tau); sigma sqrt(1 - decay^2)
-O_MODE = 7  # index in OBSERVATION_MODES
-O_MEASURE_SIZE, O_DELAY, O_HISTORY = 8, 9, 10
-O_NOISE = 11  # 1 with observation noise
-O_NOISE_POS, O_NOISE_ORI, O_NOISE_VEL, O_NOISE_RATE = 12, 13, 14, 15
-O_ACCEL_LSB, O_GYRO_LSB = 16, 17  # LSB per g, LSB per dps
-O_ACCEL_SIGMA, O_GYRO_SIGMA = 18, 19  # g, dps
-O_RANDOMIZE = 20  # 1 with randomisation
-O_RANGES = 21  # (low, high) pairs in RANDOMIZABLE order; NaN pairs are not drawn
-O_INTEGRAL_BOUND = O_RANGES + 2 * len(RANDOMIZABLE)  # m s: the position error integral's clip; 0 = off
-O_CONTROL_DT = O_INTEGRAL_BOUND + 1  # s: the control period the integral multiplies
-OPTIONS_SIZE = O_CONTROL_DT + 1
-
-# Vehicle rows (one per vehicle): the episode's packed QuadParams row first, so that the physics reads it
-# with the P_* columns of params.py, then the realism state; the observation buffers close the row.
-V_HOVER_ACTION = len(COLUMNS)  # action of the episode's hover speed
-V_OMEGA_HOVER = V_HOVER_ACTION + 1  # rad/s
-V_MOTOR = V_OMEGA_HOVER + 1  # 4 motor speeds (rad/s): the state of the motor lag
-V_DIST = V_MOTOR + 4  # 6 applied disturbance: force (N, frame N), torque (N m, frame C)
-V_DIST_CONST = V_DIST + 6  # 6 the episode's constant part
-V_GUST = V_DIST_CONST + 6  # 3 the gust force (N, frame N)
-V_RING_POS = V_GUST + 3  # slot of the newest measurement in the delay ring
-V_HIST_POS = V_RING_POS + 1  # slot of the newest action in the history ring
-V_INTEGRAL = V_HIST_POS + 1  # 3 the integral of the observed position error (m s, frame N)
-V_RING = V_INTEGRAL + 3  # (delay + 1) measurements, then the action history ring (K x 4 float32)
+# RANDOMIZABLE and the packed columns (O_* of the options row, V_* of the vehicle rows) are declared in
+# quadcopter_env.layout; they are re-exported here, where the options are read.
 
 
 def _number(value: Any, name: str, what: str, lower: float = 0.0, strict: bool = False) -> float:
@@ -327,14 +312,24 @@ class RealismSettings:
         return 0 if self.position_error_integral is None else 3
 
     @property
+    def observation_layout(self) -> Layout:
+        """The observation's blocks: one measurement, the position error integral, then the action history."""
+        return self.observation_layout_with(None)
+
+    def observation_layout_with(self, task: Layout | None) -> Layout:
+        """The observation's blocks with the task's (its ``OBSERVATION``) after the measurement."""
+        integral = self.position_error_integral is not None
+        return observation_layout(self.observation, integral, self.action_history, task)
+
+    @property
     def obs_size(self) -> int:
         """Observation length: one measurement, the position error integral, then the action history."""
-        return self.measurement_size + self.integral_size + 4 * self.action_history
+        return self.observation_layout.size
 
     @property
     def vehicle_width(self) -> int:
         """Columns of a vehicle row (``V_*`` and the buffers)."""
-        return V_RING + (self.observation_delay_steps + 1) * self.measurement_size + 2 * self.action_history
+        return vehicle_width(self.measurement_size, self.observation_delay_steps, self.action_history)
 
     def check_params(self, params: QuadParams) -> None:
         """Reject combinations the options cannot apply to (at construction)."""

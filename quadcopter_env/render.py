@@ -1,8 +1,9 @@
 """Software drawing of one vehicle for ``render_mode="rgb_array"``: numpy and PIL, no display, no OpenGL.
 
 A fixed pinhole camera looks at the target from a corner of the flight volume. The frame shows the ground
-grid, the target, the vehicle's shadow, its arms (the front arm red), the four rotors coloured by speed
-(blue below hover, green at hover, red above) and the thrust axis scaled by thrust over weight.
+grid, the target, the vehicle's shadow, its arms in its own layout (the front arms red), the four rotors
+coloured by speed (blue below hover, green at hover, red above) and the thrust axis scaled by thrust over
+weight.
 
 The geometry and colour functions here (:func:`rotor_positions_C`, :func:`rotor_colors`,
 :func:`thrust_over_weight`) are shared with the Rerun replay, so both pictures of a flight agree.
@@ -20,7 +21,15 @@ from quadcopter_env.params import QuadParams
 from quadcopter_env.rotations import rotmat_from_quat
 from quadcopter_env.tasks import HoverTask
 
-ROTOR_NAMES: tuple[str, ...] = ("front", "left", "back", "right")
+#: The rotors in action order on each airframe layout (:data:`~quadcopter_env.params.LAYOUTS`): '+' has them on
+#: the body axes, 'x' is the Crazyflie's M1..M4, each L/sqrt(2) off both axes (Bitcraze numbering).
+LAYOUT_ROTORS: dict[str, tuple[str, ...]] = {
+    "plus": ("front", "left", "back", "right"),
+    "x": ("M1_front_right", "M2_back_right", "M3_back_left", "M4_front_left"),
+}
+ROTOR_NAMES: tuple[str, ...] = LAYOUT_ROTORS["plus"]
+#: The rotors on the front arms, drawn red, per layout.
+FRONT_ROTORS: dict[str, tuple[int, ...]] = {"plus": (0,), "x": (0, 3)}
 
 # Colours (RGB) of the drawing.
 SKY_RGB = (228, 236, 244)
@@ -40,9 +49,13 @@ _FAST_RGB = np.array([230.0, 40.0, 40.0])
 MIN_DRAWN_ARM_FRACTION = 0.06
 
 
-def rotor_positions_C(arm_length: float) -> np.ndarray:
-    """Rotor centres (m, frame C) in the order front, left, back, right: ``+-L`` on ``c_x`` and ``c_y``."""
+def rotor_positions_C(arm_length: float, layout: str = "plus") -> np.ndarray:
+    """Rotor centres (m, frame C) in action order (:data:`LAYOUT_ROTORS`): ``+-L`` on ``c_x`` and ``c_y`` for
+    ``"plus"``; for ``"x"`` the diagonals, ``L / sqrt(2)`` off both axes."""
     L = float(arm_length)
+    if layout == "x":
+        d = L * math.sqrt(0.5)
+        return np.array([[d, -d, 0.0], [-d, -d, 0.0], [-d, d, 0.0], [d, d, 0.0]])
     return np.array([[L, 0.0, 0.0], [0.0, L, 0.0], [-L, 0.0, 0.0], [0.0, -L, 0.0]])
 
 
@@ -135,7 +148,7 @@ def render_frame(
 
     Args:
         state: the 13-value state ``p_N, v_N, q_NC, w_C``.
-        motor_speeds_rad_s: the four applied motor speeds (rad/s), front, left, back, right.
+        motor_speeds_rad_s: the four applied motor speeds (rad/s), in action order (:data:`LAYOUT_ROTORS`).
         params: the model (arm length and motor range).
         task: the task (target, ground height, flight volume).
         camera: the view; default :meth:`Camera.for_task`.
@@ -157,7 +170,7 @@ def render_frame(
         return np.asarray(image)
     p_N, R_NC = x[P_N], rotmat_from_quat(x[Q_NC])
     arm_m = max(float(params.arm_length), MIN_DRAWN_ARM_FRACTION * float(np.max(hw)))
-    rotors_N = p_N + rotor_positions_C(arm_m) @ R_NC.T
+    rotors_N = p_N + rotor_positions_C(arm_m, params.layout) @ R_NC.T
     shadow = np.array([p_N[0], p_N[1], task.ground_z_m])
     _draw_disc(draw, camera, shadow, np.eye(3), arm_m, SHADOW_RGB, None)
     _draw_line(draw, camera, shadow, p_N, SHADOW_RGB, 1)
@@ -166,7 +179,7 @@ def render_frame(
     parts: list[tuple[float, object]] = []
     colors = rotor_colors(motor_speeds_rad_s, params)
     for j in range(4):
-        arm_rgb = FRONT_ARM_RGB if j == 0 else ARM_RGB
+        arm_rgb = FRONT_ARM_RGB if j in FRONT_ROTORS[params.layout] else ARM_RGB
         mid = 0.5 * (p_N + rotors_N[j])
         parts.append((_depth(camera, mid), lambda j=j, c=arm_rgb: _draw_line(draw, camera, p_N, rotors_N[j], c, 4)))
         rgb = tuple(int(v) for v in colors[j])

@@ -19,7 +19,7 @@ entity                                rows/ep    content
 ``/world/flight_volume``              static     wireframe box of the termination volume
 ``/world/targets/{vehicle}``          static     target point
 ``/world/{vehicle}``                  T+1        ``Transform3D``: ``p_N`` and ``q_NC`` as Rerun's ``x y z w``
-``/world/{vehicle}/body``             static     the arms (the front arm red), frame C
+``/world/{vehicle}/body``             static     the arms in the vehicle's layout (the front arms red), frame C
 ``/world/{vehicle}/rotors``           T          discs at the rotors (front, left, back, right), coloured by speed
 ``/world/{vehicle}/thrust``           T          arrow along ``c_z``, ``arm_length * T / (m g)`` long
 ``/world/trails/{vehicle}``           T          segment from the previous to the current position
@@ -56,9 +56,18 @@ import gymnasium as gym
 import numpy as np
 
 from quadcopter_env.dynamics import P_N, Q_NC
+from quadcopter_env.layout import MEASUREMENTS
 from quadcopter_env.params import FIELDS, QuadParams
 from quadcopter_env.realism import OBSERVATION_MODES
-from quadcopter_env.render import ROTOR_NAMES, rotor_colors, rotor_positions_C, thrust_over_weight
+from quadcopter_env.render import (
+    ARM_RGB,
+    FRONT_ARM_RGB,
+    FRONT_ROTORS,
+    ROTOR_NAMES,
+    rotor_colors,
+    rotor_positions_C,
+    thrust_over_weight,
+)
 from quadcopter_env.rotations import euler_from_quat, euler_rates_from_body_rates, quat_to_xyzw
 from quadcopter_env.tasks import OBS_SIZE, REWARD_TERMS, TERMINATION_REASONS, HoverTask
 
@@ -80,6 +89,7 @@ PLOT_GROUPS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ("reward", "Reward", ("total",)),
 )
 _VEHICLE_NAME = re.compile(r"^[A-Za-z0-9_\-]+$")
+_EULER = MEASUREMENTS["euler"]  # the plotted observation's blocks: the first four PLOT_GROUPS
 
 
 def import_rerun() -> Any:
@@ -461,11 +471,13 @@ class ReplayWriter:
     def _log_vehicle_static(self, tr: Trajectory) -> None:
         rr, rec, v = self._rr, self._rec, tr.vehicle
         L = float(tr.params.arm_length)
-        tips = rotor_positions_C(L)
+        layout = tr.params.layout
+        tips = rotor_positions_C(L, layout)
         arms = [[[0.0, 0.0, 0.0], tip] for tip in tips]
+        colors = [FRONT_ARM_RGB if j in FRONT_ROTORS[layout] else ARM_RGB for j in range(4)]
         rec.log(
             f"world/{v}/body",
-            rr.LineStrips3D(arms, colors=[[210, 40, 40], [60, 60, 70], [60, 60, 70], [60, 60, 70]], radii=0.08 * L),
+            rr.LineStrips3D(arms, colors=colors, radii=0.08 * L),
             static=True,
             strict=True,
         )
@@ -507,8 +519,8 @@ def _log_trajectory_columns(rr: Any, rec: Any, tr: Trajectory) -> None:
     pose = rr.Transform3D.columns(translation=tr.state[:, P_N], quaternion=quat_to_rerun(tr.state[:, Q_NC]))
     send(f"world/{v}", states, pose)
     obs = tr.observation if tr.observation_mode == "euler" else _euler_layout_of_states(tr)
-    for j, group in enumerate(("euler_rad", "euler_rates_rad_s", "position_error_m", "velocity_m_s")):
-        send(f"plots/{group}/{v}", states, rr.Scalars.columns(scalars=obs[:, 3 * j : 3 * j + 3]))
+    for group, _ in _EULER.blocks:
+        send(f"plots/{group}/{v}", states, rr.Scalars.columns(scalars=obs[:, _EULER[group]]))
     if n > 0:
         colors = rotor_colors(tr.motor_speeds_rad_s, tr.params).reshape(4 * n, 3)
         send(f"world/{v}/rotors", controls, rr.Ellipsoids3D.columns(colors=colors).partition([4] * n))

@@ -1,14 +1,36 @@
-"""The hover task: observation, reward terms, termination and start distribution, as pure functions.
+"""The hover task: start distribution, reference, reward terms and termination, as pure functions.
 
-The compiled scalar functions (``*_s``) run inside the environments' step kernel
-(:mod:`quadcopter_env.simulator`); the batched wrappers below call the same functions, for tests and
-analysis. Randomness comes only from an explicit ``np.random.Generator``.
+A task is a module with the compiled interface below, which the step (:mod:`quadcopter_env.simulator`)
+composes with an actuator; docs/extending.md shows how to write another one. The compiled scalar functions
+(``*_s``) run inside the environments' step kernels; the batched wrappers at the end call the same
+functions, for tests and analysis. Randomness comes only from an explicit ``np.random.Generator`` (or its
+C interface inside the kernels).
+
+=======================  =========================================================================================
+name                     meaning
+=======================  =========================================================================================
+``NAME``                 the task's name (it names its compiled kernels)
+``SETTINGS``             its frozen settings class (constructor keywords); ``WEIGHTS`` its reward weights class
+``REWARD_TERMS``         names of its reward terms (``info["reward_<name>"]``), in the order of ``terms``;
+                         ``NUM_TERMS`` their number
+``TERMINATION_REASONS``  why an episode terminated, by code (0: it did not)
+``ROW``                  layout of its env-wide row (``ROW_SIZE``); ``row(settings, weights)`` packs it
+``STATE``                layout of its per-vehicle state; its first 3 columns are the reference position (m, N)
+``OBSERVATION``          layout of its block of the observation, after the measurement (``OBSERVATION_SIZE``)
+``initial_s``            ``(row, next_double, rng_state, x)``: draw a start state into ``x``
+``reference_s``          ``(row, t_s, state)``: write the reference at episode time ``t_s`` into ``state``
+``observation_s``        ``(row, state, x, obs)``: write its observation block into ``obs``
+``terminal_s``           ``(row, state, x, tilt) -> int``: the termination code of ``x``
+``reward_terms_s``       ``(row, state, x, action, action_hover, terminated, terms, yaw, tilt) -> float``: write
+                         the weighted terms into ``terms``, return their sum
+=======================  =========================================================================================
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from collections.abc import Mapping
 from typing import Any
 
@@ -17,21 +39,24 @@ from numba import njit
 
 from quadcopter_env._batch import apply_rows
 from quadcopter_env._checks import real_number
-from quadcopter_env.params import QuadParams
+from quadcopter_env.actuators import (  # noqa: F401 (re-exported: the action map's old home)
+    action_from_motor_speeds,
+    hover_action,
+    motor_speed_s,
+    motor_speeds_from_action,
+)
+from quadcopter_env.draws import next_double_s
+from quadcopter_env.layout import EULER_SIZE, MEASUREMENTS, Layout
+from quadcopter_env.registration import register_task
 from quadcopter_env.rotations import (
     euler_from_quat_s,
     euler_rates_from_body_rates_s,
     quat_from_euler_s,
 )
 
-OBS_SIZE = 12
-#: Observation layout (index -> name, unit, frame); the env docstring and README repeat it.
-OBS_NAMES: tuple[str, ...] = (
-    "roll_a_rad", "pitch_b_rad", "yaw_c_rad",
-    "roll_rate_a_dot_rad_s", "pitch_rate_b_dot_rad_s", "yaw_rate_c_dot_rad_s",
-    "x_error_m", "y_error_m", "z_error_m",
-    "vx_m_s", "vy_m_s", "vz_m_s",
-)  # fmt: skip
+OBS_SIZE = EULER_SIZE
+#: Observation layout (index -> name, unit, frame): :data:`quadcopter_env.layout.MEASUREMENTS` ``["euler"]``.
+OBS_NAMES: tuple[str, ...] = MEASUREMENTS["euler"].names()
 
 #: Saturation of the penalty quantities (see :class:`RewardWeights`): each saturates beyond what a vehicle
 #: meets on its way from the start distribution to the target, so that all penalties together stay below the
@@ -242,12 +267,6 @@ def start_state_s(u: np.ndarray, target: np.ndarray, ranges: np.ndarray, x: np.n
 
 
 @njit(cache=True, inline="always")
-def motor_speed_s(action: float, omega_min: float, omega_max: float) -> float:
-    """Motor speed (rad/s) of one action in [-1, 1]: the affine map of the action space."""
-    return omega_min + 0.5 * (action + 1.0) * (omega_max - omega_min)
-
-
-@njit(cache=True, inline="always")
 def tilt_s(x: np.ndarray) -> float:
     """Angle (rad) between c_z and n_z: ``acos(R22)``."""
     return math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8]))))
@@ -278,7 +297,7 @@ def termination_code_s(x: np.ndarray, target: np.ndarray, limits: np.ndarray, ti
 def reward_s(
     x: np.ndarray,
     action: np.ndarray,
-    hover_action: float,
+    action_hover: float,
     target: np.ndarray,
     terminated: bool,
     weights: np.ndarray,
@@ -294,7 +313,7 @@ def reward_s(
     ex, ey, ez = x[0] - target[0], x[1] - target[1], x[2] - target[2]
     effort = 0.0
     for j in range(4):
-        effort += (action[j] - hover_action) ** 2
+        effort += (action[j] - action_hover) ** 2
     terms[0] = 0.0 if terminated else weights[0]
     terms[1] = -weights[1] * min(math.sqrt(ex * ex + ey * ey + ez * ez), POSITION_CAP_M)
     terms[2] = -weights[2] * min(math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5]), SPEED_CAP_M_S)
@@ -337,28 +356,85 @@ def observe(x: np.ndarray, target_N: np.ndarray) -> np.ndarray:
     return apply_rows(_observe_rows, OBS_SIZE, x, target_N)
 
 
-def hover_action(omega_hover: Any, omega_min: Any, omega_max: Any) -> Any:
-    """The action in [-1, 1] that commands the hover speed on every motor."""
-    return 2.0 * (omega_hover - omega_min) / (omega_max - omega_min) - 1.0
+# ----------------------------------------------------------------------------------------------------
+# The compiled task interface (the step composes it; see the module docstring).
+
+NAME = "hover"
+#: The task's env-wide row: target (m, N), termination limits (:meth:`HoverTask.limits`), reward weights
+#: (REWARD_TERMS order), start ranges (:meth:`HoverTask.start_ranges`, 4 x 3 row-major).
+ROW = Layout("hover_row", (("target_N", 3), ("limits", 5), ("weights", len(REWARD_TERMS)), ("start_ranges", 12)))
+ROW_SIZE = ROW.size
+#: Per vehicle: the reference position (m, N), here the target at every time.
+STATE = Layout("hover_state", (("reference_N", 3),))
+STATE_SIZE = STATE.size
+#: Hover adds nothing to the observation (the measurement holds the position error to the reference).
+OBSERVATION = Layout("hover_observation", ())
+OBSERVATION_SIZE = OBSERVATION.size
+SETTINGS = HoverTask
+WEIGHTS = RewardWeights
+NUM_TERMS = len(REWARD_TERMS)
+_TARGET, _LIMITS, _WEIGHTS, _RANGES = (ROW.offset(b) for b in ("target_N", "limits", "weights", "start_ranges"))
 
 
-def _motor_limits(params: QuadParams) -> tuple[np.ndarray, np.ndarray]:
-    """``omega_min``, ``omega_max`` (rad/s), shaped ``()`` or ``(N, 1)`` to broadcast over motors."""
-    return (
-        np.asarray(params.omega_min, dtype=np.float64)[..., None],
-        np.asarray(params.omega_max, dtype=np.float64)[..., None],
+def row(task: HoverTask, weights: RewardWeights) -> np.ndarray:
+    """The task's packed row (:data:`ROW`) for the kernels."""
+    return ROW.pack(
+        target_N=task.target_N,
+        limits=task.limits(),
+        weights=weights.as_array(),
+        start_ranges=task.start_ranges().ravel(),
     )
 
 
-def motor_speeds_from_action(action: np.ndarray, params: QuadParams) -> np.ndarray:
-    """Motor speeds (rad/s) ``(..., 4)`` of env actions (clipped to [-1, 1] first): the action map."""
-    lo, hi = _motor_limits(params)
-    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-    return lo + (a + 1.0) * 0.5 * (hi - lo)
+@njit(cache=True, inline="always")
+def initial_s(row: np.ndarray, next_double: Any, rng_state: Any, x: np.ndarray) -> None:
+    """Draw a start state into ``x``: :meth:`HoverTask.sample_start`, bit for bit (its 12 uniform draws in
+    order: position, Euler angles, velocity, body rates, each ``-1 + 2 * next_double()``)."""
+    r = row[_RANGES : _RANGES + 12]
+    for j in range(3):
+        x[j] = row[_TARGET + j] + (-1.0 + 2.0 * next_double_s(next_double, rng_state)) * r[j]
+    e0 = (-1.0 + 2.0 * next_double_s(next_double, rng_state)) * r[3]
+    e1 = (-1.0 + 2.0 * next_double_s(next_double, rng_state)) * r[4]
+    e2 = (-1.0 + 2.0 * next_double_s(next_double, rng_state)) * r[5]
+    for j in range(3):
+        x[3 + j] = (-1.0 + 2.0 * next_double_s(next_double, rng_state)) * r[6 + j]
+    for j in range(3):
+        x[10 + j] = (-1.0 + 2.0 * next_double_s(next_double, rng_state)) * r[9 + j]
+    x[6], x[7], x[8], x[9] = quat_from_euler_s(e0, e1, e2)
 
 
-def action_from_motor_speeds(omega_rad_s: np.ndarray, params: QuadParams) -> np.ndarray:
-    """Env actions ``(..., 4)`` float32 that command motor speeds ``omega_rad_s`` (rad/s), clipped."""
-    lo, hi = _motor_limits(params)
-    a = 2.0 * (np.asarray(omega_rad_s, dtype=np.float64) - lo) / (hi - lo) - 1.0
-    return np.clip(a, -1.0, 1.0).astype(np.float32)
+@njit(cache=True, inline="always")
+def reference_s(row: np.ndarray, t_s: float, state: np.ndarray) -> None:
+    """The reference at episode time ``t_s``: the target, always."""
+    for j in range(3):
+        state[j] = row[_TARGET + j]
+
+
+@njit(cache=True, inline="always")
+def observation_s(row: np.ndarray, state: np.ndarray, x: np.ndarray, obs: np.ndarray) -> None:
+    """Hover observes nothing beyond the measurement."""
+
+
+@njit(cache=True, inline="always")
+def terminal_s(row: np.ndarray, state: np.ndarray, x: np.ndarray, tilt: float) -> int:
+    """:func:`termination_code_s` against the reference."""
+    return termination_code_s(x, state, row[_LIMITS : _LIMITS + 5], tilt)
+
+
+@njit(cache=True, inline="always")
+def reward_terms_s(
+    row: np.ndarray,
+    state: np.ndarray,
+    x: np.ndarray,
+    action: np.ndarray,
+    action_hover: float,
+    terminated: bool,
+    terms: np.ndarray,
+    yaw: float,
+    tilt: float,
+) -> float:
+    """:func:`reward_s` against the reference, with the row's weights."""
+    return reward_s(x, action, action_hover, state, terminated, row[_WEIGHTS : _WEIGHTS + NUM_TERMS], terms, yaw, tilt)
+
+
+register_task(NAME, sys.modules[__name__])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import os
@@ -26,6 +27,7 @@ from quadcopter_env.env import (
     observation_space,
     params_from_row,
 )
+from quadcopter_env.layout import V_STEPS
 from quadcopter_env.params import COLUMNS, FIELDS, QuadParams
 from quadcopter_env.realism import V_DIST, V_MOTOR
 from quadcopter_env.simulator import (
@@ -33,9 +35,8 @@ from quadcopter_env.simulator import (
     VectorModel,
     VectorState,
     VectorStepOut,
-    begin_episode_kernel,
     compiled_entry,
-    draw_start_kernel,
+    compose,
     next_double_address,
     observe_kernel,
     vector_step_kernel,
@@ -134,10 +135,10 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     when an OpenMP runtime is loaded already, as after ``import torch``, puts Numba's workqueue layer before
     OpenMP). Exporting ``OMP_WAIT_POLICY=passive`` before Python starts works in every case.
 
-    The realism keywords (``disturbance``, ``observation``, ``action_history``, ``observation_noise``,
-    ``observation_delay_steps``, ``randomize``, ``imu``) apply to every sub-env; each sub-env draws its
-    disturbance, noise and parameters from its own generator inside the step kernel, so it still equals the
-    single env seeded ``seed + i``. ``infos`` then also hold ``disturbance`` ``(N, 6)`` and
+    The realism keywords (``disturbance``, ``observation``, ``action_history``, ``position_error_integral``,
+    ``observation_noise``, ``observation_delay_steps``, ``randomize``, ``imu``) apply to every sub-env; each
+    sub-env draws its disturbance, noise and parameters from its own generator inside the step kernel, so it
+    still equals the single env seeded ``seed + i``. ``infos`` then also hold ``disturbance`` ``(N, 6)`` and
     ``episode_params`` ``(N, C)`` (``final_info`` does not: after an autoreset they describe the new episode).
 
     ``reset(options=...)`` takes the single env's options (applied to every reset sub-env) and
@@ -174,19 +175,23 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             raise ValueError(f"parallel must be True or False, got {parallel!r}")
         self.parallel = bool(parallel)
         # parallel=True and a batch large enough: choose between the two kernels while stepping.
-        self._kernels = FasterKernel() if _threads_pay(n, self.parallel) else None
+        if s.task_component.REWARD_TERMS != REWARD_TERMS or s.task_component.TERMINATION_REASONS != TERMINATION_REASONS:
+            raise ValueError(
+                f"task {s.task_component.NAME!r}: the vector env reports the hover task's reward terms and "
+                "termination reasons; give the task those (docs/extending.md)"
+            )
+        self._composed = compose(s.task_component, s.actuator_component)
+        pair = (self._composed.vector_step, self._composed.vector_step_parallel)
+        self._kernels = FasterKernel(kernels=pair) if _threads_pay(n, self.parallel) else None
         self.metadata = {**self.metadata, "render_fps": s.control_hz, "autoreset_mode": self.autoreset_mode}
 
-        self.single_observation_space = observation_space(s.realism)
+        self.single_observation_space = observation_space(s.realism, s.task_component.OBSERVATION)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
 
-        self._model = _vector_model(s, n)
-        self._state = VectorState(
-            x=np.zeros((n, 13)), steps=np.zeros(n, dtype=np.int64), uniform=np.zeros((n, 12)), vehicle=s.vehicle_rows(n)
-        )
-        self._h = s.dt / s.substeps
+        self._model = _vector_model(s, n, self.max_episode_steps)
+        self._state = VectorState(x=np.zeros((n, 13)), vehicle=s.vehicle_rows(n))
         self._action = np.zeros((n, 4))
         self._action_shape = (n, 4)
         self._obs_size = s.obs_size
@@ -194,7 +199,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         # The last observation of every sub-env (a reset returns it for the sub-envs it does not reset).
         self._last_obs = np.zeros((n, s.obs_size), dtype=np.float32)
         if not s.realism.any:
-            observe_kernel(self._state.x, self._model.target, self._last_obs)
+            observe_kernel(self._state.x, np.tile(s.task.target_N, (n, 1)), self._last_obs)
         self._last_omega = np.zeros((n, 4))  # motor speeds of the last step or reset, for render()
         self._reset_first = np.zeros(n, dtype=bool)  # next-step autoreset: ended on the previous step
         self._started = np.zeros(n, dtype=bool)  # reset at least once
@@ -256,7 +261,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     @property
     def episode_steps(self) -> np.ndarray:
         """A copy of each sub-env's step count in its current episode ``(N,)``."""
-        return self._state.steps.copy()
+        return self._state.vehicle[:, V_STEPS].astype(np.int64)
 
     @property
     def np_random(self) -> tuple[np.random.Generator, ...]:
@@ -295,13 +300,10 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             # Exact start states: the single env's own option handling, once per reset sub-env.
             for i in rows:
                 st.x[i] = self.settings.start_state(self._rngs[i], options)
-            st.steps[rows] = 0
-            begin_episode_kernel(
-                rows, st.x, m.params, st.vehicle, m.options, m.target, self._next_double, self._rng_states,
-                self._last_obs,
-            )  # fmt: skip
+            begin = self._composed.begin_episode
         else:
-            draw_start_kernel(*m, *st, rows, self._next_double, self._rng_states, self._last_obs)
+            begin = self._composed.draw_start
+        begin(rows, *m, *st, self._action, self._next_double, self._rng_states, self._last_obs)
         self._started[rows] = True
         self._reset_first[rows] = False
         obs = self._last_obs.copy()
@@ -414,8 +416,8 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         mode = self.autoreset_mode
         # DISABLED: never set the next-step flags, so the kernel resets nothing.
         self._kernel_inputs = (
-            *self._model, *self._state, self._action, self._h, self.settings.substeps, self.max_episode_steps,
-            self._same_step, mode == AutoresetMode.NEXT_STEP, self._reset_first, self._next_double, self._rng_states,
+            *self._model, *self._state, self._action, self._same_step, mode == AutoresetMode.NEXT_STEP,
+            self._reset_first, self._next_double, self._rng_states,
         )  # fmt: skip
         return self._kernel_inputs
 
@@ -429,7 +431,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             # Typed for any strides and writeable: one entry serves views and read-only actions too (read only).
             example = any_strides_example(self._action_shape, actions.dtype)
             kernel = compiled_entry(
-                vector_step_kernel, example, *self._kernel_inputs, *out, *self._final, self._ended_rows,
+                self._composed.vector_step, example, *self._kernel_inputs, *out, *self._final, self._ended_rows,
                 self._ended_mask,
             )  # fmt: skip
             self._serial_kernels[actions.dtype] = kernel
@@ -485,10 +487,23 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         # C addresses and function pointers are per process; __setstate__ takes them from the generators.
         del state["_rng_states"], state["_next_double"]
         state["_kernel_inputs"], state["_serial_kernels"] = (), {}
+        state["_composed"] = None  # the dispatchers: composed again on unpickling
+        if self._kernels is not None:
+            state["_kernels"] = copy.copy(self._kernels)
+            state["_kernels"].kernels = None
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
+        s = self.settings
+        if s.task_component.REWARD_TERMS != REWARD_TERMS or s.task_component.TERMINATION_REASONS != TERMINATION_REASONS:
+            raise ValueError(
+                f"task {s.task_component.NAME!r}: the vector env reports the hover task's reward terms and "
+                "termination reasons; give the task those (docs/extending.md)"
+            )
+        self._composed = compose(s.task_component, s.actuator_component)
+        if self._kernels is not None:
+            self._kernels.kernels = (self._composed.vector_step, self._composed.vector_step_parallel)
         # Unpickled arrays are writeable again: the shared empty finals, mask and reasons must not be.
         self._no_final = VectorFinal(*(_read_only(b[:0].copy()) for b in self._final))
         self._everyone, self._flying = _read_only_ones(self.num_envs), _flying(self.num_envs)
@@ -524,8 +539,9 @@ class FasterKernel:
     SMOOTHING = 0.25  #: weight of the newest step in the moving average
     KERNELS = (vector_step_kernel, vector_step_kernel_parallel)  #: index 0 serial, 1 threaded
 
-    def __init__(self, candidates: tuple[int, ...] = (0, 1)) -> None:
-        self.candidates = candidates  #: indices into KERNELS; one alone is always used
+    def __init__(self, candidates: tuple[int, ...] = (0, 1), kernels: tuple[Any, Any] | None = None) -> None:
+        self.kernels = self.KERNELS if kernels is None else kernels  #: serial and threaded, of the env's composition
+        self.candidates = candidates  #: indices into kernels; one alone is always used
         self.seconds = [math.inf, math.inf]  #: moving average of each kernel's seconds per step
         self.calls = [0, 0]  #: steps each kernel took
         self.current, self.trial = candidates[0], -1
@@ -537,7 +553,7 @@ class FasterKernel:
         self.trial = 1 - self.current if len(self.candidates) > 1 and self.countdown <= 0 else -1
         index = self.current if self.trial < 0 else self.trial
         self.calls[index] += 1
-        return self.KERNELS[index]
+        return self.kernels[index]
 
     def record(self, seconds: float) -> None:
         """The duration of the step just taken with the kernel :meth:`next` returned."""
@@ -621,22 +637,14 @@ def _step_budget(max_episode_steps: int | None, max_steps: int) -> int:
     return int(k)
 
 
-def _vector_model(settings: EnvSettings, n: int) -> VectorModel:
+def _vector_model(settings: EnvSettings, n: int, max_steps: int) -> VectorModel:
     p = settings.params
     if p.num_vehicles not in (None, n):
         raise ValueError(
             f"the model's per-vehicle parameter arrays have length {p.num_vehicles}, but num_envs is {n}: "
             "give arrays of length num_envs, or scalars"
         )
-    k = settings.kernel_arrays(n)
-    return VectorModel(
-        params=k["params"],
-        options=k["options"],
-        target=k["target"],
-        weights=k["weights"],
-        limits=k["limits"],
-        start_ranges=settings.task.start_ranges(),
-    )
+    return VectorModel(params=settings.params.as_array(n), constants=settings.constants(max_steps))
 
 
 def _reset_mask(mask: Any, n: int) -> np.ndarray:

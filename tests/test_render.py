@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 import gymnasium as gym
@@ -22,11 +23,13 @@ from quadcopter_env.render import (
     Camera,
     render_frame,
     rotor_colors,
+    rotor_positions_C,
     thrust_over_weight,
 )
 from quadcopter_env.tasks import HoverTask
 
 MOTORS_OFF = -np.ones(4, dtype=np.float32)
+STATE_LEVEL = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 
 
 def hub_pixel(frame: np.ndarray, camera: Camera, p_N: np.ndarray) -> tuple[int, int]:
@@ -129,3 +132,17 @@ def test_record_video_writes_an_mp4_of_each_episode(tmp_path):
     videos = sorted(p.name for p in (tmp_path / "videos").glob("*.mp4"))
     assert videos == ["hover-episode-0.mp4", "hover-episode-1.mp4"]  # the default trigger: episodes 0, 1, 8, ...
     assert all((tmp_path / "videos" / name).stat().st_size > 1000 for name in videos)
+
+
+def test_the_x_airframe_is_drawn_on_its_diagonals_with_m1_front_right():
+    plus, x = rotor_positions_C(0.1), rotor_positions_C(0.1, "x")
+    np.testing.assert_allclose(np.linalg.norm(x, axis=1), 0.1)
+    # M1 front-right, M2 back-right, M3 back-left, M4 front-left: the signs of (c_x, c_y).
+    np.testing.assert_array_equal(np.sign(x[:, :2]), [[1, -1], [-1, -1], [-1, 1], [1, 1]])
+    assert plus[0, 0] == 0.1 and plus[0, 1] == 0.0  # '+': motor 0 on the front arm
+    cf2x = PRESETS["cf2x"]
+    frames = {
+        layout: render_frame(STATE_LEVEL, np.full(4, float(p.omega_hover)), p, HoverTask())
+        for layout, p in (("x", cf2x), ("plus", dataclasses.replace(cf2x, layout="plus")))
+    }
+    assert not np.array_equal(frames["x"], frames["plus"])

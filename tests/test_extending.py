@@ -1,0 +1,83 @@
+"""docs/extending.md's worked example: a task in one file (tests/hover_yaw_task.py) and one registration."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import hover_yaw_task
+import numpy as np
+import pytest
+
+import quadcopter_env  # noqa: F401 (registers the ids)
+from quadcopter_env.registration import register_task
+from quadcopter_env.rotations import euler_from_quat
+from quadcopter_env.vector_env import QuadcopterVectorEnv
+
+register_task("hover_yaw", hover_yaw_task)  # the one registration line
+
+HOVER = np.float32(1.0 / 3.0)  # the crazyflie's hover action
+
+
+def _actions(steps: int, n: int | None = None, seed: int = 3) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    shape = (4,) if n is None else (n, 4)
+    return [(HOVER + 0.2 * rng.uniform(-1, 1, shape)).astype(np.float32) for _ in range(steps)]
+
+
+def test_the_task_adds_its_observation_entry_and_rewards_the_yaw_error_to_its_ramped_reference():
+    env = gym.make("Quadcopter-v0", task="hover_yaw", yaw_command_rad=0.5, ramp_s=0.2)
+    assert env.observation_space.shape == (13,)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (13,)
+    for k, action in enumerate(_actions(40), start=1):
+        obs, _, terminated, truncated, info = env.step(action)
+        assert not (terminated or truncated)
+        reference = 0.5 * min(1.0, k * 0.01 / 0.2)
+        yaw = float(euler_from_quat(info["state"][6:10])[2])
+        error = (yaw - reference + math.pi) % (2 * math.pi) - math.pi
+        assert obs[12] == pytest.approx(error, abs=1e-6)
+        assert info["reward_yaw"] == pytest.approx(-0.1 * min(abs(error), 1.0), abs=1e-12)
+    assert reference == 0.5
+
+
+def test_without_a_command_it_flies_the_hover_task_bit_for_bit():
+    yaw_env = gym.make("Quadcopter-v0", task="hover_yaw", yaw_command_rad=0.0)
+    hover_env = gym.make("Quadcopter-v0")
+    a, _ = yaw_env.reset(seed=5)
+    b, _ = hover_env.reset(seed=5)
+    np.testing.assert_array_equal(a[:12], b)
+    for action in _actions(60):
+        a, ra, ta, _, ia = yaw_env.step(action)
+        b, rb, tb, _, ib = hover_env.step(action)
+        np.testing.assert_array_equal(a[:12], b)
+        np.testing.assert_array_equal(ia["state"], ib["state"])
+        assert (ra, ta) == (rb, tb)
+
+
+def test_its_vector_env_equals_its_single_envs_through_autoresets():
+    n, kwargs = 3, {"task": "hover_yaw", "yaw_command_rad": -1.0, "episode_seconds": 0.15}
+    vector = QuadcopterVectorEnv(n, **kwargs)
+    singles = [gym.make("Quadcopter-v0", **kwargs) for _ in range(n)]
+    obs, _ = vector.reset(seed=10)
+    np.testing.assert_array_equal(obs, np.stack([e.reset(seed=10 + i)[0] for i, e in enumerate(singles)]))
+    pending = [False] * n
+    for actions in _actions(40, n):
+        obs, reward, terminated, truncated, _ = vector.step(actions)
+        for i, env in enumerate(singles):
+            if pending[i]:  # next-step autoreset: this step only resets
+                expected, pending[i] = env.reset()[0], False
+                np.testing.assert_array_equal(obs[i], expected)
+                continue
+            o, r, te, tr, _ = env.step(actions[i])
+            np.testing.assert_array_equal(obs[i], o)
+            assert (reward[i], terminated[i], truncated[i]) == (r, te, tr)
+            pending[i] = te or tr
+    assert vector.episode_steps.max() < 15
+
+
+def test_a_bad_task_name_or_keyword_gives_one_line():
+    with pytest.raises(ValueError, match=r"task must be one of .*'hover_yaw', got 'hover_yew'"):
+        gym.make("Quadcopter-v0", task="hover_yew")
+    with pytest.raises(ValueError, match=r"yaw_command_rad must lie in \(-pi, pi\], got 4"):
+        gym.make("Quadcopter-v0", task="hover_yaw", yaw_command_rad=4)
