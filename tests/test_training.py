@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,9 +25,10 @@ from agents.common import (
 from agents.evaluate import EVAL_SEED, VALIDATION_SEED
 from agents.policies import load_controller
 from agents.train import build_model, check_seed, main, make_training_env, stop_successes, train
-from quadcopter_env.params import PRESETS
+from quadcopter_env.params import CONFIG_DIR, PRESETS
 from quadcopter_env.tasks import RewardWeights, hover_action
 
+ROOT = Path(__file__).resolve().parent.parent
 CRAZYFLIE = PRESETS["crazyflie"]
 HOVER_ACTION = hover_action(CRAZYFLIE.omega_hover, CRAZYFLIE.omega_min, CRAZYFLIE.omega_max)
 #: A few seconds of everything the trainer does: two rollouts, evaluations of 10 short episodes.
@@ -66,6 +70,33 @@ def test_shipped_config_learns_to_hover_from_a_fixed_seed(tmp_path, capsys):
     assert fresh["ppo"]["seed"] == EVAL_SEED  # seeds neither training nor its evaluations used
     assert fresh["ppo"]["successes"] >= 95 and fresh["ppo"]["passed"], out
     assert fresh["lqr"]["passed"] and not fresh["balanced"]["passed"]
+
+
+@pytest.mark.slow
+def test_the_cf2x_recipe_command_runs_to_its_end_final_evaluation_included(tmp_path):
+    """The README's robust recipe as a user runs it, on a budget of one rollout: it trains, saves, and its final
+    table flies the policy, LQR and balanced on the recipe's own env (whose observation has the integral)."""
+    recipe = load_config(CONFIG_DIR / "ppo_hover_cf2x.yaml")
+    rollout = recipe["n_envs"] * recipe["n_steps"]
+    assert recipe["env"]["position_error_integral"] and recipe["eval_freq"] > rollout  # no periodic evaluation
+    command = ["-m", "agents.train", "--config", "configs/ppo_hover_cf2x.yaml", "--set", f"n_timesteps={rollout}"]
+    run = tmp_path / "cf2x"
+    done = subprocess.run(
+        [sys.executable, *command, "--output-dir", str(tmp_path), "--run-name", run.name],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+    for name in ("ppo", "lqr", "balanced"):
+        assert re.search(rf"^{name}\s+\d+/100", done.stdout, re.MULTILINE), done.stdout
+    assert done.stdout.rstrip().endswith(f"run folder: {run}")
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["training"]["status"] == "finished" and metrics["training"]["num_timesteps"] == rollout
+    results = metrics["evaluation"]["results"]
+    assert set(results) == {"ppo", "lqr", "balanced"}
+    assert {(r["episodes"], r["seed"]) for r in results.values()} == {(100, EVAL_SEED)}
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -273,6 +304,23 @@ def test_main_writes_a_complete_run_folder_and_prints_ppo_lqr_and_balanced(tmp_p
     assert actions.shape == (3, 4) and np.all(np.abs(actions) <= 1.0)
 
 
+def test_the_start_line_and_the_progress_bar_count_the_whole_rollouts_ppo_trains(tmp_path, monkeypatch, capsys):
+    bars = []
+
+    class RecordedBar(train_module.RolloutProgressBar):
+        def _on_training_end(self) -> None:
+            bars.append((self.pbar.n, self.pbar.total))
+            super()._on_training_end()
+
+    monkeypatch.setattr(train_module, "RolloutProgressBar", RecordedBar)
+    argv = tiny_argv(tmp_path, "--run-name", "p", "--set", "n_timesteps=1500", "--progress-bar", "--no-eval")
+    summary = main(argv)
+    assert summary.num_timesteps == 2048  # two rollouts of 16 envs x 64 steps
+    line = f"training {tmp_path / 'p'} for 2,048 env steps (16 envs, seed 0): the budget's 1,500 rounded up to whole "
+    assert line + "rollouts of 16 envs x 64 steps, which PPO collects before each update" in capsys.readouterr().out
+    assert bars == [(2048, 2048)]
+
+
 def test_resume_continues_the_run_to_its_new_budget(tmp_path, capsys):
     first = main(tiny_argv(tmp_path, "--run-name", "r", "--no-eval"))
     second = main(["--resume", str(first.run_dir), "--set", "n_timesteps=4096", "--no-eval", "--no-progress-bar"])
@@ -301,6 +349,22 @@ def test_ctrl_c_saves_the_latest_model_and_exits_with_130(tmp_path, monkeypatch,
     assert controller(np.zeros((1, 12), dtype=np.float32)).shape == (1, 4)
 
 
+def test_ctrl_c_in_the_final_evaluation_says_how_to_evaluate_the_trained_run(tmp_path, monkeypatch, capsys):
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_module, "final_evaluation", interrupt)
+    with pytest.raises(SystemExit) as exit_info:
+        main(tiny_argv(tmp_path, "--run-name", "e"))
+    assert exit_info.value.code == 130
+    run = tmp_path / "e"
+    assert capsys.readouterr().err.splitlines() == [
+        f"stopped by SIGINT after 2,048 env steps (training is complete; the final evaluation was not written): "
+        f"saved {run / 'model.zip'}; evaluate it with: python -m agents.evaluate {run} lqr balanced"
+    ]
+    assert json.loads((run / "metrics.json").read_text())["training"]["status"] == "finished"
+
+
 def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
     from agents.common import atomic_write
 
@@ -313,3 +377,14 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
     with pytest.raises(OSError, match="disk full"):
         atomic_write(path, failing)
     assert path.read_text() == "old\n" and [p.name for p in tmp_path.iterdir()] == ["config.yaml"]
+
+
+def test_train_with_replay_writes_it_into_the_run_and_prints_the_viewer_command(tmp_path, capsys):
+    import shlex
+    import sys
+
+    summary = main(tiny_argv(tmp_path, "--replay"))
+    replay = summary.run_dir / "replay.rrd"
+    line = next(line for line in capsys.readouterr().out.splitlines() if line.startswith(f"wrote {replay}"))
+    assert shlex.split(line.split(": open it with ", 1)[1]) == [sys.executable, "-m", "rerun", str(replay)]
+    assert replay.stat().st_size > 0
