@@ -1,7 +1,8 @@
 """The motor-speed actuator of ``Quadcopter-v0``: four commands in [-1, 1], each an affine map to a motor speed.
 
-An actuator is a module with this compiled interface, which the step (:mod:`quadcopter_env.simulator`)
-composes with a task; docs/extending.md shows how to write another one.
+An actuator is a module with this compiled interface, registered under its name
+(:func:`~quadcopter_env.registration.register_actuator`; this one at the end of the module), which the step
+(:mod:`quadcopter_env.simulator`) composes with a task; docs/extending.md shows how to write another one.
 
 =======================  =========================================================================================
 name                     meaning
@@ -20,11 +21,14 @@ name                     meaning
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 from numba import njit
 
 from quadcopter_env.layout import ACTION_SIZE, P_WMAX, P_WMIN, Layout
 from quadcopter_env.params import QuadParams
+from quadcopter_env.registration import register_actuator
 
 NAME = "motor_speed"
 ROW = Layout("motor_speed_row", ())
@@ -89,3 +93,6 @@ def action_from_motor_speeds(omega_rad_s: np.ndarray, params: QuadParams) -> np.
     lo, hi = _motor_limits(params)
     a = 2.0 * (np.asarray(omega_rad_s, dtype=np.float64) - lo) / (hi - lo) - 1.0
     return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
+register_actuator(NAME, sys.modules[__name__])

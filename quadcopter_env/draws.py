@@ -29,7 +29,8 @@ def _call_next_double(typingctx: Any, function: Any, state: Any) -> Any:
     """``next_double(state)`` through the C function at the integer address ``function``.
 
     The kernels take the address as an integer rather than the ``ctypes`` function object: Numba unboxes
-    that object through Python (``ctypes.cast``) on every call, about 6 us, more than a single env's step.
+    that object through Python (``ctypes.cast``) on every call, which costs more than a single env's step
+    (docs/performance.md).
     """
     if not (isinstance(function, types.Integer) and isinstance(state, types.Integer)):
         return None

@@ -2,326 +2,53 @@
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import numbers
-import sys
 import types
-from collections.abc import Mapping
-from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 
-from quadcopter_env import actuators
-from quadcopter_env._checks import positive_integer, real_number
-from quadcopter_env.layout import (
-    C_MAX_STEPS,
-    C_TASK,
-    CONSTANTS,
-    P_IXX,
-    P_IYY,
-    P_IZZ,
-    W_OMEGA,
-    W_TERMS,
-    Layout,
-    observation_low,
-    vehicle_width,
+from quadcopter_env.core import (  # noqa: F401 (any_strides_example, params_from_row: re-exported, their old home)
+    HOVER_INFO_KEYS,
+    SimulationCore,
+    any_strides_example,
+    budget_spec,
+    check_action_shape,
+    check_render_mode,
+    kernel_action,
+    params_from_row,
+    reward_keys,
 )
-from quadcopter_env.params import COLUMNS, FIELDS, QuadParams, resolve_params
-from quadcopter_env.realism import KEYWORDS as REALISM_KEYWORDS
-from quadcopter_env.realism import V_DIST, V_HOVER_ACTION, V_MOTOR, V_OMEGA_HOVER, RealismSettings
-from quadcopter_env.registration import TASKS
-from quadcopter_env.rotations import (
-    body_rates_from_euler_rates_s,
-    euler_from_quat_s,
-    quat_from_euler_s,
+from quadcopter_env.layout import W_OMEGA, W_TERMS, Layout, observation_low
+from quadcopter_env.params import QuadParams
+from quadcopter_env.realism import RealismSettings
+from quadcopter_env.settings import (  # noqa: F401 (re-exported: the settings' old home)
+    DEFAULT_SUBSTEPS,
+    MAX_RK4_STEP_S,
+    RESET_OPTIONS,
+    EnvSettings,
+    check_substeps,
+    substeps_for,
 )
-from quadcopter_env.simulator import compiled_entry, compose, next_double_address
-from quadcopter_env.tasks import (
-    REWARD_TERMS,
-    TERMINATION_REASONS,
-    HoverTask,
-    RewardWeights,
-    hover_action,
-    termination_reason,
-)
-
-#: Longest RK4 step (s) the accuracy study allows: 4 steps per 10 ms control period are the fewest that keep
-#: every control step of the crazyflie within 1e-6 of a DOP853 reference (worst 5.2e-7 at 4, 1.6e-6 at 3, on
-#: trajectories tumbling up to 25 rad/s before the tilt limit; benchmarks/substep_error.py measures it).
-#: The substep count follows ``control_hz`` so that no RK4 step is longer.
-MAX_RK4_STEP_S = 0.0025
-#: RK4 steps per control period at the default 100 Hz: ``substeps_for(100.0)``.
-DEFAULT_SUBSTEPS = 4
-
-RESET_OPTIONS = ("position", "velocity", "euler", "euler_rates", "body_rates")
+from quadcopter_env.simulator import compiled_entry
+from quadcopter_env.tasks import TERMINATION_REASONS
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class EnvSettings:
-    """Everything that fixes the simulation of one ``Quadcopter-v0``, validated once at construction.
-
-    The single and the vector env both build one; fields of ``params`` may be ``(N,)`` arrays in the
-    vector env.
-    """
-
-    params: QuadParams
-    control_hz: float = 100.0
-    substeps: int | None = None  #: None: the fewest that keep RK4 steps within MAX_RK4_STEP_S
-    episode_seconds: float = 10.0
-    task: HoverTask = dataclasses.field(default_factory=HoverTask)
-    reward_weights: RewardWeights = dataclasses.field(default_factory=RewardWeights)
-    allow_coarse_rk4: bool = False  #: accept explicit substeps whose RK4 step exceeds MAX_RK4_STEP_S
-    realism: RealismSettings = dataclasses.field(default_factory=RealismSettings)
-
-    def __post_init__(self) -> None:
-        self.params.check_can_lift()
-        control_hz = real_number("control_hz", self.control_hz, unit="Hz", positive=True)
-        object.__setattr__(self, "control_hz", control_hz)
-        if not isinstance(self.allow_coarse_rk4, (bool, np.bool_)):
-            raise ValueError(f"allow_coarse_rk4 must be True or False, got {self.allow_coarse_rk4!r}")
-        object.__setattr__(self, "substeps", check_substeps(control_hz, self.substeps, bool(self.allow_coarse_rk4)))
-        seconds = real_number("episode_seconds", self.episode_seconds, unit="s", positive=True)
-        if seconds * control_hz < 1:
-            raise ValueError(f"episode_seconds must last at least one control step (1/control_hz), got {seconds!r}")
-        object.__setattr__(self, "episode_seconds", seconds)
-        if self.realism.observation == "euler" and self.task.max_tilt_rad >= math.pi / 2:
-            raise ValueError(
-                f"max_tilt_rad must lie in (0, pi/2) with the Euler observation (gimbal lock at pi/2), got "
-                f"{self.task.max_tilt_rad!r}: observation='rotation_matrix' allows up to pi (no tilt termination)"
-            )
-
-    @classmethod
-    def from_kwargs(
-        cls,
-        model: str | Path | QuadParams = "crazyflie",
-        control_hz: float = 100.0,
-        substeps: int | None = None,
-        episode_seconds: float = 10.0,
-        reward_weights: RewardWeights | Mapping[str, float] | None = None,
-        allow_coarse_rk4: bool = False,
-        task: str = "hover",
-        **task_kwargs: Any,
-    ) -> EnvSettings:
-        """Build settings from the env's constructor keywords (``task`` names a registered task, its keywords
-        go to its settings class, :class:`HoverTask` by default; realism keywords to
-        :class:`~quadcopter_env.realism.RealismSettings`)."""
-        if not isinstance(task, str) or task not in TASKS:
-            raise ValueError(f"task must be one of {', '.join(map(repr, TASKS))}, got {task!r}")
-        component = TASKS[task]
-        realism = {key: task_kwargs.pop(key) for key in REALISM_KEYWORDS if key in task_kwargs}
-        fields = {f.name for f in dataclasses.fields(component.SETTINGS)}
-        unknown = sorted(set(task_kwargs) - fields)
-        if unknown:
-            known = ", ".join(
-                [
-                    "model",
-                    "control_hz",
-                    "substeps",
-                    "episode_seconds",
-                    "reward_weights",
-                    "allow_coarse_rk4",
-                    "task",
-                    *sorted(fields),
-                    *REALISM_KEYWORDS,
-                ]
-            )
-            raise TypeError(f"unknown Quadcopter-v0 keyword(s) {unknown}; known keywords: {known}, render_mode")
-        return cls(
-            params=resolve_params(model),
-            control_hz=control_hz,
-            substeps=substeps,
-            episode_seconds=episode_seconds,
-            task=component.SETTINGS(**task_kwargs),
-            reward_weights=component.WEIGHTS.from_any(reward_weights),
-            allow_coarse_rk4=allow_coarse_rk4,
-            realism=RealismSettings.from_kwargs(**realism),
-        )
-
-    @property
-    def dt(self) -> float:
-        """Control period (s)."""
-        return 1.0 / self.control_hz
-
-    @property
-    def max_steps(self) -> int:
-        """Control steps after which an episode is truncated."""
-        return max(1, round(self.episode_seconds * self.control_hz))
-
-    @property
-    def task_component(self) -> types.ModuleType:
-        """The task's compiled component: the module of the task's settings class (:mod:`quadcopter_env.tasks`)."""
-        return sys.modules[type(self.task).__module__]
-
-    @property
-    def actuator_component(self) -> types.ModuleType:
-        """The actuator's compiled component (:mod:`quadcopter_env.actuators`: motor speeds)."""
-        return actuators
-
-    def constants(self, max_steps: int) -> np.ndarray:
-        """The kernels' constants row (:data:`~quadcopter_env.layout.CONSTANTS`, then the task's and the
-        actuator's rows), with the nominal model of vehicle 0 and the step budget ``max_steps``."""
-        task = self.task_component
-        row = CONSTANTS.pack(
-            np.zeros(C_TASK + task.ROW_SIZE + self.actuator_component.ROW_SIZE),
-            h_s=self.dt / self.substeps,
-            substeps=self.substeps,
-            max_steps=max_steps,
-            options=self.realism.options_array(self.params, self.dt),
-            params=self.params.as_array()[0],
-        )
-        row[C_TASK : C_TASK + task.ROW_SIZE] = task.row(self.task, self.reward_weights)
-        return row
-
-    def vehicle_rows(self, n: int) -> np.ndarray:
-        """The ``(n, W)`` vehicle rows of the kernels (``V_*`` columns) for the nominal model, motors at hover."""
-        p, r = self.params, self.realism
-        width = vehicle_width(
-            r.measurement_size, r.observation_delay_steps, r.action_history, self.task_component.STATE_SIZE,
-            self.actuator_component.STATE_SIZE,
-        )  # fmt: skip
-        rows = np.zeros((n, width))
-        rows[:, : len(COLUMNS)] = p.as_array(n)
-        rows[:, V_HOVER_ACTION] = hover_action(p.omega_hover, p.omega_min, p.omega_max)
-        rows[:, V_OMEGA_HOVER] = p.omega_hover
-        rows[:, V_MOTOR : V_MOTOR + 4] = rows[:, V_OMEGA_HOVER, None]
-        return rows
-
-    @property
-    def observation_layout(self) -> Layout:
-        """The observation's blocks (:func:`quadcopter_env.layout.observation_layout`) with the task's."""
-        return self.realism.observation_layout_with(self.task_component.OBSERVATION)
-
-    @property
-    def obs_size(self) -> int:
-        """Length of one observation."""
-        return self.observation_layout.size
-
-    def start_state(self, rng: np.random.Generator, options: Mapping[str, Any] | None) -> np.ndarray:
-        """A start state: drawn from the task's start distribution, then overridden by ``reset`` options.
-
-        The draw always happens, so the generator advances the same way with or without options.
-        """
-        x = self.task.sample_start(rng)
-        if options is not None and not isinstance(options, Mapping):
-            raise ValueError(f"reset options must be a dict (keys: {', '.join(RESET_OPTIONS)}), got {options!r}")
-        if not options:
-            return x
-        unknown = sorted(set(options) - set(RESET_OPTIONS))
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; known options: {', '.join(RESET_OPTIONS)}")
-        if "euler_rates" in options and "body_rates" in options:
-            raise ValueError("reset options: give euler_rates or body_rates, not both")
-        values = {name: _vector3(options[name], name) for name in RESET_OPTIONS if name in options}
-        if "position" in values:
-            x[0:3] = values["position"]
-        if "velocity" in values:
-            x[3:6] = values["velocity"]
-        if "euler" in values:
-            euler = values["euler"]
-            if abs(euler[1]) >= math.pi / 2:
-                raise ValueError(f"reset option euler: pitch b must lie in (-pi/2, pi/2), got {euler[1]!r}")
-            x[6:10] = quat_from_euler_s(euler[0], euler[1], euler[2])
-        else:  # keep the drawn quaternion bit for bit; its angles only serve the Euler-rate map
-            euler = np.array(euler_from_quat_s(x[6], x[7], x[8], x[9]))
-        if "body_rates" in values:
-            x[10:13] = values["body_rates"]
-        if "euler_rates" in values:
-            x[10:13] = body_rates_from_euler_rates_s(*euler, *values["euler_rates"])
-        reason = str(termination_reason(x, self.task))
-        if reason:
-            given = ", ".join(f"{name}={options[name]!r}" for name in RESET_OPTIONS if name in options)
-            raise ValueError(
-                f"reset options {given} give a start state that is already terminated ({reason}): "
-                "start inside the flight volume, above the ground and within max_tilt_rad"
-            )
-        return x
-
-
-def substeps_for(control_hz: float) -> int:
-    """The fewest RK4 steps per control period that keep each within :data:`MAX_RK4_STEP_S`."""
-    return max(1, math.ceil(1.0 / (control_hz * MAX_RK4_STEP_S) - 1e-9))
-
-
-def check_substeps(control_hz: float, substeps: Any, allow_coarse_rk4: bool = False) -> int:
-    """The substep count: :func:`substeps_for` when None; an explicit count only if its RK4 step is allowed.
-
-    ``allow_coarse_rk4=True`` takes any positive count, for a comparison at a given step (such as one RK4 step
-    per 10 ms control step); the integration error is then larger than the accuracy study allows.
-    """
-    if substeps is None:
-        return substeps_for(control_hz)
-    n = positive_integer("substeps", substeps)
-    h_s = 1.0 / control_hz / n
-    if h_s > MAX_RK4_STEP_S * (1.0 + 1e-9) and not allow_coarse_rk4:
-        raise ValueError(
-            f"substeps={n} at control_hz={control_hz:g} makes RK4 steps of {h_s * 1e3:.4g} ms, longer than the "
-            f"{MAX_RK4_STEP_S * 1e3:g} ms the accuracy study allows (benchmarks/substep_error.py): use "
-            f"substeps>={substeps_for(control_hz)} or leave substeps out, or pass allow_coarse_rk4=True to "
-            "accept the larger error"
-        )
-    return n
-
-
-def _vector3(value: Any, name: str) -> np.ndarray:
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        array = np.full(0, np.nan)
-    if array.shape != (3,) or not np.all(np.isfinite(array)) or _not_real(value):
-        raise ValueError(f"reset option {name} must be 3 finite numbers, got {value!r}")
-    return array
-
-
-def _not_real(value: Any) -> bool:
-    """Whether ``value`` holds booleans, complex numbers or strings (which numpy would convert)."""
-    return np.asarray(value).dtype.kind not in "fiu"
-
-
-def _max_episode_steps_of_make() -> int | None:
+def _max_episode_steps_of_make(frame: types.FrameType) -> int | None:
     """``max_episode_steps=K`` of the ``gym.make`` call now setting the env's spec, or None.
 
     ``gym.make`` keeps K to itself: it wraps a ``TimeLimit`` outside the env and hands the env a spec
     without it. The env truncates itself after ``episode_seconds``, so a K longer than that would be cut
-    short while ``env.spec`` claimed K. ``make`` sets the spec from its own frame (two up from here: the
-    spec setter, then ``make``), so K is read there; from any other caller the env keeps its own budget.
+    short while ``env.spec`` claimed K. ``make`` sets the spec from its own frame (``frame``, the one that
+    set it), so K is read there; from any other caller the env keeps its own budget.
     """
-    frame = sys._getframe(2)
     if frame.f_code is not gym.envs.registration.make.__code__:
         return None
     given = frame.f_locals.get("max_episode_steps")
     if isinstance(given, numbers.Integral) and not isinstance(given, bool) and given > 0:
         return int(given)
     return None  # None, or -1 (no TimeLimit): the env's own budget
-
-
-def check_action_shape(action: Any, shape: tuple[int, ...]) -> np.ndarray:
-    """The action as an array of ``shape``, or a ``ValueError`` saying what is wrong with it."""
-    try:
-        if _not_real(action):
-            raise ValueError(f"action must be real numbers (not bool, complex or text), got {action!r}")
-        array = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        message = str(err) if str(err).startswith("action must") else f"action must be numbers of shape {shape}"
-        raise ValueError(message if "got" in message else f"{message}, got {action!r}") from err
-    if array.shape != shape:
-        raise ValueError(f"action must have shape {shape} (front, left, back, right), got shape {array.shape}")
-    return array
-
-
-def kernel_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
-    """``action`` itself if it is a float32 or float64 array of ``shape`` (any strides: the compiled steps read
-    it as it is and never write it), else a new float64 array of it, or a ``ValueError`` saying why not."""
-    if type(action) is np.ndarray and action.shape == shape and (action.dtype == _F32 or action.dtype == _F64):
-        return action
-    return check_action_shape(action, shape)
-
-
-def any_strides_example(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
-    """An array of ``shape`` and ``dtype`` that Numba types with any layout (``A``), to compile a step for."""
-    return np.empty((*shape[:-1], 2 * shape[-1]), dtype=dtype)[..., ::2]
 
 
 class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -536,8 +263,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         self.settings = EnvSettings.from_kwargs(**kwargs)
         self.settings.realism.check_params(self.settings.params)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        check_render_mode(render_mode, self.metadata["render_modes"])
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": self.settings.control_hz}
         self._window: Any = None
@@ -549,59 +275,52 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = observation_space(self.settings.realism, self.settings.task_component.OBSERVATION)
 
         s = self.settings
-        self._kernels = compose(s.task_component, s.actuator_component)
-        self._constants = s.constants(s.max_steps)
-        self._vehicle = s.vehicle_rows(1)
-        self._x = np.zeros((1, 13))
+        self._core = SimulationCore(s, 1, s.max_steps)
         self._work = np.zeros(W_TERMS + s.task_component.NUM_TERMS)  # W_* columns, then the reward terms
-        self._obs_size = s.obs_size
-        self._set_max_steps(s.max_steps)
         task = s.task_component
         self._reasons = task.TERMINATION_REASONS
         # The reward terms' info keys of a task other than hover (whose info step() spells out), else None.
-        keys = tuple(f"reward_{name}" for name in task.REWARD_TERMS)
-        self._term_keys = None if keys == _INFO_KEYS[: len(keys)] and task.NUM_TERMS == 8 else keys
+        keys = reward_keys(task.REWARD_TERMS)
+        self._term_keys = None if keys == HOVER_INFO_KEYS[: len(keys)] and task.NUM_TERMS == 8 else keys
         self._reset_info = {**dict.fromkeys(keys, 0.0), "state": None, "motor_speeds_rad_s": None, "termination": ""}
-        self._rng_states = np.zeros(1, dtype=np.uintp)
-        self._next_double: int | None = None  # the generator's C function, set by _bind_rng
-        self._bound: Any = None  # the bit generator the kernels draw from
         self._was_reset = False
-        # The kernels' machine code, resolved once (compiled_entry): the step's by action dtype.
-        self._step_kernels: dict[np.dtype, Any] = {}
-        self._reset_kernel: Any = None
-        # info keys besides the reward terms, by realism option: (disturbance, randomize), or () for none
-        extra = (s.realism.disturbance is not None, s.realism.randomize is not None)
-        self._extra_info = extra if any(extra) else ()
+        self._reset_kernel: Any = None  # the reset kernel's machine code (compiled_entry), resolved once
         self._spec: gym.envs.registration.EnvSpec | None = None
+        self._bind_core()
 
-    @property
-    def spec(self) -> gym.envs.registration.EnvSpec | None:
-        """The spec ``gym.make`` made this env from, with ``max_episode_steps`` the env's own step budget."""
-        return getattr(self, "_spec", None)  # None until gym.make sets it, also during __init__
+    def _bind_core(self) -> None:
+        """The core's arrays and tables the step passes, as attributes of the env (one lookup each per step)."""
+        core = self._core
+        self._x, self._vehicle, self._constants = core.x, core.vehicle, core.constants
+        self._rng_states = core.rng_states
+        self._step_kernels = core.step_entries  # by the actions' dtype
+        self._info_columns = core.info_columns
+        self._obs_size = core.obs_size
+        self._next_double: int | None = None  # the generator's C function, set by _bind_rng
 
-    @spec.setter
-    def spec(self, spec: gym.envs.registration.EnvSpec | None) -> None:
-        if spec is not None and spec.max_episode_steps is None:
-            given = _max_episode_steps_of_make()
-            if given is not None:
-                self._set_max_steps(given)
-            spec = dataclasses.replace(spec, max_episode_steps=self._max_steps)
-        self._spec = spec
+    spec = budget_spec(
+        "The spec ``gym.make`` made this env from, with ``max_episode_steps`` the env's own step budget."
+    )
 
-    def _set_max_steps(self, steps: int) -> None:
-        """The episode's step budget, which the step kernel compares its step count with."""
-        self._max_steps = steps
-        self._constants[C_MAX_STEPS] = steps
+    def _spec_budget(self, spec: gym.envs.registration.EnvSpec, frame: types.FrameType) -> int:
+        """The spec's step budget: its own (a ``TimeLimit`` of its registration), else the env's, from
+        ``gym.make``'s ``max_episode_steps`` if given (``frame``: the caller that sets the spec)."""
+        if spec.max_episode_steps is not None:
+            return spec.max_episode_steps
+        given = _max_episode_steps_of_make(frame)
+        if given is not None:
+            self._core.set_max_steps(given)
+        return self._core.max_steps
 
     @property
     def params(self) -> QuadParams:
         """The model's nominal parameters."""
-        return self.settings.params
+        return self._core.params
 
     @property
     def episode_params(self) -> QuadParams:
         """The parameters of the current episode: the nominal ones, or those ``randomize`` drew."""
-        return params_from_row(self._vehicle[0], self.params)
+        return self._core.episode_params(0)
 
     @property
     def state(self) -> np.ndarray:
@@ -618,13 +337,13 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         self._bind_rng()
         obs, state, omega = _empty(self._obs_size, _F32), _empty(13), _empty(4)
         if self._reset_kernel is None:
-            reset = self._kernels.single_reset
+            reset = self._core.kernels.single_reset
             self._reset_kernel = compiled_entry(reset, draw, *self._kernel_state(), obs, state, omega)
         self._reset_kernel(draw, *self._kernel_state(), obs, state, omega)
         self._was_reset = True
         info = self._reset_info.copy()  # the keys of a step's info, in order
         info["state"], info["motor_speeds_rad_s"] = state, omega  # this call's own arrays, as a step's
-        if self._extra_info:
+        if self._info_columns:
             self._add_realism_info(info)
         if self._window is not None:
             self._window.show(self._frame())
@@ -650,7 +369,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         code, truncated, reward, alive, position, velocity, attitude, yaw, body_rate, effort, crash = result
         if code < 0:
             self._refuse(given)
-        # The hover task's info: one dict display in _INFO_KEYS order (inline: a call costs as much as a
+        # The hover task's info: one dict display in HOVER_INFO_KEYS order (inline: a call costs as much as a
         # third of building it; a copy of a template and 11 assignments, 60% more).
         info = {
             "reward_alive": alive,
@@ -665,7 +384,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             "motor_speeds_rad_s": omega,
             "termination": TERMINATION_REASONS[code],
         }
-        if self._extra_info:
+        if self._info_columns:
             self._add_realism_info(info)
         if self._window is not None:
             self._window.show(self._frame())
@@ -681,7 +400,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         info = dict(zip(self._term_keys, result[3:], strict=True))
         info["state"], info["motor_speeds_rad_s"] = state, omega
         info["termination"] = self._reasons[code]
-        if self._extra_info:
+        if self._info_columns:
             self._add_realism_info(info)
         if self._window is not None:
             self._window.show(self._frame())
@@ -703,45 +422,37 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         action = kernel_action(action, (4,))
         kernel = self._step_kernels.get(action.dtype)
         if kernel is None:
-            # Typed for any strides and writeable: one entry serves views and read-only actions too (read only).
-            example = any_strides_example((4,), action.dtype)
             outputs = (np.empty(self._obs_size, dtype=np.float32), np.empty(13), np.empty(4))
-            kernel = compiled_entry(self._kernels.single_step, example, *self._kernel_state(), *outputs)
-            self._step_kernels[action.dtype] = kernel
+            kernel = self._core.step_entry(self._core.kernels.single_step, action, *self._kernel_state(), *outputs)
         return action, kernel
 
     def _add_realism_info(self, info: dict[str, Any]) -> None:
         """Add the keys of the realism options that report one (copies: a kept info never changes)."""
-        disturbance, randomize = self._extra_info
-        if disturbance:
-            info["disturbance"] = self._vehicle[0, V_DIST : V_DIST + 6].copy()
-        if randomize:
-            info["episode_params"] = self._vehicle[0, : len(COLUMNS)].copy()
+        vehicle = self._vehicle[0]
+        for key, columns in self._info_columns:
+            info[key] = vehicle[columns].copy()
 
     def _kernel_state(self) -> tuple[Any, ...]:
         """The kernels' arguments between the action and the outputs (state, rows, constants, generator)."""
         return self._x, self._vehicle, self._constants, self._work, self._next_double, self._rng_states
 
     def _bind_rng(self) -> None:
-        """Point the kernel at the generator's C interface (the realism draws come from ``np_random``)."""
-        bit_generator = self.np_random.bit_generator
-        if bit_generator is self._bound and self._next_double is not None:
-            return  # the same generator as at the last reset (a new seed makes a new one)
-        self._bound = bit_generator
-        self._rng_states[0] = bit_generator.ctypes.state_address
-        self._next_double = next_double_address(bit_generator)
+        """Point the kernel at the generator's C interface (the realism draws come from ``np_random``); the
+        generator of the last reset stays bound (a new seed makes a new one)."""
+        self._core.bind(0, self.np_random)
+        self._next_double = self._core.next_double
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_next_double"] = None  # C addresses are per process: bound again on the next reset or step
-        state["_step_kernels"], state["_reset_kernel"] = {}, None  # machine code: resolved again when used
-        state["_kernels"] = None  # the dispatchers: composed again on unpickling
+        for name in _CORE_BOUND:  # the core's, bound again from it on unpickling
+            del state[name]
+        state["_reset_kernel"] = None  # machine code: resolved again when used
         state["_window"] = None  # a window is this process's: a copy opens its own
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._kernels = compose(self.settings.task_component, self.settings.actuator_component)
+        self._bind_core()  # the generator is bound again on the next reset or step
         if self.render_mode == "human":
             from quadcopter_env.render import HumanWindow
 
@@ -765,11 +476,13 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         super().close()
 
 
-_INFO_KEYS = (*(f"reward_{name}" for name in REWARD_TERMS), "state", "motor_speeds_rad_s", "termination")
+#: The attributes :meth:`QuadcopterEnv._bind_core` takes from the core.
+_CORE_BOUND = (
+    "_x", "_vehicle", "_constants", "_rng_states", "_step_kernels", "_info_columns", "_obs_size", "_next_double",
+)  # fmt: skip
 # Bound once (a module attribute lookup is a quarter of np.empty's time), float32 as a dtype object (30% faster
 # to allocate with than np.float32; float64, the default, fastest without one): the step allocates three arrays.
 _empty, _F32 = np.empty, np.dtype(np.float32)
-_F64 = np.dtype(np.float64)
 
 
 def observation_space(realism: RealismSettings | None = None, task: Layout | None = None) -> gym.spaces.Box:
@@ -784,10 +497,3 @@ def observation_space(realism: RealismSettings | None = None, task: Layout | Non
     layout = realism.observation_layout if task is None else realism.observation_layout_with(task)
     low = observation_low(layout, noisy, realism.position_error_integral)
     return gym.spaces.Box(low, -low, dtype=np.float32)
-
-
-def params_from_row(row: np.ndarray, nominal: QuadParams) -> QuadParams:
-    """The :class:`QuadParams` of one packed row (``COLUMNS``), layout from ``nominal``."""
-    fields = {name: float(row[j]) for j, name in enumerate(FIELDS)}
-    inertia = None if row[P_IXX] == 0.0 else (float(row[P_IXX]), float(row[P_IYY]), float(row[P_IZZ]))
-    return QuadParams(**fields, layout=nominal.layout, inertia=inertia, source=nominal.source)

@@ -1,5 +1,5 @@
-"""Every registration of the package, in one place: the env ids (run on ``import quadcopter_env``) and the
-tasks the ``task`` keyword names."""
+"""Every registration of the package, in one place: the env ids (run on ``import quadcopter_env``), the
+tasks the ``task`` keyword names and the actuators ``EnvSettings.actuator`` names."""
 
 from __future__ import annotations
 
@@ -26,6 +26,24 @@ _TASK_INTERFACE = (
     "NAME", "SETTINGS", "WEIGHTS", "REWARD_TERMS", "NUM_TERMS", "TERMINATION_REASONS", "ROW_SIZE", "STATE_SIZE",
     "OBSERVATION", "OBSERVATION_SIZE", "row", "initial_s", "reference_s", "observation_s", "terminal_s",
     "reward_terms_s",
+)  # fmt: skip
+
+
+#: The actuators by name (``EnvSettings.actuator``): modules with the compiled actuator interface
+#: (:mod:`quadcopter_env.actuators`; docs/extending.md).
+ACTUATORS: dict[str, types.ModuleType] = {}
+
+
+def register_actuator(name: str, module: types.ModuleType) -> None:
+    """Make the actuator ``module`` (its layouts and compiled interface) ``EnvSettings(actuator=name)``."""
+    missing = [attr for attr in _ACTUATOR_INTERFACE if not hasattr(module, attr)]
+    if missing:
+        raise ValueError(f"actuator module {module.__name__} lacks {', '.join(missing)} (see docs/extending.md)")
+    ACTUATORS[name] = module
+
+
+_ACTUATOR_INTERFACE = (
+    "NAME", "ACTION_SIZE", "ROW", "ROW_SIZE", "STATE", "STATE_SIZE", "command_s", "substep_s", "hover_action_s",
 )  # fmt: skip
 
 

@@ -42,9 +42,9 @@ class QuadcopterSB3VecEnv(VecEnv):
     shape ``(12,)``, the returned observation being the next episode's first), ``"TimeLimit.truncated"``
     (True only when time ran out without a crash, so SB3 bootstraps exactly those) and ``"termination"``
     (the reason, ``""`` for a time-out). The other entries are empty dicts reused from step to step (N new
-    ones cost about 40 ns each, 8% of a step at N = 4096); treat them as read-only. Per-term rewards, states
-    and motor speeds are left out, as they would cost a dict per sub-env per step: step a
-    :class:`QuadcopterVectorEnv` itself for them.
+    ones each step would be a noticeable part of a large batch's step: docs/performance.md); treat them as
+    read-only. Per-term rewards, states and motor speeds are left out, as they would cost a dict per sub-env
+    per step: step a :class:`QuadcopterVectorEnv` itself for them.
 
     The sub-envs are rows of one object, so ``get_attr`` returns the vector env's attribute for every
     index (tuples of one value per sub-env, such as ``np_random``, are split); ``set_attr`` and

@@ -350,7 +350,8 @@ def observe_kernel(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> None:
 
 
 @_kernel()
-def begin_episode_kernel(
+def begin_episodes_kernel(
+    draw: bool,
     rows: np.ndarray,
     params: np.ndarray,
     constants: np.ndarray,
@@ -361,30 +362,14 @@ def begin_episode_kernel(
     rng_states: np.ndarray,
     obs: np.ndarray,
 ) -> None:
-    """:func:`begin_vehicle_s` for the vehicles ``rows`` (int indices) whose start states are set."""
-    for r in range(rows.shape[0]):
-        i = rows[r]
-        begin_vehicle_s(x[i], params[i], vehicle[i], action[i], constants, obs[i], (next_double, rng_states[i]))
-
-
-@_kernel()
-def draw_start_kernel(
-    rows: np.ndarray,
-    params: np.ndarray,
-    constants: np.ndarray,
-    x: np.ndarray,
-    vehicle: np.ndarray,
-    action: np.ndarray,
-    next_double: Any,
-    rng_states: np.ndarray,
-    obs: np.ndarray,
-) -> None:
-    """Start new episodes of the vehicles ``rows`` (int indices): draw their start states from their
-    generators (the task's ``initial_s``), then begin them (:func:`begin_vehicle_s`)."""
+    """Start new episodes of the vehicles ``rows`` (int indices): with ``draw``, first draw their start states
+    from their generators (the task's ``initial_s``), else they are set already; then begin them
+    (:func:`begin_vehicle_s`)."""
     task_row = constants[C_TASK : C_TASK + task.ROW_SIZE]
     for r in range(rows.shape[0]):
         i = rows[r]
-        task.initial_s(task_row, next_double, rng_states[i], x[i])
+        if draw:
+            task.initial_s(task_row, next_double, rng_states[i], x[i])
         begin_vehicle_s(x[i], params[i], vehicle[i], action[i], constants, obs[i], (next_double, rng_states[i]))
 
 
@@ -440,7 +425,8 @@ def _copy_row(src: np.ndarray, dst: np.ndarray, i: int) -> None:
 def _make_vector_step_kernel(parallel: bool) -> Any:
     """Compile the vector step over ``range`` (serial) or ``prange`` (parallel); one body for both.
 
-    The arguments are flat, since named tuples cost about 1 us each to unbox per call.
+    The arguments are flat: a named tuple costs more to unbox per call than its arrays passed one by one
+    (docs/performance.md).
     """
     loop = prange if parallel else range
 
@@ -564,16 +550,14 @@ class Kernels(NamedTuple):
     single_reset: Any
     vector_step: Any
     vector_step_parallel: Any
-    draw_start: Any
-    begin_episode: Any
+    begin_episodes: Any
 
 
 #: The functions that name ``task`` or ``actuator`` (or one that does), in the order they are rebuilt.
 _COMPOSED = ("_advance_s", "_observe_s", "begin_vehicle_s", "step_vehicle_s", "_single_result")
 _DEFAULT = Kernels(
-    single_step_kernel, single_reset_kernel, vector_step_kernel, vector_step_kernel_parallel, draw_start_kernel,
-    begin_episode_kernel,
-)  # fmt: skip
+    single_step_kernel, single_reset_kernel, vector_step_kernel, vector_step_kernel_parallel, begin_episodes_kernel
+)
 _COMPOSITIONS: dict[tuple[Any, Any], Kernels] = {(task, actuator): _DEFAULT}
 
 
@@ -616,8 +600,9 @@ def compiled_entry(kernel: Any, *args: Any) -> Any:
     """``kernel``'s machine code for arguments of the types of ``args`` (compiled or loaded from the cache),
     callable without Numba's dispatch.
 
-    The dispatcher types every argument on each call and then picks the overload: 0.2 us of a single env's
-    step of about 2 us. The envs call their kernels with arrays they own, whose types never change, so they
-    resolve the overload once. Call the result only with arguments of exactly these types: it does not check.
+    The dispatcher types every argument on each call and then picks the overload, a cost a single env's step
+    feels (docs/performance.md). The envs call their kernels with arrays they own, whose types never change, so
+    they resolve the overload once. Call the result only with arguments of exactly these types: it does not
+    check.
     """
     return kernel.compile(tuple(numba.typeof(a) for a in args))

@@ -7,6 +7,7 @@ import dataclasses
 import math
 import os
 import time
+import types
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar, NamedTuple
@@ -18,25 +19,24 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from quadcopter_env.env import (
-    EnvSettings,
-    any_strides_example,
+from quadcopter_env.core import (
+    HOVER_INFO_KEYS,
+    SimulationCore,
+    budget_spec,
     check_action_shape,
+    check_render_mode,
     kernel_action,
-    observation_space,
-    params_from_row,
 )
+from quadcopter_env.env import observation_space
 from quadcopter_env.layout import V_STEPS
-from quadcopter_env.params import COLUMNS, FIELDS, QuadParams
-from quadcopter_env.realism import V_DIST, V_MOTOR
+from quadcopter_env.params import FIELDS, QuadParams
+from quadcopter_env.realism import V_MOTOR
+from quadcopter_env.settings import EnvSettings
 from quadcopter_env.simulator import (
     VectorFinal,
     VectorModel,
     VectorState,
     VectorStepOut,
-    compiled_entry,
-    compose,
-    next_double_address,
     observe_kernel,
     vector_step_kernel,
     vector_step_kernel_parallel,
@@ -165,22 +165,18 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self.num_envs = n = int(num_envs)
         self.settings = s = EnvSettings.from_kwargs(**kwargs)
         s.realism.check_params(s.params)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        check_render_mode(render_mode, self.metadata["render_modes"])
         self.render_mode = render_mode
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
         self.max_episode_steps = _step_budget(max_episode_steps, s.max_steps)
         if not isinstance(parallel, (bool, np.bool_)):
             raise ValueError(f"parallel must be True or False, got {parallel!r}")
         self.parallel = bool(parallel)
+        _check_hover_terms(s)
+        _check_num_vehicles(s, n)
+        self._core = SimulationCore(s, n, self.max_episode_steps)
         # parallel=True and a batch large enough: choose between the two kernels while stepping.
-        if s.task_component.REWARD_TERMS != REWARD_TERMS or s.task_component.TERMINATION_REASONS != TERMINATION_REASONS:
-            raise ValueError(
-                f"task {s.task_component.NAME!r}: the vector env reports the hover task's reward terms and "
-                "termination reasons; give the task those (docs/extending.md)"
-            )
-        self._composed = compose(s.task_component, s.actuator_component)
-        pair = (self._composed.vector_step, self._composed.vector_step_parallel)
+        pair = (self._core.kernels.vector_step, self._core.kernels.vector_step_parallel)
         self._kernels = FasterKernel(kernels=pair) if _threads_pay(n, self.parallel) else None
         self.metadata = {**self.metadata, "render_fps": s.control_hz, "autoreset_mode": self.autoreset_mode}
 
@@ -189,8 +185,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
 
-        self._model = _vector_model(s, n, self.max_episode_steps)
-        self._state = VectorState(x=np.zeros((n, 13)), vehicle=s.vehicle_rows(n))
+        self._bind_core()
         self._action = np.zeros((n, 4))
         self._action_shape = (n, 4)
         self._obs_size = s.obs_size
@@ -206,31 +201,31 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         self._ended_rows = np.zeros(n, dtype=np.int64)  # written by the kernel: the sub-envs whose episode ended
         self._ended_mask = np.zeros(n, dtype=bool)  # the same as a mask (each step of step_arrays)
-        self._realism_info = s.realism.disturbance is not None or s.realism.randomize is not None
-        # Bound on the first step: the kernel's leading arguments, its machine code (both per process).
+        # Bound on the first step: the kernel's leading arguments (per process: the generators' C interface).
         self._kernel_inputs: tuple[Any, ...] = ()
-        self._serial_kernels: dict[np.dtype, Any] = {}  # by the actions' dtype
         self._unwritten_final: VectorFinal | None = None  # same-step finals of a step on which nothing ended
         self._no_final = VectorFinal(*(_read_only(b[:0].copy()) for b in self._final))
         self._everyone = _read_only_ones(n)  # the mask of the infos every sub-env reports
         self._flying = _flying(n)  # read-only: the termination reasons of a step on which nothing ended
         self._out_shapes = _out_shapes(n, s.obs_size)
-        self._rngs: list[np.random.Generator | None] = [None] * n
         self._seeds: list[int | None] = [None] * n
-        self._rng_states = np.zeros(n, dtype=np.uintp)
-        self._next_double: Any = None
         self._spec: gym.envs.registration.EnvSpec | None = None
 
-    @property
-    def spec(self) -> gym.envs.registration.EnvSpec | None:
-        """The spec ``gym.make_vec`` made this env from, with ``max_episode_steps`` the step budget in use."""
-        return getattr(self, "_spec", None)  # None until gym.make sets it, also during __init__
+    def _bind_core(self) -> None:
+        """The core's rows as the kernels take them, as attributes of the env (one lookup each per step)."""
+        core = self._core
+        self._model = VectorModel(params=core.nominal, constants=core.constants)
+        self._state = VectorState(x=core.x, vehicle=core.vehicle)
+        self._serial_kernels = core.step_entries  # the serial kernel's machine code by the actions' dtype
+        self._info_columns = core.info_columns
 
-    @spec.setter
-    def spec(self, spec: gym.envs.registration.EnvSpec | None) -> None:
-        if spec is not None and spec.max_episode_steps != self.max_episode_steps:
-            spec = dataclasses.replace(spec, max_episode_steps=self.max_episode_steps)
-        self._spec = spec
+    spec = budget_spec(
+        "The spec ``gym.make_vec`` made this env from, with ``max_episode_steps`` the step budget in use."
+    )
+
+    def _spec_budget(self, spec: gym.envs.registration.EnvSpec, frame: types.FrameType) -> int:
+        """The step budget in use: ``max_episode_steps`` of the constructor (``make_vec`` passes its own)."""
+        return self.max_episode_steps
 
     # ------------------------------------------------------------------------------------------------
     # Properties
@@ -238,7 +233,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     @property
     def params(self) -> QuadParams:
         """The model's parameters (fields are scalars, or ``(N,)`` arrays for per-vehicle values)."""
-        return self.settings.params
+        return self._core.params
 
     @property
     def episode_params(self) -> QuadParams:
@@ -247,10 +242,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         ``QuadParams.inertia`` holds one vehicle's values, so with a randomised inertia scale it is sub-env 0's;
         every sub-env's inertia is in the ``inertia_*`` columns of ``infos["episode_params"]``.
         """
-        rows = self._state.vehicle[:, : len(COLUMNS)]
-        fields = {name: rows[:, j].copy() for j, name in enumerate(FIELDS)}
-        one = params_from_row(rows[0], self.params)
-        return dataclasses.replace(one, **fields) if self.settings.realism.randomize is not None else self.params
+        return self._core.episode_params()
 
     @property
     def states(self) -> np.ndarray:
@@ -265,10 +257,11 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     @property
     def np_random(self) -> tuple[np.random.Generator, ...]:
         """The sub-envs' generators (created with random seeds if none was given yet), as ``SyncVectorEnv``."""
+        generators = self._core.generators
         for i in range(self.num_envs):
-            if self._rngs[i] is None:
+            if generators[i] is None:
                 self._seed_row(i, None)
-        return tuple(self._rngs)  # type: ignore[arg-type]
+        return tuple(generators)  # type: ignore[arg-type]
 
     @property
     def np_random_seed(self) -> tuple[int | None, ...]:
@@ -289,19 +282,20 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         options = dict(options or {})
         mask = _reset_mask(options.pop("reset_mask", None), n)
         rows = np.flatnonzero(mask)
+        core = self._core
         for i, row_seed in zip(rows, _seed_list(seed, n)[rows], strict=True):
-            if row_seed is not None or self._rngs[i] is None:
+            if row_seed is not None or core.generators[i] is None:
                 self._seed_row(i, row_seed)
         self._last_obs = self._last_obs.copy()  # the old one may be a step's observation a caller keeps
         m, st = self._model, self._state
         if options:
             # Exact start states: the single env's own option handling, once per reset sub-env.
             for i in rows:
-                st.x[i] = self.settings.start_state(self._rngs[i], options)
-            begin = self._composed.begin_episode
-        else:
-            begin = self._composed.draw_start
-        begin(rows, *m, *st, self._action, self._next_double, self._rng_states, self._last_obs)
+                st.x[i] = self.settings.start_state(core.generators[i], options)
+        draw = not options  # else: the start states are set
+        core.kernels.begin_episodes(
+            draw, rows, *m, *st, self._action, core.next_double, core.rng_states, self._last_obs
+        )
         self._started[rows] = True
         self._reset_first[rows] = False
         obs = self._last_obs.copy()
@@ -336,7 +330,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         # Reasons are all "" when nothing ended, or (same-step autoreset) every ended sub-env was reset.
         reasons = self._flying if ended == 0 or same_step else _REASONS[out.termination]
         infos = _info_dict(out.terms, reasons, out.state, out.omega, everyone)
-        if self._realism_info:
+        if self._info_columns:
             self._realism_infos(infos, None, everyone)
         if same_step and ended:
             rows = self._ended_rows[:ended]  # indexes only
@@ -411,11 +405,11 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     def _bind_kernel_inputs(self) -> tuple[Any, ...]:
         """The step kernel's arguments before its outputs, built once (the generators' C interface included)."""
-        mode = self.autoreset_mode
+        mode, core = self.autoreset_mode, self._core
         # DISABLED: never set the next-step flags, so the kernel resets nothing.
         self._kernel_inputs = (
             *self._model, *self._state, self._action, self._same_step, mode == AutoresetMode.NEXT_STEP,
-            self._reset_first, self._next_double, self._rng_states,
+            self._reset_first, core.next_double, core.rng_states,
         )  # fmt: skip
         return self._kernel_inputs
 
@@ -426,24 +420,17 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         actions = kernel_action(actions, self._action_shape)
         kernel = self._serial_kernels.get(actions.dtype)
         if kernel is None:
-            # Typed for any strides and writeable: one entry serves views and read-only actions too (read only).
-            example = any_strides_example(self._action_shape, actions.dtype)
-            kernel = compiled_entry(
-                self._composed.vector_step, example, *self._kernel_inputs, *out, *self._final, self._ended_rows,
+            kernel = self._core.step_entry(
+                self._core.kernels.vector_step, actions, *self._kernel_inputs, *out, *self._final, self._ended_rows,
                 self._ended_mask,
             )  # fmt: skip
-            self._serial_kernels[actions.dtype] = kernel
         return actions, kernel
 
     def _realism_infos(self, infos: dict[str, Any], rows: np.ndarray | None, everyone: Any = None) -> None:
         """Add the disturbance and the drawn parameters (when those options are on) to ``infos``."""
-        realism, n, vehicle = self.settings.realism, self.num_envs, self._state.vehicle
-        extra = {}
-        if realism.disturbance is not None:
-            extra["disturbance"] = vehicle[:, V_DIST : V_DIST + 6]
-        if realism.randomize is not None:
-            extra["episode_params"] = vehicle[:, : len(COLUMNS)]
-        for key, values in extra.items():
+        n, vehicle = self.num_envs, self._state.vehicle
+        for key, columns in self._info_columns:
+            values = vehicle[:, columns]
             if rows is None:
                 infos[key], infos[f"_{key}"] = values.copy(), everyone
             else:
@@ -472,45 +459,28 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     def _seed_row(self, i: int, seed: int | None) -> None:
         """Give sub-env ``i`` a new generator, exactly as ``gymnasium.Env.reset(seed=seed)`` creates one."""
         rng, self._seeds[i] = seeding.np_random(seed)
-        self._rngs[i] = rng
-        # The kernel draws through the bit generator's C interface; it needs the generator alive (kept in
-        # self._rngs) and one draw function for all (every generator here is a PCG64).
-        self._rng_states[i] = rng.bit_generator.ctypes.state_address
-        if self._next_double is None:
-            self._next_double = next_double_address(rng.bit_generator)
-            self._kernel_inputs = ()  # bound again with it on the next step
+        if self._core.bind(i, rng):
+            self._kernel_inputs = ()  # bound again with the new draw function on the next step
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        # C addresses and function pointers are per process; __setstate__ takes them from the generators.
-        del state["_rng_states"], state["_next_double"]
-        state["_kernel_inputs"], state["_serial_kernels"] = (), {}
-        state["_composed"] = None  # the dispatchers: composed again on unpickling
+        for name in ("_model", "_state", "_serial_kernels", "_info_columns"):  # the core's: bound again from it
+            del state[name]
+        state["_kernel_inputs"] = ()  # the generators' C interface is per process: bound again on the next step
         if self._kernels is not None:
             state["_kernels"] = copy.copy(self._kernels)
-            state["_kernels"].kernels = None
+            state["_kernels"].kernels = None  # the dispatchers: the core composes them again
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        s = self.settings
-        if s.task_component.REWARD_TERMS != REWARD_TERMS or s.task_component.TERMINATION_REASONS != TERMINATION_REASONS:
-            raise ValueError(
-                f"task {s.task_component.NAME!r}: the vector env reports the hover task's reward terms and "
-                "termination reasons; give the task those (docs/extending.md)"
-            )
-        self._composed = compose(s.task_component, s.actuator_component)
+        _check_hover_terms(self.settings)
+        self._bind_core()
         if self._kernels is not None:
-            self._kernels.kernels = (self._composed.vector_step, self._composed.vector_step_parallel)
+            self._kernels.kernels = (self._core.kernels.vector_step, self._core.kernels.vector_step_parallel)
         # Unpickled arrays are writeable again: the shared empty finals, mask and reasons must not be.
         self._no_final = VectorFinal(*(_read_only(b[:0].copy()) for b in self._final))
         self._everyone, self._flying = _read_only_ones(self.num_envs), _flying(self.num_envs)
-        self._rng_states = np.zeros(self.num_envs, dtype=np.uintp)
-        self._next_double = None
-        for i, rng in enumerate(self._rngs):
-            if rng is not None:
-                self._rng_states[i] = rng.bit_generator.ctypes.state_address
-                self._next_double = next_double_address(rng.bit_generator)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -635,14 +605,23 @@ def _step_budget(max_episode_steps: int | None, max_steps: int) -> int:
     return int(k)
 
 
-def _vector_model(settings: EnvSettings, n: int, max_steps: int) -> VectorModel:
+def _check_hover_terms(settings: EnvSettings) -> None:
+    """Refuse a task whose reward terms or termination reasons are not the hover task's (the infos' keys)."""
+    task = settings.task_component
+    if task.REWARD_TERMS != REWARD_TERMS or task.TERMINATION_REASONS != TERMINATION_REASONS:
+        raise ValueError(
+            f"task {task.NAME!r}: the vector env reports the hover task's reward terms and "
+            "termination reasons; give the task those (docs/extending.md)"
+        )
+
+
+def _check_num_vehicles(settings: EnvSettings, n: int) -> None:
     p = settings.params
     if p.num_vehicles not in (None, n):
         raise ValueError(
             f"the model's per-vehicle parameter arrays have length {p.num_vehicles}, but num_envs is {n}: "
             "give arrays of length num_envs, or scalars"
         )
-    return VectorModel(params=settings.params.as_array(n), constants=settings.constants(max_steps))
 
 
 def _reset_mask(mask: Any, n: int) -> np.ndarray:
@@ -732,17 +711,14 @@ def _info_dict(
     return infos
 
 
-_INFO_KEYS: dict[str, None] = dict.fromkeys(
-    name
-    for key in (*(f"reward_{term}" for term in REWARD_TERMS), "state", "motor_speeds_rad_s", "termination")
-    for name in (key, f"_{key}")
-)
+_INFO_KEYS: dict[str, None] = dict.fromkeys(name for key in HOVER_INFO_KEYS for name in (key, f"_{key}"))
 
 
 def _flying(n: int) -> np.ndarray:
     """A read-only ``(n,)`` object array of ``""``: the termination reasons of a step on which nothing ended.
 
-    Shared by every such step, since nobody can write to it (a copy per step cost 60 us at N = 4096).
+    Shared by every such step, since nobody can write to it (a copy per step costs time that grows with N:
+    docs/performance.md).
     """
     reasons = _FLYING.get(n)
     if reasons is None:
