@@ -157,6 +157,19 @@ def test_pickled_env_continues_identically():
     assert env.reset(seed=1)[0].tobytes() == clone.reset(seed=1)[0].tobytes()
 
 
+def test_the_kernel_draws_from_the_generator_np_random_holds():
+    env = QuadcopterEnv()
+    env.reset(seed=0)
+    env.np_random = np.random.Generator(np.random.MT19937(5))  # another bit generator: another draw function
+    _, info = env.reset()
+    expected = env.settings.task.sample_start(np.random.Generator(np.random.MT19937(5)))
+    np.testing.assert_array_equal(info["state"], expected)
+    # A pickled copy draws from its own copy of the generator, the original from its own.
+    clone = pickle.loads(pickle.dumps(env))
+    assert clone.reset()[1]["state"].tobytes() == env.reset()[1]["state"].tobytes()
+    assert clone.np_random.bit_generator is not env.np_random.bit_generator
+
+
 def test_reset_options_set_the_start_state_exactly():
     env = QuadcopterEnv()
     euler = np.array([0.1, -0.2, 0.3])

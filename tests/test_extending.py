@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import types
 
 import gymnasium as gym
 import hover_yaw_task
@@ -10,8 +12,10 @@ import numpy as np
 import pytest
 
 import quadcopter_env  # noqa: F401 (registers the ids)
-from quadcopter_env.registration import register_task
+from quadcopter_env import actuators
+from quadcopter_env.registration import _ACTUATOR_INTERFACE, ACTUATORS, register_actuator, register_task
 from quadcopter_env.rotations import euler_from_quat
+from quadcopter_env.settings import EnvSettings
 from quadcopter_env.vector_env import QuadcopterVectorEnv
 
 register_task("hover_yaw", hover_yaw_task)  # the one registration line
@@ -82,3 +86,30 @@ def test_a_bad_task_name_or_keyword_gives_one_line():
         gym.make("Quadcopter-v0", task="hover_yew")
     with pytest.raises(ValueError, match=r"yaw_command_rad must lie in \(-pi, pi\], got 4"):
         gym.make("Quadcopter-v0", task="hover_yaw", yaw_command_rad=4)
+
+
+def test_settings_take_their_actuator_from_the_registry():
+    assert ACTUATORS["motor_speed"] is actuators  # registered by its own module
+    settings = EnvSettings.from_kwargs()
+    assert settings.actuator == "motor_speed" and settings.actuator_component is actuators
+    twin = types.ModuleType("twin_actuator")
+    twin.__dict__.update({name: getattr(actuators, name) for name in _ACTUATOR_INTERFACE})
+    register_actuator("twin", twin)
+    try:
+        assert dataclasses.replace(settings, actuator="twin").actuator_component is twin
+    finally:
+        del ACTUATORS["twin"]
+    with pytest.raises(ValueError, match=r"^actuator must be one of .*'motor_speed'.*, got 'twin'$"):
+        dataclasses.replace(settings, actuator="twin")
+
+
+def test_registering_an_actuator_without_its_interface_gives_one_line():
+    partial = types.ModuleType("partial_actuator")
+    partial.__dict__.update({name: getattr(actuators, name) for name in ("NAME", "ACTION_SIZE", "command_s")})
+    with pytest.raises(ValueError) as err:
+        register_actuator("partial", partial)
+    assert str(err.value) == (
+        "actuator module partial_actuator lacks ROW, ROW_SIZE, STATE, STATE_SIZE, substep_s, hover_action_s "
+        "(see docs/extending.md)"
+    )
+    assert "partial" not in ACTUATORS
