@@ -76,7 +76,7 @@ class SimulationCore:
         self.obs_size = s.obs_size
         self.generators: list[np.random.Generator | None] = [None] * n
         self.rng_states = np.zeros(n, dtype=np.uintp)
-        self.next_double: int | None = None  # one draw function for all: every generator here is a PCG64
+        self.next_double: int | None = None  # one draw function for all: the vector env's generators are all PCG64
         self.step_entries: dict[np.dtype, Any] = {}
         self.info_columns = realism_info_columns(s.realism)
 
