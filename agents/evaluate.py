@@ -66,7 +66,6 @@ import numpy as np
 
 from agents.common import atomic_write_text, parse_env_overrides, read_json_document
 from agents.policies import (
-    MOTOR_ORDER,
     TRUST_NOTICE,
     Controller,
     baseline_names,
@@ -76,6 +75,8 @@ from agents.policies import (
     load_controller,
 )
 from agents.rollout import Flight
+from quadcopter_env.dynamics import P_N, Q_NC
+from quadcopter_env.params import MOTOR_ORDER
 from quadcopter_env.rotations import euler_from_quat, tilt_angle
 from quadcopter_env.tasks import TERMINATION_REASONS
 from quadcopter_env.vector_env import QuadcopterVectorEnv
@@ -217,7 +218,7 @@ class Rollout:
     paper's roll, pitch, yaw of the true state (in every observation mode), ``omega_rad_s`` the applied motor
     speeds, ``reward`` the per-step reward. Rows after an episode's end (``steps_flown``) belong to no episode
     and are zero. ``layout`` is the airframe's
-    (:data:`~agents.policies.MOTOR_ORDER` names the motors of ``omega_rad_s``).
+    (:data:`~quadcopter_env.params.MOTOR_ORDER` names the motors of ``omega_rad_s``).
     """
 
     dt: float
@@ -266,9 +267,9 @@ def rollout(
     for step in flight:
         t, rows, out = step.t, step.rows, step.out
         state = out.state[rows]
-        error[t, rows] = np.linalg.norm(state[:, 0:3] - target, axis=1)
-        tilt[t, rows] = tilt_angle(state[:, 6:10])
-        euler[t, rows] = euler_from_quat(state[:, 6:10])
+        error[t, rows] = np.linalg.norm(state[:, P_N] - target, axis=1)
+        tilt[t, rows] = tilt_angle(state[:, Q_NC])
+        euler[t, rows] = euler_from_quat(state[:, Q_NC])
         omega[t, rows] = out.omega[rows]
         reward[t, rows] = out.reward[rows]
         ended = rows[out.terminated[rows]]

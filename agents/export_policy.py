@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.policies import MOTOR_ORDER, Controller
+from agents.policies import Controller
+from quadcopter_env.params import MOTOR_ORDER
 
 #: Activation modules the exports understand, by SB3/torch class name.
 ACTIVATIONS = ("Tanh", "ReLU", "ELU")
@@ -61,7 +62,7 @@ class ExportedPolicy:
 
     @property
     def motors(self) -> tuple[str, ...]:
-        """The motor of each action entry, in order (:data:`~agents.policies.MOTOR_ORDER` of :attr:`layout`)."""
+        """The motor of each action entry, in order (:data:`~quadcopter_env.params.MOTOR_ORDER` of :attr:`layout`)."""
         return MOTOR_ORDER[self.layout]
 
     @property

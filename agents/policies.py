@@ -17,7 +17,7 @@ file                  content
 Baselines are named: ``lqr`` (designed with instant motors), ``lqr_lag`` (designed with the model's motor lag)
 and the paper's constant controllers (``balanced``, ``zero``, ...). Every controller takes a batch of
 observations ``(n, obs_size)`` and returns actions ``(n, 4)`` in [-1, 1], one per motor in the order of the
-model's airframe layout (:data:`MOTOR_ORDER`).
+model's airframe layout (:data:`~quadcopter_env.params.MOTOR_ORDER`).
 
 **A run folder is code.** Loading one unpickles ``vecnormalize.pkl`` and ``model.zip`` (SB3's loader), and
 unpickling runs whatever its author put there: load only run folders you made or trust (:data:`TRUST_NOTICE`).
@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from quadcopter_env.params import QuadParams
+from quadcopter_env.params import MOTOR_ORDER, QuadParams  # MOTOR_ORDER is a fact of the airframe, read here
 
 Controller = Callable[[np.ndarray], np.ndarray]
 
@@ -41,12 +41,6 @@ TRUST_NOTICE = (
     "put there, as running their script would. Load only run folders you made or trust."
 )
 
-#: The motor each of an action's four entries drives, by airframe layout (``QuadParams.layout``; the README's
-#: Conventions and Realism sections draw both).
-MOTOR_ORDER: dict[str, tuple[str, str, str, str]] = {
-    "plus": ("front", "left", "back", "right"),
-    "x": ("M1 front-right", "M2 back-right", "M3 back-left", "M4 front-left"),
-}
 #: Each layout as one line says it.
 LAYOUT_NAMES: dict[str, str] = {"plus": "'+' layout", "x": "X layout"}
 

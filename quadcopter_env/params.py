@@ -36,6 +36,16 @@ COLUMNS: tuple[str, ...] = PARAMS.names()
 assert COLUMNS[: len(FIELDS)] == FIELDS, "layout.PARAMS starts with the QuadParams fields, in order"
 #: Airframe layouts: '+' (motors front, left, back, right) and 'x' (the Crazyflie's M1..M4).
 LAYOUTS: tuple[str, ...] = ("plus", "x")
+#: The motor each of an action's four entries drives, by airframe layout: '+' has them on the body axes, 'x'
+#: is the Crazyflie's M1..M4, each L/sqrt(2) off both axes (Bitcraze numbering; the README's Conventions and
+#: Realism sections draw both).
+MOTOR_ORDER: dict[str, tuple[str, str, str, str]] = {
+    "plus": ("front", "left", "back", "right"),
+    "x": ("M1 front-right", "M2 back-right", "M3 back-left", "M4 front-left"),
+}
+#: The action entries of the motors on the front arms, by airframe layout (drawings colour those arms).
+FRONT_MOTORS: dict[str, tuple[int, ...]] = {"plus": (0,), "x": (0, 3)}
+assert set(MOTOR_ORDER) == set(FRONT_MOTORS) == set(LAYOUTS), "every airframe layout names its motors"
 
 #: Key names of the original author's ``model.yaml`` and the field each one means.
 AUTHOR_KEYS: dict[str, str] = {
