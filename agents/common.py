@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from quadcopter_env.layout import ACTION_SIZE, action_history_slice
 from quadcopter_env.params import CONFIG_DIR, read_yaml_mapping
 
 #: The shipped training config: what ``python -m agents.train`` uses by default.
@@ -377,7 +378,8 @@ def _define_hover_policy() -> type:
         def history_mean(self, obs: torch.Tensor) -> torch.Tensor:
             """The mean ``(n, 4)`` of the action history, the last ``4 K`` entries of ``obs`` ``(n, obs_size)``."""
             k = self.residual_history
-            return obs[..., obs.shape[-1] - 4 * k :].float().reshape(*obs.shape[:-1], k, 4).mean(dim=-2)
+            history = obs[..., action_history_slice(obs.shape[-1], k)]
+            return history.float().reshape(*obs.shape[:-1], k, ACTION_SIZE).mean(dim=-2)
 
         # SB3's paths to the action distribution; with residual_history each adds the history's mean.
         def forward(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, ...]:

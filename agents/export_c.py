@@ -14,6 +14,7 @@ import numpy as np
 
 from agents.export_policy import ExportedPolicy
 from agents.policies import LAYOUT_NAMES
+from quadcopter_env.layout import ACTION_SIZE, action_history_slice
 
 #: Flags the C header is checked with (the tests and :class:`CPolicyController` compile with them).
 C_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
@@ -58,8 +59,8 @@ def c_header(policy: ExportedPolicy) -> str:
     activation = _C_ACTIVATION[policy.activation].format(alpha=_c_float(policy.elu_alpha))
     residual_doc = (
         f"\n * Residual: the action is the network's output plus the mean of the {policy.residual_history} actions"
-        f" of the\n * observation's action history (its last {4 * policy.residual_history} entries): keep feeding"
-        " the history\n * as the env does."
+        f" of the\n * observation's action history (its last {ACTION_SIZE * policy.residual_history} entries): keep"
+        " feeding the history\n * as the env does."
         if policy.residual_history
         else ""
     )
@@ -132,7 +133,7 @@ static inline void quad_policy_action(const float obs[QUAD_POLICY_OBS_SIZE], flo
     float b[QUAD_POLICY_SCRATCH];"""
     )
     history = policy.residual_history
-    first = n_obs - 4 * history
+    first = action_history_slice(n_obs, history).start
     if history:  # the history's mean, added to the network's output
         parts.append(
             f"""    float base[QUAD_POLICY_ACTION_SIZE];
@@ -140,7 +141,7 @@ static inline void quad_policy_action(const float obs[QUAD_POLICY_OBS_SIZE], flo
     for (i = 0; i < QUAD_POLICY_ACTION_SIZE; i++) {{
         float sum = 0.0f;
         for (j = 0; j < {history}; j++) {{
-            sum += obs[{first} + 4 * j + i];
+            sum += obs[{first} + {ACTION_SIZE} * j + i];
         }}
         base[i] = sum / {_c_float(float(history))};
     }}"""

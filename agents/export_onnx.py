@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from agents.export_policy import ExportedPolicy, ExportError
+from quadcopter_env.layout import ACTION_SIZE, action_history_slice
 
 #: ONNX opset of the export: the one the dynamo-based exporter builds in (torch 2.13), so no conversion runs.
 ONNX_OPSET = 18
@@ -59,7 +60,8 @@ def onnx_module(policy: ExportedPolicy) -> Any:
             mean = self.action_net(self.policy_net(self.features(x)))
             if self.residual_history:  # as HoverPolicy.history_mean
                 k = self.residual_history
-                mean = mean + obs[:, policy.obs_size - 4 * k :].reshape(-1, k, 4).mean(dim=1)
+                history = obs[:, action_history_slice(policy.obs_size, k)]
+                mean = mean + history.reshape(-1, k, ACTION_SIZE).mean(dim=1)
             action = torch.minimum(torch.maximum(mean, self.action_low), self.action_high)
             u = torch.clamp(action, -1.0, 1.0)
             return action, self.omega_min + (u + 1.0) * 0.5 * self.omega_span

@@ -325,6 +325,12 @@ def observation_layout(
     )
 
 
+def action_history_slice(observation_size: int, action_history: int) -> slice:
+    """Where the last ``action_history`` actions sit in an observation of ``observation_size`` entries: the
+    observation's last block (:func:`observation_layout`), whatever the mode and the blocks before it."""
+    return slice(observation_size - ACTION_SIZE * action_history, observation_size)
+
+
 def observation_low(observation: Layout, noisy: bool, integral_bound_m_s: float | None) -> np.ndarray:
     """The lower bound of every entry of ``observation`` (the upper is its negative), float32.
 
