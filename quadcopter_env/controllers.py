@@ -4,11 +4,9 @@ Every controller here is a :class:`Controller`, a callable from observations ``(
 actions ``(..., 4)`` in [-1, 1]. Evaluation code can run PPO (via :class:`PolicyController`), LQR
 and the constant controllers through one path.
 
-Observation layout (the env's default, float32)::
-
-    index  0  1  2  3      4      5      6      7      8      9   10  11
-    name   a  b  c  a_dot  b_dot  c_dot  x-x*   y-y*   z-z*   vx  vy  vz
-    unit   rad        rad/s               m (frame N)          m/s (frame N)
+Observation (the env's default, float32): the blocks of :data:`quadcopter_env.layout.MEASUREMENTS` ``["euler"]``,
+Euler angles ``a, b, c`` (rad), their rates (rad/s), the position error ``p - p*`` (m, frame N) and the
+velocity (m/s, frame N); other modes are read through :func:`euler_layout`.
 
 Action mapping (affine, per motor, order front, left, back, right for the '+' layout, M1..M4 for 'x')::
 
@@ -24,11 +22,15 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import scipy.linalg
 
+from quadcopter_env.layout import ACTION_SIZE, MEASUREMENTS, Layout, observation_layout
 from quadcopter_env.params import QuadParams
 from quadcopter_env.rotations import euler_from_rotmat, euler_rates_from_body_rates, wrap_angle
 from quadcopter_env.tasks import OBS_SIZE, action_from_motor_speeds, motor_speeds_from_action
 
-ACTION_SIZE = 4
+#: The blocks of the default observation, which :func:`euler_layout` returns and the LQR feeds back.
+_EULER = MEASUREMENTS["euler"]
+#: The yaw ``c`` and the position error among them.
+_YAW, _POSITION_ERROR = _EULER.offset("euler_rad") + 2, _EULER["position_error_m"]
 #: ``obs[i] = paper_state[OBS_FROM_PAPER[i]]``, paper state ``(x, y, z, a, b, c, x', ..., c')``.
 OBS_FROM_PAPER: tuple[int, ...] = (3, 4, 5, 9, 10, 11, 0, 1, 2, 6, 7, 8)
 
@@ -51,33 +53,44 @@ def _check_obs(obs: np.ndarray, size: int = OBS_SIZE) -> np.ndarray:
 STATE_OBSERVATIONS: tuple[str, ...] = ("euler", "rotation_matrix")
 
 
+def _observation_layouts(observation: str, action_history: int) -> tuple[Layout, Layout]:
+    """The observation layouts of ``observation`` mode with ``action_history`` actions, without and with the
+    position error integral (a controller reads either)."""
+    if observation not in STATE_OBSERVATIONS:
+        raise ValueError(
+            f"the LQR reads the observation modes {', '.join(map(repr, STATE_OBSERVATIONS))}, not {observation!r}"
+        )
+    plain, integral = (observation_layout(observation, flag, int(action_history)) for flag in (False, True))
+    return plain, integral
+
+
 def euler_layout(obs: np.ndarray, observation: str = "euler", action_history: int = 0) -> np.ndarray:
     """The 12 values of the default observation, ``(..., 12)`` float64, from an observation of ``observation``
     mode with what the realism keywords append (ignored): the 3 entries of ``position_error_integral``, if the
-    env has them (told by the length), then ``action_history`` past actions.
+    env has them (told by the length), then ``action_history`` past actions. Every block is read where
+    :func:`~quadcopter_env.layout.observation_layout` puts it.
 
     ``"rotation_matrix"`` (``R_NC`` row-major, ``w_C``, position error, velocity): Euler angles
     ``b = asin R02, a = atan2(-R12, R22), c = atan2(-R01, R00)`` and Euler rates ``J^-1 w_C``, singular at
     ``|b| = pi/2`` (gimbal lock) like the paper's own observation.
     """
-    if observation not in STATE_OBSERVATIONS:
-        raise ValueError(
-            f"the LQR reads the observation modes {', '.join(map(repr, STATE_OBSERVATIONS))}, not {observation!r}"
-        )
-    size = (12 if observation == "euler" else 18) + 4 * int(action_history)
+    plain, integral = _observation_layouts(observation, action_history)
     shape = np.shape(obs)
-    if shape[-1:] not in ((size,), (size + 3,)):
+    if shape[-1:] not in ((plain.size,), (integral.size,)):
         raise ValueError(
-            f"observations must have shape (..., {size}), or (..., {size + 3}) with position_error_integral, "
-            f"got {shape}"
+            f"observations must have shape (..., {plain.size}), or (..., {integral.size}) with "
+            f"position_error_integral, got {shape}"
         )
+    layout = plain if shape[-1] == plain.size else integral
     obs = np.asarray(obs, dtype=np.float64)
     if observation == "euler":
-        return obs[..., :12].copy()
-    R = obs[..., :9].reshape(*obs.shape[:-1], 3, 3)
+        return np.concatenate([obs[..., layout[block]] for block, _ in _EULER.blocks], axis=-1)
+    R = obs[..., layout["R_NC"]].reshape(*obs.shape[:-1], 3, 3)
     euler = euler_from_rotmat(R)
-    rates = euler_rates_from_body_rates(euler, obs[..., 9:12])
-    return np.concatenate([euler, rates, obs[..., 12:18]], axis=-1)
+    rates = euler_rates_from_body_rates(euler, obs[..., layout["w_C_rad_s"]])
+    return np.concatenate(
+        [euler, rates, obs[..., layout["position_error_m"]], obs[..., layout["velocity_m_s"]]], axis=-1
+    )
 
 
 # -------------------------------------------------------------------------------------------------
@@ -206,8 +219,9 @@ BRYSON_MAX_INPUT: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
 def natural_units(params: QuadParams) -> np.ndarray:
     """``(12,)`` SI size of the natural unit of each observation: 1 rad, sqrt(g/L), L, sqrt(gL)."""
     L, g = float(params.arm_length), float(params.g)
-    rate, speed = np.sqrt(g / L), np.sqrt(g * L)
-    return np.array([1.0] * 3 + [rate] * 3 + [L] * 3 + [speed] * 3)
+    units = {"euler_rad": 1.0, "euler_rates_rad_s": np.sqrt(g / L), "position_error_m": L}
+    units["velocity_m_s"] = np.sqrt(g * L)
+    return np.concatenate([np.full(width, units[block]) for block, width in _EULER.blocks])
 
 
 def default_q_weights(params: QuadParams) -> np.ndarray:
@@ -268,7 +282,7 @@ class LQRController:
             raise ValueError(f"dt must be a period in seconds > 0, or None, got {dt!r}")
         if params.num_vehicles is not None:
             raise ValueError("LQRController needs scalar QuadParams; build one per vehicle type")
-        euler_layout(np.zeros((12 if observation == "euler" else 18) + 4 * action_history), observation, action_history)
+        euler_layout(np.zeros(_observation_layouts(observation, action_history)[0].size), observation, action_history)
         self.observation, self.action_history = observation, int(action_history)
         if not float(params.g) > 0:
             raise ValueError(f"LQRController needs params.g > 0 to hover, got g={params.g!r}")
@@ -301,7 +315,7 @@ class LQRController:
     def motor_speeds(self, obs: np.ndarray) -> np.ndarray:
         """Motor speeds (rad/s) ``(..., 4)`` within the motor limits, for observations of its mode."""
         obs = euler_layout(obs, self.observation, self.action_history)
-        obs[..., 2] = wrap_angle(obs[..., 2])  # yaw error to (-pi, pi]
+        obs[..., _YAW] = wrap_angle(obs[..., _YAW])  # yaw error to (-pi, pi]
         omega_sq = self.omega_hover_sq - obs @ self.K.T
         lo, hi = float(self.params.omega_min), float(self.params.omega_max)
         return np.sqrt(np.clip(omega_sq, lo * lo, hi * hi))
@@ -393,7 +407,7 @@ class LagLQRController:
         Ad, Bd = np.eye(n), np.zeros((n, 4))
         Ad[:16, :16], Bd[:16] = zoh[:16, :16], zoh[:16, 16:]
         if self.integral:
-            Ad[16:19, 6:9] = self.dt * np.eye(3)  # z <- z + dt (p - p*)
+            Ad[16:19, _POSITION_ERROR] = self.dt * np.eye(3)  # z <- z + dt (p - p*)
         q_int = (
             1.0
             / (
@@ -424,7 +438,7 @@ class LagLQRController:
         x = np.atleast_2d(x)
         if self.omega_est is None or self.omega_est.shape[0] != x.shape[0]:
             self.reset(x.shape[0])
-        x[:, 2] = wrap_angle(x[:, 2])
+        x[:, _YAW] = wrap_angle(x[:, _YAW])
         s = self.omega_est**2 / self.omega_hover**2 - 1.0
         parts = [x, s] + ([self.integral_m_s] if self.integral else [])
         s_cmd = -np.concatenate(parts, axis=1) @ self.K.T
@@ -443,7 +457,7 @@ class LagLQRController:
         self.omega_est = applied + (self.omega_est - applied) * decay
         if self.integral:
             self.integral_m_s = np.clip(
-                self.integral_m_s + self.dt * x[:, 6:9], -INTEGRAL_LIMIT_M_S, INTEGRAL_LIMIT_M_S
+                self.integral_m_s + self.dt * x[:, _POSITION_ERROR], -INTEGRAL_LIMIT_M_S, INTEGRAL_LIMIT_M_S
             )
         return action[0] if single else action
 
