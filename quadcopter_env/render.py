@@ -18,20 +18,15 @@ from typing import Any
 
 import numpy as np
 
-from quadcopter_env.dynamics import P_N, Q_NC, state_derivative
-from quadcopter_env.params import QuadParams
+from quadcopter_env.dynamics import P_N, Q_NC, V_N, state_derivative
+from quadcopter_env.layout import STATE_SIZE
+from quadcopter_env.params import FRONT_MOTORS, MOTOR_ORDER, QuadParams
 from quadcopter_env.rotations import rotmat_from_quat
 from quadcopter_env.tasks import HoverTask
 
-#: The rotors in action order on each airframe layout (:data:`~quadcopter_env.params.LAYOUTS`): '+' has them on
-#: the body axes, 'x' is the Crazyflie's M1..M4, each L/sqrt(2) off both axes (Bitcraze numbering).
-LAYOUT_ROTORS: dict[str, tuple[str, ...]] = {
-    "plus": ("front", "left", "back", "right"),
-    "x": ("M1_front_right", "M2_back_right", "M3_back_left", "M4_front_left"),
-}
-ROTOR_NAMES: tuple[str, ...] = LAYOUT_ROTORS["plus"]
-#: The rotors on the front arms, drawn red, per layout.
-FRONT_ROTORS: dict[str, tuple[int, ...]] = {"plus": (0,), "x": (0, 3)}
+#: The rotors in action order on each airframe layout, and those on the front arms (drawn red): the airframe's
+#: :data:`~quadcopter_env.params.MOTOR_ORDER` and :data:`~quadcopter_env.params.FRONT_MOTORS`.
+LAYOUT_ROTORS, FRONT_ROTORS = MOTOR_ORDER, FRONT_MOTORS
 
 # Colours (RGB) of the drawing.
 SKY_RGB = (228, 236, 244)
@@ -68,9 +63,9 @@ def thrust_over_weight(omega_rad_s: np.ndarray, params: QuadParams) -> np.ndarra
     acceleration is ``T/m - g``), so the thrust formula exists only in the dynamics.
     """
     omega = np.asarray(omega_rad_s, dtype=np.float64)
-    level = np.zeros((*omega.shape[:-1], 13))
-    level[..., 6] = 1.0
-    az = state_derivative(level, omega, params)[..., 5]
+    level = np.zeros((*omega.shape[:-1], STATE_SIZE))
+    level[..., Q_NC.start] = 1.0  # q_NC = [1, 0, 0, 0]
+    az = state_derivative(level, omega, params)[..., V_N][..., 2]
     return (az + params.g) / params.g
 
 
