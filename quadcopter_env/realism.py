@@ -34,45 +34,16 @@ from typing import Any
 
 import numpy as np
 
-from quadcopter_env.layout import (  # noqa: F401 (re-exported: the kernels' columns, by their old home)
+from quadcopter_env.layout import (  # noqa: F401 (V_* re-exported: the vehicle columns the envs read here)
     MEASUREMENT_SIZES,
     MEASUREMENTS,
-    O_ACCEL_LSB,
-    O_ACCEL_SIGMA,
-    O_CONTROL_DT,
-    O_DELAY,
-    O_DISTURB,
-    O_FLAGS_ANY,
-    O_FORCE_SIGMA,
-    O_GUST_DECAY,
-    O_GUST_DRIVE,
-    O_GUST_SIGMA,
-    O_GYRO_LSB,
-    O_GYRO_SIGMA,
-    O_HISTORY,
-    O_INTEGRAL_BOUND,
-    O_MEASURE_SIZE,
-    O_MODE,
-    O_NOISE,
-    O_NOISE_ORI,
-    O_NOISE_POS,
-    O_NOISE_RATE,
-    O_NOISE_VEL,
-    O_RANDOMIZE,
-    O_RANGES,
-    O_TORQUE_SIGMA,
     OBSERVATION_MODES,
-    OPTIONS_SIZE,
+    OPTIONS,
     RANDOMIZABLE,
     V_DIST,
-    V_DIST_CONST,
-    V_GUST,
-    V_HIST_POS,
     V_HOVER_ACTION,
-    V_INTEGRAL,
     V_MOTOR,
     V_OMEGA_HOVER,
-    V_RING_POS,
     Layout,
     observation_layout,
     vehicle_width,
@@ -86,8 +57,8 @@ MEASUREMENT_NAMES: dict[str, tuple[str, ...]] = {mode: m.names() for mode, m in 
 #: Quantities ``randomize`` can draw, each uniformly in its ``(low, high)`` per episode, in draw order.
 #: ``inertia_scale`` multiplies the nominal inertia; ``thrust_to_weight`` sets ``omega_max`` so that four
 #: motors at full speed lift that multiple of the drawn weight.
-# RANDOMIZABLE and the packed columns (O_* of the options row, V_* of the vehicle rows) are declared in
-# quadcopter_env.layout; they are re-exported here, where the options are read.
+# RANDOMIZABLE and the packed rows (OPTIONS, its columns O_*; VEHICLE, its columns V_*) are declared in
+# quadcopter_env.layout.
 
 
 def _number(value: Any, name: str, what: str, lower: float = 0.0, strict: bool = False) -> float:
@@ -340,38 +311,47 @@ class RealismSettings:
             raise ValueError("randomize: give both motor_tau_up_s and motor_tau_down_s, or neither")
 
     def options_array(self, params: QuadParams, dt: float) -> np.ndarray:
-        """The packed options (columns ``O_*``) for the kernel."""
-        o = np.zeros(OPTIONS_SIZE)
-        o[O_FLAGS_ANY] = 1.0 if self.any else 0.0
+        """The packed options row (:data:`~quadcopter_env.layout.OPTIONS`, columns ``O_*``) for the kernel."""
+        accel_sigma_g, gyro_sigma_dps = noise_sigmas(self.imu, dataclasses.replace(params, g=9.81))
+        blocks: dict[str, Any] = {
+            "any": 1.0 if self.any else 0.0,
+            "observation_mode": OBSERVATION_MODES.index(self.observation),
+            "measurement_size": self.measurement_size,
+            "delay_steps": self.observation_delay_steps,
+            "action_history": self.action_history,
+            "accel_lsb_per_g": self.imu.accel_lsb_per_g,
+            "gyro_lsb_per_dps": self.imu.gyro_lsb_per_dps,
+            "accel_sigma_g": float(np.max(accel_sigma_g)),
+            "gyro_sigma_dps": float(np.max(gyro_sigma_dps)),
+            "randomize_ranges": np.nan,  # NaN: not drawn
+            "integral_bound_m_s": 0.0 if self.position_error_integral is None else self.position_error_integral,
+            "control_dt_s": dt,
+        }
         d = self.disturbance
         if d is not None:
             weight = float(np.mean(np.asarray(params.mass) * np.asarray(params.g)))
-            o[O_DISTURB] = 1.0
-            o[O_FORCE_SIGMA] = d.force_sigma_N * (weight if d.relative_force else 1.0)
-            o[O_TORQUE_SIGMA] = d.torque_sigma_Nm
             decay = math.exp(-dt / d.gust_tau_s)
-            o[O_GUST_SIGMA] = d.gust_sigma_N
-            o[O_GUST_DECAY] = decay
-            o[O_GUST_DRIVE] = d.gust_sigma_N * math.sqrt(1.0 - decay * decay)
-        o[O_MODE] = OBSERVATION_MODES.index(self.observation)
-        o[O_MEASURE_SIZE] = self.measurement_size
-        o[O_DELAY] = self.observation_delay_steps
-        o[O_HISTORY] = self.action_history
+            blocks.update(
+                disturbance=1.0,
+                force_sigma_N=d.force_sigma_N * (weight if d.relative_force else 1.0),
+                torque_sigma_Nm=d.torque_sigma_Nm,
+                gust_sigma_N=d.gust_sigma_N,
+                gust_decay=decay,
+                gust_drive_N=d.gust_sigma_N * math.sqrt(1.0 - decay * decay),
+            )
         n = self.observation_noise
         if n is not None:
-            o[O_NOISE] = 1.0
-            o[O_NOISE_POS], o[O_NOISE_ORI] = n.position_m, n.orientation
-            o[O_NOISE_VEL], o[O_NOISE_RATE] = n.velocity_m_s, n.angular_velocity_rad_s
-        o[O_ACCEL_LSB] = self.imu.accel_lsb_per_g
-        o[O_GYRO_LSB] = self.imu.gyro_lsb_per_dps
-        accel_sigma_g, gyro_sigma_dps = noise_sigmas(self.imu, dataclasses.replace(params, g=9.81))
-        o[O_ACCEL_SIGMA], o[O_GYRO_SIGMA] = float(np.max(accel_sigma_g)), float(np.max(gyro_sigma_dps))
-        o[O_RANGES:O_INTEGRAL_BOUND] = np.nan
-        o[O_INTEGRAL_BOUND] = 0.0 if self.position_error_integral is None else self.position_error_integral
-        o[O_CONTROL_DT] = dt
+            blocks.update(
+                noise=1.0,
+                noise_position_m=n.position_m,
+                noise_orientation=n.orientation,
+                noise_velocity_m_s=n.velocity_m_s,
+                noise_angular_velocity_rad_s=n.angular_velocity_rad_s,
+            )
         if self.randomize is not None:
-            o[O_RANDOMIZE] = 1.0
+            ranges = np.full((len(RANDOMIZABLE), 2), np.nan)
             for j, name in enumerate(RANDOMIZABLE):
                 if name in self.randomize:
-                    o[O_RANGES + 2 * j], o[O_RANGES + 2 * j + 1] = self.randomize[name]
-        return o
+                    ranges[j] = self.randomize[name]
+            blocks.update(randomize=1.0, randomize_ranges=ranges.ravel())
+        return OPTIONS.pack(**blocks)
