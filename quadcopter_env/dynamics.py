@@ -216,28 +216,29 @@ def derivative_s(x: np.ndarray, wr: tuple, out: np.ndarray) -> None:
 
 
 @njit(cache=True, inline="always")
+def _rk4_with_s(x: np.ndarray, wr: tuple, h: float, substeps: int, derivative: Any) -> None:
+    """``substeps`` classical RK4 steps of ``h`` s of the time derivative ``derivative(s, wr)`` (a compiled
+    function, so each caller compiles its own copy), renormalising ``q``."""
+    for _ in range(substeps):
+        s = _load(x)
+        k1 = derivative(s, wr)
+        k2 = derivative(_axpy(s, 0.5 * h, k1), wr)
+        k3 = derivative(_axpy(s, 0.5 * h, k2), wr)
+        k4 = derivative(_axpy(s, h, k3), wr)
+        _rk4_stage_update(x, s, h, k1, k2, k3, k4)
+
+
+@njit(cache=True, inline="always")
 def rk4_s(x: np.ndarray, wr: tuple, h: float, substeps: int) -> None:
     """Advance one state array in place by ``substeps`` classical RK4 steps of ``h`` s under the wrench ``wr``
     of :func:`wrench_s`, renormalising ``q``."""
-    for _ in range(substeps):
-        s = _load(x)
-        k1 = derivative_t(s, wr)
-        k2 = derivative_t(_axpy(s, 0.5 * h, k1), wr)
-        k3 = derivative_t(_axpy(s, 0.5 * h, k2), wr)
-        k4 = derivative_t(_axpy(s, h, k3), wr)
-        _rk4_stage_update(x, s, h, k1, k2, k3, k4)
+    _rk4_with_s(x, wr, h, substeps, derivative_t)
 
 
 @njit(cache=True, inline="always")
 def rk4_plain_s(x: np.ndarray, wr: tuple, h: float, substeps: int) -> None:
     """:func:`rk4_s` under the wrench of :func:`wrench_plain_s`."""
-    for _ in range(substeps):
-        s = _load(x)
-        k1 = derivative_plain_t(s, wr)
-        k2 = derivative_plain_t(_axpy(s, 0.5 * h, k1), wr)
-        k3 = derivative_plain_t(_axpy(s, 0.5 * h, k2), wr)
-        k4 = derivative_plain_t(_axpy(s, h, k3), wr)
-        _rk4_stage_update(x, s, h, k1, k2, k3, k4)
+    _rk4_with_s(x, wr, h, substeps, derivative_plain_t)
 
 
 @njit(cache=True, inline="always")
