@@ -54,7 +54,6 @@ STATE_SIZE = STATE.size
 OBSERVATION = Layout("hover_yaw_observation", (("yaw_error_rad", 1),))
 OBSERVATION_SIZE = OBSERVATION.size
 _COMMAND, _RAMP, _YAW_REF = ROW.offset("yaw_command_rad"), ROW.offset("ramp_s"), STATE.offset("yaw_reference_rad")
-_WEIGHTS = hover.ROW.offset("weights")
 
 
 def row(task: HoverYawTask, weights: hover.RewardWeights) -> np.ndarray:
@@ -94,7 +93,6 @@ def reward_terms_s(
     yaw: float,
     tilt: float,
 ) -> float:
+    # The hover task's terms (its row leads this one), with the yaw error to the reference as the yaw.
     error = _yaw_error_s(yaw, state[_YAW_REF])
-    return hover.reward_s(
-        x, action, action_hover, state, terminated, row[_WEIGHTS : _WEIGHTS + NUM_TERMS], terms, error, tilt
-    )
+    return hover.reward_terms_s(row, state, x, action, action_hover, terminated, terms, error, tilt)
