@@ -18,6 +18,7 @@ import quadcopter_env  # noqa: F401 (registers the ids)
 from quadcopter_env import sensors
 from quadcopter_env.dynamics import make_state, rk4_motor_step, rk4_step, state_derivative
 from quadcopter_env.env import QuadcopterEnv
+from quadcopter_env.layout import MEASUREMENTS, Layout, action_history_slice, observation_layout
 from quadcopter_env.params import COLUMNS, PRESETS, QuadParams
 from quadcopter_env.realism import RANDOMIZABLE, RANDOMIZE_PROFILES
 from quadcopter_env.tasks import action_from_motor_speeds, hover_action, observe
@@ -291,6 +292,21 @@ def test_delay_and_action_history_contents():
         np.testing.assert_array_equal(obs[:12], seen)
         past = ([np.full(4, h)] * K + actions)[-K:]
         np.testing.assert_array_equal(obs[12:], np.concatenate(past).astype(np.float32))
+
+
+def test_the_action_history_is_the_last_block_of_every_observation():
+    """``layout.action_history_slice`` (what the policies' readers of the history take) is the history block of
+    every observation the env can declare: each mode, with and without the integral, with a task's block."""
+    task = Layout("one_entry_task", (("yaw_error_rad", 1),))
+    for mode in MEASUREMENTS:
+        for integral in (False, True):
+            for k in (0, 1, 3):
+                for layout in (observation_layout(mode, integral, k), observation_layout(mode, integral, k, task)):
+                    assert action_history_slice(layout.size, k) == layout["action_history"], (mode, integral, k)
+    env = QuadcopterEnv(observation="imu", action_history=2, position_error_integral=0.5)
+    obs, _ = env.reset(seed=1)
+    h = np.float32(hover_action(CF.omega_hover, CF.omega_min, CF.omega_max))
+    np.testing.assert_array_equal(obs[action_history_slice(obs.shape[0], 2)], np.full(8, h))
 
 
 def _integral_reference(observed_errors: np.ndarray, dt: float, bound: float) -> np.ndarray:

@@ -20,7 +20,9 @@ from scipy.spatial.transform import Rotation
 import quadcopter_env  # noqa: F401  (registers Quadcopter-v0)
 from agents import replay as replay_cli
 from quadcopter_env.controllers import LQRController
-from quadcopter_env.params import PRESETS
+from quadcopter_env.layout import MEASUREMENTS
+from quadcopter_env.params import FRONT_MOTORS, MOTOR_ORDER, PRESETS
+from quadcopter_env.render import ARM_RGB, FRONT_ARM_RGB
 from quadcopter_env.replay import (
     PLOT_GROUPS,
     RecordReplay,
@@ -33,7 +35,14 @@ from quadcopter_env.replay import (
     quat_to_rerun,
     write_recording,
 )
-from quadcopter_env.rotations import quat_from_euler, quat_from_xyzw, quat_to_xyzw, rotmat_from_quat
+from quadcopter_env.rotations import (
+    euler_from_quat,
+    euler_rates_from_body_rates,
+    quat_from_euler,
+    quat_from_xyzw,
+    quat_to_xyzw,
+    rotmat_from_quat,
+)
 from quadcopter_env.tasks import REWARD_TERMS, HoverTask
 
 SHORT = {"episode_seconds": 0.5}
@@ -196,6 +205,53 @@ def test_logged_values_equal_the_trajectory(lqr_file, lqr_episode):
     assert names == [list(REWARD_TERMS)]
     _, events = temporal(data, "/events/vehicle_0", "TextLog:text")
     assert len(events) == 2 and "start" in events[0][0] and "truncated after 50 steps" in events[1][0]
+
+
+@pytest.mark.parametrize("observation", ["rotation_matrix", "imu"])
+def test_modes_without_euler_angles_plot_the_true_states_measurement_and_x_airframes_name_their_motors(
+    tmp_path, observation
+):
+    path = tmp_path / f"{observation}.rrd"
+    kwargs = {"observation": observation, "action_history": 1, "position_error_integral": 0.5, "model": "cf2x"}
+    env = RecordReplay(gym.make("Quadcopter-v0", observation_noise="l2f", episode_seconds=0.2, **kwargs), path)
+    returns = fly(env, lambda obs: np.zeros((1, 4), dtype=np.float32), seed=4)
+    target = env.unwrapped.settings.task.target_N
+    env.close()
+    data = read_recording(path)
+    states = np.stack([returns[0][1]["state"]] + [step[4]["state"] for step in returns[1:]])
+    plotted = {
+        group: np.array(temporal(data, f"/plots/{group}/vehicle_0", "Scalars:scalars")[1])
+        for group in ("euler_rad", "euler_rates_rad_s", "position_error_m", "velocity_m_s")
+    }
+    euler = euler_from_quat(states[:, 6:10])
+    np.testing.assert_allclose(plotted["euler_rad"], euler, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        plotted["euler_rates_rad_s"], euler_rates_from_body_rates(euler, states[:, 10:13]), rtol=0, atol=1e-9
+    )
+    np.testing.assert_array_equal(plotted["position_error_m"], states[:, 0:3] - target)
+    np.testing.assert_array_equal(plotted["velocity_m_s"], states[:, 3:6])
+    # The noisy observation's own position error differs: the plot is the true state's.
+    observed = np.stack([returns[0][0]] + [step[0] for step in returns[1:]])
+    observed = observed[:, MEASUREMENTS[observation]["position_error_m"]]
+    assert np.max(np.abs(observed - plotted["position_error_m"])) > 1e-4
+
+    _, names = data["/plots/motor_speeds_rad_s/vehicle_0"]["SeriesLines:names"]
+    assert names == [list(MOTOR_ORDER["x"])]
+    _, colors = data["/world/vehicle_0/body"]["LineStrips3D:colors"]
+    packed = [(r << 24) | (g << 16) | (b << 8) | 0xFF for r, g, b in (FRONT_ARM_RGB, ARM_RGB)]
+    assert colors == [[packed[0] if j in FRONT_MOTORS["x"] else packed[1] for j in range(4)]]
+
+
+def test_the_replay_module_exports_what_its_parts_define():
+    from quadcopter_env import record_replay, replay, trajectory
+
+    assert replay.Trajectory is trajectory.Trajectory and replay.TrajectoryBuilder is trajectory.TrajectoryBuilder
+    assert replay.chain_episodes is trajectory.chain_episodes
+    assert replay.RecordReplay is record_replay.RecordReplay
+    assert replay.RecordReplayVector is record_replay.RecordReplayVector
+    assert all(hasattr(replay, name) for name in replay.__all__)
+    with pytest.raises(AttributeError, match="has no attribute 'Recorder'"):
+        replay.Recorder  # noqa: B018
 
 
 def test_blueprint_is_in_the_file(lqr_file):
