@@ -68,7 +68,8 @@ def main() -> None:
     met = [r for r in runs if r["criterion_met"]]
 
     def median(key: str) -> float | None:
-        return float(np.median([r[key] for r in met])) if met else None
+        values = [r[key] for r in met if r[key] is not None]  # a run may meet the criterion but never stop
+        return float(np.median(values)) if values else None
 
     result = {
         "command": " ".join(["python benchmarks/train_time.py", "--seeds", *map(str, args.seeds), *args.set]),
