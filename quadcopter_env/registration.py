@@ -16,10 +16,7 @@ TASKS: dict[str, types.ModuleType] = {}
 
 def register_task(name: str, module: types.ModuleType) -> None:
     """Make the task ``module`` (its ``SETTINGS``, ``WEIGHTS`` and compiled interface) ``task=name``."""
-    missing = [attr for attr in _TASK_INTERFACE if not hasattr(module, attr)]
-    if missing:
-        raise ValueError(f"task module {module.__name__} lacks {', '.join(missing)} (see docs/extending.md)")
-    TASKS[name] = module
+    _register(TASKS, "task", _TASK_INTERFACE, name, module)
 
 
 _TASK_INTERFACE = (
@@ -36,10 +33,17 @@ ACTUATORS: dict[str, types.ModuleType] = {}
 
 def register_actuator(name: str, module: types.ModuleType) -> None:
     """Make the actuator ``module`` (its layouts and compiled interface) ``EnvSettings(actuator=name)``."""
-    missing = [attr for attr in _ACTUATOR_INTERFACE if not hasattr(module, attr)]
+    _register(ACTUATORS, "actuator", _ACTUATOR_INTERFACE, name, module)
+
+
+def _register(
+    registry: dict[str, types.ModuleType], kind: str, interface: tuple[str, ...], name: str, module: types.ModuleType
+) -> None:
+    """Add ``module`` to ``registry`` under ``name``, once it has every name of ``interface``."""
+    missing = [attr for attr in interface if not hasattr(module, attr)]
     if missing:
-        raise ValueError(f"actuator module {module.__name__} lacks {', '.join(missing)} (see docs/extending.md)")
-    ACTUATORS[name] = module
+        raise ValueError(f"{kind} module {module.__name__} lacks {', '.join(missing)} (see docs/extending.md)")
+    registry[name] = module
 
 
 _ACTUATOR_INTERFACE = (

@@ -13,7 +13,7 @@ import pytest
 
 import quadcopter_env  # noqa: F401 (registers the ids)
 from quadcopter_env import actuators
-from quadcopter_env.registration import _ACTUATOR_INTERFACE, ACTUATORS, register_actuator, register_task
+from quadcopter_env.registration import _ACTUATOR_INTERFACE, ACTUATORS, TASKS, register_actuator, register_task
 from quadcopter_env.rotations import euler_from_quat
 from quadcopter_env.settings import EnvSettings
 from quadcopter_env.vector_env import QuadcopterVectorEnv
@@ -113,3 +113,13 @@ def test_registering_an_actuator_without_its_interface_gives_one_line():
         "(see docs/extending.md)"
     )
     assert "partial" not in ACTUATORS
+
+
+def test_registering_a_task_without_its_interface_gives_one_line():
+    partial = types.ModuleType("partial_task")
+    partial.__dict__.update({name: getattr(hover_yaw_task, name) for name in ("NAME", "SETTINGS", "WEIGHTS")})
+    with pytest.raises(ValueError) as err:
+        register_task("partial", partial)
+    assert str(err.value).startswith("task module partial_task lacks REWARD_TERMS, NUM_TERMS, ")
+    assert str(err.value).endswith(", reward_terms_s (see docs/extending.md)")
+    assert "partial" not in TASKS
