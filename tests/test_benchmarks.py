@@ -8,6 +8,7 @@ import pytest
 
 from agents.common import CONFIG_DIR, apply_overrides, load_config
 from benchmarks.train_profile import PARTS, flop_per_env_step, format_report, profile_training
+from benchmarks.train_time import ratios
 
 #: A few thousand env steps of the cf2x recipe: two rollouts of 32 x 64 steps, an evaluation at the end.
 TINY_CF2X = ["n_envs=32", "n_steps=64", "batch_size=1024", "n_timesteps=4096", "eval_freq=4096"]
@@ -62,3 +63,16 @@ def test_the_training_profile_adds_up_to_the_whole(capsys):
     table = format_report(report, "header")
     assert all(f"| {p['what']} | {p['seconds']:.2f} |" in table for p in parts.values())
     assert "| **whole: `PPO.learn`** |" in table
+
+
+def test_the_side_by_side_ratios_are_the_first_recipes_medians_over_the_others():
+    first = {"config": "a.yaml", "median_train_seconds_to_criterion": 90.0, "median_env_steps_to_criterion": 1.8e6}
+    other = {"config": "b.yaml", "median_train_seconds_to_criterion": 30.0, "median_env_steps_to_criterion": 6e5}
+    never = {"config": "c.yaml", "median_train_seconds_to_criterion": None, "median_env_steps_to_criterion": None}
+    assert ratios(first, other) == {
+        "config": "b.yaml",
+        "against": "a.yaml",
+        "seconds_to_criterion_first_over_this": 3.0,
+        "env_steps_to_criterion_first_over_this": 3.0,
+    }
+    assert ratios(first, never)["seconds_to_criterion_first_over_this"] is None  # no criterion met: no ratio
