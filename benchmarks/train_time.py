@@ -87,12 +87,11 @@ def main() -> None:
     configs = [apply_overrides(load_config(path), args.set) for path in args.config]  # every config checked first
 
     load_before = load_average()
-    results = [
-        recipe_result(path, config, args.seeds, args.suite) for path, config in zip(args.config, configs, strict=True)
-    ]
+    names = [_shown(path) for path in args.config]
+    results = [recipe_result(name, config, args.seeds, args.suite) for name, config in zip(names, configs, strict=True)]
     command = ["python benchmarks/train_time.py", "--seeds", *map(str, args.seeds)]
     if args.config != [DEFAULT_CONFIG]:
-        command += ["--config", *map(_shown, args.config)]
+        command += ["--config", *names]
     command += [f"--set {item}" for item in args.set]
     if args.suite:
         command += ["--suite", *args.suite]
@@ -105,7 +104,7 @@ def main() -> None:
     print(json.dumps(output, indent=2))
 
 
-def recipe_result(path: Path, config: dict[str, Any], seeds: list[int], suites: Sequence[str]) -> dict[str, Any]:
+def recipe_result(name: str, config: dict[str, Any], seeds: list[int], suites: Sequence[str]) -> dict[str, Any]:
     """Every seed of one config, and the medians over the runs that met the criterion."""
     runs = [time_to_criterion(config, seed, suites) for seed in seeds]
     met = [r for r in runs if r["criterion_met"]]
@@ -115,7 +114,7 @@ def recipe_result(path: Path, config: dict[str, Any], seeds: list[int], suites: 
         return float(np.median(values)) if values else None
 
     return {
-        "config": _shown(path),
+        "config": name,
         "runs": runs,
         "criterion_met": f"{len(met)} of {len(runs)}",
         "median_train_seconds_to_criterion": median("train_seconds_to_criterion"),
@@ -146,7 +145,9 @@ def ratios(first: dict[str, Any], other: dict[str, Any]) -> dict[str, Any]:
 
 
 def _shown(path: Path) -> str:
-    return str(path.relative_to(ROOT) if path.resolve().is_relative_to(ROOT) else path)
+    """``path`` from the repository's root when it lies inside it (given relative or absolute), else as given."""
+    full = path.resolve()
+    return str(full.relative_to(ROOT) if full.is_relative_to(ROOT) else path)
 
 
 if __name__ == "__main__":

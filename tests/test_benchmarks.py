@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
 
 from agents.common import CONFIG_DIR, apply_overrides, load_config
 from benchmarks.train_profile import PARTS, flop_per_env_step, format_report, profile_training
+from benchmarks.train_time import main as train_time_main
 from benchmarks.train_time import ratios
 
 #: A few thousand env steps of the cf2x recipe: two rollouts of 32 x 64 steps, an evaluation at the end.
@@ -76,3 +78,21 @@ def test_the_side_by_side_ratios_are_the_first_recipes_medians_over_the_others()
         "env_steps_to_criterion_first_over_this": 3.0,
     }
     assert ratios(first, never)["seconds_to_criterion_first_over_this"] is None  # no criterion met: no ratio
+
+
+@pytest.mark.slow
+def test_the_side_by_side_run_names_its_configs_and_gives_one_ratio_per_later_config(monkeypatch, capsys):
+    configs = ["configs/ppo_hover_cf2x.yaml", "configs/ppo_hover_cf2x_fast.yaml"]  # relative, as a user types them
+    sets = [item for override in TINY_CF2X for item in ("--set", override)]
+    argv = ["train_time.py", "--seeds", "0", "--config", *configs, *sets, "--suite", "nominal"]
+    monkeypatch.setattr("sys.argv", argv)
+    train_time_main()
+    output = json.loads(capsys.readouterr().out)
+
+    assert output["command"].startswith(f"python benchmarks/train_time.py --seeds 0 --config {' '.join(configs)} ")
+    assert [recipe["config"] for recipe in output["recipes"]] == configs
+    for recipe in output["recipes"]:
+        (run,) = recipe["runs"]
+        assert list(run["suite_successes"]) == ["nominal"] and 0 <= run["suite_successes"]["nominal"] <= 100
+    (ratio,) = output["ratios_to_first"]
+    assert ratio["config"] == configs[1] and ratio["against"] == configs[0]
