@@ -23,3 +23,17 @@ def cf2x_recipe_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("cf2x")
     summary = train(config, output_dir=root, run_name="ppo_hover_cf2x", config_name="ppo_hover_cf2x")
     return summary.run_dir
+
+
+@pytest.fixture(scope="session")
+def fast_recipe_summary(tmp_path_factory):
+    """``configs/ppo_hover_cf2x_fast.yaml`` as its header runs it (seed 0, ``--stop-at-criterion``, its own
+    budget); the training's summary (its ``run_dir`` is the run folder)."""
+    torch = pytest.importorskip("torch")
+    from agents.common import CONFIG_DIR, load_config
+    from agents.train import train
+
+    torch.set_num_threads(1)
+    config = load_config(CONFIG_DIR / "ppo_hover_cf2x_fast.yaml")
+    root = tmp_path_factory.mktemp("cf2x_fast")
+    return train(config, output_dir=root, config_name="ppo_hover_cf2x_fast", stop_at_criterion=True)

@@ -386,3 +386,32 @@ def test_the_c_policy_flies_the_robust_suite_as_the_torch_policy_does(cf2x_recip
     np.testing.assert_array_equal(c_result.success, torch_result.success)
     np.testing.assert_array_equal(c_run.steps_flown, torch_run.steps_flown)
     np.testing.assert_allclose(c_run.error_m, torch_run.error_m, rtol=0, atol=1e-4)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmt", ["c", "onnx"])
+def test_the_fast_recipes_exported_policy_flies_the_robust_suite_as_the_torch_policy_does(
+    fmt, fast_recipe_summary, tmp_path
+):
+    """The fast recipe's policy (a residual on the mean of its 8 past actions) exported to C and to ONNX flies
+    the held-out robust suite episode for episode as the torch policy does."""
+    from agents.evaluate import SUITES, rollout, suite_env_kwargs
+
+    if fmt == "onnx":
+        pytest.importorskip("onnxruntime")
+    run_dir = fast_recipe_summary.run_dir
+    main([str(run_dir), "--format", fmt, "--output", str(tmp_path), "--no-check"])
+    if fmt == "c":
+        exported = CPolicyController(tmp_path / "policy.h")
+    else:
+        exported = OnnxPolicyController(tmp_path / "policy.onnx")
+    torch_policy, own = load_controller(run_dir)
+    suite = SUITES["robust"]
+    env_kwargs = suite_env_kwargs(suite, own)
+    torch_run = rollout(torch_policy, env_kwargs, 100, suite.seed)
+    exported_run = rollout(exported, env_kwargs, 100, suite.seed)
+    torch_result, exported_result = judge(torch_run, seed=suite.seed), judge(exported_run, seed=suite.seed)
+    assert torch_result.successes >= 90, torch_result  # a policy that hovers, so the comparison means something
+    assert exported_result.successes == torch_result.successes
+    np.testing.assert_array_equal(exported_run.steps_flown, torch_run.steps_flown)
+    np.testing.assert_allclose(exported_run.error_m, torch_run.error_m, rtol=0, atol=1e-4)

@@ -101,14 +101,13 @@ def test_the_cf2x_recipe_command_runs_to_its_end_final_evaluation_included(tmp_p
 
 
 @pytest.mark.slow
-def test_the_fast_cf2x_recipe_stops_at_the_criterion_and_flies_the_held_out_suites(tmp_path):
+def test_the_fast_cf2x_recipe_stops_at_the_criterion_and_flies_the_held_out_suites(fast_recipe_summary):
     """configs/ppo_hover_cf2x_fast.yaml as its header runs it (seed 0, --stop-at-criterion, its own budget): it
     stops at a periodic evaluation with all 100 hovering, and the stopped policy hovers the held-out robust and
     nominal cf2x suites. Measured on the AMD EPYC: stopped after 1,114,112 env steps, robust 97/100, nominal
     98/100. The bounds (90) leave room for other CPUs' floating point (torch trains another policy there)."""
-    torch.set_num_threads(1)
+    summary = fast_recipe_summary
     config = load_config(CONFIG_DIR / "ppo_hover_cf2x_fast.yaml")
-    summary = train(config, output_dir=tmp_path, config_name="ppo_hover_cf2x_fast", stop_at_criterion=True)
     assert summary.status == "stopped_at_criterion", summary.evaluations[-3:]
     assert summary.criterion_timesteps <= summary.stop_timesteps < config["n_timesteps"]
     policy, own = load_controller(summary.run_dir)
