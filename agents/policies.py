@@ -14,10 +14,11 @@ file                  content
 
 ``agents.train`` also writes ``command.txt``, ``metrics.json`` and ``progress.csv`` there (see its docstring).
 
-Baselines are named: ``lqr`` (designed with instant motors), ``lqr_lag`` (designed with the model's motor lag)
-and the paper's constant controllers (``balanced``, ``zero``, ...). Every controller takes a batch of
-observations ``(n, obs_size)`` and returns actions ``(n, 4)`` in [-1, 1], one per motor in the order of the
-model's airframe layout (:data:`~quadcopter_env.params.MOTOR_ORDER`).
+Baselines are named: ``lqr`` (designed with instant motors), ``lqr_lag`` (designed with the model's motor lag),
+``geometric`` (SE(3) tracking with feed-forward, the motor lag led) and the paper's constant controllers
+(``balanced``, ``zero``, ...). Every controller takes a batch of observations ``(n, obs_size)`` and returns
+actions ``(n, 4)`` in [-1, 1], one per motor in the order of the model's airframe layout
+(:data:`~quadcopter_env.params.MOTOR_ORDER`).
 
 **A run folder is code.** Loading one unpickles ``vecnormalize.pkl`` and ``model.zip`` (SB3's loader), and
 unpickling runs whatever its author put there: load only run folders you made or trust (:data:`TRUST_NOTICE`).
@@ -31,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from quadcopter_env.layout import Layout
 from quadcopter_env.params import MOTOR_ORDER, QuadParams  # MOTOR_ORDER is a fact of the airframe, read here
 
 Controller = Callable[[np.ndarray], np.ndarray]
@@ -152,19 +154,30 @@ def baseline_names() -> tuple[str, ...]:
     """Names accepted by :func:`load_controller` besides run folders."""
     from quadcopter_env.controllers import CONSTANT_CONTROLLERS
 
-    return ("lqr", "lqr_lag", *CONSTANT_CONTROLLERS)
+    return ("lqr", "lqr_lag", "geometric", *CONSTANT_CONTROLLERS)
 
 
 def baseline_controller(
-    name: str, params: QuadParams, observation: str = "euler", action_history: int = 0
+    name: str,
+    params: QuadParams,
+    observation: str = "euler",
+    action_history: int = 0,
+    layout: Layout | None = None,
+    dt: float = 0.01,
 ) -> Controller:
     """A baseline for the model ``params`` and the env's observation mode (and appended action count).
 
     ``lqr``: :class:`~quadcopter_env.controllers.LQRController` (designed with instant motors); ``lqr_lag``:
     :class:`~quadcopter_env.controllers.LagLQRController` (designed with the model's motor lag, integral
-    action); or a constant controller of the paper.
+    action); ``geometric``: :class:`~quadcopter_env.geometric.GeometricController` (SE(3) tracking with
+    feed-forward and the motor lag led), reading the env's observation ``layout`` (default: the default env's)
+    at the control period ``dt`` (s); or a constant controller of the paper.
     """
     from quadcopter_env.controllers import CONSTANT_CONTROLLERS, LagLQRController, LQRController, constant_action
+    from quadcopter_env.geometric import GeometricController
+
+    if name == "geometric":
+        return GeometricController(params, dt, observation=layout)
 
     if name == "lqr":
         return LQRController(params, observation=observation, action_history=action_history)
@@ -197,7 +210,15 @@ def load_controller(source: str | Path, env_kwargs: dict[str, Any] | None = None
     kwargs = dict(env_kwargs or {})
     settings = EnvSettings.from_kwargs(**kwargs)
     realism = settings.realism
-    return baseline_controller(str(source), settings.params, realism.observation, realism.action_history), kwargs
+    controller = baseline_controller(
+        str(source),
+        settings.params,
+        realism.observation,
+        realism.action_history,
+        layout=settings.observation_layout,
+        dt=settings.dt,
+    )
+    return controller, kwargs
 
 
 def check_source(source: str | Path) -> None:

@@ -83,3 +83,46 @@ def test_bad_gains_and_periods_are_refused_in_one_line():
         GeometricGains(position=(1.0, 2.0))
     with pytest.raises(ValueError, match="dt must be a period"):
         GeometricController(CF2X, dt=0.0)
+
+
+def test_as_a_baseline_it_passes_the_hover_suites_and_recovers_more_throws_than_lqr_lag():
+    """``geometric`` through agents.evaluate's suites (100 held-out episodes each). Measured on the AMD EPYC:
+    nominal cf2x 100, robust 99, thrown 58/100 (``lqr_lag`` 100, 99, 15)."""
+    from agents.evaluate import SUITES, evaluate_controller, suite_env_kwargs
+    from agents.policies import load_controller
+
+    successes = {}
+    for suite in ("nominal", "robust", "thrown"):
+        own = {"model": "cf2x", **({"observation": "rotation_matrix"} if suite == "thrown" else {})}
+        for name in ("geometric", "lqr_lag"):
+            controller, env_kwargs = load_controller(name, suite_env_kwargs(SUITES[suite], own))
+            result = evaluate_controller(controller, env_kwargs, seed=SUITES[suite].seed, name=name)
+            successes[suite, name] = result.successes
+    assert successes["nominal", "geometric"] >= 95 and successes["robust", "geometric"] >= 95, successes
+    assert successes["thrown", "geometric"] > 2 * successes["thrown", "lqr_lag"], successes
+
+
+def test_it_reads_the_euler_and_the_rotation_matrix_observation_alike():
+    from quadcopter_env.env import EnvSettings
+    from quadcopter_env.vector_env import QuadcopterVectorEnv
+
+    actions = []
+    for observation in ("euler", "rotation_matrix"):
+        settings = EnvSettings.from_kwargs(model="cf2x", observation=observation)
+        env = QuadcopterVectorEnv(8, model="cf2x", observation=observation)
+        obs, _ = env.reset(seed=5)
+        controller = GeometricController(CF2X, settings.dt, observation=settings.observation_layout)
+        actions.append([controller(obs)])
+        for _ in range(3):
+            obs, *_ = env.step(actions[-1][-1])
+            actions[-1].append(controller(obs))
+        env.close()
+    np.testing.assert_allclose(actions[0], actions[1], rtol=0, atol=1e-4)  # float32 observations of one state
+
+
+def test_an_observation_without_the_attitude_is_refused_in_one_line():
+    from quadcopter_env.env import EnvSettings
+
+    layout = EnvSettings.from_kwargs(model="cf2x", observation="imu").observation_layout
+    with pytest.raises(ValueError, match="the geometric controller reads the attitude"):
+        GeometricController(CF2X, observation=layout)
