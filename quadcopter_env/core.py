@@ -14,6 +14,7 @@ attribute                             holds
 ``nominal``                           ``(N, C)`` the nominal model of each vehicle (packed ``QuadParams``)
 ``vehicle``                           ``(N, W)`` vehicle rows (``V_*``): each episode's model, motors, step count
 ``x``                                 ``(N, 13)`` true states ``p_N, v_N, q_NC, w_C``
+``task_states``                       ``(N, S)`` the task's per-vehicle states: a view of ``vehicle``
 ``generators``                        the generator each vehicle draws from (kept alive: the kernels hold the
                                       address of its state)
 ``next_double``, ``rng_states``       their C interface, as the kernels take it (:mod:`quadcopter_env.draws`)
@@ -37,7 +38,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from quadcopter_env.layout import C_MAX_STEPS, P_IXX, P_IYY, P_IZZ, STATE_SIZE
+from quadcopter_env.layout import C_MAX_STEPS, P_IXX, P_IYY, P_IZZ, STATE_SIZE, V_TASK
 from quadcopter_env.params import COLUMNS, FIELDS, QuadParams
 from quadcopter_env.realism import V_DIST, RealismSettings
 from quadcopter_env.settings import EnvSettings, _not_real
@@ -79,6 +80,11 @@ class SimulationCore:
         self.next_double: int | None = None  # one draw function for all: the vector env's generators are all PCG64
         self.step_entries: dict[np.dtype, Any] = {}
         self.info_columns = realism_info_columns(s.realism)
+
+    @property
+    def task_states(self) -> np.ndarray:
+        """``(N, S)`` the task's per-vehicle states: a view of the columns of :attr:`vehicle` (written in place)."""
+        return self.vehicle[:, V_TASK : V_TASK + self.settings.task_component.STATE_SIZE]
 
     def set_max_steps(self, steps: int) -> None:
         """The episode's step budget, which the step kernels compare each vehicle's step count with."""

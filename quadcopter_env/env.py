@@ -323,6 +323,12 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._core.episode_params(0)
 
     @property
+    def task_state(self) -> np.ndarray:
+        """A copy of the task's per-vehicle state: its reference now (position first, m, N), then the episode's
+        draws (the task's ``STATE`` layout; :func:`quadcopter_env.track.reference_path` reads it)."""
+        return self._core.task_states[0].copy()
+
+    @property
     def state(self) -> np.ndarray:
         """A copy of the true 13-value state ``p_N, v_N, q_NC, w_C`` (float64)."""
         return self._x[0].copy()
@@ -333,7 +339,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
         super().reset(seed=seed)
         draw = options is None  # else: the start state with the options applied, drawn the same way
         if not draw:
-            self._x[0] = self.settings.start_state(self.np_random, options)
+            self._x[0] = self.settings.start_state(self.np_random, options, self._core.task_states[0])
         self._bind_rng()
         obs, state, omega = _empty(self._obs_size, _F32), _empty(13), _empty(4)
         if self._reset_kernel is None:

@@ -27,7 +27,6 @@ except ImportError as err:  # pragma: no cover - depends on the installed extras
 
 from gymnasium.vector import AutoresetMode
 
-from quadcopter_env.tasks import TERMINATION_REASONS
 from quadcopter_env.vector_env import QuadcopterVectorEnv
 
 
@@ -103,11 +102,12 @@ class QuadcopterSB3VecEnv(VecEnv):
         self._actions = None
         dones = out.terminated | out.truncated
         infos = self._idle_infos.copy()
+        reasons = self.vector_env.settings.task_component.TERMINATION_REASONS
         for r, i in enumerate(rows.tolist()):
             infos[i] = {
                 "terminal_observation": final.obs[r],
                 "TimeLimit.truncated": bool(out.truncated[i] and not out.terminated[i]),
-                "termination": TERMINATION_REASONS[final.termination[r]],
+                "termination": reasons[final.termination[r]],
             }
         return out.obs, out.reward.astype(np.float32), dones, infos
 

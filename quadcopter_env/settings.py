@@ -18,7 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from quadcopter_env import actuators
+from quadcopter_env import (
+    actuators,
+    track,  # noqa: F401 (registers the tracking task)
+)
+from quadcopter_env import tasks as hover_task
 from quadcopter_env._checks import positive_integer, real_number
 from quadcopter_env.layout import C_TASK, CONSTANTS, Layout, vehicle_width
 from quadcopter_env.params import COLUMNS, QuadParams, resolve_params
@@ -30,7 +34,7 @@ from quadcopter_env.rotations import (
     euler_from_quat_s,
     quat_from_euler_s,
 )
-from quadcopter_env.tasks import HoverTask, RewardWeights, hover_action, termination_reason
+from quadcopter_env.tasks import HoverTask, RewardWeights, hover_action, termination_reason, tilt_s
 
 #: Longest RK4 step (s) the accuracy study allows: 4 steps per 10 ms control period are the fewest that keep
 #: every control step of the crazyflie within 1e-6 of a DOP853 reference (worst 5.2e-7 at 4, 1.6e-6 at 3, on
@@ -188,12 +192,17 @@ class EnvSettings:
         """Length of one observation."""
         return self.observation_layout.size
 
-    def start_state(self, rng: np.random.Generator, options: Mapping[str, Any] | None) -> np.ndarray:
+    def start_state(
+        self, rng: np.random.Generator, options: Mapping[str, Any] | None, state: np.ndarray | None = None
+    ) -> np.ndarray:
         """A start state: drawn from the task's start distribution, then overridden by ``reset`` options.
 
-        The draw always happens, so the generator advances the same way with or without options.
+        The draw always happens, so the generator advances the same way with or without options. ``state``
+        (the vehicle's task state, if given) gets the episode's reference draws and its reference at time 0,
+        as the compiled ``initial_s`` draws them.
         """
-        x = self.task.sample_start(rng)
+        task_state = np.zeros(self.task_component.STATE_SIZE) if state is None else state
+        x = self.task.sample_start(rng, task_state)
         if options is not None and not isinstance(options, Mapping):
             raise ValueError(f"reset options must be a dict (keys: {', '.join(RESET_OPTIONS)}), got {options!r}")
         if not options:
@@ -219,7 +228,7 @@ class EnvSettings:
             x[10:13] = values["body_rates"]
         if "euler_rates" in values:
             x[10:13] = body_rates_from_euler_rates_s(*euler, *values["euler_rates"])
-        reason = str(termination_reason(x, self.task))
+        reason = self.start_termination(x, task_state)
         if reason:
             given = ", ".join(f"{name}={options[name]!r}" for name in RESET_OPTIONS if name in options)
             raise ValueError(
@@ -227,6 +236,14 @@ class EnvSettings:
                 "start inside the flight volume, above the ground and within max_tilt_rad"
             )
         return x
+
+    def start_termination(self, x: np.ndarray, state: np.ndarray) -> str:
+        """The task's termination reason (``""``: none) of the start state ``x`` against its task ``state``."""
+        task = self.task_component
+        if task is hover_task:  # the hover task's own check, without compiling its kernel function alone
+            return str(termination_reason(x, self.task))
+        code = task.terminal_s(task.row(self.task, self.reward_weights), state, x, tilt_s(x))
+        return task.TERMINATION_REASONS[code]
 
 
 def substeps_for(control_hz: float) -> int:

@@ -275,14 +275,16 @@ def single_reset_kernel(
     """Begin the single env's episode (:func:`begin_vehicle_s`): the arguments are those of
     :func:`single_step_kernel`.
 
-    With ``draw``, first draw the start state into ``x`` from the generator (the task's ``initial_s``, what
-    its settings' ``sample_start`` draws, bit for bit); else ``x`` holds it already. Zeroes the reward terms,
+    With ``draw``, first draw the episode from the generator (the task's ``initial_s``: its reference's draws
+    into the task state, the start state into ``x``; what its settings' ``sample_start`` draws, bit for bit);
+    else both hold it already. Zeroes the reward terms,
     sets the motor speeds to the hover speed, and writes the observation, state and motor speeds as a step
     does.
     """
     rng, v = (next_double, rng_states[0]), vehicle[0]
     if draw:
-        task.initial_s(constants[C_TASK : C_TASK + task.ROW_SIZE], next_double, rng_states[0], x[0])
+        task_row, task_state = constants[C_TASK : C_TASK + task.ROW_SIZE], v[V_TASK : V_TASK + task.STATE_SIZE]
+        task.initial_s(task_row, next_double, rng_states[0], x[0], task_state)
     p = constants[C_PARAMS : C_PARAMS + _NUM_COLUMNS]
     begin_vehicle_s(x[0], p, v, work[W_ACTION : W_ACTION + 4], constants, obs, rng)
     for j in range(task.NUM_TERMS):
@@ -362,14 +364,15 @@ def begin_episodes_kernel(
     rng_states: np.ndarray,
     obs: np.ndarray,
 ) -> None:
-    """Start new episodes of the vehicles ``rows`` (int indices): with ``draw``, first draw their start states
-    from their generators (the task's ``initial_s``), else they are set already; then begin them
+    """Start new episodes of the vehicles ``rows`` (int indices): with ``draw``, first draw their episodes
+    from their generators (the task's ``initial_s``: reference draws, start state), else they are set already;
+    then begin them
     (:func:`begin_vehicle_s`)."""
     task_row = constants[C_TASK : C_TASK + task.ROW_SIZE]
     for r in range(rows.shape[0]):
         i = rows[r]
         if draw:
-            task.initial_s(task_row, next_double, rng_states[i], x[i])
+            task.initial_s(task_row, next_double, rng_states[i], x[i], vehicle[i, V_TASK : V_TASK + task.STATE_SIZE])
         begin_vehicle_s(x[i], params[i], vehicle[i], action[i], constants, obs[i], (next_double, rng_states[i]))
 
 
@@ -493,7 +496,7 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
                 reset_first[i] = False
             if reset:
                 # What the single env's reset reports: the new start, zero terms, hover speeds.
-                task.initial_s(task_row, next_double, rng_states[i], x[i])
+                task.initial_s(task_row, next_double, rng_states[i], x[i], v[V_TASK : V_TASK + task.STATE_SIZE])
                 begin_vehicle_s(x[i], params[i], v, action[i], constants, obs[i], rng)
                 for j in range(terms.shape[1]):
                     terms[i, j] = 0.0

@@ -17,7 +17,8 @@ name                     meaning
 ``ROW``                  layout of its env-wide row (``ROW_SIZE``); ``row(settings, weights)`` packs it
 ``STATE``                layout of its per-vehicle state; its first 3 columns are the reference position (m, N)
 ``OBSERVATION``          layout of its block of the observation, after the measurement (``OBSERVATION_SIZE``)
-``initial_s``            ``(row, next_double, rng_state, x)``: draw a start state into ``x``
+``initial_s``            ``(row, next_double, rng_state, x, state)``: draw the episode: its reference's draws (if
+                         any) into ``state``, then a start state into ``x`` (around the reference at time 0)
 ``reference_s``          ``(row, t_s, state)``: write the reference at episode time ``t_s`` into ``state``
 ``observation_s``        ``(row, state, x, obs)``: write its observation block into ``obs``
 ``terminal_s``           ``(row, state, x, tilt) -> int``: the termination code of ``x``
@@ -227,8 +228,12 @@ class HoverTask:
             dtype=np.float64,
         )
 
-    def sample_start(self, rng: np.random.Generator) -> np.ndarray:
-        """Draw one 13-value start state: one ``rng.uniform(-1, 1, 12)`` call, scaled per component."""
+    def sample_start(self, rng: np.random.Generator, state: np.ndarray | None = None) -> np.ndarray:
+        """Draw one 13-value start state: one ``rng.uniform(-1, 1, 12)`` call, scaled per component (the
+        compiled ``initial_s``, draw for draw). ``state``, the vehicle's task state if given, gets the
+        reference at time 0: the target (hover draws no reference)."""
+        if state is not None:
+            state[:3] = self.target_N
         x = np.empty(13)
         start_state_s(rng.uniform(-1.0, 1.0, size=12), self.target_N, self.start_ranges(), x)
         return x
@@ -387,9 +392,10 @@ def row(task: HoverTask, weights: RewardWeights) -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
-def initial_s(row: np.ndarray, next_double: Any, rng_state: Any, x: np.ndarray) -> None:
+def initial_s(row: np.ndarray, next_double: Any, rng_state: Any, x: np.ndarray, state: np.ndarray) -> None:
     """Draw a start state into ``x``: :meth:`HoverTask.sample_start`, bit for bit (its 12 uniform draws in
-    order: position, Euler angles, velocity, body rates, each ``-1 + 2 * next_double()``)."""
+    order: position, Euler angles, velocity, body rates, each ``-1 + 2 * next_double()``). Hover draws no
+    reference: ``state`` is left as it is (the step sets the target into it)."""
     r = row[_RANGES : _RANGES + 12]
     for j in range(3):
         x[j] = row[_TARGET + j] + (-1.0 + 2.0 * next_double_s(next_double, rng_state)) * r[j]

@@ -26,6 +26,7 @@ from quadcopter_env.core import (
     check_action_shape,
     check_render_mode,
     kernel_action,
+    reward_keys,
 )
 from quadcopter_env.env import observation_space
 from quadcopter_env.layout import V_STEPS
@@ -41,9 +42,7 @@ from quadcopter_env.simulator import (
     vector_step_kernel,
     vector_step_kernel_parallel,
 )
-from quadcopter_env.tasks import REWARD_TERMS, TERMINATION_REASONS
-
-_REASONS = np.array(TERMINATION_REASONS, dtype=object)
+from quadcopter_env.tasks import REWARD_TERMS
 
 
 class VectorStep(NamedTuple):
@@ -172,7 +171,6 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         if not isinstance(parallel, (bool, np.bool_)):
             raise ValueError(f"parallel must be True or False, got {parallel!r}")
         self.parallel = bool(parallel)
-        _check_hover_terms(s)
         _check_num_vehicles(s, n)
         self._core = SimulationCore(s, n, self.max_episode_steps)
         # parallel=True and a batch large enough: choose between the two kernels while stepping.
@@ -189,7 +187,8 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._action = np.zeros((n, 4))
         self._action_shape = (n, 4)
         self._obs_size = s.obs_size
-        self._final = _final_buffers(n, s.obs_size)  # written by the kernel only for episodes that end
+        self._bind_task()
+        self._final = _final_buffers(n, s.obs_size, self._num_terms)  # written by the kernel only for episodes that end
         # The last observation of every sub-env (a reset returns it for the sub-envs it does not reset).
         self._last_obs = np.zeros((n, s.obs_size), dtype=np.float32)
         if not s.realism.any:
@@ -207,7 +206,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._no_final = VectorFinal(*(_read_only(b[:0].copy()) for b in self._final))
         self._everyone = _read_only_ones(n)  # the mask of the infos every sub-env reports
         self._flying = _flying(n)  # read-only: the termination reasons of a step on which nothing ended
-        self._out_shapes = _out_shapes(n, s.obs_size)
+        self._out_shapes = _out_shapes(n, s.obs_size, self._num_terms)
         self._seeds: list[int | None] = [None] * n
         self._spec: gym.envs.registration.EnvSpec | None = None
 
@@ -291,7 +290,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         if options:
             # Exact start states: the single env's own option handling, once per reset sub-env.
             for i in rows:
-                st.x[i] = self.settings.start_state(core.generators[i], options)
+                st.x[i] = self.settings.start_state(core.generators[i], options, core.task_states[i])
         draw = not options  # else: the start states are set
         core.kernels.begin_episodes(
             draw, rows, *m, *st, self._action, core.next_double, core.rng_states, self._last_obs
@@ -301,14 +300,14 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         obs = self._last_obs.copy()
         k = rows.shape[0]
         omega = st.vehicle[rows, V_MOTOR : V_MOTOR + 4].copy()
-        terms = np.zeros((k, len(REWARD_TERMS)))
+        terms = np.zeros((k, self._num_terms))
         self._last_omega = self._last_omega.copy()  # the old one may be a step's info array a caller keeps
         self._last_omega[rows] = omega
         mask = _read_only(_spread_mask(rows, n))
         state = _spread(self._state.x[rows], rows, n)
         reasons = np.empty(n, dtype=object)  # filled with None
         reasons[rows] = ""
-        infos = _info_dict(_spread(terms, rows, n), reasons, state, _spread(omega, rows, n), mask)
+        infos = self._info_dict(_spread(terms, rows, n), reasons, state, _spread(omega, rows, n), mask)
         self._realism_infos(infos, rows)
         return obs, infos
 
@@ -328,8 +327,8 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         # One read-only mask for every key of every step: shared, yet nobody can change it under a caller.
         everyone = self._everyone
         # Reasons are all "" when nothing ended, or (same-step autoreset) every ended sub-env was reset.
-        reasons = self._flying if ended == 0 or same_step else _REASONS[out.termination]
-        infos = _info_dict(out.terms, reasons, out.state, out.omega, everyone)
+        reasons = self._flying if ended == 0 or same_step else self._reason_array[out.termination]
+        infos = self._info_dict(out.terms, reasons, out.state, out.omega, everyone)
         if self._info_columns:
             self._realism_infos(infos, None, everyone)
         if same_step and ended:
@@ -340,9 +339,9 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
             obs, codes = final.obs, final.termination
             for i in rows.tolist():
                 final_obs[i] = obs[i].copy()
-                final_reasons[i] = TERMINATION_REASONS[codes[i]]
+                final_reasons[i] = self._reasons[codes[i]]
             infos["final_obs"], infos["_final_obs"] = final_obs, ended_mask
-            infos["final_info"] = _info_dict(final.terms, final_reasons, final.state, final.omega, ended_mask)
+            infos["final_info"] = self._info_dict(final.terms, final_reasons, final.state, final.omega, ended_mask)
             infos["_final_info"] = ended_mask
         return out.obs, out.reward, out.terminated, out.truncated, infos
 
@@ -359,6 +358,17 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         rows, f = self._ended_rows[:ended].copy(), self._final
         final = VectorFinal(f.obs[rows], f.terms[rows], f.termination[rows], f.state[rows], f.omega[rows])
         return VectorStep(out, rows, final)
+
+    def _bind_task(self) -> None:
+        """The task's reward terms and termination reasons, as the infos report them (the hover task's infos
+        are built by :func:`_info_dict`, spelled out for speed; another task's by :func:`_task_info_dict`)."""
+        task = self.settings.task_component
+        self._num_terms = task.NUM_TERMS
+        self._reasons = task.TERMINATION_REASONS
+        self._reason_array = np.array(task.TERMINATION_REASONS, dtype=object)
+        hover = task.REWARD_TERMS == REWARD_TERMS
+        keys = None if hover else reward_keys(task.REWARD_TERMS)
+        self._info_dict = _info_dict if hover else _task_info_dict(keys)
 
     def _new_final_info_buffers(self) -> VectorFinal:
         """Same-step finals for :meth:`step`: new zeros for the values final_info hands out as they are."""
@@ -466,6 +476,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         state = self.__dict__.copy()
         for name in ("_model", "_state", "_serial_kernels", "_info_columns"):  # the core's: bound again from it
             del state[name]
+        del state["_info_dict"]  # a closure for a task other than hover: bound again from the settings
         state["_kernel_inputs"] = ()  # the generators' C interface is per process: bound again on the next step
         if self._kernels is not None:
             state["_kernels"] = copy.copy(self._kernels)
@@ -474,8 +485,8 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        _check_hover_terms(self.settings)
         self._bind_core()
+        self._bind_task()
         if self._kernels is not None:
             self._kernels.kernels = (self._core.kernels.vector_step, self._core.kernels.vector_step_parallel)
         # Unpickled arrays are writeable again: the shared empty finals, mask and reasons must not be.
@@ -605,16 +616,6 @@ def _step_budget(max_episode_steps: int | None, max_steps: int) -> int:
     return int(k)
 
 
-def _check_hover_terms(settings: EnvSettings) -> None:
-    """Refuse a task whose reward terms or termination reasons are not the hover task's (the infos' keys)."""
-    task = settings.task_component
-    if task.REWARD_TERMS != REWARD_TERMS or task.TERMINATION_REASONS != TERMINATION_REASONS:
-        raise ValueError(
-            f"task {task.NAME!r}: the vector env reports the hover task's reward terms and "
-            "termination reasons; give the task those (docs/extending.md)"
-        )
-
-
 def _check_num_vehicles(settings: EnvSettings, n: int) -> None:
     p = settings.params
     if p.num_vehicles not in (None, n):
@@ -650,9 +651,9 @@ def _seed_list(seed: int | Sequence[int | None] | None, n: int) -> np.ndarray:
     return out
 
 
-def _out_shapes(n: int, obs_size: int) -> tuple[tuple[int, int], ...]:
+def _out_shapes(n: int, obs_size: int, num_terms: int) -> tuple[tuple[int, int], ...]:
     """The shapes of :func:`_new_out`'s 2-d arrays, built once per env."""
-    return (n, obs_size), (n, _NUM_TERMS), (n, 13), (n, 4)
+    return (n, obs_size), (n, num_terms), (n, 13), (n, 4)
 
 
 def _new_out(n: int, shapes: tuple[tuple[int, int], ...]) -> VectorStepOut:
@@ -670,14 +671,13 @@ _tuple_new = tuple.__new__
 
 _F32, _BOOL, _I8 = np.dtype(np.float32), np.dtype(bool), np.dtype(np.int8)
 _OBJECT = np.dtype(object)
-_NUM_TERMS = len(REWARD_TERMS)
 
 
-def _final_buffers(n: int, obs_size: int) -> VectorFinal:
+def _final_buffers(n: int, obs_size: int, num_terms: int) -> VectorFinal:
     """Per-vehicle rows of how episodes end, zeros until the kernel writes the rows of those that end."""
     return VectorFinal(
         obs=np.zeros((n, obs_size), dtype=np.float32),
-        terms=np.zeros((n, len(REWARD_TERMS))),
+        terms=np.zeros((n, num_terms)),
         termination=np.zeros(n, dtype=np.int8),
         state=np.zeros((n, 13)),
         omega=np.zeros((n, 4)),
@@ -712,6 +712,23 @@ def _info_dict(
 
 
 _INFO_KEYS: dict[str, None] = dict.fromkeys(name for key in HOVER_INFO_KEYS for name in (key, f"_{key}"))
+
+
+def _task_info_dict(term_keys: tuple[str, ...]) -> Any:
+    """:func:`_info_dict` for a task whose reward terms' info keys are ``term_keys`` (its order)."""
+
+    def info_dict(
+        terms: np.ndarray, reasons: np.ndarray, state: np.ndarray, omega: np.ndarray, mask: np.ndarray
+    ) -> dict[str, Any]:
+        infos: dict[str, Any] = {}
+        for key, column in zip(term_keys, terms.T, strict=True):
+            infos[key], infos[f"_{key}"] = column, mask
+        infos["state"], infos["_state"] = state, mask
+        infos["motor_speeds_rad_s"], infos["_motor_speeds_rad_s"] = omega, mask
+        infos["termination"], infos["_termination"] = reasons, mask
+        return infos
+
+    return info_dict
 
 
 def _flying(n: int) -> np.ndarray:
