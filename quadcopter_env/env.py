@@ -1,4 +1,5 @@
-"""``Quadcopter-v0``: hover a quadcopter at a target point, on the exact analytic model."""
+"""``Quadcopter-v0``: hover a quadcopter at a target point (or track a moving reference), on the exact analytic
+model."""
 
 from __future__ import annotations
 
@@ -133,10 +134,52 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     |--------------|----------------------------------------------------------|------|-------|-----|-----|
     | M, M+1, M+2  | ``sum dt (x - x*)``, ``... (y - y*)``, ``... (z - z*)``  | m s  | N     | -b  | b   |
 
-    (M = 12, or 18 with ``"rotation_matrix"``.) Each entry adds the position error the policy observes
+    (M = 12, or 18 with ``"rotation_matrix"``.) With ``task="track"`` (see Tracking) the task's own block sits
+    right after the measurement, before these two, and the measurement's position error is taken to the
+    reference position ``p*(t)``:
+
+    | Num (track) | Observation                                | Unit | Frame | Min  | Max |
+    |-------------|--------------------------------------------|------|-------|------|-----|
+    | M, M+1, M+2 | ``vx - vx*``, ``vy - vy*``, ``vz - vz*``   | m/s  | N     | -inf | inf |
+
+    The velocity error to the reference velocity ``v*(t)`` is taken from the true state (no noise or
+    delay).
+
+    Each entry of the position error integral adds the position error the policy observes
     (after noise and delay, as in the measurement) times the control period at every step, clipped to
     ``+-b`` (anti-windup); it is 0 in the first observation of every episode. A vehicle's firmware computes
     the same sum from its state estimate.
+
+    ## Tracking
+
+    ``task="track"`` (:mod:`quadcopter_env.track`) follows a reference that moves with episode time:
+    ``reference="figure8"`` (``x = s_x sin(w t), y = s_y sin(2 w t)``, the default), ``"circle"``,
+    ``"lissajous"`` or ``"waypoints"`` (straight segments at ``speed_m_s`` through waypoints drawn per episode),
+    each shifted by a time offset drawn per episode (``random_phase``). Its reward terms are ``alive``,
+    ``position_error``, ``velocity_error``, ``attitude``, ``yaw``, ``body_rate``, ``effort`` and ``crash``
+    (:class:`~quadcopter_env.track.TrackWeights`); an episode also terminates further than
+    ``max_position_error_m`` from the reference position (``"flight_volume"``). Its criterion: not terminated
+    and RMS position error over the last 5 s under 0.1 m. Its keywords:
+
+    | Keyword (track)       | Default              | Meaning                                                   |
+    |-----------------------|----------------------|-----------------------------------------------------------|
+    | reference             | ``"figure8"``        | ``"circle"``, ``"figure8"``, ``"lissajous"``, ``"waypoints"`` |
+    | size_m                | 1.0                  | half extents ``(s_x, s_y)`` of the periodic paths (m), 1 or 2 |
+    | period_s              | 10.0                 | period of the periodic paths (s): peak speed 1.40 m/s (figure8) |
+    | lissajous_ratio       | (3, 2)               | frequencies ``(a, b)`` of ``"lissajous"`` in units of ``w`` |
+    | lissajous_phase_rad   | pi/2                 | phase of x of ``"lissajous"`` (rad)                       |
+    | speed_m_s             | 1.0                  | speed along the waypoint loop (m/s)                       |
+    | num_waypoints         | 4                    | waypoints per loop, 2 to 8                                |
+    | waypoint_box_m        | (1, 1, 0.3)          | waypoints uniform in ``centre_N +-`` this (m), scalar or 3 |
+    | centre_N              | (0, 0, 1)            | centre of the path (m, N); the periodic paths' height     |
+    | random_phase          | True                 | a time offset per episode (uniform over one period/loop)  |
+    | max_position_error_m  | 1.5                  | terminate further than this from the reference (m)        |
+    | max_tilt_rad          | 1.0                  | tilt that terminates (rad)                                |
+    | ground_z_m            | 0.0                  | ground height (m)                                         |
+    | start_position_m      | 0.2                  | start position range around the reference's (m), scalar or 3 |
+    | start_euler_rad       | (0.2, 0.2, 0.3)      | start roll, pitch, yaw range (rad)                        |
+    | start_velocity_m_s    | 0.2                  | start velocity range around the reference's (m/s), scalar or 3 |
+    | start_body_rate_rad_s | 0.5                  | start body-rate range (rad/s), scalar or 3                |
 
     ## Rewards
 
@@ -256,6 +299,11 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
       trajectories and every existing option's observations are bit for bit unchanged.
     - v0, later: in the native vector env, the all-True info mask is one read-only array shared by every step
       (it was one per step).
+    - v0, later: the tracking task ``task="track"`` (references ``"circle"``, ``"figure8"``, ``"lissajous"``,
+      ``"waypoints"``, a time offset drawn per episode; the velocity error to the reference observed after the
+      measurement; reward terms of its own). The task interface's ``initial_s`` draws a task's reference with
+      the start state; the native vector env and the SB3 adapter report a task's own reward terms and
+      termination reasons. The hover task's draws and trajectories are bit for bit unchanged.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 100}

@@ -249,6 +249,12 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         return self._state.x.copy()
 
     @property
+    def task_states(self) -> np.ndarray:
+        """A copy of the task's per-vehicle states ``(N, S)``: each reference now (position first, m, N), then
+        the episode's draws (the task's ``STATE`` layout)."""
+        return self._core.task_states.copy()
+
+    @property
     def episode_steps(self) -> np.ndarray:
         """A copy of each sub-env's step count in its current episode ``(N,)``."""
         return self._state.vehicle[:, V_STEPS].astype(np.int64)

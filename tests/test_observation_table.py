@@ -93,3 +93,24 @@ def test_the_realism_table_places_the_position_error_integral_after_the_measurem
         # Then the action history, 4 entries per action.
         assert layout.offset("action_history") == MEASUREMENT_SIZES[mode] + 3
         assert layout.width("action_history") == 8
+
+
+def test_the_track_table_places_the_velocity_error_after_the_measurement():
+    from quadcopter_env import track
+
+    (row,) = TABLES["Num (track) | Observation"]
+    num, label, unit, frame, low, high = row
+    assert [name for _, name in track.OBSERVATION.entry_names.items()] == [
+        ("vx_error_m_s", "vy_error_m_s", "vz_error_m_s")
+    ]
+    for mode in ("euler", "rotation_matrix", "imu"):
+        layout = observation_layout(mode, integral=True, action_history=1, task=track.OBSERVATION)
+        block = "velocity_error_m_s"
+        assert layout.offset(block) == MEASUREMENT_SIZES[mode] and layout.width(block) == len(num.split(",")) == 3
+        assert layout.offset("position_error_integral_m_s") == MEASUREMENT_SIZES[mode] + 3
+        assert block.endswith(_unit_suffix(unit)) and frame == "N"
+        for axis, name in zip("xyz", layout.names()[layout[block]], strict=True):
+            assert f"v{axis} - v{axis}*" in label and name.startswith(f"v{axis}_error")
+    entries = observation_layout("euler", task=track.OBSERVATION)["velocity_error_m_s"]
+    space = observation_space(None, track.OBSERVATION)
+    assert np.all(space.low[entries] == _bound(low)) and np.all(space.high[entries] == _bound(high))
