@@ -15,7 +15,10 @@ name                     meaning
                          commands (rad/s) of it for the model ``v`` (:data:`~quadcopter_env.layout.PARAMS` columns)
 ``substep_s``            ``(row, state, v, x, cmd) -> bool``: runs before every RK4 substep of the state ``x``;
                          may rewrite ``cmd`` (an inner rate controller runs here) and says whether it did
-``hover_action_s``       ``(row, v, omega_hover) -> float``: the action entry that holds the hover speed
+``begin_s``              ``(row, state, v)``: begin an episode of the model ``v``: reset ``state`` (an inner
+                         controller's integrators)
+``hover_action_s``       ``(row, v, omega_hover, out)``: write the ``(4,)`` action that holds the hover speed of
+                         every motor into ``out`` (the effort penalty's reference, the action history's start)
 =======================  =========================================================================================
 """
 
@@ -58,10 +61,17 @@ def substep_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, x: np.ndarray, 
 
 
 @njit(cache=True, inline="always")
-def hover_action_s(row: np.ndarray, v: np.ndarray, omega_hover: float) -> float:
-    """The action that commands ``omega_hover`` (rad/s) on a motor of the model ``v``."""
+def begin_s(row: np.ndarray, state: np.ndarray, v: np.ndarray) -> None:
+    """Motor speeds keep no state."""
+
+
+@njit(cache=True, inline="always")
+def hover_action_s(row: np.ndarray, v: np.ndarray, omega_hover: float, out: np.ndarray) -> None:
+    """Write the action that commands ``omega_hover`` (rad/s) on every motor of the model ``v`` into ``out``."""
     lo, hi = v[P_WMIN], v[P_WMAX]
-    return 2.0 * (omega_hover - lo) / (hi - lo) - 1.0
+    hover = 2.0 * (omega_hover - lo) / (hi - lo) - 1.0
+    for j in range(ACTION_SIZE):
+        out[j] = hover
 
 
 # ----------------------------------------------------------------------------------------------------

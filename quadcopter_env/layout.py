@@ -191,7 +191,7 @@ OPTIONS_SIZE = OPTIONS.size
 VEHICLE = PARAMS.then(
     "vehicle",
     (
-        ("hover_action", 1),  # the action of the episode's hover speed
+        ("hover_action", 4),  # the action that holds the episode's hover, per entry (the actuator writes it)
         ("omega_hover_rad_s", 1),
         ("motor_rad_s", 4),  # the motor speeds: the state of the motor lag
         ("disturbance", 6),  # applied: force (N, frame N), torque (N m, frame C)
@@ -204,6 +204,7 @@ VEHICLE = PARAMS.then(
     ),
 )
 V_HOVER_ACTION, V_OMEGA_HOVER = VEHICLE.offset("hover_action"), VEHICLE.offset("omega_hover_rad_s")
+V_HOVER_ACTION_END = V_HOVER_ACTION + VEHICLE.width("hover_action")
 V_MOTOR, V_DIST = VEHICLE.offset("motor_rad_s"), VEHICLE.offset("disturbance")
 V_DIST_CONST, V_GUST = VEHICLE.offset("disturbance_constant"), VEHICLE.offset("gust_N")
 V_RING_POS, V_HIST_POS = VEHICLE.offset("delay_slot"), VEHICLE.offset("history_slot")

@@ -47,7 +47,8 @@ def _register(
 
 
 _ACTUATOR_INTERFACE = (
-    "NAME", "ACTION_SIZE", "ROW", "ROW_SIZE", "STATE", "STATE_SIZE", "command_s", "substep_s", "hover_action_s",
+    "NAME", "ACTION_SIZE", "ROW", "ROW_SIZE", "STATE", "STATE_SIZE", "command_s", "substep_s", "begin_s",
+    "hover_action_s",
 )  # fmt: skip
 
 

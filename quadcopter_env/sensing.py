@@ -204,14 +204,14 @@ def push_history_s(
     options: np.ndarray,
     obs: np.ndarray,
     action: np.ndarray,
-    hover: float,
+    hover: np.ndarray,
     start: bool,
     ring: int,
     at: int,
 ) -> None:
     """Push ``action`` into the history ring (after the delay ring from column ``ring`` of ``v``) and copy
-    the history, oldest first, to entry ``at`` of ``obs``. At the start, every entry holds the hover
-    action ``hover``: the motors start at the hover speed, so does the history.
+    the history, oldest first, to entry ``at`` of ``obs``. At the start, every action holds the hover
+    action ``hover`` (``(4,)``, per entry): the motors start at the hover speed, so does the history.
 
     The ring holds float32, as the observation does (two per float64 column of the row): the same values,
     half the memory, and the copy runs over two contiguous spans.
@@ -228,7 +228,7 @@ def push_history_s(
     for k in range(first, last):
         slot = hist + width * k
         for j in range(width):
-            f32[slot + j] = hover if start else action[j]
+            f32[slot + j] = hover[j] if start else action[j]
     split = hist + width * (pos + 1)
     end = hist + width * history
     out = at

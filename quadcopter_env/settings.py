@@ -23,14 +23,14 @@ from quadcopter_env._checks import positive_integer, real_number
 from quadcopter_env.layout import C_TASK, CONSTANTS, Layout, vehicle_width
 from quadcopter_env.params import COLUMNS, QuadParams, resolve_params
 from quadcopter_env.realism import KEYWORDS as REALISM_KEYWORDS
-from quadcopter_env.realism import V_HOVER_ACTION, V_MOTOR, V_OMEGA_HOVER, RealismSettings
+from quadcopter_env.realism import V_MOTOR, V_OMEGA_HOVER, RealismSettings
 from quadcopter_env.registration import ACTUATORS, TASKS
 from quadcopter_env.rotations import (
     body_rates_from_euler_rates_s,
     euler_from_quat_s,
     quat_from_euler_s,
 )
-from quadcopter_env.tasks import HoverTask, RewardWeights, hover_action, termination_reason
+from quadcopter_env.tasks import HoverTask, RewardWeights, termination_reason
 
 #: Longest RK4 step (s) the accuracy study allows: 4 steps per 10 ms control period are the fewest that keep
 #: every control step of the crazyflie within 1e-6 of a DOP853 reference (worst 5.2e-7 at 4, 1.6e-6 at 3, on
@@ -165,7 +165,8 @@ class EnvSettings:
         return row
 
     def vehicle_rows(self, n: int) -> np.ndarray:
-        """The ``(n, W)`` vehicle rows of the kernels (``V_*`` columns) for the nominal model, motors at hover."""
+        """The ``(n, W)`` vehicle rows of the kernels (``V_*`` columns) for the nominal model, motors at hover (the
+        hover action and the actuator's state are written when an episode begins)."""
         p, r = self.params, self.realism
         width = vehicle_width(
             r.measurement_size, r.observation_delay_steps, r.action_history, self.task_component.STATE_SIZE,
@@ -173,7 +174,6 @@ class EnvSettings:
         )  # fmt: skip
         rows = np.zeros((n, width))
         rows[:, : len(COLUMNS)] = p.as_array(n)
-        rows[:, V_HOVER_ACTION] = hover_action(p.omega_hover, p.omega_min, p.omega_max)
         rows[:, V_OMEGA_HOVER] = p.omega_hover
         rows[:, V_MOTOR : V_MOTOR + 4] = rows[:, V_OMEGA_HOVER, None]
         return rows

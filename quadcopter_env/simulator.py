@@ -69,6 +69,7 @@ from quadcopter_env.layout import (
     STATE_SIZE,
     V_DIST,
     V_HOVER_ACTION,
+    V_HOVER_ACTION_END,
     V_MOTOR,
     V_OMEGA_HOVER,
     V_STEPS,
@@ -165,7 +166,7 @@ def _observe_s(
     at += task.OBSERVATION_SIZE
     integrate_error_s(v, options, obs, start, at)
     at += 3 if options[O_INTEGRAL_BOUND] != 0.0 else 0
-    push_history_s(v, options, obs, a, v[V_HOVER_ACTION], start, ring, at)
+    push_history_s(v, options, obs, a, v[V_HOVER_ACTION:V_HOVER_ACTION_END], start, ring, at)
     return euler_from_quat_s(x[6], x[7], x[8], x[9])[2]
 
 
@@ -183,8 +184,10 @@ def begin_vehicle_s(
     options = constants[C_OPTIONS : C_OPTIONS + OPTIONS_SIZE]
     if options[O_RANDOMIZE] != 0.0:
         draw_model_s(p, v, options, rng[0], rng[1])
-        act_row = constants[C_TASK + task.ROW_SIZE : C_TASK + task.ROW_SIZE + actuator.ROW_SIZE]
-        v[V_HOVER_ACTION] = actuator.hover_action_s(act_row, v, v[V_OMEGA_HOVER])
+    act_row = constants[C_TASK + task.ROW_SIZE : C_TASK + task.ROW_SIZE + actuator.ROW_SIZE]
+    v_act = V_TASK + task.STATE_SIZE
+    actuator.begin_s(act_row, v[v_act : v_act + actuator.STATE_SIZE], v)
+    actuator.hover_action_s(act_row, v, v[V_OMEGA_HOVER], v[V_HOVER_ACTION:V_HOVER_ACTION_END])
     for j in range(4):
         v[V_MOTOR + j] = v[V_OMEGA_HOVER]
     v[V_STEPS] = 0.0
@@ -237,7 +240,8 @@ def step_vehicle_s(
     yaw = _observe_s(x, v, a, constants, obs, rng, False)
     tilt = tilt_s(x)
     code = task.terminal_s(task_row, reference, x, tilt)
-    reward = task.reward_terms_s(task_row, reference, x, a, v[V_HOVER_ACTION], code != 0, terms, yaw, tilt)
+    hover = v[V_HOVER_ACTION:V_HOVER_ACTION_END]
+    reward = task.reward_terms_s(task_row, reference, x, a, hover, code != 0, terms, yaw, tilt)
     return reward, code
 
 

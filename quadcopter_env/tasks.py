@@ -22,7 +22,8 @@ name                     meaning
 ``observation_s``        ``(row, state, x, obs)``: write its observation block into ``obs``
 ``terminal_s``           ``(row, state, x, tilt) -> int``: the termination code of ``x``
 ``reward_terms_s``       ``(row, state, x, action, action_hover, terminated, terms, yaw, tilt) -> float``: write
-                         the weighted terms into ``terms``, return their sum
+                         the weighted terms into ``terms``, return their sum (``action_hover``: the ``(4,)``
+                         action that holds the hover, the actuator's, per entry)
 =======================  =========================================================================================
 """
 
@@ -297,7 +298,7 @@ def termination_code_s(x: np.ndarray, target: np.ndarray, limits: np.ndarray, ti
 def reward_s(
     x: np.ndarray,
     action: np.ndarray,
-    action_hover: float,
+    action_hover: np.ndarray,
     target: np.ndarray,
     terminated: bool,
     weights: np.ndarray,
@@ -313,7 +314,7 @@ def reward_s(
     ex, ey, ez = x[0] - target[0], x[1] - target[1], x[2] - target[2]
     effort = 0.0
     for j in range(4):
-        effort += (action[j] - action_hover) ** 2
+        effort += (action[j] - action_hover[j]) ** 2
     terms[0] = 0.0 if terminated else weights[0]
     terms[1] = -weights[1] * min(math.sqrt(ex * ex + ey * ey + ez * ez), POSITION_CAP_M)
     terms[2] = -weights[2] * min(math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5]), SPEED_CAP_M_S)
@@ -427,7 +428,7 @@ def reward_terms_s(
     state: np.ndarray,
     x: np.ndarray,
     action: np.ndarray,
-    action_hover: float,
+    action_hover: np.ndarray,
     terminated: bool,
     terms: np.ndarray,
     yaw: float,

@@ -87,7 +87,7 @@ def reward_terms_s(
     state: np.ndarray,
     x: np.ndarray,
     action: np.ndarray,
-    action_hover: float,
+    action_hover: np.ndarray,
     terminated: bool,
     terms: np.ndarray,
     yaw: float,

@@ -109,7 +109,7 @@ def test_registering_an_actuator_without_its_interface_gives_one_line():
     with pytest.raises(ValueError) as err:
         register_actuator("partial", partial)
     assert str(err.value) == (
-        "actuator module partial_actuator lacks ROW, ROW_SIZE, STATE, STATE_SIZE, substep_s, hover_action_s "
+        "actuator module partial_actuator lacks ROW, ROW_SIZE, STATE, STATE_SIZE, substep_s, begin_s, hover_action_s "
         "(see docs/extending.md)"
     )
     assert "partial" not in ACTUATORS

@@ -31,13 +31,15 @@ def test_every_step_alive_pays_more_than_the_step_a_crash_ends():
         if tilt > task.max_tilt_rad:
             continue
         action = rng.choice([-1.0, 1.0], 4) if rng.random() < 0.5 else rng.uniform(-1, 1, 4)
-        hover = rng.uniform(-1, 1)  # any model's hover action
+        hover = rng.uniform(-1, 1, 4)  # any model's and actuator's hover action, per entry
         yaw = float(rng.uniform(-np.pi, np.pi))
         lowest_alive = min(lowest_alive, reward_s(x, action, hover, task.target_N, False, weights, terms, yaw, tilt))
         highest_crash = max(highest_crash, reward_s(x, action, hover, task.target_N, True, weights, terms, yaw, tilt))
     # Far away, tumbling, motors at the far end, yaw pi, at the tilt limit: the worst an alive step can be.
     far = np.concatenate([task.target_N + 10.0, [50, 50, 50], [1, 0, 0, 0], [200, 200, 200]])
-    worst = reward_s(far, np.full(4, 1.0), -1.0, task.target_N, False, weights, terms, np.pi, task.max_tilt_rad)
+    worst = reward_s(
+        far, np.full(4, 1.0), np.full(4, -1.0), task.target_N, False, weights, terms, np.pi, task.max_tilt_rad
+    )
     assert worst > 0.05 and lowest_alive >= worst - 1e-12
     assert highest_crash <= -RewardWeights().crash < 0
 
