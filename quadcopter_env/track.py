@@ -497,11 +497,12 @@ def terminal_s(row: np.ndarray, state: np.ndarray, x: np.ndarray, tilt: float) -
 
 
 @njit(cache=True, inline="always")
-def _effort_s(action: np.ndarray, action_hover: Any) -> float:
-    """``sum_j (action_j - hover_j)^2``: the action's distance from the one that holds the hover speed."""
+def _effort_s(action: np.ndarray, action_hover: np.ndarray) -> float:
+    """``sum_j (action_j - hover_j)^2``: the action's distance from the one that holds the hover (the
+    actuator's, per entry)."""
     effort = 0.0
     for j in range(4):
-        effort += (action[j] - action_hover) ** 2
+        effort += (action[j] - action_hover[j]) ** 2
     return effort
 
 
@@ -511,7 +512,7 @@ def reward_terms_s(
     state: np.ndarray,
     x: np.ndarray,
     action: np.ndarray,
-    action_hover: Any,
+    action_hover: np.ndarray,
     terminated: bool,
     terms: np.ndarray,
     yaw: float,
