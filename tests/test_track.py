@@ -154,6 +154,23 @@ def test_the_kernels_draw_the_episode_as_the_settings_do_draw_for_draw():
         assert not np.array_equal(a, c)
 
 
+def test_reset_options_keep_the_episodes_reference_and_check_the_start_against_it():
+    env = gym.make("Quadcopter-v0", **SHORT, reference="waypoints")
+    vector = QuadcopterVectorEnv(2, **SHORT, reference="waypoints")
+    env.reset(seed=7)
+    drawn = env.unwrapped.task_state
+    options = {"body_rates": (0.0, 0.0, 0.0)}
+    obs, info = env.reset(seed=7, options=options)
+    np.testing.assert_array_equal(env.unwrapped.task_state, drawn)  # the options leave the reference's draws
+    np.testing.assert_array_equal(info["state"][10:13], 0.0)
+    v_obs, _ = vector.reset(seed=7, options=options)
+    np.testing.assert_array_equal(v_obs[0], obs)
+    np.testing.assert_array_equal(vector.task_states[0], drawn)
+    far = (drawn[:3] + np.array([0.0, 0.0, 1.6])).tolist()  # beyond max_position_error_m of the reference at time 0
+    with pytest.raises(ValueError, match=r"already terminated \(flight_volume\)"):
+        env.reset(seed=7, options={"position": far})
+
+
 # ----------------------------------------------------------------------------------------------------
 # Observation, reward and termination against the state.
 
