@@ -7,6 +7,7 @@ One composition (track, motor speeds), serial kernels and short episodes keep th
 from __future__ import annotations
 
 import math
+import pickle
 
 import gymnasium as gym
 import numpy as np
@@ -263,6 +264,19 @@ def test_single_vector_and_sync_vector_envs_are_bit_for_bit_alike_through_autore
             pending[i] = te or tr
             ended += te or tr
     assert ended >= 2 * n  # each sub-env went through two autoresets at least
+
+
+def test_a_pickled_vector_env_steps_on_as_the_original_with_the_tasks_infos():
+    vector = QuadcopterVectorEnv(2, **SHORT, reference="circle")
+    vector.reset(seed=4)
+    twin = pickle.loads(pickle.dumps(vector))
+    for actions in _actions(20, 2):
+        a, b = vector.step(actions), twin.step(actions)
+        for x, y in zip(a[:4], b[:4], strict=True):
+            np.testing.assert_array_equal(x, y)
+        assert list(a[4]) == list(b[4]) and "reward_velocity_error" in b[4]
+        np.testing.assert_array_equal(a[4]["reward_velocity_error"], b[4]["reward_velocity_error"])
+    np.testing.assert_array_equal(vector.task_states, twin.task_states)
 
 
 def test_gymnasium_and_sb3_checkers_pass():
