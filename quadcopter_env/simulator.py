@@ -69,6 +69,7 @@ from quadcopter_env.layout import (
     STATE_SIZE,
     V_DIST,
     V_HOVER_ACTION,
+    V_HOVER_ACTION_END,
     V_MOTOR,
     V_OMEGA_HOVER,
     V_STEPS,
@@ -165,7 +166,7 @@ def _observe_s(
     at += task.OBSERVATION_SIZE
     integrate_error_s(v, options, obs, start, at)
     at += 3 if options[O_INTEGRAL_BOUND] != 0.0 else 0
-    push_history_s(v, options, obs, a, v[V_HOVER_ACTION], start, ring, at)
+    push_history_s(v, options, obs, a, v[V_HOVER_ACTION:V_HOVER_ACTION_END], start, ring, at)
     return euler_from_quat_s(x[6], x[7], x[8], x[9])[2]
 
 
@@ -183,8 +184,10 @@ def begin_vehicle_s(
     options = constants[C_OPTIONS : C_OPTIONS + OPTIONS_SIZE]
     if options[O_RANDOMIZE] != 0.0:
         draw_model_s(p, v, options, rng[0], rng[1])
-        act_row = constants[C_TASK + task.ROW_SIZE : C_TASK + task.ROW_SIZE + actuator.ROW_SIZE]
-        v[V_HOVER_ACTION] = actuator.hover_action_s(act_row, v, v[V_OMEGA_HOVER])
+    act_row = constants[C_TASK + task.ROW_SIZE : C_TASK + task.ROW_SIZE + actuator.ROW_SIZE]
+    v_act = V_TASK + task.STATE_SIZE
+    actuator.begin_s(act_row, v[v_act : v_act + actuator.STATE_SIZE], v)
+    actuator.hover_action_s(act_row, v, v[V_OMEGA_HOVER], v[V_HOVER_ACTION:V_HOVER_ACTION_END])
     for j in range(4):
         v[V_MOTOR + j] = v[V_OMEGA_HOVER]
     v[V_STEPS] = 0.0
@@ -237,7 +240,8 @@ def step_vehicle_s(
     yaw = _observe_s(x, v, a, constants, obs, rng, False)
     tilt = tilt_s(x)
     code = task.terminal_s(task_row, reference, x, tilt)
-    reward = task.reward_terms_s(task_row, reference, x, a, v[V_HOVER_ACTION], code != 0, terms, yaw, tilt)
+    hover = v[V_HOVER_ACTION:V_HOVER_ACTION_END]
+    reward = task.reward_terms_s(task_row, reference, x, a, hover, code != 0, terms, yaw, tilt)
     return reward, code
 
 
@@ -275,14 +279,16 @@ def single_reset_kernel(
     """Begin the single env's episode (:func:`begin_vehicle_s`): the arguments are those of
     :func:`single_step_kernel`.
 
-    With ``draw``, first draw the start state into ``x`` from the generator (the task's ``initial_s``, what
-    its settings' ``sample_start`` draws, bit for bit); else ``x`` holds it already. Zeroes the reward terms,
+    With ``draw``, first draw the episode from the generator (the task's ``initial_s``: its reference's draws
+    into the task state, the start state into ``x``; what its settings' ``sample_start`` draws, bit for bit);
+    else both hold it already. Zeroes the reward terms,
     sets the motor speeds to the hover speed, and writes the observation, state and motor speeds as a step
     does.
     """
     rng, v = (next_double, rng_states[0]), vehicle[0]
     if draw:
-        task.initial_s(constants[C_TASK : C_TASK + task.ROW_SIZE], next_double, rng_states[0], x[0])
+        task_row, task_state = constants[C_TASK : C_TASK + task.ROW_SIZE], v[V_TASK : V_TASK + task.STATE_SIZE]
+        task.initial_s(task_row, next_double, rng_states[0], x[0], task_state)
     p = constants[C_PARAMS : C_PARAMS + _NUM_COLUMNS]
     begin_vehicle_s(x[0], p, v, work[W_ACTION : W_ACTION + 4], constants, obs, rng)
     for j in range(task.NUM_TERMS):
@@ -362,14 +368,15 @@ def begin_episodes_kernel(
     rng_states: np.ndarray,
     obs: np.ndarray,
 ) -> None:
-    """Start new episodes of the vehicles ``rows`` (int indices): with ``draw``, first draw their start states
-    from their generators (the task's ``initial_s``), else they are set already; then begin them
+    """Start new episodes of the vehicles ``rows`` (int indices): with ``draw``, first draw their episodes
+    from their generators (the task's ``initial_s``: reference draws, start state), else they are set already;
+    then begin them
     (:func:`begin_vehicle_s`)."""
     task_row = constants[C_TASK : C_TASK + task.ROW_SIZE]
     for r in range(rows.shape[0]):
         i = rows[r]
         if draw:
-            task.initial_s(task_row, next_double, rng_states[i], x[i])
+            task.initial_s(task_row, next_double, rng_states[i], x[i], vehicle[i, V_TASK : V_TASK + task.STATE_SIZE])
         begin_vehicle_s(x[i], params[i], vehicle[i], action[i], constants, obs[i], (next_double, rng_states[i]))
 
 
@@ -493,7 +500,7 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
                 reset_first[i] = False
             if reset:
                 # What the single env's reset reports: the new start, zero terms, hover speeds.
-                task.initial_s(task_row, next_double, rng_states[i], x[i])
+                task.initial_s(task_row, next_double, rng_states[i], x[i], v[V_TASK : V_TASK + task.STATE_SIZE])
                 begin_vehicle_s(x[i], params[i], v, action[i], constants, obs[i], rng)
                 for j in range(terms.shape[1]):
                     terms[i, j] = 0.0
