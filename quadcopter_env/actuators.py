@@ -11,6 +11,9 @@ name                     meaning
 ``ACTION_SIZE``          entries of one action
 ``ROW``                  :class:`~quadcopter_env.layout.Layout` of its env-wide row (``ROW_SIZE`` columns)
 ``STATE``                layout of its per-vehicle state in the vehicle row (``STATE_SIZE`` columns)
+``LOOP_HZ``              the rate of its inner loop, which ``substep_s`` runs: the env's RK4 steps are then its
+                         period (0: none, any RK4 step)
+``check_model``          ``(params)``: raise a one-line ``ValueError`` for a model it cannot drive
 ``command_s``            ``(row, state, v, action, cmd)``: clip ``action`` in place, write the 4 motor speed
                          commands (rad/s) of it for the model ``v`` (:data:`~quadcopter_env.layout.PARAMS` columns)
 ``substep_s``            ``(row, state, v, x, cmd) -> bool``: runs before every RK4 substep of the state ``x``;
@@ -33,11 +36,17 @@ from quadcopter_env.layout import ACTION_SIZE, P_WMAX, P_WMIN, Layout
 from quadcopter_env.params import QuadParams
 from quadcopter_env.registration import register_actuator
 
-NAME = "motor_speed"
-ROW = Layout("motor_speed_row", ())
+NAME = "motor_speeds"
+ROW = Layout("motor_speeds_row", ())
 ROW_SIZE = ROW.size
-STATE = Layout("motor_speed_state", ())
+STATE = Layout("motor_speeds_state", ())
 STATE_SIZE = STATE.size
+#: No inner loop: the commands hold over the control period, any RK4 step will do.
+LOOP_HZ = 0.0
+
+
+def check_model(params: QuadParams) -> None:
+    """Every model takes motor speeds."""
 
 
 @njit(cache=True, inline="always")

@@ -71,8 +71,9 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Action Space
 
-    ``Box(-1, 1, (4,), float32)``: motor speed commands mapped affinely to ``[omega_min, omega_max]`` of the
-    model (rad/s). Values outside [-1, 1] are clipped. A NaN/inf, a wrongly shaped action, or one of
+    ``Box(-1, 1, (4,), float32)``, in every mode of the ``action`` keyword; values outside [-1, 1] are clipped.
+    By default (``action="motor_speeds"``): motor speed commands mapped affinely to ``[omega_min, omega_max]``
+    of the model (rad/s). A NaN/inf, a wrongly shaped action, or one of
     booleans, complex numbers or text raises ``ValueError``. For the default ``crazyflie`` model the hover
     action is 1/3 on every motor.
 
@@ -84,6 +85,27 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | 3   | right motor    | rad/s                    | omega_min   | omega_max   |
 
     Front and back rotors spin clockwise seen from above, left and right counter-clockwise.
+
+    ``action="pwm"`` (:mod:`quadcopter_env.actuator_pwm`): the four 16-bit motor commands the Crazyflie's
+    firmware writes, in the airframe's motor order (M1..M4 on ``cf2x``): ``round((a + 1) / 2 * 65535)``, 0 to
+    65535; each becomes the thrust of Bitcraze's 2015 PWM-to-thrust table (per motor, 0 to 0.157 N), then the
+    model's motor speed of that thrust (``k w^2``, clipped to its range). No battery sag. Models that need
+    more than 0.157 N per motor to hover are refused.
+
+    ``action="ctbr"`` (:mod:`quadcopter_env.actuator_ctbr`): collective thrust and body rates through the
+    firmware's rate controller (its PIDs at 500 Hz inside the RK4 steps, which must then be 2 ms: 5 substeps
+    at 100 Hz; its X mixer; battery compensation as ideal), on the true body rates:
+
+    | Num | Action                         | Unit      | at -1 | at 1  |
+    |-----|--------------------------------|-----------|-------|-------|
+    | 0   | thrust command (all motors)    | counts    | 0     | 65535 (0.12 N per motor) |
+    | 1   | roll rate ``w_x`` (frame C)    | deg/s     | -720  | 720   |
+    | 2   | pitch rate ``w_y`` (frame C)   | deg/s     | -720  | 720   |
+    | 3   | yaw rate ``w_z`` (frame C)     | deg/s     | -400  | 400   |
+
+    The firmware's pitch-rate setpoint is ``-w_y``. Only the X layout (``model="cf2x"``) is accepted.
+    ``actuator_pwm.hover_action(params)`` and ``actuator_ctbr.hover_action(params)`` give the hover action;
+    docs/model.md section 12 gives every constant's source.
 
     ## Observation Space
 
@@ -204,6 +226,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     |                         |                      | RK4 step per control step for a comparison            |
     | episode_seconds         | 10.0                 | episode length before truncation (s)                  |
     | task                    | ``"hover"``          | a registered task (docs/extending.md); its keywords follow |
+    | action                  | ``"motor_speeds"``   | ``"motor_speeds"``, ``"pwm"`` or ``"ctbr"`` (Action Space) |
     | target_N                | (0, 0, 1)            | target position (m, N)                                |
     | max_tilt_rad            | 1.0                  | tilt that terminates (rad), in (0, pi/2); up to pi    |
     |                         |                      | (never) with a non-Euler observation                  |
@@ -256,6 +279,11 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
       trajectories and every existing option's observations are bit for bit unchanged.
     - v0, later: in the native vector env, the all-True info mask is one read-only array shared by every step
       (it was one per step).
+    - v0, later: the ``action`` keyword: ``"motor_speeds"`` (the default, unchanged), ``"pwm"`` (the
+      Crazyflie's 16-bit motor commands through Bitcraze's PWM-to-thrust table) and ``"ctbr"`` (thrust and
+      body rates through the firmware's 500 Hz rate PIDs and X mixer). The hover action, the effort penalty's
+      reference and the action history's start, is now one value per action entry; the default trajectories
+      are bit for bit unchanged.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 100}

@@ -1,5 +1,5 @@
 """Every registration of the package, in one place: the env ids (run on ``import quadcopter_env``), the
-tasks the ``task`` keyword names and the actuators ``EnvSettings.actuator`` names."""
+tasks the ``task`` keyword names and the actuators the ``action`` keyword names."""
 
 from __future__ import annotations
 
@@ -26,8 +26,8 @@ _TASK_INTERFACE = (
 )  # fmt: skip
 
 
-#: The actuators by name (``EnvSettings.actuator``): modules with the compiled actuator interface
-#: (:mod:`quadcopter_env.actuators`; docs/extending.md).
+#: The actuators by the name the env's ``action`` keyword takes (``EnvSettings.actuator``): modules with the
+#: compiled actuator interface (:mod:`quadcopter_env.actuators`; docs/extending.md).
 ACTUATORS: dict[str, types.ModuleType] = {}
 
 
@@ -47,8 +47,8 @@ def _register(
 
 
 _ACTUATOR_INTERFACE = (
-    "NAME", "ACTION_SIZE", "ROW", "ROW_SIZE", "STATE", "STATE_SIZE", "command_s", "substep_s", "begin_s",
-    "hover_action_s",
+    "NAME", "ACTION_SIZE", "ROW", "ROW_SIZE", "STATE", "STATE_SIZE", "LOOP_HZ", "check_model", "command_s",
+    "substep_s", "begin_s", "hover_action_s",
 )  # fmt: skip
 
 

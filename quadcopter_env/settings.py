@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from quadcopter_env import actuators
+from quadcopter_env import actuator_ctbr, actuator_pwm, actuators  # noqa: F401 (each registers itself)
 from quadcopter_env._checks import positive_integer, real_number
 from quadcopter_env.layout import C_TASK, CONSTANTS, Layout, vehicle_width
 from quadcopter_env.params import COLUMNS, QuadParams, resolve_params
@@ -59,7 +59,9 @@ class EnvSettings:
     reward_weights: RewardWeights = dataclasses.field(default_factory=RewardWeights)
     allow_coarse_rk4: bool = False  #: accept explicit substeps whose RK4 step exceeds MAX_RK4_STEP_S
     realism: RealismSettings = dataclasses.field(default_factory=RealismSettings)
-    actuator: str = actuators.NAME  #: a registered actuator (:data:`~quadcopter_env.registration.ACTUATORS`)
+    actuator: str = (
+        actuators.NAME
+    )  #: the ``action`` keyword: a registered actuator (:data:`~quadcopter_env.registration.ACTUATORS`)
 
     def __post_init__(self) -> None:
         self.params.check_can_lift()
@@ -67,7 +69,16 @@ class EnvSettings:
         object.__setattr__(self, "control_hz", control_hz)
         if not isinstance(self.allow_coarse_rk4, (bool, np.bool_)):
             raise ValueError(f"allow_coarse_rk4 must be True or False, got {self.allow_coarse_rk4!r}")
-        object.__setattr__(self, "substeps", check_substeps(control_hz, self.substeps, bool(self.allow_coarse_rk4)))
+        if not isinstance(self.actuator, str) or self.actuator not in ACTUATORS:
+            choices = sorted(ACTUATORS, key=lambda name: (name != actuators.NAME, name))  # the default first
+            raise ValueError(f"action must be one of {', '.join(map(repr, choices))}, got {self.actuator!r}")
+        actuator = ACTUATORS[self.actuator]
+        actuator.check_model(self.params)
+        if actuator.LOOP_HZ:
+            substeps = loop_substeps(self.actuator, actuator.LOOP_HZ, control_hz, self.substeps)
+        else:
+            substeps = check_substeps(control_hz, self.substeps, bool(self.allow_coarse_rk4))
+        object.__setattr__(self, "substeps", substeps)
         seconds = real_number("episode_seconds", self.episode_seconds, unit="s", positive=True)
         if seconds * control_hz < 1:
             raise ValueError(f"episode_seconds must last at least one control step (1/control_hz), got {seconds!r}")
@@ -77,8 +88,6 @@ class EnvSettings:
                 f"max_tilt_rad must lie in (0, pi/2) with the Euler observation (gimbal lock at pi/2), got "
                 f"{self.task.max_tilt_rad!r}: observation='rotation_matrix' allows up to pi (no tilt termination)"
             )
-        if not isinstance(self.actuator, str) or self.actuator not in ACTUATORS:
-            raise ValueError(f"actuator must be one of {', '.join(map(repr, ACTUATORS))}, got {self.actuator!r}")
 
     @classmethod
     def from_kwargs(
@@ -90,6 +99,7 @@ class EnvSettings:
         reward_weights: RewardWeights | Mapping[str, float] | None = None,
         allow_coarse_rk4: bool = False,
         task: str = "hover",
+        action: str = actuators.NAME,
         **task_kwargs: Any,
     ) -> EnvSettings:
         """Build settings from the env's constructor keywords (``task`` names a registered task, its keywords
@@ -111,6 +121,7 @@ class EnvSettings:
                     "reward_weights",
                     "allow_coarse_rk4",
                     "task",
+                    "action",
                     *sorted(fields),
                     *REALISM_KEYWORDS,
                 ]
@@ -125,6 +136,7 @@ class EnvSettings:
             reward_weights=component.WEIGHTS.from_any(reward_weights),
             allow_coarse_rk4=allow_coarse_rk4,
             realism=RealismSettings.from_kwargs(**realism),
+            actuator=action,
         )
 
     @property
@@ -250,6 +262,25 @@ def check_substeps(control_hz: float, substeps: Any, allow_coarse_rk4: bool = Fa
             f"{MAX_RK4_STEP_S * 1e3:g} ms the accuracy study allows (benchmarks/substep_error.py): use "
             f"substeps>={substeps_for(control_hz)} or leave substeps out, or pass allow_coarse_rk4=True to "
             "accept the larger error"
+        )
+    return n
+
+
+def loop_substeps(action: str, loop_hz: float, control_hz: float, substeps: Any) -> int:
+    """The substep count of an actuator whose inner loop runs at ``loop_hz`` before every RK4 step: the loop's
+    period must divide the control period, and explicit ``substeps`` must be that ratio."""
+    ratio = loop_hz / control_hz
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > 1e-9 * ratio:
+        raise ValueError(
+            f"action={action!r} runs the firmware's rate loop every {1e3 / loop_hz:g} ms: control_hz={control_hz:g} "
+            f"must divide {loop_hz:g} Hz (such as {loop_hz / 5:g}, {loop_hz / 2:g} or {loop_hz:g})"
+        )
+    if substeps is not None and positive_integer("substeps", substeps) != n:
+        raise ValueError(
+            f"action={action!r} runs the firmware's rate loop every {1e3 / loop_hz:g} ms: substeps={substeps} at "
+            f"control_hz={control_hz:g} makes RK4 steps of {1e3 / control_hz / substeps:.4g} ms; use substeps={n} "
+            "or leave substeps out"
         )
     return n
 

@@ -89,9 +89,9 @@ def test_a_bad_task_name_or_keyword_gives_one_line():
 
 
 def test_settings_take_their_actuator_from_the_registry():
-    assert ACTUATORS["motor_speed"] is actuators  # registered by its own module
+    assert ACTUATORS["motor_speeds"] is actuators  # registered by its own module
     settings = EnvSettings.from_kwargs()
-    assert settings.actuator == "motor_speed" and settings.actuator_component is actuators
+    assert settings.actuator == "motor_speeds" and settings.actuator_component is actuators
     twin = types.ModuleType("twin_actuator")
     twin.__dict__.update({name: getattr(actuators, name) for name in _ACTUATOR_INTERFACE})
     register_actuator("twin", twin)
@@ -99,7 +99,7 @@ def test_settings_take_their_actuator_from_the_registry():
         assert dataclasses.replace(settings, actuator="twin").actuator_component is twin
     finally:
         del ACTUATORS["twin"]
-    with pytest.raises(ValueError, match=r"^actuator must be one of .*'motor_speed'.*, got 'twin'$"):
+    with pytest.raises(ValueError, match=r"^action must be one of .*'motor_speeds'.*, got 'twin'$"):
         dataclasses.replace(settings, actuator="twin")
 
 
@@ -109,8 +109,8 @@ def test_registering_an_actuator_without_its_interface_gives_one_line():
     with pytest.raises(ValueError) as err:
         register_actuator("partial", partial)
     assert str(err.value) == (
-        "actuator module partial_actuator lacks ROW, ROW_SIZE, STATE, STATE_SIZE, substep_s, begin_s, hover_action_s "
-        "(see docs/extending.md)"
+        "actuator module partial_actuator lacks ROW, ROW_SIZE, STATE, STATE_SIZE, LOOP_HZ, check_model, substep_s, "
+        "begin_s, hover_action_s (see docs/extending.md)"
     )
     assert "partial" not in ACTUATORS
 
