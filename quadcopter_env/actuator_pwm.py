@@ -10,7 +10,8 @@ commands hold over the control period. Battery-voltage sag is not modelled: the 
 
 The table is the firmware documentation's own measurement at 16 commands, of the whole vehicle; Förster's
 per-motor quadratic (2015, one motor on a test stand) lies within 4.3 % of it from 50 % to 93.75 % (where the
-Crazyflie hovers, at about 54 %) and up to 15 % below it under 50 % (tests/test_actuators.py checks both).
+Crazyflie hovers, at about 54 %), 4-15 % below it from 12.5 % to 43.25 % and 31 % above it at 6.25 %
+(tests/test_actuators.py checks each).
 The curve is the Crazyflie's motors' in newtons, for any airframe (not scaled): a model whose hover needs
 more than ``PWM_THRUST_MAX_N`` (0.157 N) per motor is refused at construction; a lighter one flies the same
 curve.

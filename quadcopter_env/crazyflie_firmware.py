@@ -21,8 +21,9 @@ no output limit, no D filter       ``pid.h`` ``DEFAULT_PID_OUTPUT_LIMIT 0.0``; `
 =================================  ======================================================================
 
 The rate gains and limits are those of every release since 2018.01 at least (in ``pid.h`` until 2022.09);
-release 2016.02 had roll/pitch rate Kp 70, Ki 0, Kd 0. The firmware computes in float32; these functions compute the same operations in float64 (and the integer
-conversions the C code makes: truncation toward zero), so they follow it to float32 rounding.
+release 2016.02 had roll/pitch rate Kp 70, Ki 0, Kd 0. The firmware computes in float32; these functions
+compute the same operations in float64 (and the integer conversions the C code makes: truncation toward
+zero), so they follow it to float32 rounding.
 """
 
 from __future__ import annotations
