@@ -75,6 +75,7 @@ from agents.policies import (
     load_controller,
 )
 from agents.rollout import Flight
+from quadcopter_env import track
 from quadcopter_env.dynamics import P_N, Q_NC
 from quadcopter_env.params import MOTOR_ORDER
 from quadcopter_env.rotations import euler_from_quat, tilt_angle
@@ -88,6 +89,9 @@ VALIDATION_SEED = 2_000_000
 #: First episode seeds of the ``robust`` and ``thrown`` suites: held out from every training run.
 ROBUST_SEED = 3_000_000
 THROWN_SEED = 4_000_000
+#: First episode seeds of the ``track`` and ``track_robust`` suites: held out from every training run.
+TRACK_SEED = 5_000_000
+TRACK_ROBUST_SEED = 6_000_000
 #: Episodes a suite can fly (``--episodes``, in every suite); training keeps its seeds clear of this many from
 #: each suite seed.
 MAX_SUITE_EPISODES = 1000
@@ -110,7 +114,7 @@ PERTURBATION_KEYWORDS: tuple[str, ...] = ("randomize", "disturbance", "observati
 
 
 class SuiteMismatchError(ValueError):
-    """A controller the suite cannot fly (its observation or airframe differs); ``--suite all`` skips it."""
+    """A controller the suite cannot fly (its task, observation or airframe differs); ``--suite all`` skips it."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,12 +127,20 @@ class Suite:
         env: the suite's env keywords; they replace the controller's own, except :data:`CONTROLLER_KEYWORDS`
             that the suite does not fix.
         description: one line for the table.
+        criterion: what an episode must do: ``"hover"`` (:class:`HoverCriterion`) or ``"tracking"``
+            (:class:`TrackingCriterion`), a key of :data:`CRITERIA`.
     """
 
     name: str
     seed: int
     env: Mapping[str, Any]
     description: str
+    criterion: str = "hover"
+
+    @property
+    def task(self) -> str:
+        """The task the suite flies (``env["task"]``, default ``"hover"``)."""
+        return str(self.env.get("task", "hover"))
 
 
 #: The suites (module docstring). ``nominal`` is the controller's own env (its run's ``config.yaml``, or
@@ -155,6 +167,27 @@ SUITES: dict[str, Suite] = {
         },
         "cf2x nominal, thrown: tilt to 90 deg, any yaw, 4 rad/s, 1 m/s; no tilt termination",
     ),
+    "track": Suite(
+        "track",
+        TRACK_SEED,
+        {"model": "cf2x", "task": "track", "reference": "figure8"},
+        "cf2x nominal, tracking the default figure eight (1 m, 10 s period, peak 1.40 m/s)",
+        criterion="tracking",
+    ),
+    "track_robust": Suite(
+        "track_robust",
+        TRACK_ROBUST_SEED,
+        {
+            "model": "cf2x",
+            "task": "track",
+            "reference": "figure8",
+            "randomize": "cf2x",
+            "disturbance": "l2f",
+            "observation_noise": "l2f",
+        },
+        "the track suite's figure eight with the robust suite's vehicle, force and torque, and noise",
+        criterion="tracking",
+    ),
 }
 SUITE_NAMES: tuple[str, ...] = tuple(SUITES)
 
@@ -164,10 +197,14 @@ def suite_env_kwargs(
 ) -> dict[str, Any]:
     """The env keywords ``who`` flies in ``suite``, given its own (a run's ``config.yaml`` ``env``).
 
-    Raises :class:`SuiteMismatchError` (one line) when the suite fixes a controller keyword to another value than its
-    own, unless the controller ``adapts`` (a baseline, built for the suite's env).
+    Raises :class:`SuiteMismatchError` (one line) when the suite flies another task than the controller's own
+    (its observation has other blocks) or fixes a controller keyword to another value than its own, unless the
+    controller ``adapts`` (a baseline, built for the suite's env).
     """
     own = dict(own)
+    own_task = str(own.get("task", "hover"))
+    if not adapts and own_task != suite.task:
+        raise SuiteMismatchError(_task_mismatch(who, own_task, suite))
     if suite.name == "nominal":
         return {k: v for k, v in own.items() if k not in PERTURBATION_KEYWORDS}
     defaults = {
@@ -185,6 +222,28 @@ def suite_env_kwargs(
     kwargs = {k: v for k, v in own.items() if k in CONTROLLER_KEYWORDS}
     kwargs.update(suite.env)
     return kwargs
+
+
+def _task_mismatch(who: str, own_task: str, suite: Suite) -> str:
+    """The one line refusing ``who``, made for ``own_task``, in ``suite`` (another task): the observation
+    blocks one task has and the other lacks, by name."""
+    from quadcopter_env.registration import TASKS
+
+    own_blocks = {b for b, width in TASKS[own_task].OBSERVATION.blocks if width} if own_task in TASKS else set()
+    suite_blocks = {b for b, width in TASKS[suite.task].OBSERVATION.blocks if width}
+    lacks = sorted(suite_blocks - own_blocks)
+    extra = sorted(own_blocks - suite_blocks)
+    why = (
+        f" (its observation lacks the {suite.task} task's {', '.join(lacks)})"
+        if lacks
+        else f" (its observation has the {own_task} task's {', '.join(extra)})"
+        if extra
+        else ""
+    )
+    return (
+        f"{who} was made for task={own_task!r}{why}, but the {suite.name} suite flies task={suite.task!r}: "
+        f"train with --set env.task={suite.task} (or leave the {suite.name} suite out)"
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -211,14 +270,46 @@ class HoverCriterion:
 
 
 @dataclasses.dataclass(frozen=True)
+class TrackingCriterion:
+    """When an episode tracks its moving reference, and how many must: the tracking task's criterion
+    (:mod:`quadcopter_env.track`: :data:`~quadcopter_env.track.CRITERION_RMS_M`,
+    :data:`~quadcopter_env.track.CRITERION_WINDOW_S`, :func:`~quadcopter_env.track.tracking_rms_m`).
+
+    ================  =======================================================================  =====  =======
+    attribute         meaning                                                                  unit   default
+    ================  =======================================================================  =====  =======
+    name              the criterion's name in ``metrics.json``                                 -      tracking
+    window_s          the final part of the episode that is judged                             s      5.0
+    rms_m             the RMS of the distance ``|p_N - p*|`` to the reference over the window  m      0.1
+                      must stay under this (and the episode must not be terminated)
+    success_fraction  the share of episodes that must succeed (95 of 100)                      -      0.95
+    ================  =======================================================================  =====  =======
+    """
+
+    name: str = "tracking"
+    window_s: float = track.CRITERION_WINDOW_S
+    rms_m: float = track.CRITERION_RMS_M
+    success_fraction: float = 0.95
+
+    def required_successes(self, episodes: int) -> int:
+        """Successes needed to pass with ``episodes`` episodes (95 of 100)."""
+        return math.ceil(self.success_fraction * episodes - 1e-9)
+
+
+#: The criteria a :class:`Suite` names.
+CRITERIA: dict[str, HoverCriterion | TrackingCriterion] = {"hover": HoverCriterion(), "tracking": TrackingCriterion()}
+
+
+@dataclasses.dataclass(frozen=True)
 class Rollout:
     """What ``n`` lockstep episodes of ``T`` control steps recorded (time-major arrays, SI units).
 
-    ``error_m`` is the distance to the target, ``tilt_rad`` the angle of c_z from n_z, ``euler_rad`` the
-    paper's roll, pitch, yaw of the true state (in every observation mode), ``omega_rad_s`` the applied motor
-    speeds, ``reward`` the per-step reward. Rows after an episode's end (``steps_flown``) belong to no episode
-    and are zero. ``layout`` is the airframe's
-    (:data:`~quadcopter_env.params.MOTOR_ORDER` names the motors of ``omega_rad_s``).
+    ``error_m`` is the distance to the reference position (the task state's ``reference_N`` after each step:
+    the moving reference of the tracking task, the target of hover), ``tilt_rad`` the angle of c_z from n_z,
+    ``euler_rad`` the paper's roll, pitch, yaw of the true state (in every observation mode), ``omega_rad_s``
+    the applied motor speeds, ``reward`` the per-step reward. Rows after an episode's end (``steps_flown``)
+    belong to no episode and are zero. ``layout`` is the airframe's (:data:`~quadcopter_env.params.MOTOR_ORDER`
+    names the motors of ``omega_rad_s``).
     """
 
     dt: float
@@ -250,12 +341,13 @@ def rollout(
 
     The controller gets the observations of the episodes still flying, ``(n_flying, obs_size)`` float32, and
     returns actions ``(n_flying, 4)``; a controller with state gets every episode's row (:mod:`agents.rollout`).
-    The attitude is read from the true state, whatever the observation mode.
+    The attitude is read from the true state, whatever the observation mode; the distance is to the task
+    state's ``reference_N`` block after the step (the task's ``STATE`` layout).
     """
     flight = Flight(controller, env_kwargs, episodes, seed)
     settings, steps = flight.settings, flight.max_steps
     p = settings.params
-    target = settings.task.target_N
+    reference = settings.task_component.STATE["reference_N"]
 
     error = np.zeros((steps, episodes))
     tilt = np.zeros((steps, episodes))
@@ -267,7 +359,7 @@ def rollout(
     for step in flight:
         t, rows, out = step.t, step.rows, step.out
         state = out.state[rows]
-        error[t, rows] = np.linalg.norm(state[:, P_N] - target, axis=1)
+        error[t, rows] = np.linalg.norm(state[:, P_N] - step.task_states[rows][:, reference], axis=1)
         tilt[t, rows] = tilt_angle(state[:, Q_NC])
         euler[t, rows] = euler_from_quat(state[:, Q_NC])
         omega[t, rows] = out.omega[rows]
@@ -321,8 +413,27 @@ class Evaluation:
         return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in out.items()}
 
 
-def judge(run: Rollout, name: str = "", seed: int = EVAL_SEED, criterion: HoverCriterion | None = None) -> Evaluation:
-    """Apply the hover criterion to every episode of ``run``."""
+@dataclasses.dataclass(frozen=True)
+class TrackingEvaluation(Evaluation):
+    """The tracking criterion applied to a :class:`Rollout`: the hover evaluation's figures (distances to the
+    moving reference) and the RMS distance over the window that decides each episode."""
+
+    ss_error_rms_mean_m: float = math.nan  #: mean over surviving episodes of their RMS distance in the window
+    ss_error_rms_max_m: float = math.nan  #: largest RMS distance in the window over surviving episodes
+    #: (n,) RMS distance in the window (NaN: terminated)
+    episode_error_rms_m: np.ndarray = dataclasses.field(default=None, repr=False)  # type: ignore[assignment]
+
+
+def judge(
+    run: Rollout,
+    name: str = "",
+    seed: int = EVAL_SEED,
+    criterion: HoverCriterion | TrackingCriterion | None = None,
+) -> Evaluation:
+    """Apply the hover criterion (default) or the tracking criterion (a :class:`TrackingEvaluation`) to every
+    episode of ``run``."""
+    if isinstance(criterion, TrackingCriterion):
+        return _judge_tracking(run, name, seed, criterion)
     criterion = criterion or HoverCriterion()
     window = round(criterion.window_s / run.dt)
     if window < 1 or window > run.num_steps:
@@ -370,6 +481,32 @@ def judge(run: Rollout, name: str = "", seed: int = EVAL_SEED, criterion: HoverC
     )
 
 
+def _judge_tracking(run: Rollout, name: str, seed: int, criterion: TrackingCriterion) -> TrackingEvaluation:
+    """The tracking criterion on every episode of ``run``: not terminated, and the RMS distance to the
+    reference over the last ``window_s`` (:func:`quadcopter_env.track.tracking_rms_m`) under ``rms_m``."""
+    hover = judge(run, name, seed, HoverCriterion(window_s=criterion.window_s))  # the window's figures
+    survived = ~run.terminated
+    control_hz = 1.0 / run.dt
+    rms = np.array(
+        [
+            track.tracking_rms_m(run.error_m[: run.steps_flown[i], i], control_hz, criterion.window_s)
+            for i in range(run.error_m.shape[1])
+        ]
+    )
+    success = survived & (rms < criterion.rms_m)
+    required = criterion.required_successes(success.size)
+    fields = {f.name: getattr(hover, f.name) for f in dataclasses.fields(Evaluation)}
+    fields.update(
+        successes=int(success.sum()), required=required, passed=bool(success.sum() >= required), success=success
+    )
+    return TrackingEvaluation(
+        **fields,
+        ss_error_rms_mean_m=float(rms[survived].mean()) if survived.any() else math.nan,
+        ss_error_rms_max_m=float(rms[survived].max()) if survived.any() else math.nan,
+        episode_error_rms_m=np.where(survived, rms, np.nan),
+    )
+
+
 def evaluate_controller(
     controller: Controller,
     env_kwargs: Mapping[str, Any] | None = None,
@@ -377,9 +514,9 @@ def evaluate_controller(
     name: str = "",
     episodes: int = 100,
     seed: int = EVAL_SEED,
-    criterion: HoverCriterion | None = None,
+    criterion: HoverCriterion | TrackingCriterion | None = None,
 ) -> Evaluation:
-    """Roll out ``episodes`` episodes under ``controller`` and judge them on the hover criterion."""
+    """Roll out ``episodes`` episodes under ``controller`` and judge them on ``criterion`` (default hover)."""
     return judge(rollout(controller, env_kwargs, episodes, seed), name=name, seed=seed, criterion=criterion)
 
 
@@ -414,11 +551,29 @@ TABLE_HEADERS: tuple[str, ...] = (
 )
 
 
-def format_table(results: Sequence[Evaluation]) -> str:
-    """A plain-text table of evaluations, one row each (:data:`TABLE_HEADERS`), and what its columns mean."""
+#: Columns of :func:`format_table` for evaluations on the tracking criterion.
+TRACKING_TABLE_HEADERS: tuple[str, ...] = (
+    "controller",
+    "track",
+    "pass",
+    "crash",
+    "ss rms mean (m)",
+    "ss rms max (m)",
+    "ss error max (m)",
+    "motor effort",
+)
 
-    def figure(v: float) -> str:
-        return "-" if math.isnan(v) else f"{v:.3g}"
+
+def _figure(v: float) -> str:
+    return "-" if math.isnan(v) else f"{v:.3g}"
+
+
+def format_table(results: Sequence[Evaluation]) -> str:
+    """A plain-text table of evaluations, one row each (:data:`TABLE_HEADERS`, or :data:`TRACKING_TABLE_HEADERS`
+    for evaluations on the tracking criterion), and what its columns mean."""
+    if results and all(isinstance(r, TrackingEvaluation) for r in results):
+        return _format_tracking_table(results)  # type: ignore[arg-type]
+    figure = _figure
 
     rows = [
         (
@@ -443,10 +598,40 @@ def format_table(results: Sequence[Evaluation]) -> str:
     return "\n".join([*format_columns(TABLE_HEADERS, rows), legend])
 
 
-def metrics_document(results: Sequence[Evaluation], env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
-    """The ``evaluation`` section of ``metrics.json``: criterion, env keywords, seeds, one entry per controller."""
+def _format_tracking_table(results: Sequence[TrackingEvaluation]) -> str:
+    """:func:`format_table` for evaluations on the tracking criterion."""
+    rows = [
+        (
+            r.name,
+            f"{r.successes}/{r.episodes}",
+            "yes" if r.passed else "no",
+            f"{r.crash_rate:.0%}",
+            _figure(r.ss_error_rms_mean_m),
+            _figure(r.ss_error_rms_max_m),
+            _figure(r.ss_error_max_m),
+            f"{r.motor_effort:.3g}",
+        )
+        for r in results
+    ]
+    criterion = TrackingCriterion()
+    legend = (
+        f"track (the tracking criterion): not terminated, and over the last {criterion.window_s:g} s the RMS "
+        f"distance to the moving reference under {criterion.rms_m} m; pass: {criterion.success_fraction:.0%} of "
+        "episodes. ss: over that window, episodes not terminated. motor effort: mean |omega - omega_hover| / "
+        "omega_hover."
+    )
+    return "\n".join([*format_columns(TRACKING_TABLE_HEADERS, rows), legend])
+
+
+def metrics_document(
+    results: Sequence[Evaluation],
+    env_kwargs: Mapping[str, Any],
+    criterion: HoverCriterion | TrackingCriterion | None = None,
+) -> dict[str, Any]:
+    """The ``evaluation`` section of ``metrics.json``: criterion (default hover; the tracking criterion names
+    itself), env keywords, seeds, one entry per controller."""
     return {
-        "criterion": dataclasses.asdict(HoverCriterion()),
+        "criterion": dataclasses.asdict(criterion or HoverCriterion()),
         "env": dict(env_kwargs),
         "results": {r.name: r.to_dict() for r in results},
     }
@@ -583,21 +768,22 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     for suite, name, controller, env_kwargs in plan:
         seed = suite.seed if args.seed is None else args.seed
         run = rollout(controller, env_kwargs, args.episodes, seed)
-        results.setdefault(suite.name, []).append(judge(run, name=name, seed=seed))
+        results.setdefault(suite.name, []).append(judge(run, name=name, seed=seed, criterion=CRITERIA[suite.criterion]))
         rollouts[name if len(suites) == 1 else f"{suite.name}/{name}"] = run
         env_used.setdefault(suite.name, env_kwargs)
     flown = [suite for suite in suites if suite.name in results]
     for suite in flown:
         if len(suites) > 1 or suite.name != "nominal":
             first = suite.seed if args.seed is None else args.seed
-            print(f"\nsuite {suite.name}: {suite.description}; seeds from {first}")
+            print(f"\nsuite {suite.name}: {suite.description}; {suite.criterion} criterion; seeds from {first}")
         print(format_table(results[suite.name]))
     if len(suites) > 1:
         print("\n" + format_suite_summary({s.name: results.get(s.name, []) for s in suites}))
     if output is not None:
         documents = {}
         for suite in flown:
-            documents[suite.name] = metrics_document(results[suite.name], env_used[suite.name])
+            criterion = CRITERIA[suite.criterion]
+            documents[suite.name] = metrics_document(results[suite.name], env_used[suite.name], criterion)
             documents[suite.name]["skipped"] = {n: why for (s, n), why in skipped.items() if s == suite.name}
         print(f"wrote {write_suite_metrics(output, documents)} (section suites: {', '.join(documents)})")
     if args.plot:

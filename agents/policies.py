@@ -172,6 +172,9 @@ def baseline_controller(
     action); ``geometric``: :class:`~quadcopter_env.geometric.GeometricController` (SE(3) tracking with
     feed-forward and the motor lag led), reading the env's observation ``layout`` (default: the default env's)
     at the control period ``dt`` (s); or a constant controller of the paper.
+    On a task's observation (``layout`` with the task's blocks, such as the tracking task's velocity error) the
+    LQRs read the hover observation's blocks by name (:class:`HoverObservationView`): they regulate to the
+    reference position as it moves, without its velocity.
     """
     from quadcopter_env.controllers import CONSTANT_CONTROLLERS, LagLQRController, LQRController, constant_action
     from quadcopter_env.geometric import GeometricController
@@ -179,14 +182,43 @@ def baseline_controller(
     if name == "geometric":
         return GeometricController(params, dt, observation=layout)
 
-    if name == "lqr":
-        return LQRController(params, observation=observation, action_history=action_history)
-    if name == "lqr_lag":
-        return LagLQRController(params, observation=observation, action_history=action_history)
+    if name in ("lqr", "lqr_lag"):
+        design = LQRController if name == "lqr" else LagLQRController
+        lqr = design(params, observation=observation, action_history=action_history)
+        return lqr if layout is None else HoverObservationView.around(lqr, layout, observation, action_history)
     if name in CONSTANT_CONTROLLERS:
         action = np.asarray(constant_action(name, params), dtype=np.float32)
         return lambda obs: np.broadcast_to(action, (*np.shape(obs)[:-1], 4)).copy()
     raise ValueError(f"unknown baseline {name!r}; known: {', '.join(baseline_names())}, or a run folder")
+
+
+class HoverObservationView:
+    """A controller of the hover observation flying an env whose observation has a task's blocks too: it gets
+    the hover observation's blocks (:func:`~quadcopter_env.layout.observation_layout` without a task), read by
+    name from the env's observation ``layout``; ``stateful`` and ``reset`` are the controller's.
+    """
+
+    def __init__(self, controller: Controller, layout: Layout, hover: Layout) -> None:
+        self.controller = controller
+        self.columns = np.concatenate([np.arange(layout.size)[layout[block]] for block, _ in hover.blocks])
+        self.stateful = bool(getattr(controller, "stateful", False))
+
+    @classmethod
+    def around(cls, controller: Controller, layout: Layout, observation: str, action_history: int) -> Controller:
+        """``controller`` itself when ``layout`` is the hover observation's, else a view of it."""
+        from quadcopter_env.layout import observation_layout
+
+        integral = layout.width("position_error_integral_m_s") > 0
+        hover = observation_layout(observation, integral, action_history)
+        view = cls(controller, layout, hover)
+        return controller if np.array_equal(view.columns, np.arange(layout.size)) else view
+
+    def reset(self, n: int) -> None:
+        """Start ``n`` episodes (a stateful controller)."""
+        self.controller.reset(n)  # type: ignore[attr-defined]
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.controller(np.asarray(obs)[..., self.columns])
 
 
 def load_controller(source: str | Path, env_kwargs: dict[str, Any] | None = None) -> tuple[Controller, dict[str, Any]]:

@@ -36,6 +36,8 @@ class FlightStep:
     t: int  #: the control step, from 0
     rows: np.ndarray  #: (k,) int, ascending: the episodes that flew this step (the others' rows are no episode's)
     out: VectorStepOut  #: every sub-env's results of the step (new arrays: they may be kept)
+    #: (N, S) every sub-env's task state after the step (the task's ``STATE`` layout: ``reference_N`` first), a copy
+    task_states: np.ndarray
 
 
 class Flight:
@@ -78,7 +80,7 @@ class Flight:
                 else:
                     actions[flying] = np.asarray(controller(obs[flying]), dtype=np.float32).reshape(-1, 4)
                 out, _, _ = self.env.step_arrays(actions)
-                yield FlightStep(t, np.flatnonzero(flying), out)
+                yield FlightStep(t, np.flatnonzero(flying), out, self.env.task_states)
                 flying &= ~(out.terminated | out.truncated)
                 obs = out.obs
         finally:

@@ -11,7 +11,16 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from agents.common import LearningRateSchedule, policy_arguments
-from agents.evaluate import EVAL_SEED, MAX_SUITE_EPISODES, ROBUST_SEED, THROWN_SEED, VALIDATION_SEED, HoverCriterion
+from agents.evaluate import (
+    EVAL_SEED,
+    MAX_SUITE_EPISODES,
+    ROBUST_SEED,
+    THROWN_SEED,
+    TRACK_ROBUST_SEED,
+    TRACK_SEED,
+    VALIDATION_SEED,
+    HoverCriterion,
+)
 from agents.policies import Controller
 from quadcopter_env.env import EnvSettings
 from quadcopter_env.sb3 import make_sb3_vec_env
@@ -28,6 +37,8 @@ def check_seed(seed: int, n_envs: int, eval_episodes: int) -> None:
         "VALIDATION_SEED": (VALIDATION_SEED, VALIDATION_SEED + max(100, eval_episodes)),
         "ROBUST_SEED": (ROBUST_SEED, ROBUST_SEED + MAX_SUITE_EPISODES),
         "THROWN_SEED": (THROWN_SEED, THROWN_SEED + MAX_SUITE_EPISODES),
+        "TRACK_SEED": (TRACK_SEED, TRACK_SEED + MAX_SUITE_EPISODES),
+        "TRACK_ROBUST_SEED": (TRACK_ROBUST_SEED, TRACK_ROBUST_SEED + MAX_SUITE_EPISODES),
     }
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")

@@ -27,7 +27,8 @@ CF2X = resolve_params("cf2x")
 def test_suite_seeds_are_disjoint_and_training_refuses_them():
     firsts = sorted([*(s.seed for s in SUITES.values()), ev.VALIDATION_SEED])
     assert all(b - a >= ev.MAX_SUITE_EPISODES for a, b in itertools.pairwise(firsts))
-    for seed in (ev.ROBUST_SEED - 10, ev.ROBUST_SEED + 999, ev.THROWN_SEED + 500, ev.EVAL_SEED + 900):
+    for seed in (ev.ROBUST_SEED - 10, ev.ROBUST_SEED + 999, ev.THROWN_SEED + 500, ev.EVAL_SEED + 900,
+                 ev.TRACK_SEED + 1, ev.TRACK_ROBUST_SEED + 999):  # fmt: skip
         with pytest.raises(ValueError, match=r"overlaps the .*_SEED episodes"):
             check_seed(seed, 128, 100)
     check_seed(0, 128, 100)
@@ -121,7 +122,10 @@ def test_cli_flies_every_suite_and_refuses_a_bad_suite(tmp_path, capsys):
     assert out.read_text().count('"robust"') >= 1
     with pytest.raises(SystemExit):
         ev.main(["lqr", "--suite", "windy"])
-    assert "--suite must be one of nominal, robust, thrown or all, got 'windy'" in capsys.readouterr().err
+    assert (
+        "--suite must be one of nominal, robust, thrown, track, track_robust or all, got 'windy'"
+        in capsys.readouterr().err
+    )
     for suite in ("robust", "nominal"):  # one rule for every suite
         with pytest.raises(SystemExit):
             ev.main(["lqr", "--suite", suite, "-n", "1001"])
@@ -159,13 +163,15 @@ def test_suite_takes_several_names_space_or_comma_separated(tmp_path, capsys):
 
 
 def test_all_skips_with_a_note_each_suite_a_run_cannot_fly_and_flies_the_rest(plus_run, capsys):
-    """The README's robustness command on a '+' Euler run: nominal flies, robust and thrown are skipped."""
+    """The README's robustness command on a '+' Euler hover run: nominal flies, the others are skipped."""
     results = ev.main([str(plus_run), "lqr", "lqr_lag", "--suite", "all", "-n", "2", "--set", "episode_seconds=5.0"])
     out = capsys.readouterr().out
     notes = [line for line in out.splitlines() if line.startswith("skipped ")]
-    assert len(notes) == 2, notes
+    assert len(notes) == 4, notes
     assert notes[0].startswith(f"skipped plus_run in suite robust: {plus_run} was trained on the '+' layout")
     assert notes[1].startswith(f"skipped plus_run in suite thrown: {plus_run} was made for observation='euler'")
+    for note, suite in zip(notes[2:], ("track", "track_robust"), strict=True):
+        assert note.startswith(f"skipped plus_run in suite {suite}: {plus_run} was made for task='hover'")
     assert set(results) == {"nominal/plus_run"} | {f"{s}/{c}" for s in SUITES for c in ("lqr", "lqr_lag")}
     suites = json.loads((plus_run / "metrics.json").read_text())["suites"]
     assert set(suites["robust"]["results"]) == {"lqr", "lqr_lag"} and set(suites["robust"]["skipped"]) == {"plus_run"}
