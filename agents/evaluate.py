@@ -1,4 +1,4 @@
-"""Evaluate a trained run or a baseline on the hover criterion, 100 episodes at once.
+"""Evaluate a trained run or a baseline on the hover (or the tracking) criterion, 100 episodes at once.
 
     python -m agents.evaluate runs/ppo_hover-seed0 lqr balanced    # table; into the run's metrics.json
     python -m agents.evaluate lqr -o lqr.json                       # a baseline writes metrics only if asked
@@ -6,6 +6,7 @@
     python -m agents.evaluate lqr --set start_position_m=1.0        # env keywords, as for gym.make
     python -m agents.evaluate runs/ppo_hover_cf2x-seed0 lqr_lag --suite nominal robust   # or nominal,robust
     python -m agents.evaluate runs/ppo_hover_cf2x-seed0 lqr lqr_lag --suite all   # every suite each one can fly
+    python -m agents.evaluate lqr_lag geometric --suite track track_robust --set model=cf2x   # the tracking suites
 
 **A run folder is code.** Loading one unpickles its ``vecnormalize.pkl`` and ``model.zip``, which runs whatever
 its author put there, as running their script would: evaluate only run folders you made or trust.
@@ -15,29 +16,44 @@ seeded start distribution, the deterministic policy. An episode succeeds if it i
 its last 5 s, the distance to the target stays under 0.10 m with a mean under 0.05 m and the tilt stays under
 10 degrees. A controller passes with at least 95 successes of 100 episodes.
 
-**Suites** (``--suite``). Each is a fixed set of env keywords and its own held-out first seed:
+**The tracking criterion** (:class:`TrackingCriterion`, the ``track`` suites; :mod:`quadcopter_env.track`). An
+episode succeeds if it is not terminated and the RMS distance ``|p_N - p*|`` to the moving reference (the task
+state's ``reference_N`` after each step) over its last 5 s is under 0.1 m; 95 of 100 episodes must succeed.
 
-===========  ===============  ===========================================================================
-suite        first seed       env keywords
-===========  ===============  ===========================================================================
-``nominal``  ``EVAL_SEED``    the controller's own env (a run's ``config.yaml``; for a baseline the first
-                              run's vehicle, or the default env) without ``randomize``, ``disturbance``,
-                              ``observation_noise``: the default, today's hover criterion
-``robust``   ``ROBUST_SEED``  ``model="cf2x"`` (motor lag on), ``randomize="cf2x"`` (a new vehicle every
-                              episode), ``disturbance="l2f"`` (constant force, sigma 5 % of the weight, and
-                              torque, sigma 2.65e-5 N m, per episode), ``observation_noise="l2f"``
-``thrown``   ``THROWN_SEED``  ``model="cf2x"`` nominal, ``observation="rotation_matrix"``, ``max_tilt_rad=pi``
-                              (no tilt termination; ground and flight volume still end it),
-                              ``target_N=(0, 0, 1.5)``, roll and pitch uniform in +-90 deg (tilt up to
-                              90 deg), yaw in +-180 deg, body rates +-4 rad/s and velocity +-1 m/s per axis
-===========  ===============  ===========================================================================
+**Suites** (``--suite``). Each is a fixed set of env keywords, a criterion and its own held-out first seed:
 
-In ``robust`` and ``thrown`` a run keeps its own controller keywords (:data:`CONTROLLER_KEYWORDS`: observation
+================  =====================  ======================================================================
+suite             first seed             env keywords (criterion: hover, unless said)
+================  =====================  ======================================================================
+``nominal``       ``EVAL_SEED``          the controller's own env (a run's ``config.yaml``; for a baseline the
+                                         first run's vehicle, or the default env) without ``randomize``,
+                                         ``disturbance``, ``observation_noise``: the default, today's criterion
+``robust``        ``ROBUST_SEED``        ``model="cf2x"`` (motor lag on), ``randomize="cf2x"`` (a new vehicle
+                                         every episode), ``disturbance="l2f"`` (constant force, sigma 5 % of the
+                                         weight, and torque, sigma 2.65e-5 N m, per episode),
+                                         ``observation_noise="l2f"``
+``thrown``        ``THROWN_SEED``        ``model="cf2x"`` nominal, ``observation="rotation_matrix"``,
+                                         ``max_tilt_rad=pi`` (no tilt termination; ground and flight volume
+                                         still end it), ``target_N=(0, 0, 1.5)``, roll and pitch uniform in
+                                         +-90 deg (tilt up to 90 deg), yaw in +-180 deg, body rates +-4 rad/s
+                                         and velocity +-1 m/s per axis
+``track``         ``TRACK_SEED``         ``model="cf2x"`` nominal, ``task="track"``, ``reference="figure8"``
+                                         (the task's defaults: 1 m, period 10 s, peak speed 1.40 m/s, a random
+                                         phase per episode); the tracking criterion
+``track_robust``  ``TRACK_ROBUST_SEED``  ``track``'s keywords and ``robust``'s perturbations:
+                                         ``randomize="cf2x"``, ``disturbance="l2f"``,
+                                         ``observation_noise="l2f"``; the tracking criterion
+================  =====================  ======================================================================
+
+In every suite but ``nominal`` a run keeps its own controller keywords (:data:`CONTROLLER_KEYWORDS`: observation
 mode, action history, position error integral, delay, control rate) unless the suite fixes one. A run the suite
-cannot fly is refused with one line: its observation differs from the suite's, or the suite's model has another
-airframe layout than the run's (a '+' policy's four actions would drive other motors of the X-layout cf2x; it
-is not remapped, since its observation, yaw and body frame are the '+' frame's). Baselines are built for the
-suite's env (``lqr`` and ``lqr_lag`` read either observation mode). ``--suite`` takes several names (``nominal
+cannot fly is refused with one line: it was trained on another task than the suite's (a hover run's observation
+lacks the tracking task's velocity error; a tracking run is not judged on hover), its observation differs from
+the suite's, or the suite's model has another airframe layout than the run's (a '+' policy's four actions would
+drive other motors of the X-layout cf2x; it is not remapped, since its observation, yaw and body frame are the
+'+' frame's). Baselines are built for the suite's env (``lqr`` and ``lqr_lag`` read either observation mode, and
+of a task's observation the hover blocks: they regulate to the moving reference without its velocity;
+``geometric`` reads the tracking task's velocity error block). ``--suite`` takes several names (``nominal
 robust`` or ``nominal,robust``); ``all`` flies every suite, skipping with a one-line note each suite a
 controller cannot fly, and ends with a table of successes per suite.
 
