@@ -116,8 +116,8 @@ def test_the_criterion_of_a_recorded_track_episode_is_track_tracking_rms_m(geome
 
 
 def test_geometric_passes_the_track_suite_and_metrics_name_the_criterion(geometric_track, capsys):
-    """Measured (this command, 100 episodes): geometric 100/100, RMS up to 7 mm; lqr_lag (no velocity
-    reference) 0/100."""
+    """Measured (``python -m agents.evaluate lqr_lag geometric --suite track --set model=cf2x``, 100 episodes):
+    geometric 100/100, RMS up to 10.1 mm; lqr_lag (no velocity reference: it trails) 0/100, RMS 0.60 m."""
     results, metrics = geometric_track
     geometric, lqr_lag = results["geometric"], results["lqr_lag"]
     assert geometric.passed and geometric.successes == 100 and geometric.ss_error_rms_max_m < 0.05, geometric
@@ -150,9 +150,8 @@ def test_a_hover_run_is_refused_by_the_track_suites_in_one_line_and_skipped_by_a
                 f"(or leave the {suite} suite out)"
             )
         )
-    # Brought in by all (not named), the track suite skips it (a one-line note) and flies the baseline.
-    plan, skipped = ev._plan([str(hover_run), "geometric"], [TRACK, SUITES["nominal"]], {}, strict={"nominal"})
-    flown = [(suite.name, name) for suite, name, _, _ in plan]
-    assert flown == [("track", "geometric"), ("nominal", "hover_run"), ("nominal", "geometric")]
-    assert set(skipped) == {("track", "hover_run")}
+    # Brought in by all (not named), the track suites skip it (a one-line note each) and fly the baseline.
+    plan, skipped = ev._plan([str(hover_run), "geometric"], [TRACK, SUITES["track_robust"]], {}, strict=set())
+    assert [(suite.name, name) for suite, name, _, _ in plan] == [("track", "geometric"), ("track_robust", "geometric")]
+    assert set(skipped) == {("track", "hover_run"), ("track_robust", "hover_run")}
     assert skipped["track", "hover_run"].startswith(f"{hover_run} was made for task='hover'")
