@@ -155,3 +155,17 @@ def test_a_hover_run_is_refused_by_the_track_suites_in_one_line_and_skipped_by_a
     assert [(suite.name, name) for suite, name, _, _ in plan] == [("track", "geometric"), ("track_robust", "geometric")]
     assert set(skipped) == {("track", "hover_run"), ("track_robust", "hover_run")}
     assert skipped["track", "hover_run"].startswith(f"{hover_run} was made for task='hover'")
+
+
+def test_geometric_passes_track_robust_where_lqr_lag_trails():
+    """Measured (``python -m agents.evaluate lqr_lag geometric --suite track track_robust --set model=cf2x``):
+    geometric 100/100, RMS 39.1 mm mean and 72.7 mm max; lqr_lag 0/100, RMS 0.60 m."""
+    suite = SUITES["track_robust"]
+    results = {}
+    for name in ("geometric", "lqr_lag"):
+        controller, kwargs = load_controller(name, suite_env_kwargs(suite, {}, adapts=True))
+        results[name] = ev.evaluate_controller(
+            controller, kwargs, name=name, seed=suite.seed, criterion=ev.CRITERIA[suite.criterion]
+        )
+    assert results["geometric"].successes >= 97 and results["geometric"].ss_error_rms_mean_m < 0.06, results
+    assert results["lqr_lag"].successes == 0 and results["lqr_lag"].ss_error_rms_mean_m > 0.3, results
