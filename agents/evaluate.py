@@ -291,15 +291,15 @@ class TrackingCriterion:
     (:mod:`quadcopter_env.track`: :data:`~quadcopter_env.track.CRITERION_RMS_M`,
     :data:`~quadcopter_env.track.CRITERION_WINDOW_S`, :func:`~quadcopter_env.track.tracking_rms_m`).
 
-    ================  =======================================================================  =====  =======
+    ================  =======================================================================  =====  ========
     attribute         meaning                                                                  unit   default
-    ================  =======================================================================  =====  =======
+    ================  =======================================================================  =====  ========
     name              the criterion's name in ``metrics.json``                                 -      tracking
     window_s          the final part of the episode that is judged                             s      5.0
     rms_m             the RMS of the distance ``|p_N - p*|`` to the reference over the window  m      0.1
                       must stay under this (and the episode must not be terminated)
     success_fraction  the share of episodes that must succeed (95 of 100)                      -      0.95
-    ================  =======================================================================  =====  =======
+    ================  =======================================================================  =====  ========
     """
 
     name: str = "tracking"
