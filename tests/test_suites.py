@@ -158,7 +158,8 @@ def test_suite_takes_several_names_space_or_comma_separated(tmp_path, capsys):
     line = usage_line(capsys, "--suite", "robust", "lqr")  # sources after --suite are read as suites
     assert line.endswith("got 'lqr': give the run folders and baselines before --suite")
     assert usage_line(capsys, "--suite", "robust").endswith(
-        "error: give at least one run folder or baseline (lqr, lqr_lag, zero, low, balanced, high, roll, pitch, yaw)"
+        "error: give at least one run folder or baseline "
+        "(lqr, lqr_lag, geometric, zero, low, balanced, high, roll, pitch, yaw)"
     )
 
 
