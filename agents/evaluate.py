@@ -45,17 +45,17 @@ suite             first seed             env keywords (criterion: hover, unless 
                                          ``observation_noise="l2f"``; the tracking criterion
 ================  =====================  ======================================================================
 
-In every suite but ``nominal`` a run keeps its own controller keywords (:data:`CONTROLLER_KEYWORDS`: observation
-mode, action history, position error integral, delay, control rate) unless the suite fixes one. A run the suite
-cannot fly is refused with one line: it was trained on another task than the suite's (a hover run's observation
-lacks the tracking task's velocity error; a tracking run is not judged on hover), its observation differs from
-the suite's, or the suite's model has another airframe layout than the run's (a '+' policy's four actions would
-drive other motors of the X-layout cf2x; it is not remapped, since its observation, yaw and body frame are the
-'+' frame's). Baselines are built for the suite's env (``lqr`` and ``lqr_lag`` read either observation mode, and
-of a task's observation the hover blocks: they regulate to the moving reference without its velocity;
-``geometric`` reads the tracking task's velocity error block). ``--suite`` takes several names (``nominal
-robust`` or ``nominal,robust``); ``all`` flies every suite, skipping with a one-line note each suite a
-controller cannot fly, and ends with a table of successes per suite.
+In every suite but ``nominal`` a run keeps its own controller keywords (:data:`CONTROLLER_KEYWORDS`: the action,
+observation mode, action history, position error integral, delay, control rate) unless the suite fixes one. A run
+the suite cannot fly is refused with one line: it was trained on another task than the suite's (a hover run's
+observation lacks the tracking task's velocity error; a tracking run is not judged on hover), its observation
+differs from the suite's, or the suite's model has another airframe layout than the run's (a '+' policy's four
+actions would drive other motors of the X-layout cf2x; it is not remapped, since its observation, yaw and body
+frame are the '+' frame's). Baselines are built for the suite's env (``lqr`` and ``lqr_lag`` read either
+observation mode, and of a task's observation the hover blocks: they regulate to the moving reference without its
+velocity; ``geometric`` reads the tracking task's velocity error block). ``--suite`` takes several names (``nominal
+robust`` or ``nominal,robust``); ``all`` flies every suite, skipping with a one-line note each suite a controller
+cannot fly, and ends with a table of successes per suite.
 
 **Where results go.** Into the first run folder's ``metrics.json`` (or ``--output``), section ``suites``: one
 entry per suite (criterion, env keywords, results by controller, skipped controllers), the suite's latest
@@ -115,6 +115,7 @@ MAX_SUITE_EPISODES = 1000
 #: Env keywords that belong to the controller (how it observes and how often it acts): a suite takes them
 #: from the run's ``config.yaml``; a suite that fixes one of them refuses a controller that differs.
 CONTROLLER_KEYWORDS: tuple[str, ...] = (
+    "action",
     "observation",
     "action_history",
     "position_error_integral",

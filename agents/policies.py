@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from quadcopter_env.actuators import NAME as MOTOR_SPEEDS
 from quadcopter_env.layout import Layout
 from quadcopter_env.params import MOTOR_ORDER, QuadParams  # MOTOR_ORDER is a fact of the airframe, read here
 
@@ -241,6 +242,11 @@ def load_controller(source: str | Path, env_kwargs: dict[str, Any] | None = None
     check_source(source)
     kwargs = dict(env_kwargs or {})
     settings = EnvSettings.from_kwargs(**kwargs)
+    if settings.actuator != MOTOR_SPEEDS:
+        raise ValueError(
+            f"baseline {source!r} commands motor speeds, not action={settings.actuator!r}: fly it with "
+            f"action={MOTOR_SPEEDS!r} (the default)"
+        )
     realism = settings.realism
     controller = baseline_controller(
         str(source),

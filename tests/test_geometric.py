@@ -126,3 +126,11 @@ def test_an_observation_without_the_attitude_is_refused_in_one_line():
     layout = EnvSettings.from_kwargs(model="cf2x", observation="imu").observation_layout
     with pytest.raises(ValueError, match="the geometric controller reads the attitude"):
         GeometricController(CF2X, observation=layout)
+
+
+def test_a_baseline_is_refused_for_another_action_in_one_line():
+    from agents.policies import load_controller
+
+    for name in ("geometric", "lqr_lag"):
+        with pytest.raises(ValueError, match=f"baseline '{name}' commands motor speeds, not action='ctbr'"):
+            load_controller(name, {"model": "cf2x", "action": "ctbr"})
