@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit
 
 from quadcopter_env import crazyflie_firmware as fw
+from quadcopter_env.actuators import begin_s, substep_s  # noqa: F401 (the commands hold over the control period; no state)
 from quadcopter_env.layout import ACTION_SIZE, P_K, P_WMAX, P_WMIN, Layout
 from quadcopter_env.params import QuadParams
 from quadcopter_env.registration import register_actuator
@@ -52,17 +53,6 @@ def command_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, action: np.ndar
         action[j] = min(1.0, max(-1.0, action[j]))
         thrust = fw.pwm_thrust_s(fw.command_counts_s(action[j]))
         cmd[j] = fw.motor_speed_of_thrust_s(thrust, v[P_K], v[P_WMIN], v[P_WMAX])
-
-
-@njit(cache=True, inline="always")
-def substep_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, x: np.ndarray, cmd: np.ndarray) -> bool:
-    """The commands hold over the control period."""
-    return False
-
-
-@njit(cache=True, inline="always")
-def begin_s(row: np.ndarray, state: np.ndarray, v: np.ndarray) -> None:
-    """No state."""
 
 
 @njit(cache=True, inline="always")

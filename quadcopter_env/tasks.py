@@ -34,7 +34,7 @@ import dataclasses
 import math
 import sys
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numba import njit
@@ -75,8 +75,41 @@ REWARD_TERMS: tuple[str, ...] = (
 )  # fmt: skip
 
 
+class TermWeights:
+    """The checks and conversions of a task's frozen dataclass of reward weights: one float field per name of
+    its ``TERMS`` (the task's ``REWARD_TERMS``); ``OF_TASK`` names the task in an error (empty for hover)."""
+
+    TERMS: ClassVar[tuple[str, ...]] = ()
+    OF_TASK: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        for name in self.TERMS:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"reward weight {name!r} must be a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+
+    @classmethod
+    def from_any(cls, weights: Any) -> Any:
+        """Accept an instance, a mapping of some term names to weights, or None (defaults)."""
+        if weights is None:
+            return cls()
+        if isinstance(weights, cls):
+            return weights
+        if not isinstance(weights, Mapping):
+            raise ValueError(f"reward_weights must be a mapping of term names to numbers, got {weights!r}")
+        unknown = sorted(set(weights) - set(cls.TERMS))
+        if unknown:
+            raise ValueError(f"unknown reward term(s) {unknown}{cls.OF_TASK}; known terms: {', '.join(cls.TERMS)}")
+        return cls(**weights)
+
+    def as_array(self) -> np.ndarray:
+        """Weights in ``TERMS`` order, float64."""
+        return np.array([getattr(self, name) for name in self.TERMS], dtype=np.float64)
+
+
 @dataclasses.dataclass(frozen=True)
-class RewardWeights:
+class RewardWeights(TermWeights):
     """Weights of the reward terms; each term is ``weight * quantity`` (penalties enter negated).
 
     ========== ============================================================= ==========
@@ -119,30 +152,7 @@ class RewardWeights:
     effort: float = 0.01
     crash: float = 10.0
 
-    def __post_init__(self) -> None:
-        for name in REWARD_TERMS:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"reward weight {name!r} must be a finite number, got {value!r}")
-            object.__setattr__(self, name, float(value))
-
-    @classmethod
-    def from_any(cls, weights: RewardWeights | Mapping[str, float] | None) -> RewardWeights:
-        """Accept a :class:`RewardWeights`, a mapping of some term names to weights, or None (defaults)."""
-        if weights is None:
-            return cls()
-        if isinstance(weights, RewardWeights):
-            return weights
-        if not isinstance(weights, Mapping):
-            raise ValueError(f"reward_weights must be a mapping of term names to numbers, got {weights!r}")
-        unknown = sorted(set(weights) - set(REWARD_TERMS))
-        if unknown:
-            raise ValueError(f"unknown reward term(s) {unknown}; known terms: {', '.join(REWARD_TERMS)}")
-        return cls(**weights)
-
-    def as_array(self) -> np.ndarray:
-        """Weights in :data:`REWARD_TERMS` order, float64."""
-        return np.array([getattr(self, name) for name in REWARD_TERMS], dtype=np.float64)
+    TERMS: ClassVar[tuple[str, ...]] = REWARD_TERMS
 
 
 def _as_axes(value: Any, name: str, unit: str, positive: bool = False) -> np.ndarray:

@@ -40,8 +40,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-from collections.abc import Mapping
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numba import njit
@@ -75,7 +74,7 @@ TERMINATION_REASONS: tuple[str, ...] = hover.TERMINATION_REASONS
 
 
 @dataclasses.dataclass(frozen=True)
-class TrackWeights:
+class TrackWeights(hover.TermWeights):
     """Weights of the tracking reward's terms; each term is ``weight * quantity`` (penalties enter negated).
 
     ============== ============================================================== ========== =======
@@ -105,32 +104,8 @@ class TrackWeights:
     effort: float = 0.01
     crash: float = 10.0
 
-    def __post_init__(self) -> None:
-        for name in REWARD_TERMS:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"reward weight {name!r} must be a finite number, got {value!r}")
-            object.__setattr__(self, name, float(value))
-
-    @classmethod
-    def from_any(cls, weights: TrackWeights | Mapping[str, float] | None) -> TrackWeights:
-        """Accept a :class:`TrackWeights`, a mapping of some term names to weights, or None (defaults)."""
-        if weights is None:
-            return cls()
-        if isinstance(weights, TrackWeights):
-            return weights
-        if not isinstance(weights, Mapping):
-            raise ValueError(f"reward_weights must be a mapping of term names to numbers, got {weights!r}")
-        unknown = sorted(set(weights) - set(REWARD_TERMS))
-        if unknown:
-            raise ValueError(
-                f"unknown reward term(s) {unknown} of task 'track'; known terms: {', '.join(REWARD_TERMS)}"
-            )
-        return cls(**weights)
-
-    def as_array(self) -> np.ndarray:
-        """Weights in :data:`REWARD_TERMS` order, float64."""
-        return np.array([getattr(self, name) for name in REWARD_TERMS], dtype=np.float64)
+    TERMS: ClassVar[tuple[str, ...]] = REWARD_TERMS
+    OF_TASK: ClassVar[str] = " of task 'track'"
 
 
 def _not_real(value: Any) -> bool:
