@@ -11,7 +11,12 @@ time-series panels. Every one of these names is importable from here.
 Layout of a recording, on the timeline ``sim_time`` (simulated seconds). An episode of ``T`` steps starting at
 ``t0`` has state rows at ``t0 + k dt`` for ``k = 0..T`` (``k = 0`` is the reset); the motor speeds of step
 ``k`` are held over the control period that starts at ``t0 + (k-1) dt`` and are logged there; its reward is
-logged at ``t0 + k dt``, with the state it rewards.
+logged at ``t0 + k dt``, with the state it rewards. Any task records: the reward terms are the task's own
+(:attr:`~quadcopter_env.trajectory.Trajectory.reward_term_names`), and a task whose reference moves with
+episode time (``task="track"``, :mod:`quadcopter_env.track`) draws its reference instead of a target: the
+reference path ``p*(k dt)`` of the episode, in closed form from the episode's draws (the task state at the
+reset, :attr:`~quadcopter_env.trajectory.Trajectory.reference_path`), logged at the episode's start so that the
+next episode's path replaces it, a point moving along it, and a panel of the distance to it.
 
 ====================================  =========  ==========================================================
 entity                                rows/ep    content
@@ -19,7 +24,10 @@ entity                                rows/ep    content
 ``/world``                            static     view coordinates: right-handed, z up (frame N)
 ``/world/ground``                     static     grid at ``ground_z_m`` under the flight volume
 ``/world/flight_volume``              static     wireframe box of the termination volume
-``/world/targets/{vehicle}``          static     target point
+``/world/targets/{vehicle}``          static     target point (hover: a task whose reference stays put)
+``/world/references/{vehicle}``       1          track: the episode's reference path ``p*`` at the state
+                                                 rows, one line strip logged at ``t0`` (m, frame N)
+``/world/reference_points/{v}``       T+1        track: the reference position ``p*(k dt)`` (m, frame N)
 ``/world/{vehicle}``                  T+1        ``Transform3D``: ``p_N`` and ``q_NC`` as Rerun's ``x y z w``
 ``/world/{vehicle}/body``             static     the arms in the vehicle's layout (the front arms red), frame C
 ``/world/{vehicle}/rotors``           T          discs at the rotors (its ``MOTOR_ORDER``), coloured by speed
@@ -30,15 +38,19 @@ entity                                rows/ep    content
 ``/plots/position_error_m/{v}``       T+1        ``p_N - p*`` (the measurement's block)
 ``/plots/velocity_m_s/{v}``           T+1        ``v_N`` (the measurement's block)
 ``/plots/motor_speeds_rad_s/{v}``     T          applied speeds, named by the airframe's ``MOTOR_ORDER``
-``/plots/reward_terms/{v}``           T          each term of :data:`~quadcopter_env.tasks.REWARD_TERMS`
+``/plots/reward_terms/{v}``           T          each of the task's terms (its module's ``REWARD_TERMS``)
 ``/plots/reward/{v}``                 T          the total reward
+``/plots/tracking_error_m/{v}``       T+1        track: the distance ``|p_N - p*|`` to the reference (m)
 ``/events/{vehicle}``                 2          text log: episode start, and how it ended
 ====================================  =========  ==========================================================
 
 The four measurement panels show the blocks of the ``"euler"`` measurement
 (:data:`~quadcopter_env.layout.MEASUREMENTS`): read from the observation where the env observes in that mode
-(noise and delay included), else the noise-free measurement of the recorded true state
-(:func:`~quadcopter_env.tasks.observe`), since other modes observe no Euler angles.
+(noise and delay included), else the noise-free measurement of the recorded true state against the reference
+position (:func:`~quadcopter_env.tasks.observe`), since other modes observe no Euler angles. For the tracking
+task ``/world/flight_volume`` is the box that holds the path and its termination ball (``max_position_error_m``
+around the moving reference; :attr:`~quadcopter_env.track.TrackTask.flight_half_width_m`), and the default
+blueprint adds the tracking-error panel (:func:`plot_groups`).
 
 The file appears under its name only once it is complete: it is written to ``NAME.rrd.partial`` and renamed
 when the writer closes, so a killed writer leaves no ``.rrd`` that claims to be whole (and the partial file
@@ -68,8 +80,15 @@ from quadcopter_env.render import (
     thrust_over_weight,
 )
 from quadcopter_env.rotations import quat_to_xyzw
-from quadcopter_env.tasks import REWARD_TERMS, HoverTask, observe
-from quadcopter_env.trajectory import VEHICLE_NAME, Trajectory, TrajectoryBuilder, chain_episodes
+from quadcopter_env.tasks import REWARD_TERMS, observe
+from quadcopter_env.trajectory import (
+    VEHICLE_NAME,
+    Trajectory,
+    TrajectoryBuilder,
+    chain_episodes,
+    has_moving_reference,
+    task_component,
+)
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -80,6 +99,7 @@ if TYPE_CHECKING:
 __all__ = [
     "DEFAULT_TRAIL_SECONDS",
     "PLOT_GROUPS",
+    "REFERENCE_PLOT_GROUPS",
     "TIMELINE",
     "RecordReplay",
     "RecordReplayVector",
@@ -89,6 +109,7 @@ __all__ = [
     "chain_episodes",
     "default_blueprint",
     "import_rerun",
+    "plot_groups",
     "plot_series_names",
     "plotted_measurement",
     "quat_to_rerun",
@@ -100,8 +121,9 @@ TIMELINE = "sim_time"
 DEFAULT_TRAIL_SECONDS = 3.0
 #: The measurement the first panels plot, one panel per block (:func:`plotted_measurement`).
 _MEASUREMENT = MEASUREMENTS["euler"]
-#: Time-series panels: entity group under ``/plots``, panel title, series names (the motors' are each
-#: vehicle's :data:`~quadcopter_env.params.MOTOR_ORDER`: :func:`plot_series_names`).
+#: Time-series panels of every task: entity group under ``/plots``, panel title, series names (the motors' are
+#: each vehicle's :data:`~quadcopter_env.params.MOTOR_ORDER`, the reward terms the task's own:
+#: :func:`plot_series_names`; here hover's).
 PLOT_GROUPS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ("euler_rad", "Euler angles (rad)", ("a roll", "b pitch", "c yaw")),
     ("euler_rates_rad_s", "Euler rates (rad/s)", ("a_dot", "b_dot", "c_dot")),
@@ -112,6 +134,12 @@ PLOT_GROUPS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ("reward", "Reward", ("total",)),
 )
 assert [group for group, _, _ in PLOT_GROUPS[:4]] == [block for block, _ in _MEASUREMENT.blocks]
+#: The panels a task with a moving reference adds (``task="track"``).
+REFERENCE_PLOT_GROUPS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("tracking_error_m", "Tracking error |p - p*| (m)", ("|p - p*|",)),
+)
+#: Colours of the reference path and of the point moving along it.
+_REFERENCE_RGB, _REFERENCE_POINT_RGB = (20, 150, 60), (230, 60, 160)
 
 
 def import_rerun() -> Any:
@@ -134,11 +162,27 @@ def quat_to_rerun(q_NC: np.ndarray) -> np.ndarray:
 # What the panels plot.
 
 
-def plot_series_names(group: str, layout: str) -> tuple[str, ...]:
-    """The series names of the panel ``group`` for a vehicle of airframe ``layout``."""
+def plot_groups(task: Any = None) -> tuple[tuple[str, str, tuple[str, ...]], ...]:
+    """The time-series panels of a recording of ``task``: :data:`PLOT_GROUPS`, then
+    :data:`REFERENCE_PLOT_GROUPS` if its reference moves (:func:`~quadcopter_env.trajectory.has_moving_reference`).
+    ``None``: the hover task's."""
+    if task is not None and has_moving_reference(task):
+        return PLOT_GROUPS + REFERENCE_PLOT_GROUPS
+    return PLOT_GROUPS
+
+
+def plot_series_names(group: str, layout: str, task: Any = None) -> tuple[str, ...]:
+    """The series names of the panel ``group`` for a vehicle of airframe ``layout`` flying ``task`` (its reward
+    terms; ``None``: hover's)."""
     if group == "motor_speeds_rad_s":
         return MOTOR_ORDER[layout]
-    return next(names for g, _, names in PLOT_GROUPS if g == group)
+    if group == "reward_terms":
+        return REWARD_TERMS if task is None else tuple(task_component(task).REWARD_TERMS)
+    for g, _, names in PLOT_GROUPS + REFERENCE_PLOT_GROUPS:
+        if g == group:
+            return names
+    known = ", ".join(g for g, _, _ in PLOT_GROUPS + REFERENCE_PLOT_GROUPS)
+    raise ValueError(f"no plot group {group!r}; known: {known}")
 
 
 def plotted_measurement(tr: Trajectory) -> np.ndarray:
@@ -146,11 +190,14 @@ def plotted_measurement(tr: Trajectory) -> np.ndarray:
 
     The observation's own measurement (its first blocks, :func:`~quadcopter_env.layout.observation_layout`)
     where the env observes in the ``"euler"`` mode; in the other modes, which observe no Euler angles, the
-    noise-free measurement of the recorded true states against the task's target.
+    noise-free measurement of the recorded true states against the reference position of each row (the
+    target for hover, the moving reference for track: :attr:`~quadcopter_env.trajectory.Trajectory.reference_N`).
     """
     if tr.observation_mode == "euler":
         return tr.observation[:, : _MEASUREMENT.size]
-    return observe(tr.state, tr.task.target_N)
+    if not tr.moving_reference:
+        return observe(tr.state, tr.task.target_N)
+    return observe(tr.state, tr.reference_N)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -158,12 +205,13 @@ def plotted_measurement(tr: Trajectory) -> np.ndarray:
 
 
 def default_blueprint(
-    vehicles: Sequence[str], trail_seconds: float = DEFAULT_TRAIL_SECONDS, task: HoverTask | None = None
+    vehicles: Sequence[str], trail_seconds: float = DEFAULT_TRAIL_SECONDS, task: Any = None
 ) -> rrb.Blueprint:
     """The 3D scene (left) beside one time-series panel per quantity and the episode log (right).
 
-    With ``task``, the 3D view's eye starts near the target (the vehicle is drawn true size, and a whole
-    flight volume around a 9 cm Crazyflie would make it a speck).
+    With ``task``, the 3D view's eye starts near the target (the path's centre for track: the vehicle is drawn
+    true size, and a whole flight volume around a 9 cm Crazyflie would make it a speck), and the panels are
+    those of the task (:func:`plot_groups`: a task with a moving reference adds the tracking error).
     """
     import_rerun()
     import rerun.blueprint as rrb
@@ -183,7 +231,7 @@ def default_blueprint(
         overrides={f"/world/trails/{v}": trail for v in vehicles},
         eye_controls=eye,
     )
-    panels = [rrb.TimeSeriesView(origin=f"/plots/{group}", name=title) for group, title, _ in PLOT_GROUPS]
+    panels = [rrb.TimeSeriesView(origin=f"/plots/{group}", name=title) for group, title, _ in plot_groups(task)]
     panels.append(rrb.TextLogView(origin="/events", name="Episodes"))
     return rrb.Blueprint(
         rrb.Horizontal(scene, rrb.Grid(*panels, grid_columns=2), column_shares=[3, 2]),
@@ -203,7 +251,8 @@ class ReplayWriter:
         application_id: Rerun application id (the viewer groups recordings by it).
         recording_name: name shown in the viewer; default the file name.
         trail_seconds: how much trail the 3D view shows behind each vehicle (s).
-        task: the task flown, to aim the 3D view at its target (see :func:`default_blueprint`).
+        task: the task flown, to aim the 3D view at its target and lay out its panels (see
+            :func:`default_blueprint`; ``None``: hover's panels).
     """
 
     def __init__(
@@ -214,7 +263,7 @@ class ReplayWriter:
         application_id: str = "quadcopter_env",
         recording_name: str | None = None,
         trail_seconds: float = DEFAULT_TRAIL_SECONDS,
-        task: HoverTask | None = None,
+        task: Any = None,
     ) -> None:
         rr = import_rerun()
         self.path = Path(path)
@@ -237,7 +286,7 @@ class ReplayWriter:
         self._rec.save(self.partial_path, default_blueprint=default_blueprint(self._vehicles, trail_seconds, task))
         self._rec.send_recording_name(recording_name or self.path.stem)
         self._rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, strict=True)
-        self._scene_task: HoverTask | None = None
+        self._scene_task: Any = None
 
     @property
     def closed(self) -> bool:
@@ -290,7 +339,7 @@ class ReplayWriter:
         elif not self._closed:
             self._finish()
 
-    def _log_scene(self, task: HoverTask) -> None:
+    def _log_scene(self, task: Any) -> None:
         rr, rec = self._rr, self._rec
         self._scene_task = task
         hw = np.broadcast_to(task.flight_half_width_m, (3,))
@@ -326,14 +375,20 @@ class ReplayWriter:
             strict=True,
         )
         hw = float(np.max(tr.task.flight_half_width_m))
-        target = rr.Points3D([tr.task.target_N], colors=[20, 150, 60], radii=0.01 * hw)
-        rec.log(f"world/targets/{v}", target, static=True, strict=True)
+        if tr.moving_reference:  # the path and its point, per episode (their styles here)
+            path = rr.LineStrips3D.from_fields(colors=[_REFERENCE_RGB], radii=0.002 * hw)
+            rec.log(f"world/references/{v}", path, static=True, strict=True)
+            point = rr.Points3D.from_fields(colors=[_REFERENCE_POINT_RGB], radii=0.006 * hw)
+            rec.log(f"world/reference_points/{v}", point, static=True, strict=True)
+        else:
+            target = rr.Points3D([tr.task.target_N], colors=[_REFERENCE_RGB], radii=0.01 * hw)
+            rec.log(f"world/targets/{v}", target, static=True, strict=True)
         trail = rr.LineStrips3D.from_fields(colors=[90, 90, 200], radii=0.002 * hw)
         rec.log(f"world/trails/{v}", trail, static=True, strict=True)
         thrust = rr.Arrows3D.from_fields(colors=[230, 140, 20], radii=0.05 * L)
         rec.log(f"world/{v}/thrust", thrust, static=True, strict=True)
-        for group, _, _ in PLOT_GROUPS:
-            names = list(plot_series_names(group, layout))
+        for group, _, _ in plot_groups(tr.task):
+            names = list(plot_series_names(group, layout, tr.task))
             rec.log(f"plots/{group}/{v}", rr.SeriesLines(names=names), static=True, strict=True)
 
 
@@ -365,6 +420,12 @@ def _log_trajectory_columns(rr: Any, rec: Any, tr: Trajectory) -> None:
         send(f"plots/motor_speeds_rad_s/{v}", controls, rr.Scalars.columns(scalars=tr.motor_speeds_rad_s))
         send(f"plots/reward_terms/{v}", rewards, rr.Scalars.columns(scalars=tr.reward_terms))
         send(f"plots/reward/{v}", rewards, rr.Scalars.columns(scalars=tr.reward))
+    if tr.moving_reference:
+        reference_N = tr.reference_N
+        start_only = [rr.TimeColumn(TIMELINE, duration=t_state[:1])]
+        send(f"world/references/{v}", start_only, rr.LineStrips3D.columns(strips=reference_N[None]))
+        send(f"world/reference_points/{v}", states, rr.Points3D.columns(positions=reference_N))
+        send(f"plots/tracking_error_m/{v}", states, rr.Scalars.columns(scalars=tr.tracking_error_m))
     start = f"{v} episode {tr.episode}: start at p_N = {np.array2string(tr.state[0, P_N], precision=3)} m"
     end = (
         f"{v} episode {tr.episode}: {tr.outcome} after {n} steps ({n * tr.dt_s:.2f} s), return {tr.episode_return:.3f}"
