@@ -3,13 +3,15 @@
     python -m agents.replay runs/hover                                 # a run folder: writes runs/hover/replay.rrd
     python -m agents.replay lqr --output lqr.rrd --episodes 8          # a baseline by name (--output needed)
     python -m agents.replay balanced --output b.rrd --set episode_seconds=3
+    python -m agents.replay geometric --output g.rrd --set task=track --set model=cf2x   # the tracking task
     .venv/bin/python -m rerun runs/hover/replay.rrd                    # open it in the viewer
 
 By default the episodes fly side by side, one vehicle each (``vehicle_0``, ``vehicle_1``, ...), from the
 seeds ``seed, seed+1, ...``; ``--sequential`` puts them one after another on one vehicle. ``--spawn`` opens
 the viewer on the written file when a display exists; otherwise the command prints one that opens it
 (:func:`viewer_command`: this interpreter's ``-m rerun``, which works without the virtual environment on the
-``PATH``).
+``PATH``). Any task replays: a run folder trained on ``task=track`` (or ``--set task=track``) records the
+moving reference, its path and the distance to it (:mod:`quadcopter_env.replay`).
 
 **A run folder is code.** Loading one unpickles its ``vecnormalize.pkl`` and ``model.zip``, which runs whatever
 its author put there, as running their script would: replay only run folders you made or trust.
@@ -32,23 +34,25 @@ from agents.common import parse_env_overrides
 from agents.policies import TRUST_NOTICE, Controller, baseline_names, check_source, load_controller
 from agents.rollout import Flight
 from quadcopter_env.replay import Trajectory, TrajectoryBuilder, chain_episodes, write_recording
-from quadcopter_env.tasks import REWARD_TERMS, TERMINATION_REASONS
 
 
 def rollout(controller: Controller, env_kwargs: dict[str, Any], episodes: int, seed: int = 0) -> list[Trajectory]:
     """Fly ``episodes`` episodes of ``Quadcopter-v0`` (episode ``i`` reset with ``seed + i``) under ``controller``.
 
     The episodes step in lockstep (:class:`agents.rollout.Flight`), so the controller gets one batch
-    ``(n_flying, obs_size)`` per control step. Episode ``i`` is vehicle ``vehicle_{i}``, starting at time 0.
+    ``(n_flying, obs_size)`` per control step. Episode ``i`` is vehicle ``vehicle_{i}``, starting at time 0. Any
+    task: the reward terms and termination reasons are the task's own, and each trajectory keeps its vehicle's
+    task state after the reset (the episode's draws: the tracking task's reference, in closed form).
     """
     flight = Flight(controller, env_kwargs, episodes, seed)
     s = flight.settings
+    terms, reasons = s.task_component.REWARD_TERMS, s.task_component.TERMINATION_REASONS
     builders = []
     for i in range(episodes):
         builder = TrajectoryBuilder(
             s.dt, s.params, s.task, vehicle=f"vehicle_{i}", observation_mode=s.realism.observation
         )
-        builder.reset(flight.start_obs[i], {"state": flight.start_info["state"][i]})
+        builder.reset(flight.start_obs[i], {"state": flight.start_info["state"][i]}, flight.start_task_states[i])
         builders.append(builder)
     for step in flight:
         out = step.out
@@ -56,8 +60,8 @@ def rollout(controller: Controller, env_kwargs: dict[str, Any], episodes: int, s
             info = {
                 "state": out.state[i],
                 "motor_speeds_rad_s": out.omega[i],
-                "termination": TERMINATION_REASONS[out.termination[i]],
-                **{f"reward_{name}": out.terms[i, k] for k, name in enumerate(REWARD_TERMS)},
+                "termination": reasons[out.termination[i]],
+                **{f"reward_{name}": out.terms[i, k] for k, name in enumerate(terms)},
             }
             builders[i].step(out.obs[i], out.reward[i], out.terminated[i], out.truncated[i], info)
     return [b.build() for b in builders]

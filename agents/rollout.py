@@ -43,7 +43,8 @@ class FlightStep:
 class Flight:
     """``episodes`` episodes of ``Quadcopter-v0`` (env keywords ``env_kwargs``) flown at once by ``controller``.
 
-    Made, the env is built and reset (:attr:`start_obs`, :attr:`start_info`); iterating steps it until every
+    Made, the env is built and reset (:attr:`start_obs`, :attr:`start_info`, :attr:`start_task_states`: every
+    sub-env's task state after the reset, the episode's draws included); iterating steps it until every
     episode has ended or the step budget is spent, yielding a :class:`FlightStep` per control step, and then
     closes the env.
     """
@@ -59,6 +60,7 @@ class Flight:
         self.settings = self.env.settings
         self.max_steps = self.env.max_episode_steps
         self.start_obs, self.start_info = self.env.reset(seed=seed)
+        self.start_task_states = self.env.task_states
 
     def __iter__(self) -> Iterator[FlightStep]:
         controller, n = self.controller, self.episodes

@@ -2,7 +2,10 @@
 
 :class:`RecordReplay` wraps one env, :class:`RecordReplayVector` a ``gymnasium.vector.VectorEnv`` (every
 vehicle in one scene); each builds a :class:`~quadcopter_env.trajectory.Trajectory` per episode and hands it
-to a :class:`~quadcopter_env.replay.ReplayWriter`. Both are importable from :mod:`quadcopter_env.replay`.
+to a :class:`~quadcopter_env.replay.ReplayWriter`. Both are importable from :mod:`quadcopter_env.replay`. They
+record any task (``task="track"`` too): each episode keeps the vehicle's task state after its reset (the
+episode's draws, from which the replay draws a moving reference; ``task_state`` of the single env,
+``task_states`` of the native vector env, each sub-env's ``task_state`` otherwise).
 """
 
 from __future__ import annotations
@@ -84,7 +87,7 @@ class RecordReplay(gym.Wrapper):
                 self._clock_s,
                 observation_mode=self._mode_name,
             )
-            self._builder.reset(obs, info)
+            self._builder.reset(obs, info, task_state=_task_state(self.env.unwrapped))
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -145,18 +148,20 @@ class RecordReplayVector(gym.vector.VectorWrapper):
         obs, infos = self.env.reset(seed=seed, options=options)
         mask = (options or {}).get("reset_mask")
         reset_ids = range(self.num_envs) if mask is None else np.flatnonzero(mask)
+        task_states = _TaskStates(self.env.unwrapped)
         for i in reset_ids:
             self._flush(i)
-            self._start(i, obs[i], _env_info(infos, i))
+            self._start(i, obs[i], _env_info(infos, i), task_states[i])
         self._resetting[:] = False
         return obs, infos
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         obs, rewards, terminations, truncations, infos = self.env.step(actions)
         same_step = self._mode == gym.vector.AutoresetMode.SAME_STEP
+        task_states = _TaskStates(self.env.unwrapped)  # read once, if a vehicle starts an episode in this step
         for i in range(self.num_envs):
             if self._resetting[i]:  # next-step autoreset: this step was vehicle i's reset
-                self._start(i, obs[i], _env_info(infos, i))
+                self._start(i, obs[i], _env_info(infos, i), task_states[i])
                 continue
             builder = self._builders[i]
             if builder is None:
@@ -170,17 +175,17 @@ class RecordReplayVector(gym.vector.VectorWrapper):
             if done:
                 self._flush(i)
                 if same_step:
-                    self._start(i, obs[i], _env_info(infos, i))
+                    self._start(i, obs[i], _env_info(infos, i), task_states[i])
         if self._mode == gym.vector.AutoresetMode.NEXT_STEP:
             self._resetting = np.logical_or(terminations, truncations)
         return obs, rewards, terminations, truncations, infos
 
-    def _start(self, i: int, obs: np.ndarray, info: Mapping[str, Any]) -> None:
+    def _start(self, i: int, obs: np.ndarray, info: Mapping[str, Any], task_state: np.ndarray) -> None:
         dt_s, params, task, mode = self._meta[i]
         builder = TrajectoryBuilder(
             dt_s, params, task, self._vehicles[i], self._episodes[i], self._clock_s[i], observation_mode=mode
         )
-        builder.reset(obs, info)
+        builder.reset(obs, info, task_state=task_state)
         self._builders[i] = builder
 
     def _flush(self, i: int) -> None:
@@ -242,6 +247,33 @@ def _vector_settings(env: Any, n: int) -> list[Any]:
         settings = env.get_attr("settings")
         return [dataclasses.replace(s, params=_vehicle_params(s.params, 0)) for s in settings]
     raise TypeError(f"cannot read the Quadcopter-v0 settings of the vector env {type(env).__name__}")
+
+
+def _task_state(env: Any) -> np.ndarray:
+    """The task state of a single ``Quadcopter-v0`` env (its reference now, then the episode's draws)."""
+    task_state = getattr(env, "task_state", None)
+    if task_state is None:
+        raise TypeError(f"replays record Quadcopter-v0 envs (with .task_state); got {type(env).__name__}")
+    return np.asarray(task_state, dtype=np.float64)
+
+
+class _TaskStates:
+    """The task states of a vector env's vehicles after a reset or step, read on first use: the native vector
+    env's ``task_states``, else each sub-env's ``task_state`` (``get_attr``)."""
+
+    def __init__(self, env: Any) -> None:
+        self._env = env
+        self._rows: np.ndarray | None = None
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        if self._rows is None:
+            if hasattr(self._env, "task_states"):
+                self._rows = np.asarray(self._env.task_states, dtype=np.float64)
+            elif hasattr(self._env, "get_attr"):
+                self._rows = np.stack([np.asarray(s, dtype=np.float64) for s in self._env.get_attr("task_state")])
+            else:
+                raise TypeError(f"cannot read the task states of the vector env {type(self._env).__name__}")
+        return self._rows[i]
 
 
 def _env_info(infos: Mapping[str, Any], i: int) -> dict[str, Any]:
