@@ -10,7 +10,7 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
 
-from agents.evaluate import VALIDATION_SEED, Evaluation, evaluate_controller
+from agents.evaluate import VALIDATION_SEED, Evaluation, TrackingEvaluation, criterion_for, evaluate_controller
 from agents.run_folder import RunFolder, TrainingSummary
 from agents.training_setup import live_controller, stop_successes
 
@@ -85,6 +85,7 @@ class TrainingMonitor(BaseCallback):
             name="ppo",
             episodes=self.eval_episodes,
             seed=VALIDATION_SEED,
+            criterion=criterion_for(self.env_kwargs),
         )
         self.record(result)
         if result.passed and not self.summary.criterion_met:
@@ -128,14 +129,20 @@ class TrainingMonitor(BaseCallback):
             "crash_rate": result.crash_rate,
             "ss_error_mean_m": result.to_dict()["ss_error_mean_m"],
         }
+        # The tracking criterion judges the RMS distance to the moving reference.
+        error_key, label = (
+            ("ss_error_rms_mean_m", "track") if isinstance(result, TrackingEvaluation) else ("ss_error_mean_m", "hover")
+        )
+        entry[error_key] = result.to_dict()[error_key]
         self.summary.evaluations.append(entry)
-        for key in ("successes", "crash_rate", "ss_error_mean_m"):
+        for key in ("successes", "crash_rate", error_key):
             if entry[key] is not None:
                 self.logger.record(f"eval/{key}", entry[key])
-        error = "-" if entry["ss_error_mean_m"] is None else f"{entry['ss_error_mean_m']:.4f} m"
+        error = "-" if entry[error_key] is None else f"{entry[error_key]:.4f} m"
         print(
-            f"{self.num_timesteps:>10,} steps {self.summary.train_seconds:7.1f} s  hover "
-            f"{result.successes:>3}/{result.episodes}  crash {result.crash_rate:4.0%}  ss error {error}",
+            f"{self.num_timesteps:>10,} steps {self.summary.train_seconds:7.1f} s  {label} "
+            f"{result.successes:>3}/{result.episodes}  crash {result.crash_rate:4.0%}  "
+            f"ss {'rms ' if label == 'track' else ''}error {error}",
             flush=True,
         )
 

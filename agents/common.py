@@ -417,7 +417,7 @@ def _define_hover_policy() -> type:
     return HoverPolicy
 
 
-def policy_arguments(config: Mapping[str, Any], hover_action: float) -> tuple[type | str, dict[str, Any]]:
+def policy_arguments(config: Mapping[str, Any], hover_action: Any) -> tuple[type | str, dict[str, Any]]:
     """The SB3 policy (class or name) and its keyword arguments from a validated config."""
     import torch
 
@@ -433,7 +433,7 @@ def policy_arguments(config: Mapping[str, Any], hover_action: float) -> tuple[ty
     if kwargs.get("residual_history", 0):
         kwargs["initial_action"] = 0.0  # the change of the command, which starts at the hover action
     elif kwargs.get("initial_action", "hover") == "hover":
-        kwargs["initial_action"] = float(hover_action)
+        kwargs["initial_action"] = np.asarray(hover_action, dtype=np.float64).tolist()  # one per action entry
     return hover_policy_class(), kwargs
 
 

@@ -268,6 +268,7 @@ class HoverCriterion:
     """When an episode hovers, and how many must (the project's definition; see the module docstring).
 
     Attributes:
+        name: the criterion's name in ``metrics.json``.
         window_s: the final part of the episode that is judged (s).
         max_error_m: the distance to the target must stay under this over the window (m).
         mean_error_m: the mean distance over the window must stay under this (m).
@@ -275,6 +276,7 @@ class HoverCriterion:
         success_fraction: the share of episodes that must succeed (95 of 100).
     """
 
+    name: str = "hover"
     window_s: float = 5.0
     max_error_m: float = 0.10
     mean_error_m: float = 0.05
@@ -315,6 +317,11 @@ class TrackingCriterion:
 
 #: The criteria a :class:`Suite` names.
 CRITERIA: dict[str, HoverCriterion | TrackingCriterion] = {"hover": HoverCriterion(), "tracking": TrackingCriterion()}
+
+
+def criterion_for(env_kwargs: Mapping[str, Any]) -> HoverCriterion | TrackingCriterion:
+    """The criterion of the task ``env_kwargs`` fly: tracking for ``task="track"``, else hover."""
+    return CRITERIA["tracking" if env_kwargs.get("task", "hover") == track.NAME else "hover"]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from agents.policies import Controller
-from quadcopter_env.tasks import hover_action
 from quadcopter_env.vector_env import QuadcopterVectorEnv
 
 if TYPE_CHECKING:
@@ -62,8 +61,7 @@ class Flight:
 
     def __iter__(self) -> Iterator[FlightStep]:
         controller, n = self.controller, self.episodes
-        p = self.settings.params
-        idle_action = np.float32(hover_action(p.omega_hover, p.omega_min, p.omega_max))
+        idle_action = self.settings.hover_action
         flying = np.ones(n, dtype=bool)
         actions = np.empty((n, 4), dtype=np.float32)
         stateful = bool(getattr(controller, "stateful", False))

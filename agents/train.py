@@ -81,6 +81,7 @@ try:  # the libraries load for seconds: a Ctrl-C meanwhile ends the command in o
     from agents.evaluate import (
         EVAL_SEED,
         Evaluation,
+        criterion_for,
         evaluate_controller,
         format_table,
         metrics_document,
@@ -109,6 +110,7 @@ __all__ = [
     "BASELINES",
     "DEFAULT_EVAL_FREQ",
     "PPO_KEYS",
+    "TASK_BASELINES",
     "EvaluationCallback",
     "RolloutProgressBar",
     "RunFolder",
@@ -121,6 +123,7 @@ __all__ = [
     "check_resume",
     "check_run_files",
     "check_seed",
+    "final_baselines",
     "final_evaluation",
     "learning_rate_schedule",
     "live_controller",
@@ -132,8 +135,9 @@ __all__ = [
     "train",
 ]
 
-#: Baselines flown beside the trained policy in the final table.
+#: Baselines flown beside the trained policy in the final table, by task (another task's: hover's).
 BASELINES = ("lqr", "balanced")
+TASK_BASELINES = {"hover": BASELINES, "track": ("geometric",)}
 
 
 def check_options(*, tensorboard: bool = False, replay: bool = False) -> None:
@@ -286,13 +290,21 @@ def _load_for_resume(run: RunFolder, config: Mapping[str, Any], env_seed: int) -
     return venv, model
 
 
+def final_baselines(env_kwargs: Mapping[str, Any]) -> tuple[str, ...]:
+    """The baselines of the final table for the run's task (:data:`TASK_BASELINES`)."""
+    return TASK_BASELINES.get(str(env_kwargs.get("task", "hover")), BASELINES)
+
+
 def final_evaluation(run_dir: Path, env_kwargs: Mapping[str, Any], seed: int = EVAL_SEED) -> list[Evaluation]:
-    """The saved policy, LQR and the open-loop ``balanced`` controller on the hover criterion, fresh seeds."""
+    """The saved policy and the task's baselines (:func:`final_baselines`) on the task's criterion, fresh
+    seeds. The baselines command motor speeds: with another ``action`` they fly the same env through those."""
+    criterion = criterion_for(env_kwargs)
     controller, kwargs = load_controller(run_dir)
-    results = [evaluate_controller(controller, kwargs, name="ppo", seed=seed)]
-    for name in BASELINES:  # built for the env's model and observation mode
-        baseline, _ = load_controller(name, dict(env_kwargs))
-        results.append(evaluate_controller(baseline, env_kwargs, name=name, seed=seed))
+    results = [evaluate_controller(controller, kwargs, name="ppo", seed=seed, criterion=criterion)]
+    baseline_env = {**env_kwargs, "action": "motor_speeds"}
+    for name in final_baselines(env_kwargs):  # built for the env's model and observation mode
+        baseline, _ = load_controller(name, dict(baseline_env))
+        results.append(evaluate_controller(baseline, baseline_env, name=name, seed=seed, criterion=criterion))
     return results
 
 
@@ -349,7 +361,7 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
             pass  # before the run folder was made, or a resumed one changed
         stopped = summary is None or summary.status == "interrupted" or guard.received is not None
         if not stopped:
-            print(_summary_line(summary))
+            print(_summary_line(summary, criterion_for(config["env"]).name))
             try:
                 with guard.raising():
                     _final_outputs(args, summary, config["env"])
@@ -384,7 +396,8 @@ def _final_outputs(args: argparse.Namespace, summary: TrainingSummary, env_kwarg
     if not args.no_eval:
         results = final_evaluation(summary.run_dir, env_kwargs)
         print(format_table(results))
-        write_metrics(summary.run_dir / "metrics.json", metrics_document(results, env_kwargs))
+        document = metrics_document(results, env_kwargs, criterion_for(env_kwargs))
+        write_metrics(summary.run_dir / "metrics.json", document)
     if args.replay:
         from agents.replay import viewer_command, write_replay
 
@@ -428,7 +441,8 @@ def _exit_interrupted(summary: TrainingSummary, program: bool) -> None:
         done, then = "", f"continue with: python -m agents.train --resume {summary.run_dir}"
     else:  # the signal came after training: the final evaluation is what is missing
         done = " (training is complete; the final evaluation was not written)"
-        then = f"evaluate it with: python -m agents.evaluate {summary.run_dir} {' '.join(BASELINES)}"
+        baselines = " ".join(final_baselines(load_config(summary.run_dir / "config.yaml")["env"]))
+        then = f"evaluate it with: python -m agents.evaluate {summary.run_dir} {baselines}"
     line = f"stopped by {signame} after {summary.num_timesteps:,} env steps{done}"
     _exit(signame, f"{line}: saved {summary.run_dir / 'model.zip'}; {then}", program)
 
@@ -442,23 +456,23 @@ def _exit(signame: str, line: str, program: bool) -> None:
     raise SystemExit(128 + signal.Signals[signame].value)
 
 
-def _summary_line(summary: TrainingSummary) -> str:
+def _summary_line(summary: TrainingSummary, criterion: str = "hover") -> str:
     lines = [
         f"trained {summary.num_timesteps:,} env steps in {summary.train_seconds:.1f} s of training "
         f"({summary.steps_per_second:,.0f} env steps/s): {summary.rollout_seconds:.1f} s collecting rollouts, "
         f"{summary.train_seconds - summary.rollout_seconds:.1f} s in PPO updates"
     ]
     if not summary.criterion_met:
-        lines.append("the hover criterion was not met")
+        lines.append(f"the {criterion} criterion was not met")
     else:
         lines.append(
-            f"hover criterion first met after {summary.criterion_timesteps:,} env steps and "
+            f"{criterion} criterion first met after {summary.criterion_timesteps:,} env steps and "
             f"{summary.criterion_seconds:.1f} s of training"
         )
     if summary.stop_timesteps is not None:
         last = summary.evaluations[-1]
         lines.append(
-            f"stopped at the first evaluation with {last['successes']} of {last['episodes']} hovering: "
+            f"stopped at the first evaluation with {last['successes']} of {last['episodes']} passing: "
             f"{summary.stop_timesteps:,} env steps, {summary.stop_seconds:.1f} s of training"
         )
     return "\n".join(lines)

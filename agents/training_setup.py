@@ -24,7 +24,6 @@ from agents.evaluate import (
 from agents.policies import Controller
 from quadcopter_env.env import EnvSettings
 from quadcopter_env.sb3 import make_sb3_vec_env
-from quadcopter_env.tasks import hover_action
 
 #: PPO keyword arguments taken from the config as they are.
 PPO_KEYS = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef")
@@ -74,16 +73,27 @@ def stop_successes(config: Mapping[str, Any]) -> int:
 
 
 def make_training_env(config: Mapping[str, Any], seed: int) -> Any:
-    """The SB3 VecEnv PPO trains on: the native vector env, a monitor, and ``VecNormalize``."""
+    """The SB3 VecEnv PPO trains on: the native vector env, a monitor, and ``VecNormalize``. Its kernels are
+    compiled (or loaded) here, before the training clock starts (:func:`compile_step`)."""
+    compile_step(config)
     venv = VecMonitor(make_sb3_vec_env(config["n_envs"], seed=seed, **config["env"]))
     normalize = {"norm_obs": False, "norm_reward": False, **config.get("normalize", {})}
     return VecNormalize(venv, gamma=config.get("gamma", 0.99), **normalize)
 
 
+def compile_step(config: Mapping[str, Any]) -> None:
+    """Compile the training env's kernels (or load them from the cache) on a throwaway env of the same size and
+    keywords, reset and stepped once: a first run of a new env composition then spends its compile time here,
+    not in the training clock, and the env PPO trains on is untouched."""
+    env = make_sb3_vec_env(config["n_envs"], seed=0, **config["env"])
+    env.reset()
+    env.step(np.zeros((config["n_envs"], *env.action_space.shape), dtype=np.float32))
+    env.close()
+
+
 def build_model(config: Mapping[str, Any], venv: Any, seed: int) -> Any:
     """A new PPO model for ``venv`` from a validated config."""
-    params = EnvSettings.from_kwargs(**config["env"]).params
-    initial_action = hover_action(params.omega_hover, params.omega_min, params.omega_max)
+    initial_action = EnvSettings.from_kwargs(**config["env"]).hover_action  # the actuator's own
     policy, policy_kwargs = policy_arguments(config, initial_action)
     return PPO(
         policy,

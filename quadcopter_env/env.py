@@ -160,12 +160,13 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     right after the measurement, before these two, and the measurement's position error is taken to the
     reference position ``p*(t)``:
 
-    | Num (track) | Observation                                | Unit | Frame | Min  | Max |
-    |-------------|--------------------------------------------|------|-------|------|-----|
-    | M, M+1, M+2 | ``vx - vx*``, ``vy - vy*``, ``vz - vz*``   | m/s  | N     | -inf | inf |
+    | Num (track)   | Observation                                | Unit  | Frame | Min  | Max |
+    |---------------|--------------------------------------------|-------|-------|------|-----|
+    | M, M+1, M+2   | ``vx - vx*``, ``vy - vy*``, ``vz - vz*``   | m/s   | N     | -inf | inf |
+    | M+3, M+4, M+5 | ``ax*``, ``ay*``, ``az*``                  | m/s^2 | N     | -inf | inf |
 
     The velocity error to the reference velocity ``v*(t)`` is taken from the true state (no noise or
-    delay).
+    delay); ``a*(t)`` is the reference's acceleration, the feed-forward a tracking controller needs.
 
     Each entry of the position error integral adds the position error the policy observes
     (after noise and delay, as in the measurement) times the control period at every step, clipped to
@@ -323,10 +324,11 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     - v0, later: in the native vector env, the all-True info mask is one read-only array shared by every step
       (it was one per step).
     - v0, later: the tracking task ``task="track"`` (references ``"circle"``, ``"figure8"``, ``"lissajous"``,
-      ``"waypoints"``, a time offset drawn per episode; the velocity error to the reference observed after the
-      measurement; reward terms of its own). The task interface's ``initial_s`` draws a task's reference with
-      the start state; the native vector env and the SB3 adapter report a task's own reward terms and
-      termination reasons. The hover task's draws and trajectories are bit for bit unchanged.
+      ``"waypoints"``, a time offset drawn per episode; the velocity error to the reference and the
+      reference's acceleration observed after the measurement; reward terms of its own). The task
+      interface's ``initial_s`` draws a task's reference with the start state; the native vector env and the
+      SB3 adapter report a task's own reward terms and termination reasons. The hover task's draws and
+      trajectories are bit for bit unchanged.
     - v0, later: the ``action`` keyword: ``"motor_speeds"`` (the default, unchanged), ``"pwm"`` (the
       Crazyflie's 16-bit motor commands through Bitcraze's PWM-to-thrust table) and ``"ctbr"`` (thrust and
       body rates through the firmware's 500 Hz rate PIDs and X mixer). The hover action, the effort penalty's

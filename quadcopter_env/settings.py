@@ -177,6 +177,16 @@ class EnvSettings:
         row[C_TASK : C_TASK + task.ROW_SIZE] = task.row(self.task, self.reward_weights)
         return row
 
+    @property
+    def hover_action(self) -> np.ndarray:
+        """The ``(4,)`` float32 action that holds the nominal vehicle's hover through the actuator: the command
+        a policy starts from (the kernels write each episode's own into the vehicle rows)."""
+        actuator, p = self.actuator_component, self.params
+        row = self.constants(1)[C_TASK + self.task_component.ROW_SIZE :]  # the actuator's part of the row
+        out = np.zeros(4)
+        actuator.hover_action_s(row, p.as_array()[0], float(np.ravel(p.omega_hover)[0]), out)
+        return out.astype(np.float32)
+
     def vehicle_rows(self, n: int) -> np.ndarray:
         """The ``(n, W)`` vehicle rows of the kernels (``V_*`` columns) for the nominal model, motors at hover (the
         hover action and the actuator's state are written when an episode begins)."""

@@ -22,7 +22,8 @@ the periodic references: ``w sqrt(s_x^2 + (2 s_y)^2)`` for the figure eight (1.4
 ``s = 1`` m, ``period_s = 10``), ``w max(s_x, s_y)`` for the circle (:meth:`TrackTask.peak_speed_m_s`).
 
 The observation adds, after the measurement (whose position error is taken to the reference position), the
-velocity error ``v_N - v*`` (m/s, N), computed from the true state. The start state is drawn around the
+velocity error ``v_N - v*`` (m/s, N), computed from the true state, and the reference's acceleration ``a*``
+(m/s^2, N), the feed-forward of a tracking controller. The start state is drawn around the
 reference at time 0 (position and velocity offsets from the reference's). An episode terminates when the
 state is not finite, the vehicle is at or below ``ground_z_m``, further than ``max_position_error_m`` from the
 reference position (the flight volume: a ball that moves along the path), or tilted beyond ``max_tilt_rad``.
@@ -299,11 +300,15 @@ STATE = Layout(
     ),
 )  # fmt: skip
 STATE_SIZE = STATE.size
-#: After the measurement: the velocity error to the reference (true state).
+#: After the measurement: the velocity error to the reference (true state), then the reference's acceleration
+#: (the feed-forward a tracking controller needs: without it a policy lags the path).
 OBSERVATION = Layout(
     "track_observation",
-    (("velocity_error_m_s", 3),),
-    entry_names={"velocity_error_m_s": ("vx_error_m_s", "vy_error_m_s", "vz_error_m_s")},
+    (("velocity_error_m_s", 3), ("reference_acceleration_m_s2", 3)),
+    entry_names={
+        "velocity_error_m_s": ("vx_error_m_s", "vy_error_m_s", "vz_error_m_s"),
+        "reference_acceleration_m_s2": ("ax_reference_m_s2", "ay_reference_m_s2", "az_reference_m_s2"),
+    },
 )
 OBSERVATION_SIZE = OBSERVATION.size
 SETTINGS = TrackTask
@@ -452,9 +457,10 @@ def initial_s(row: np.ndarray, next_double: Any, rng_state: Any, x: np.ndarray, 
 
 @njit(cache=True, inline="always")
 def observation_s(row: np.ndarray, state: np.ndarray, x: np.ndarray, obs: np.ndarray) -> None:
-    """The velocity error ``v_N - v*`` (m/s, N)."""
+    """The velocity error ``v_N - v*`` (m/s, N), then the reference acceleration ``a*`` (m/s^2, N)."""
     for j in range(3):
         obs[j] = x[3 + j] - state[_REF_V + j]
+        obs[3 + j] = state[_REF_A + j]
 
 
 @njit(cache=True, inline="always")

@@ -95,22 +95,23 @@ def test_the_realism_table_places_the_position_error_integral_after_the_measurem
         assert layout.width("action_history") == 8
 
 
-def test_the_track_table_places_the_velocity_error_after_the_measurement():
+def test_the_track_table_places_its_blocks_after_the_measurement():
     from quadcopter_env import track
 
-    (row,) = TABLES["Num (track) | Observation"]
-    num, label, unit, frame, low, high = row
-    assert [name for _, name in track.OBSERVATION.entry_names.items()] == [
-        ("vx_error_m_s", "vy_error_m_s", "vz_error_m_s")
-    ]
+    rows = TABLES["Num (track) | Observation"]
+    blocks = (("velocity_error_m_s", "v", "_error"), ("reference_acceleration_m_s2", "a", "_reference"))
+    assert len(rows) == len(track.OBSERVATION.blocks) == len(blocks)
+    assert [block for block, _ in track.OBSERVATION.blocks] == [block for block, _, _ in blocks]
     for mode in ("euler", "rotation_matrix", "imu"):
         layout = observation_layout(mode, integral=True, action_history=1, task=track.OBSERVATION)
-        block = "velocity_error_m_s"
-        assert layout.offset(block) == MEASUREMENT_SIZES[mode] and layout.width(block) == len(num.split(",")) == 3
-        assert layout.offset("position_error_integral_m_s") == MEASUREMENT_SIZES[mode] + 3
-        assert block.endswith(_unit_suffix(unit)) and frame == "N"
-        for axis, name in zip("xyz", layout.names()[layout[block]], strict=True):
-            assert f"v{axis} - v{axis}*" in label and name.startswith(f"v{axis}_error")
-    entries = observation_layout("euler", task=track.OBSERVATION)["velocity_error_m_s"]
-    space = observation_space(None, track.OBSERVATION)
-    assert np.all(space.low[entries] == _bound(low)) and np.all(space.high[entries] == _bound(high))
+        at = MEASUREMENT_SIZES[mode]
+        for (num, label, unit, frame, low, high), (block, symbol, suffix) in zip(rows, blocks, strict=True):
+            first = int(num.split(",")[0].strip().removeprefix("M").removeprefix("+") or 0)  # "M" or "M+3"
+            assert layout.offset(block) == at + first and layout.width(block) == len(num.split(",")) == 3
+            assert block.endswith(_unit_suffix(unit)) and frame == "N"
+            for axis, name in zip("xyz", layout.names()[layout[block]], strict=True):
+                assert f"{symbol}{axis}" in label and name.startswith(f"{symbol}{axis}{suffix}")
+            entries = observation_layout("euler", task=track.OBSERVATION)[block]
+            space = observation_space(None, track.OBSERVATION)
+            assert np.all(space.low[entries] == _bound(low)) and np.all(space.high[entries] == _bound(high))
+        assert layout.offset("position_error_integral_m_s") == at + track.OBSERVATION.size

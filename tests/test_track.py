@@ -178,7 +178,7 @@ def test_reset_options_keep_the_episodes_reference_and_check_the_start_against_i
 
 def test_the_observation_holds_the_errors_to_the_reference_and_the_reward_its_terms():
     env = gym.make("Quadcopter-v0", task="track", reference="figure8", period_s=4.0, episode_seconds=1.0)
-    assert env.observation_space.shape == (15,)
+    assert env.observation_space.shape == (18,)
     obs, _ = env.reset(seed=3)
     episode = env.unwrapped.task_state
     p = env.unwrapped.params
@@ -191,6 +191,7 @@ def test_the_observation_holds_the_errors_to_the_reference_and_the_reward_its_te
         np.testing.assert_allclose(now[:9], expected, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(obs[6:9], (x[:3] - now[:3]).astype(np.float32))
         np.testing.assert_array_equal(obs[12:15], (x[3:6] - now[3:6]).astype(np.float32))
+        np.testing.assert_array_equal(obs[15:18], now[6:9].astype(np.float32))
         tilt = math.acos(1 - 2 * (x[7] ** 2 + x[8] ** 2))
         yaw = math.atan2(2 * (x[6] * x[9] - x[7] * x[8]), 1 - 2 * (x[8] ** 2 + x[9] ** 2))  # X-Y'-Z'' yaw
         hand = {
