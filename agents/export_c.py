@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -12,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.export_policy import ExportedPolicy
+from agents.export_policy import COMMANDS, ExportedPolicy
 from agents.policies import LAYOUT_NAMES
+from quadcopter_env import crazyflie_firmware as fw
 from quadcopter_env.layout import ACTION_SIZE, action_history_slice
 
 #: Flags the C header is checked with (the tests and :class:`CPolicyController` compile with them).
@@ -57,6 +59,7 @@ def c_header(policy: ExportedPolicy) -> str:
     arch = " -> ".join(str(n) for n in (n_obs, *widths))
     norm = policy.obs_mean is not None
     activation = _C_ACTIVATION[policy.activation].format(alpha=_c_float(policy.elu_alpha))
+    command_arg = C_ARGUMENTS[policy.actuator]
     residual_doc = (
         f"\n * Residual: the action is the network's output plus the mean of the {policy.residual_history} actions"
         f" of the\n * observation's action history (its last {ACTION_SIZE * policy.residual_history} entries): keep"
@@ -64,16 +67,12 @@ def c_header(policy: ExportedPolicy) -> str:
         if policy.residual_history
         else ""
     )
+    command = policy.command
     parts = [
         f"""/* policy.h: the hover policy of {Path(policy.source).name}
  * (quadcopter_env, exported by python -m agents.export).
  *
- * quad_policy_action(obs, action): the deterministic action of the trained SB3 PPO policy
- *   obs     float[QUAD_POLICY_OBS_SIZE], the env's observation (layout and units: docs/export.md);
- *   action  float[QUAD_POLICY_ACTION_SIZE] in [-1, 1], one per motor of the {LAYOUT_NAMES[policy.layout]} the policy
- *           was trained on, in this order: {", ".join(policy.motors)}.
- * quad_policy_motor_speeds(action, omega_rad_s): the env's action map to motor speeds (rad/s).
- * quad_policy_step(obs, omega_rad_s): both.
+{_interface_doc(policy)}
  *
  * Network: {arch}, {policy.activation.lower()} after each hidden layer.
  * Observation normalisation: {"the training statistics, in the header" if norm else "none"}.{residual_doc}
@@ -91,7 +90,7 @@ def c_header(policy: ExportedPolicy) -> str:
 #define QUAD_POLICY_CONTROL_HZ {_c_float(policy.control_hz)}
 #define QUAD_POLICY_OMEGA_MIN_RAD_S {_c_float(policy.omega_min_rad_s)}
 #define QUAD_POLICY_OMEGA_MAX_RAD_S {_c_float(policy.omega_max_rad_s)}
-"""
+{_command_defines(policy)}"""
     ]
     if norm:
         parts.append(_c_array("quad_policy_obs_mean", policy.obs_mean))
@@ -174,28 +173,123 @@ static inline void quad_policy_action(const float obs[QUAD_POLICY_OBS_SIZE], flo
     }}
 }}
 
-static inline void quad_policy_motor_speeds(const float action[QUAD_POLICY_ACTION_SIZE],
-                                            float omega_rad_s[QUAD_POLICY_ACTION_SIZE])
-{{
-    int i;
-    for (i = 0; i < QUAD_POLICY_ACTION_SIZE; i++) {{
-        float u = quad_policy_clip(action[i], -1.0f, 1.0f);
-        omega_rad_s[i] = QUAD_POLICY_OMEGA_MIN_RAD_S
-                         + (u + 1.0f) * 0.5f * (QUAD_POLICY_OMEGA_MAX_RAD_S - QUAD_POLICY_OMEGA_MIN_RAD_S);
-    }}
-}}
+{_command_function(policy)}
 
-static inline void quad_policy_step(const float obs[QUAD_POLICY_OBS_SIZE], float omega_rad_s[QUAD_POLICY_ACTION_SIZE])
+static inline void quad_policy_step(const float obs[QUAD_POLICY_OBS_SIZE], float {command_arg}[QUAD_POLICY_ACTION_SIZE])
 {{
     float action[QUAD_POLICY_ACTION_SIZE];
     quad_policy_action(obs, action);
-    quad_policy_motor_speeds(action, omega_rad_s);
+    {command.c_function}(action, {command_arg});
 }}
 
 #endif /* QUAD_POLICY_H */
 """
     )
     return "\n".join(parts)
+
+
+#: The C argument of each actuator's command (today's ``omega_rad_s`` for motor speeds).
+C_ARGUMENTS = {"motor_speeds": "omega_rad_s", "pwm": "pwm_counts", "ctbr": "setpoint"}
+
+
+def _interface_doc(policy: ExportedPolicy) -> str:
+    """The header comment's lines on the functions: the action, the command (units, order) and how to send it."""
+    command, arg = policy.command, C_ARGUMENTS[policy.actuator]
+    layout = LAYOUT_NAMES[policy.layout]
+    lines = [
+        "quad_policy_action(obs, action): the deterministic action of the trained SB3 PPO policy",
+        "  obs     float[QUAD_POLICY_OBS_SIZE], the env's observation (layout and units: docs/export.md);",
+    ]
+    if command.per_motor:
+        lines += [
+            f"  action  float[QUAD_POLICY_ACTION_SIZE] in [-1, 1], one per motor of the {layout} the policy",
+            f"          was trained on, in this order: {', '.join(policy.motors)}.",
+        ]
+    else:
+        lines += [
+            "  action  float[QUAD_POLICY_ACTION_SIZE] in [-1, 1]: collective thrust, roll rate, pitch rate, yaw rate",
+            f"          (the policy was trained on the {layout}: {', '.join(policy.motors)}).",
+        ]
+    if policy.actuator == "motor_speeds":
+        lines.append(f"{command.c_function}(action, {arg}): the env's action map to motor speeds (rad/s).")
+    elif policy.actuator == "pwm":
+        order = (
+            "M1..M4 are the action's order"
+            if policy.layout == "x"
+            else "the '+' motors to M1..M4 as docs/export.md's airframe paragraph says"
+        )
+        lines += [
+            f"{command.c_function}(action, {arg}): the env's action map (action=\"pwm\") to the firmware's 16-bit",
+            f"  motor commands: {arg}[j] = floor((a_j + 1) / 2 * 65535 + 0.5), a clipped to [-1, 1], whole counts",
+            "  0..65535 held in a float (exact; cast to uint16_t for the firmware), motors in the action's order.",
+            "  With cflib (docs/export.md): params motorPowerSet.enable = 1, then each control period",
+            f"  motorPowerSet.m1..m4 = (int){arg}[0..3] ({order});",
+            "  this bypasses the firmware's controller.",
+        ]
+    else:
+        lines += [
+            f'{command.c_function}(action, {arg}): the env\'s action map (action="ctbr") to the rate-mode',
+            f"  setpoint, a clipped to [-1, 1]: {arg}[0] the thrust command floor((a_0 + 1) / 2 * 65535 + 0.5),",
+            f"  whole counts 0..65535 held in a float; {arg}[1], [2], [3] the roll, pitch, yaw rates w_x = 720 a_1,",
+            "  w_y = 720 a_2, w_z = 400 a_3 (deg/s) of frame C (x forward, y left, z up: +w_y lowers the nose).",
+            "  With cflib (docs/export.md): params flightmode.stabModeRoll = 0 and flightmode.stabModePitch = 0",
+            "  (rate mode; yaw is in rate mode by default); cf.commander.send_setpoint(0, 0, 0, 0) once (thrust 0",
+            "  unlocks the thrust), then each control period",
+            f"  cf.commander.send_setpoint({arg}[1], {arg}[2], -{arg}[3], int({arg}[0])).",
+            "  The firmware sends a thrust below 1000 as 0 and caps it at 60000; its yaw rate moves a yaw",
+            "  setpoint that the attitude PID tracks (the env feeds the yaw rate to the rate PID).",
+        ]
+    lines.append(f"quad_policy_step(obs, {arg}): both.")
+    return "\n".join(f" * {line}".rstrip() for line in lines)
+
+
+def _command_defines(policy: ExportedPolicy) -> str:
+    """The actuator's macros (none for motor speeds, whose header is as it always was)."""
+    if policy.actuator == "motor_speeds":
+        return ""
+    lines = [f'#define QUAD_POLICY_ACTUATOR "{policy.actuator}"', "#define QUAD_POLICY_COUNTS_MAX 65535.0f"]
+    if policy.actuator == "ctbr":
+        for axis, rate in zip(("ROLL", "PITCH", "YAW"), fw.MAX_RATE_DPS, strict=True):
+            lines.append(f"#define QUAD_POLICY_MAX_{axis}_RATE_DPS {_c_float(rate)}")
+    return "\n".join(lines) + "\n"
+
+
+#: The counts of an action entry, ``floor(x + 0.5)`` of ``x`` in [0, 65535], without libm.
+_C_COUNTS = """/* The 16-bit command of an action entry, in a float: floor((a + 1) / 2 * 65535 + 0.5), a clipped to
+ * [-1, 1]. The cast truncates, which is floor for the non-negative sum. */
+static inline float quad_policy_counts(float a)
+{
+    return (float)(long)((quad_policy_clip(a, -1.0f, 1.0f) + 1.0f) * 0.5f * QUAD_POLICY_COUNTS_MAX + 0.5f);
+}
+
+"""
+
+
+def _command_function(policy: ExportedPolicy) -> str:
+    """The C map from the action to the actuator's command (:data:`~agents.export_policy.COMMANDS`)."""
+    command, arg = policy.command, C_ARGUMENTS[policy.actuator]
+    signature = f"static inline void {command.c_function}(const float action[QUAD_POLICY_ACTION_SIZE],"
+    signature += "\n" + " " * (len("static inline void ") + len(command.c_function) + 1)
+    signature += f"float {arg}[QUAD_POLICY_ACTION_SIZE])"
+    if policy.actuator == "motor_speeds":
+        body = f"""    int i;
+    for (i = 0; i < QUAD_POLICY_ACTION_SIZE; i++) {{
+        float u = quad_policy_clip(action[i], -1.0f, 1.0f);
+        {arg}[i] = QUAD_POLICY_OMEGA_MIN_RAD_S
+                         + (u + 1.0f) * 0.5f * (QUAD_POLICY_OMEGA_MAX_RAD_S - QUAD_POLICY_OMEGA_MIN_RAD_S);
+    }}"""
+    elif policy.actuator == "pwm":
+        body = f"""    int i;
+    for (i = 0; i < QUAD_POLICY_ACTION_SIZE; i++) {{
+        {arg}[i] = quad_policy_counts(action[i]);
+    }}"""
+    else:
+        body = f"""    {arg}[0] = quad_policy_counts(action[0]);
+    {arg}[1] = quad_policy_clip(action[1], -1.0f, 1.0f) * QUAD_POLICY_MAX_ROLL_RATE_DPS;
+    {arg}[2] = quad_policy_clip(action[2], -1.0f, 1.0f) * QUAD_POLICY_MAX_PITCH_RATE_DPS;
+    {arg}[3] = quad_policy_clip(action[3], -1.0f, 1.0f) * QUAD_POLICY_MAX_YAW_RATE_DPS;"""
+    helper = "" if policy.actuator == "motor_speeds" else _C_COUNTS
+    return f"{helper}{signature}\n{{\n{body}\n}}"
 
 
 _SHIM = """#include "policy.h"
@@ -211,14 +305,26 @@ void quad_policy_shim_actions(const float *obs, float *action, long n)
     }
 }
 
-void quad_policy_shim_motor_speeds(const float *action, float *omega_rad_s, long n)
+void quad_policy_shim_command(const float *action, float *command, long n)
 {
     long k;
     for (k = 0; k < n; k++) {
-        quad_policy_motor_speeds(action + k * QUAD_POLICY_ACTION_SIZE, omega_rad_s + k * QUAD_POLICY_ACTION_SIZE);
+        COMMAND_FUNCTION(action + k * QUAD_POLICY_ACTION_SIZE, command + k * QUAD_POLICY_ACTION_SIZE);
     }
 }
 """
+
+#: The header's ``#define QUAD_POLICY_ACTUATOR "<name>"``; a header without it is a motor-speed policy's.
+_ACTUATOR_DEFINE = re.compile(r'^#define QUAD_POLICY_ACTUATOR "(\w+)"$', re.MULTILINE)
+
+
+def header_actuator(text: str) -> str:
+    """The actuator a header's command is for (:data:`~agents.export_policy.COMMANDS`), from its text."""
+    match = _ACTUATOR_DEFINE.search(text)
+    actuator = match.group(1) if match else "motor_speeds"
+    if actuator not in COMMANDS:
+        raise ValueError(f"the header's QUAD_POLICY_ACTUATOR is {actuator!r}; known: {', '.join(COMMANDS)}")
+    return actuator
 
 
 def c_compiler() -> str | None:
@@ -234,7 +340,8 @@ class CPolicyController:
 
     The header is compiled with a small shim (:data:`C_FLAGS`, ``-O2``) into a shared library in a temporary
     folder, which is deleted once the library is loaded. Observations ``(..., obs_size)`` go in as float32,
-    actions ``(..., 4)`` in [-1, 1] come out.
+    actions ``(..., 4)`` in [-1, 1] come out; :meth:`command` maps actions to the command of the header's
+    actuator (:attr:`actuator`, :data:`~agents.export_policy.COMMANDS`).
     """
 
     def __init__(self, header: str | Path, cc: str | None = None) -> None:
@@ -245,9 +352,12 @@ class CPolicyController:
         if cc is None:
             raise RuntimeError("compiling the C policy needs a C compiler: install gcc or set CC")
         self.header = header
+        #: the env's ``action`` keyword the header's command is for
+        self.actuator = header_actuator(header.read_text())
+        shim = _SHIM.replace("COMMAND_FUNCTION", COMMANDS[self.actuator].c_function)
         with tempfile.TemporaryDirectory(prefix="quad_policy_") as tmp:
             shutil.copyfile(header, Path(tmp) / "policy.h")
-            (Path(tmp) / "shim.c").write_text(_SHIM)
+            (Path(tmp) / "shim.c").write_text(shim)
             library = Path(tmp) / "libquad_policy.so"
             command = [cc, *C_FLAGS, "-O2", "-fPIC", "-shared", "-o", str(library), "shim.c", "-lm"]
             result = subprocess.run(command, cwd=tmp, capture_output=True, text=True, check=False)
@@ -255,7 +365,7 @@ class CPolicyController:
                 raise RuntimeError(f"{' '.join(command)} failed on {header}:\n{result.stderr}")
             self._lib = ctypes.CDLL(str(library))  # stays mapped after the file is deleted
         floats = np.ctypeslib.ndpointer(dtype=np.float32, flags="C_CONTIGUOUS")
-        for name, arg in (("quad_policy_shim_actions", floats), ("quad_policy_shim_motor_speeds", floats)):
+        for name, arg in (("quad_policy_shim_actions", floats), ("quad_policy_shim_command", floats)):
             function = getattr(self._lib, name)
             function.argtypes = [arg, floats, ctypes.c_long]
             function.restype = None
@@ -271,13 +381,25 @@ class CPolicyController:
         self._lib.quad_policy_shim_actions(flat, action, flat.shape[0])
         return action.reshape(*obs.shape[:-1], self.action_size)
 
-    def motor_speeds(self, action: np.ndarray) -> np.ndarray:
-        """Motor speeds (rad/s, float32) of actions, by the header's action map."""
+    def command(self, action: np.ndarray) -> np.ndarray:
+        """The header's command (float32) of actions ``(..., 4)``: motor speeds (rad/s), PWM counts or the
+        ctbr setpoint, as :attr:`actuator` takes (:data:`~agents.export_policy.COMMANDS`)."""
         action = np.ascontiguousarray(action, dtype=np.float32)
+        if action.shape[-1:] != (self.action_size,):
+            raise ValueError(f"actions must have shape (..., {self.action_size}) for {self.header}, got {action.shape}")
         flat = action.reshape(-1, self.action_size)
-        omega = np.empty_like(flat)
-        self._lib.quad_policy_shim_motor_speeds(flat, omega, flat.shape[0])
-        return omega.reshape(action.shape)
+        command = np.empty_like(flat)
+        self._lib.quad_policy_shim_command(flat, command, flat.shape[0])
+        return command.reshape(action.shape)
+
+    def motor_speeds(self, action: np.ndarray) -> np.ndarray:
+        """Motor speeds (rad/s, float32) of actions, by the header's action map (a motor-speed policy's header)."""
+        if self.actuator != "motor_speeds":
+            raise ValueError(
+                f"{self.header} is a policy for action={self.actuator!r}, whose command is not motor speeds: "
+                "use command()"
+            )
+        return self.command(action)
 
     def __repr__(self) -> str:
         return f"CPolicyController({str(self.header)!r})"
