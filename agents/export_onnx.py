@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from agents.export_policy import ExportedPolicy, ExportError
+from quadcopter_env import crazyflie_firmware as fw
 from quadcopter_env.layout import ACTION_SIZE, action_history_slice
 
 #: ONNX opset of the export: the one the dynamo-based exporter builds in (torch 2.13), so no conversion runs.
@@ -32,7 +33,11 @@ def check_onnx_installed() -> None:
 
 
 def onnx_module(policy: ExportedPolicy) -> Any:
-    """A ``torch.nn.Module`` ``obs -> (action, motor_speeds_rad_s)`` around copies of the SB3 actor's modules."""
+    """A ``torch.nn.Module`` ``obs -> (action, command)`` around copies of the SB3 actor's modules.
+
+    The command is the run's actuator's (:data:`~agents.export_policy.COMMANDS`), in float32 as the C header
+    computes it: motor speeds (rad/s), PWM counts, or the ctbr setpoint (thrust counts, rates in deg/s).
+    """
     import torch
 
     class DeployedPolicy(torch.nn.Module):
@@ -52,6 +57,9 @@ def onnx_module(policy: ExportedPolicy) -> Any:
             self.omega_min = float(np.float32(policy.omega_min_rad_s))
             self.omega_span = float(np.float32(policy.omega_max_rad_s) - np.float32(policy.omega_min_rad_s))
             self.residual_history = policy.residual_history
+            self.actuator = policy.actuator
+            self.counts_max = float(fw.UINT16_MAX)
+            self.register_buffer("max_rate_dps", torch.tensor(fw.MAX_RATE_DPS, dtype=torch.float32))
 
         def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
             x = obs
@@ -64,7 +72,12 @@ def onnx_module(policy: ExportedPolicy) -> Any:
                 mean = mean + history.reshape(-1, k, ACTION_SIZE).mean(dim=1)
             action = torch.minimum(torch.maximum(mean, self.action_low), self.action_high)
             u = torch.clamp(action, -1.0, 1.0)
-            return action, self.omega_min + (u + 1.0) * 0.5 * self.omega_span
+            if self.actuator == "motor_speeds":
+                return action, self.omega_min + (u + 1.0) * 0.5 * self.omega_span
+            counts = torch.floor((u + 1.0) * 0.5 * self.counts_max + 0.5)
+            if self.actuator == "pwm":
+                return action, counts
+            return action, torch.cat([counts[:, :1], u[:, 1:] * self.max_rate_dps], dim=1)
 
     return DeployedPolicy().eval()
 
@@ -89,7 +102,7 @@ def write_onnx(policy: ExportedPolicy, path: str | Path) -> Path:
             module,
             (example,),
             input_names=["obs"],
-            output_names=["action", "motor_speeds_rad_s"],
+            output_names=["action", policy.command.name],
             dynamic_shapes={"obs": {0: batch}},
             opset_version=ONNX_OPSET,
             dynamo=True,
@@ -105,7 +118,11 @@ def write_onnx(policy: ExportedPolicy, path: str | Path) -> Path:
 
 
 class OnnxPolicyController:
-    """An exported ``policy.onnx`` run by onnxruntime, as a controller (observations to actions)."""
+    """An exported ``policy.onnx`` run by onnxruntime, as a controller (observations to actions).
+
+    :attr:`command_name` is the file's second output (:data:`~agents.export_policy.COMMANDS`:
+    ``motor_speeds_rad_s``, ``pwm_counts`` or ``ctbr_setpoint``).
+    """
 
     def __init__(self, path: str | Path) -> None:
         import onnxruntime
@@ -115,11 +132,12 @@ class OnnxPolicyController:
         options.inter_op_num_threads = 1
         self.path = Path(path)
         self.session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        self.command_name = self.session.get_outputs()[1].name
 
     def outputs(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(action, motor_speeds_rad_s)`` for observations ``(n, obs_size)``."""
-        action, omega = self.session.run(None, {"obs": np.ascontiguousarray(obs, dtype=np.float32)})
-        return action, omega
+        """``(action, command)`` for observations ``(n, obs_size)``; the command as :attr:`command_name` says."""
+        action, command = self.session.run(None, {"obs": np.ascontiguousarray(obs, dtype=np.float32)})
+        return action, command
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return self.outputs(obs)[0]
