@@ -7,12 +7,25 @@ Both exports compute what the run's policy does when it is evaluated: the observ
 run's ``VecNormalize`` statistics (if training normalised observations), the actor network, its mean action
 (the deterministic action; for a ``residual_history`` policy the network's output plus the mean of the
 observation's action history) clipped to the action space as SB3's ``predict`` clips it, and the action map to
-motor speeds (rad/s) from the run's model, ``omega = omega_min + (action + 1) / 2 (omega_max - omega_min)``,
-motors in the order of the airframe the run was trained on (:data:`~agents.policies.MOTOR_ORDER`: front, left,
-back, right on the '+' layout; M1 front-right, M2 back-right, M3 back-left, M4 front-left on the X layout of
-``cf2x``), which the header names. The observation size is the model's. After writing, the command checks the
-export against SB3's ``predict`` on observations recorded from the policy's own flights and prints the largest
-difference (for C this needs a C compiler, ``gcc`` or ``$CC``).
+the command of the run's actuator (its env's ``action``; :data:`~agents.export_policy.COMMANDS`):
+
+================  =====================  ======================================================================
+actuator          command                entries
+================  =====================  ======================================================================
+``motor_speeds``  ``motor_speeds_rad_s``  motor speeds (rad/s) from the run's model,
+                                         ``omega = omega_min + (action + 1) / 2 (omega_max - omega_min)``
+``pwm``           ``pwm_counts``         the firmware's 16-bit motor commands ``floor((a + 1) / 2 * 65535 + 0.5)``
+                                         (whole counts 0..65535)
+``ctbr``          ``ctbr_setpoint``      the thrust command (counts, as ``pwm``), then the roll, pitch, yaw rate
+                                         setpoints ``720 a_1``, ``720 a_2``, ``400 a_3`` (deg/s, frame C)
+================  =====================  ======================================================================
+
+Per-motor entries are in the order of the airframe the run was trained on (:data:`~agents.policies.MOTOR_ORDER`:
+front, left, back, right on the '+' layout; M1 front-right, M2 back-right, M3 back-left, M4 front-left on the X
+layout of ``cf2x``), which the header names. The observation size is the model's. After writing, the command
+checks the export against SB3's ``predict`` on observations recorded from the policy's own flights and prints
+the largest action difference, and checks the export's command against :func:`command_of_action` (for C this
+needs a C compiler, ``gcc`` or ``$CC``).
 
 **A run folder is code.** Loading one unpickles its ``vecnormalize.pkl`` and ``model.zip``, which runs whatever
 its author put there, as running their script would: export only run folders you made or trust.
@@ -21,11 +34,13 @@ its author put there, as running their script would: export only run folders you
 format           file
 ===============  ============================================================================================
 ``c``            ``policy.h``: weights as ``static const float`` arrays, ``quad_policy_action(obs, action)``,
-                 ``quad_policy_motor_speeds(action, omega_rad_s)``; C99, no allocation, only ``tanhf`` and
+                 the command (``quad_policy_motor_speeds(action, omega_rad_s)``,
+                 ``quad_policy_pwm_counts(action, pwm_counts)`` or ``quad_policy_ctbr_setpoint(action,
+                 setpoint)``), ``quad_policy_step(obs, command)``; C99, no allocation, only ``tanhf`` and
                  ``expf`` from libm (see docs/export.md for a Crazyflie firmware controller around it)
 ``onnx``         ``policy.onnx``: input ``obs`` ``(batch, obs_size)`` float32, outputs ``action``
-                 ``(batch, 4)`` and ``motor_speeds_rad_s`` ``(batch, 4)``; made by ``torch.onnx.export`` and
-                 needs the export extra (``pip install 'quadcopter_env[export]'``)
+                 ``(batch, 4)`` and the command ``(batch, 4)`` float32, named as above; made by
+                 ``torch.onnx.export`` and needs the export extra (``pip install 'quadcopter_env[export]'``)
 ===============  ============================================================================================
 
 :class:`CPolicyController` compiles a header with a small shim into a shared library and calls it through
@@ -50,10 +65,14 @@ from agents.export_c import C_FLAGS, CPolicyController, c_compiler, c_header
 from agents.export_onnx import ONNX_OPSET, OnnxPolicyController, check_onnx_installed, onnx_module, write_onnx
 from agents.export_policy import (
     ACTIVATIONS,
+    COMMANDS,
+    Command,
     ExportedPolicy,
     ExportError,
     check_output_dir,
     check_run_folder,
+    command_of_action,
+    command_tolerance,
     load_policy,
     record_observations,
     reference_actions,
@@ -62,11 +81,13 @@ from agents.policies import TRUST_NOTICE
 
 __all__ = [
     "ACTIVATIONS",
+    "COMMANDS",
     "C_FLAGS",
     "FILE_NAMES",
     "FORMATS",
     "ONNX_OPSET",
     "CPolicyController",
+    "Command",
     "ExportError",
     "ExportedPolicy",
     "OnnxPolicyController",
@@ -75,6 +96,8 @@ __all__ = [
     "check_export",
     "check_output_dir",
     "check_run_folder",
+    "command_of_action",
+    "command_tolerance",
     "export",
     "load_policy",
     "main",
@@ -118,6 +141,9 @@ def export(run_dir: str | Path, fmt: str, output_dir: str | Path | None = None, 
         "normalized_obs": policy.obs_mean is not None,
         "parameters": policy.num_parameters,
         "motors": list(policy.motors),
+        "actuator": policy.actuator,
+        "command": policy.command.name,
+        "command_entries": list(policy.command.entries(policy.motors)),
     }
     if check:
         summary.update(check_export(policy, path, fmt))
@@ -125,15 +151,37 @@ def export(run_dir: str | Path, fmt: str, output_dir: str | Path | None = None, 
 
 
 def check_export(policy: ExportedPolicy, path: Path, fmt: str, observations: int = 1000) -> dict[str, Any]:
-    """The export's largest difference from ``predict`` on observations recorded from the policy's flights."""
+    """The export's largest difference from ``predict`` on observations recorded from the policy's flights, and
+    its command's from :func:`command_of_action` of its own actions.
+
+    ================================  ==================================================================
+    key                               value
+    ================================  ==================================================================
+    ``max_abs_error``                 largest action difference from ``predict``
+    ``command_max_abs_error``         largest command difference per unit (``{"counts": 1.0, ...}``)
+    ``command_entries_out_of_bound``  command entries farther than :func:`command_tolerance` (0: passes)
+    ================================  ==================================================================
+    """
     if fmt == "c" and c_compiler() is None:
         return {"checked": False, "reason": "no C compiler (gcc or $CC) to compile the header"}
     steps = 50
     obs = record_observations(policy.controller, policy.env_kwargs, episodes=max(1, observations // steps), steps=steps)
     expected = reference_actions(policy, obs)
     exported = CPolicyController(path) if fmt == "c" else OnnxPolicyController(path)
-    actual = exported(obs)
-    return {"checked": True, "observations": len(obs), "max_abs_error": float(np.abs(actual - expected).max())}
+    if fmt == "c":
+        actual = exported(obs)
+        command = exported.command(actual)
+    else:
+        actual, command = exported.outputs(obs)
+    error = np.abs(command.astype(np.float64) - command_of_action(policy, actual))
+    units = np.array(policy.command.units)
+    return {
+        "checked": True,
+        "observations": len(obs),
+        "max_abs_error": float(np.abs(actual - expected).max()),
+        "command_max_abs_error": {unit: float(error[:, units == unit].max()) for unit in dict.fromkeys(units)},
+        "command_entries_out_of_bound": int(np.count_nonzero(error > command_tolerance(policy, actual))),
+    }
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
@@ -155,16 +203,34 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         f"wrote {summary['file']} ({summary['bytes']:,} bytes): network "
         f"{' -> '.join(map(str, summary['network']))}, {summary['activation'].lower()}, "
         f"{summary['parameters']:,} parameters, observation normalisation "
-        f"{'yes' if summary['normalized_obs'] else 'none'}; actions drive motors {', '.join(summary['motors'])}"
+        f"{'yes' if summary['normalized_obs'] else 'none'}; {_action_line(summary)}"
     )
     if summary.get("checked"):
         print(
             f"checked against SB3's predict on {summary['observations']} recorded observations: "
             f"largest action difference {summary['max_abs_error']:.2e}"
         )
+        errors = ", ".join(f"{error:.2g} {unit}" for unit, error in summary["command_max_abs_error"].items())
+        bad = summary["command_entries_out_of_bound"]
+        print(
+            f"checked {summary['command']} against the env's action map: largest difference {errors}, "
+            + (f"{bad} entries beyond float32 rounding" if bad else "within float32 rounding"),
+            file=sys.stderr if bad else sys.stdout,
+        )
     elif "checked" in summary:
         print(f"not checked: {summary['reason']}", file=sys.stderr)
     return summary
+
+
+def _action_line(summary: dict[str, Any]) -> str:
+    """What the actions drive and which command the export computes from them."""
+    command: Command = COMMANDS[summary["actuator"]]
+    drives = (
+        f"actions drive motors {', '.join(summary['motors'])}"
+        if command.per_motor
+        else "actions are collective thrust, roll, pitch and yaw rate"
+    )
+    return f"{drives}; command {command.name}: {command.summary}"
 
 
 if __name__ == "__main__":
