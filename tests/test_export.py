@@ -15,14 +15,17 @@ import torch
 import yaml
 from run_helpers import untrained_run
 
-from agents.common import apply_overrides, load_config
+from agents.common import CONFIG_DIR, apply_overrides, load_config
 from agents.evaluate import evaluate_controller, judge
 from agents.export import (
     C_FLAGS,
+    COMMANDS,
     CPolicyController,
     OnnxPolicyController,
     c_compiler,
     c_header,
+    command_of_action,
+    command_tolerance,
     load_policy,
     main,
     record_observations,
@@ -30,6 +33,8 @@ from agents.export import (
 )
 from agents.policies import MOTOR_ORDER, load_controller
 from agents.train import train
+from quadcopter_env import actuator_ctbr
+from quadcopter_env import crazyflie_firmware as fw
 from quadcopter_env.params import PRESETS
 from quadcopter_env.tasks import motor_speeds_from_action
 
@@ -234,6 +239,156 @@ def test_a_residual_history_policy_exports_as_predict_acts(tmp_path):
     main([str(run), "--format", "onnx", "--output", str(tmp_path / "onnx"), "--no-check"])
     action, _ = OnnxPolicyController(tmp_path / "onnx" / "policy.onnx").outputs(recorded)
     np.testing.assert_allclose(action, expected, rtol=0, atol=1e-5)
+
+
+# ----------------------------------------------------------------------------------------------------
+# The command of the pwm and ctbr actuators
+
+#: The fast cf2x recipe (rotation_matrix, 8 past actions, a residual policy), trained for one rollout of 1,024
+#: steps per actuator; never evaluated.
+ACTUATOR_TINY = ["n_envs=16", "n_steps=64", "batch_size=256", "n_epochs=2", "n_timesteps=1024", "eval_freq=1048576"]
+ACTUATORS = ("pwm", "ctbr")
+
+
+@pytest.fixture(scope="module")
+def actuator_runs(tmp_path_factory):
+    """Per actuator: its run folder, and 1,000 observations of its flights and 200 far outside them."""
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("actuators")
+    out = {}
+    for action in ACTUATORS:
+        config = apply_overrides(
+            load_config(CONFIG_DIR / "ppo_hover_cf2x_fast.yaml"), [*ACTUATOR_TINY, f"env.action={action}"]
+        )
+        run = train(config, output_dir=root, run_name=action).run_dir
+        controller, env_kwargs = load_controller(run)
+        recorded = record_observations(controller, env_kwargs, episodes=20, steps=50, seed=7)
+        out[action] = (run, recorded, 30.0 * recorded[:200])
+    return out
+
+
+def env_command(action_name, actions):
+    """The env's own map of float32 actions ``(n, 4)`` to the actuator's command, float64: the firmware
+    transcription's ``command_counts_s`` for pwm, and the ctbr actuator's ``command_s`` (its state's thrust
+    counts and setpoint, whose pitch is the firmware's -w_y) for ctbr."""
+    out = np.empty(actions.shape)
+    for k, a in enumerate(np.asarray(actions, dtype=np.float64)):
+        if action_name == "pwm":
+            out[k] = [fw.command_counts_s(min(1.0, max(-1.0, x))) for x in a]
+        else:
+            state, cmd = np.zeros(actuator_ctbr.STATE_SIZE), np.zeros(4)
+            actuator_ctbr.command_s(np.zeros(0), state, np.zeros(0), a.copy(), cmd)
+            thrust = state[actuator_ctbr.STATE["thrust_counts"]]
+            roll, pitch, yaw = state[actuator_ctbr.STATE["rate_setpoint_dps"]]
+            out[k] = [thrust[0], roll, -pitch, yaw]
+    return out
+
+
+def assert_command_within_rounding(policy, action, command):
+    """``command`` is :func:`command_of_action` of ``action``, to float32 rounding (1 count only at ties)."""
+    assert command.dtype == np.float32 and command.shape == action.shape
+    expected = command_of_action(policy, action)
+    error = np.abs(command.astype(np.float64) - expected)
+    tolerance = command_tolerance(policy, action)
+    assert np.all(error <= tolerance), np.max(error - tolerance)
+    counts = COMMANDS[policy.actuator].counts
+    assert np.all(command[:, counts] == np.round(command[:, counts]))  # whole counts
+    assert np.all((command[:, counts] >= 0) & (command[:, counts] <= 65535))
+    assert np.any(np.abs(command + 1.0 - expected) > tolerance)  # a command one count or unit off would fail
+
+
+@pytest.mark.parametrize("action", ACTUATORS)
+def test_the_header_of_a_pwm_or_ctbr_run_gives_predicts_action_and_its_command(action, actuator_runs, tmp_path, capsys):
+    run, recorded, far = actuator_runs[action]
+    summary = main([str(run), "--format", "c", "--output", str(tmp_path)])
+    out = capsys.readouterr().out
+    command = COMMANDS[action]
+    assert summary["actuator"] == action and summary["command"] == command.name
+    assert summary["checked"] and summary["max_abs_error"] < 1e-5 and summary["command_entries_out_of_bound"] == 0
+    assert f"checked {command.name} against the env's action map: largest difference" in out
+    assert "within float32 rounding" in out and f"command {command.name}: {command.summary}" in out
+    header = tmp_path / "policy.h"
+    text = header.read_text()
+    comment = " ".join(text[: text.index("*/")].replace("*", " ").split())
+    policy = load_policy(run)
+    assert policy.actuator == action and policy.obs_size == 53
+    controller = CPolicyController(header)
+    assert controller.actuator == action
+    with pytest.raises(ValueError, match=f"a policy for action='{action}', whose command is not motor speeds"):
+        controller.motor_speeds(np.zeros((1, 4), np.float32))
+    for obs in (recorded, far):
+        expected = reference_actions(policy, obs)
+        actual = controller(obs)
+        np.testing.assert_allclose(actual, expected, rtol=0, atol=1e-5)
+        assert_command_within_rounding(policy, actual, controller.command(actual))
+    assert np.any(np.abs(expected) == 1.0)  # far from its flights the policy saturates: the clipping is exercised
+    if action == "pwm":
+        assert f"{command.c_function}(action, pwm_counts): the env's action map" in comment
+        assert "motors in the action's order" in comment and "M1 front-right, M2 back-right" in comment
+        assert "motorPowerSet.enable = 1" in comment
+        assert f"actions drive motors {', '.join(policy.motors)}" in out
+    else:
+        assert "setpoint[1], [2], [3] the roll, pitch, yaw rates w_x = 720 a_1, w_y = 720 a_2, w_z = 400 a_3" in comment
+        assert "(deg/s) of frame C (x forward, y left, z up" in comment
+        assert "cf.commander.send_setpoint(setpoint[1], setpoint[2], -setpoint[3], int(setpoint[0]))" in comment
+        assert "flightmode.stabModeRoll = 0 and flightmode.stabModePitch = 0" in comment
+        assert "actions are collective thrust, roll, pitch and yaw rate" in out
+    assert f'#define QUAD_POLICY_ACTUATOR "{action}"' in text and "quad_policy_motor_speeds" not in text
+    body = "void fly(const float *obs, float *command) { quad_policy_step(obs, command); }"
+    obj = compile_object(header, tmp_path, body)
+    undefined = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True, check=True).stdout.split()
+    assert {s for s in undefined if s != "U"} == {"tanhf"}  # the counts need no floorf
+
+
+@pytest.mark.parametrize("action", ACTUATORS)
+def test_the_headers_command_is_the_envs_own_action_map(action, actuator_runs, tmp_path):
+    """Actions over and beyond [-1, 1], and at the half counts where rounding turns: the header's command is the
+    env's (the ctbr actuator's state after its command, the firmware transcription's counts for pwm)."""
+    run = actuator_runs[action][0]
+    (tmp_path / "policy.h").write_text(c_header(load_policy(run)))
+    controller = CPolicyController(tmp_path / "policy.h")
+    rng = np.random.default_rng(3)
+    ties = (2.0 * (rng.integers(0, 65535, (200, 4)) + 0.5) / 65535.0 - 1.0).astype(np.float32)
+    actions = np.concatenate(
+        [rng.uniform(-1.3, 1.3, (4000, 4)).astype(np.float32), ties, np.array([[-1, 1, 0, -1], [1, -1, 1, 0]])]
+    ).astype(np.float32)
+    expected = env_command(action, actions)
+    policy = load_policy(run)
+    np.testing.assert_array_equal(command_of_action(policy, actions), expected)  # the reference is the env's map
+    command = controller.command(actions)
+    assert_command_within_rounding(policy, actions, command)
+    counts = COMMANDS[action].counts
+    uniform = slice(0, 4000)
+    # The 1-count allowance is for the few actions at a half count, not a blanket; elsewhere float32 rounds alike.
+    assert np.mean(command_tolerance(policy, actions[uniform])[:, counts] > 0) < 0.05
+    assert np.mean(command[uniform][:, counts] != expected[uniform][:, counts]) < 0.01
+    np.testing.assert_array_equal(command[-2:], env_command(action, actions[-2:]))
+    if action == "ctbr":
+        np.testing.assert_array_equal(command[-2:], [[0, 720, 0, -400], [65535, -720, 720, 0]])
+
+
+@pytest.mark.parametrize("action", ACTUATORS)
+def test_the_onnx_file_of_a_pwm_or_ctbr_run_gives_predicts_action_and_its_command(
+    action, actuator_runs, tmp_path, capsys
+):
+    pytest.importorskip("onnxruntime")
+    run, recorded, far = actuator_runs[action]
+    summary = main([str(run), "--format", "onnx", "--output", str(tmp_path)])
+    assert summary["checked"] and summary["command_entries_out_of_bound"] == 0
+    assert f"checked {COMMANDS[action].name} against the env's action map" in capsys.readouterr().out
+    import onnx
+
+    graph = onnx.load(str(tmp_path / "policy.onnx")).graph
+    assert [o.name for o in graph.output] == ["action", COMMANDS[action].name]
+    policy = load_policy(run)
+    session = OnnxPolicyController(tmp_path / "policy.onnx")
+    assert session.command_name == COMMANDS[action].name
+    for obs in (recorded, far):
+        action_out, command = session.outputs(obs)
+        np.testing.assert_allclose(action_out, reference_actions(policy, obs), rtol=0, atol=1e-5)
+        assert_command_within_rounding(policy, action_out, command)
+        tolerance = command_tolerance(policy, action_out)
+        assert np.all(np.abs(command - env_command(action, action_out)) <= tolerance)
 
 
 # ----------------------------------------------------------------------------------------------------
