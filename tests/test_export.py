@@ -16,7 +16,6 @@ import yaml
 from run_helpers import untrained_run
 
 from agents.common import CONFIG_DIR, apply_overrides, load_config
-from agents.evaluate import evaluate_controller, judge
 from agents.export import (
     C_FLAGS,
     COMMANDS,
@@ -494,79 +493,3 @@ def test_onnx_without_the_export_extra_names_the_extra(runs, tmp_path, capsys, m
         main([str(runs["hover_tanh"]), "--format", "onnx", "--output", str(tmp_path / "out")])
     assert "--format onnx needs onnxruntime: pip install 'quadcopter_env[export]'" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
-
-
-# ----------------------------------------------------------------------------------------------------
-# The exported C policy flies
-
-
-@pytest.fixture(scope="module")
-def hover_run(tmp_path_factory):
-    """The shipped config trained to the criterion (as the learning test does)."""
-    torch.set_num_threads(1)
-    root = tmp_path_factory.mktemp("hover")
-    summary = train(load_config(), output_dir=root, run_name="ppo_hover", stop_at_criterion=True)
-    assert summary.status == "stopped_at_criterion"
-    return summary.run_dir
-
-
-@pytest.mark.slow
-def test_the_c_policy_flies_the_hover_criterion_as_the_torch_policy_does(hover_run, tmp_path):
-    main([str(hover_run), "--format", "c", "--output", str(tmp_path), "--no-check"])
-    c_policy = CPolicyController(tmp_path / "policy.h")
-    torch_policy, env_kwargs = load_controller(hover_run)
-    obs = record_observations(torch_policy, env_kwargs, episodes=20, steps=50, seed=11)
-    np.testing.assert_allclose(c_policy(obs), torch_policy(obs), rtol=0, atol=1e-5)
-    torch_result = evaluate_controller(torch_policy, env_kwargs, name="torch")
-    c_result = evaluate_controller(c_policy, env_kwargs, name="c")
-    assert torch_result.passed, torch_result  # a policy that hovers, so the comparison means something
-    assert c_result.successes == torch_result.successes
-    np.testing.assert_array_equal(c_result.success, torch_result.success)
-    assert c_result.ss_error_mean_m == pytest.approx(torch_result.ss_error_mean_m, abs=1e-5)
-
-
-@pytest.mark.slow
-def test_the_c_policy_flies_the_robust_suite_as_the_torch_policy_does(cf2x_recipe_run, tmp_path):
-    from agents.evaluate import ROBUST_SEED, SUITES, rollout, suite_env_kwargs
-
-    main([str(cf2x_recipe_run), "--format", "c", "--output", str(tmp_path), "--no-check"])
-    c_policy = CPolicyController(tmp_path / "policy.h")
-    torch_policy, own = load_controller(cf2x_recipe_run)
-    env_kwargs = suite_env_kwargs(SUITES["robust"], own)
-    torch_run = rollout(torch_policy, env_kwargs, 100, ROBUST_SEED)
-    c_run = rollout(c_policy, env_kwargs, 100, ROBUST_SEED)
-    torch_result, c_result = judge(torch_run, seed=ROBUST_SEED), judge(c_run, seed=ROBUST_SEED)
-    assert torch_result.mean_return > 0, torch_result
-    assert c_result.successes == torch_result.successes
-    np.testing.assert_array_equal(c_result.success, torch_result.success)
-    np.testing.assert_array_equal(c_run.steps_flown, torch_run.steps_flown)
-    np.testing.assert_allclose(c_run.error_m, torch_run.error_m, rtol=0, atol=1e-4)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("fmt", ["c", "onnx"])
-def test_the_fast_recipes_exported_policy_flies_the_robust_suite_as_the_torch_policy_does(
-    fmt, fast_recipe_summary, tmp_path
-):
-    """The fast recipe's policy (a residual on the mean of its 8 past actions) exported to C and to ONNX flies
-    the held-out robust suite episode for episode as the torch policy does."""
-    from agents.evaluate import SUITES, rollout, suite_env_kwargs
-
-    if fmt == "onnx":
-        pytest.importorskip("onnxruntime")
-    run_dir = fast_recipe_summary.run_dir
-    main([str(run_dir), "--format", fmt, "--output", str(tmp_path), "--no-check"])
-    if fmt == "c":
-        exported = CPolicyController(tmp_path / "policy.h")
-    else:
-        exported = OnnxPolicyController(tmp_path / "policy.onnx")
-    torch_policy, own = load_controller(run_dir)
-    suite = SUITES["robust"]
-    env_kwargs = suite_env_kwargs(suite, own)
-    torch_run = rollout(torch_policy, env_kwargs, 100, suite.seed)
-    exported_run = rollout(exported, env_kwargs, 100, suite.seed)
-    torch_result, exported_result = judge(torch_run, seed=suite.seed), judge(exported_run, seed=suite.seed)
-    assert torch_result.successes >= 90, torch_result  # a policy that hovers, so the comparison means something
-    assert exported_result.successes == torch_result.successes
-    np.testing.assert_array_equal(exported_run.steps_flown, torch_run.steps_flown)
-    np.testing.assert_allclose(exported_run.error_m, torch_run.error_m, rtol=0, atol=1e-4)

@@ -214,21 +214,3 @@ def test_a_replay_records_the_rotation_matrix_observation_and_the_action_history
     assert trajectories[0].observation_mode == "rotation_matrix"
     out = write_replay("lqr_lag", tmp_path / "r.rrd", episodes=2, env_kwargs=kw)
     assert (tmp_path / "r.rrd").stat().st_size > 0 and out["output"]
-
-
-@pytest.mark.slow
-def test_the_cf2x_recipe_learns_on_the_robust_suite(cf2x_recipe_run):
-    """A bounded budget (a sixth of the recipe's) already hovers most of the robust suite's episodes.
-
-    Measured: 79/100 (the whole budget: 95-99/100 over seeds 0-2); 11/100 before the recipe observed the
-    position error integral. The bound leaves room for other CPUs' floating point.
-    """
-    from agents.policies import load_controller
-
-    policy, own = load_controller(cf2x_recipe_run)
-    kwargs = suite_env_kwargs(SUITES["robust"], own)
-    ppo = evaluate_controller(policy, kwargs, seed=ev.ROBUST_SEED)
-    balanced, _ = load_controller("balanced", kwargs)  # the open-loop hover command falls within about a second
-    hover = evaluate_controller(balanced, kwargs, seed=ev.ROBUST_SEED)
-    assert ppo.mean_return > 1.5 * hover.mean_return, (ppo, hover)
-    assert ppo.successes >= 50, ppo

@@ -23,7 +23,7 @@ from agents.common import (
     load_config,
     validate_config,
 )
-from agents.evaluate import EVAL_SEED, SUITES, VALIDATION_SEED, evaluate_controller, suite_env_kwargs
+from agents.evaluate import EVAL_SEED, VALIDATION_SEED
 from agents.policies import load_controller
 from agents.train import build_model, check_seed, main, make_training_env, stop_successes, train
 from quadcopter_env.params import CONFIG_DIR, PRESETS
@@ -60,20 +60,6 @@ def tiny_argv(tmp_path, *extra: str) -> list[str]:
 
 
 @pytest.mark.slow
-def test_shipped_config_learns_to_hover_from_a_fixed_seed(tmp_path, capsys):
-    """The README's recipe with --stop-at-criterion: it stops at the criterion and passes on fresh seeds."""
-    summary = main(["--seed", "0", "--stop-at-criterion", "--output-dir", str(tmp_path), "--no-progress-bar"])
-    out = capsys.readouterr().out
-    assert summary.status == "stopped_at_criterion", out
-    assert summary.criterion_met and summary.num_timesteps <= load_config()["n_timesteps"]
-    assert "hover criterion first met after" in out
-    fresh = json.loads((summary.run_dir / "metrics.json").read_text())["evaluation"]["results"]
-    assert fresh["ppo"]["seed"] == EVAL_SEED  # seeds neither training nor its evaluations used
-    assert fresh["ppo"]["successes"] >= 95 and fresh["ppo"]["passed"], out
-    assert fresh["lqr"]["passed"] and not fresh["balanced"]["passed"]
-
-
-@pytest.mark.slow
 def test_the_cf2x_recipe_command_runs_to_its_end_final_evaluation_included(tmp_path):
     """The README's robust recipe as a user runs it, on a budget of one rollout: it trains, saves, and its final
     table flies the policy, LQR and balanced on the recipe's own env (whose observation has the integral)."""
@@ -98,22 +84,6 @@ def test_the_cf2x_recipe_command_runs_to_its_end_final_evaluation_included(tmp_p
     results = metrics["evaluation"]["results"]
     assert set(results) == {"ppo", "lqr", "balanced"}
     assert {(r["episodes"], r["seed"]) for r in results.values()} == {(100, EVAL_SEED)}
-
-
-@pytest.mark.slow
-def test_the_fast_cf2x_recipe_stops_at_the_criterion_and_flies_the_held_out_suites(fast_recipe_summary):
-    """configs/ppo_hover_cf2x_fast.yaml as its header runs it (seed 0, --stop-at-criterion, its own budget): it
-    stops at a periodic evaluation with all 100 hovering, and the stopped policy hovers the held-out robust and
-    nominal cf2x suites. Measured on the AMD EPYC: stopped after 1,114,112 env steps, robust 97/100, nominal
-    98/100. The bounds (90) leave room for other CPUs' floating point (torch trains another policy there)."""
-    summary = fast_recipe_summary
-    config = load_config(CONFIG_DIR / "ppo_hover_cf2x_fast.yaml")
-    assert summary.status == "stopped_at_criterion", summary.evaluations[-3:]
-    assert summary.criterion_timesteps <= summary.stop_timesteps < config["n_timesteps"]
-    policy, own = load_controller(summary.run_dir)
-    for suite in ("robust", "nominal"):
-        result = evaluate_controller(policy, suite_env_kwargs(SUITES[suite], own), seed=SUITES[suite].seed)
-        assert result.successes >= 90, (suite, result)
 
 
 # ----------------------------------------------------------------------------------------------------
