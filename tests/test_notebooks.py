@@ -24,6 +24,7 @@ EXPECTED = (
     "03_train_and_replay.ipynb",
     "04_realism.ipynb",
     "05_robust_and_export.ipynb",
+    "06_tracking_and_commands.ipynb",
 )
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 KERNEL = "python3"
