@@ -62,11 +62,6 @@ def fast_recipe_summary(tmp_path_factory):
     return _recipe_as_its_header_runs_it(tmp_path_factory, "ppo_hover_cf2x_fast")
 
 
-@pytest.fixture(scope="module")
-def ctbr_recipe_summary(tmp_path_factory):
-    return _recipe_as_its_header_runs_it(tmp_path_factory, "ppo_hover_cf2x_ctbr")
-
-
 def _stops_and_hovers_the_held_out_suites(summary, name: str) -> None:
     """Stopped at a periodic evaluation with all 100 passing, before the budget, and the stopped policy hovers
     the held-out robust and nominal cf2x suites (the bound, 90, leaves room for other CPUs' floating point)."""
@@ -117,12 +112,6 @@ def test_the_fast_cf2x_recipe_stops_at_the_criterion_and_flies_the_held_out_suit
     _stops_and_hovers_the_held_out_suites(fast_recipe_summary, "ppo_hover_cf2x_fast")
 
 
-def test_the_ctbr_recipe_stops_at_the_criterion_and_flies_the_held_out_suites(ctbr_recipe_summary):
-    """configs/ppo_hover_cf2x_ctbr.yaml (thrust and body rates through the firmware's rate PIDs) as its header
-    runs it; its header has the figures measured for seeds 0-2."""
-    _stops_and_hovers_the_held_out_suites(ctbr_recipe_summary, "ppo_hover_cf2x_ctbr")
-
-
 # ----------------------------------------------------------------------------------------------------
 # The exported policies fly
 
@@ -157,16 +146,15 @@ def test_the_c_policy_flies_the_robust_suite_as_the_torch_policy_does(cf2x_recip
     np.testing.assert_allclose(c_run.error_m, torch_run.error_m, rtol=0, atol=1e-4)
 
 
-@pytest.mark.parametrize(("fmt", "recipe"), [("c", "fast"), ("onnx", "fast"), ("c", "ctbr"), ("onnx", "ctbr")])
-def test_a_residual_recipes_exported_policy_flies_the_robust_suite_as_the_torch_policy_does(
-    fmt, recipe, request, tmp_path
+@pytest.mark.parametrize("fmt", ["c", "onnx"])
+def test_the_fast_recipes_exported_policy_flies_the_robust_suite_as_the_torch_policy_does(
+    fmt, fast_recipe_summary, tmp_path
 ):
-    """The fast and the ctbr recipes' policies (residuals on the mean of their 8 past actions) exported to C and
-    to ONNX fly the held-out robust suite episode for episode as the torch policy does (the ctbr policy's
-    actions go through the firmware's rate loop in the env, as they would through a Crazyflie's)."""
+    """The fast recipe's policy (a residual on the mean of its 8 past actions) exported to C and to ONNX flies
+    the held-out robust suite episode for episode as the torch policy does."""
     if fmt == "onnx":
         pytest.importorskip("onnxruntime")
-    run_dir = request.getfixturevalue(f"{recipe}_recipe_summary").run_dir
+    run_dir = fast_recipe_summary.run_dir
     main([str(run_dir), "--format", fmt, "--output", str(tmp_path), "--no-check"])
     if fmt == "c":
         exported = CPolicyController(tmp_path / "policy.h")

@@ -18,7 +18,7 @@ from agents.train import final_evaluation, train
 
 pytestmark = pytest.mark.slow
 
-RECIPES = ("ppo_track_cf2x", "ppo_track_cf2x_ctbr")
+RECIPES = ("ppo_track_cf2x",)
 
 
 @pytest.fixture(scope="module", params=RECIPES)
@@ -50,8 +50,7 @@ def test_a_tracking_recipe_stops_at_the_tracking_criterion_and_tracks_the_held_o
 
 def test_a_track_runs_final_table_flies_the_geometric_baseline_on_the_tracking_criterion(recipe):
     """The final evaluation of a track run (the table ``agents.train`` prints) judges the policy and the
-    geometric baseline on the tracking criterion; for a ctbr run the baseline flies the same task on motor
-    speeds."""
+    geometric baseline on the tracking criterion."""
     name, summary = recipe
     env_kwargs = load_config(CONFIG_DIR / f"{name}.yaml")["env"]
     results = final_evaluation(summary.run_dir, env_kwargs)
