@@ -39,7 +39,7 @@ import numpy as np
 from numba import njit
 
 from quadcopter_env import crazyflie_firmware as fw
-from quadcopter_env.layout import ACTION_SIZE, P_K, P_WMAX, P_WMIN, Layout
+from quadcopter_env.layout import ACTION_SIZE, P_K, P_WMAX, P_WMIN, V_MOTOR, Layout
 from quadcopter_env.params import QuadParams
 from quadcopter_env.registration import register_actuator
 
@@ -79,10 +79,11 @@ def check_model(params: QuadParams) -> None:
 
 @njit(cache=True, inline="always")
 def command_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, action: np.ndarray, cmd: np.ndarray) -> None:
-    """Clip the action to [-1, 1] in place and hold its setpoint for the rate loop; ``cmd`` keeps the motor speeds
-    (the loop's first tick, before the first substep, rewrites it)."""
+    """Clip the action to [-1, 1] in place and hold its setpoint for the rate loop; ``cmd`` gets the motor state
+    (the loop's first tick, before the first substep, rewrites it; the motor lag starts from it before that)."""
     for j in range(ACTION_SIZE):
         action[j] = min(1.0, max(-1.0, action[j]))
+        cmd[j] = v[V_MOTOR + j]  # never what the caller's buffer held
     state[_THRUST] = fw.command_counts_s(action[0])
     state[_SETPOINT] = action[1] * _MAX0
     state[_SETPOINT + 1] = -(action[2] * _MAX1)  # the firmware's pitch is -w_y

@@ -319,3 +319,24 @@ def test_ctbr_takes_the_substeps_of_its_2_ms_loop():
         env = gym.make("Quadcopter-v0", action="ctbr", model="cf2x", control_hz=control_hz)
         assert env.unwrapped.settings.substeps == substeps
     assert gym.make("Quadcopter-v0", action="ctbr", model="cf2x", substeps=5).unwrapped.settings.substeps == 5
+
+
+@pytest.mark.parametrize("action", ["motor_speeds", "pwm", "ctbr"])
+def test_a_step_reads_nothing_of_its_output_buffers(action, monkeypatch):
+    """The single env hands the kernels new, uninitialised arrays for the observation, state and motor speeds
+    each step: the trajectory must not depend on what they held (NaN or 0 before the kernels write them)."""
+    import quadcopter_env.env as env_module
+
+    def run(fill: float) -> list[np.ndarray]:
+        monkeypatch.setattr(env_module, "_empty", lambda shape, dtype=float: np.full(shape, fill, dtype))
+        env = gym.make("Quadcopter-v0", model="cf2x", action=action, episode_seconds=0.2)
+        obs, _ = env.reset(seed=7)
+        out = [obs]
+        for a in np.random.default_rng(3).uniform(-0.2, 0.4, (20, 4)).astype(np.float32):
+            obs, reward, *_, info = env.step(a)
+            out += [obs, np.array([reward]), info["state"], info["motor_speeds_rad_s"]]
+        env.close()
+        return out
+
+    for a, b in zip(run(np.nan), run(0.0), strict=True):
+        np.testing.assert_array_equal(a, b)
