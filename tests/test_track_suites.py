@@ -146,7 +146,7 @@ def test_a_hover_run_is_refused_by_the_track_suites_in_one_line_and_skipped_by_a
             .splitlines()[-1]
             .endswith(
                 f"error: {hover_run} was made for task='hover' (its observation lacks the track task's "
-                f"velocity_error_m_s, reference_acceleration_m_s2), but the {suite} suite flies task='track': "
+                f"reference_acceleration_m_s2, velocity_error_m_s), but the {suite} suite flies task='track': "
                 "train with --set env.task=track "
                 f"(or leave the {suite} suite out)"
             )
