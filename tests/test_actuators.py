@@ -340,3 +340,32 @@ def test_a_step_reads_nothing_of_its_output_buffers(action, monkeypatch):
 
     for a, b in zip(run(np.nan), run(0.0), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("action", ["motor_speeds", "pwm", "ctbr"])
+def test_a_vector_step_reads_nothing_of_its_output_buffers(action, monkeypatch):
+    """The vector env's kernel writes each step into new, uninitialised arrays (the motor speeds' rows are the
+    actuators' command buffers): its results, through autoresets, must not depend on what they held."""
+    import quadcopter_env.vector_env as vector_module
+
+    new_out = vector_module._new_out
+
+    def run(fill: float) -> list[np.ndarray]:
+        def poisoned(n, shapes):
+            out = new_out(n, shapes)
+            for array in out:  # floats NaN or 0; flags and reasons 1 or 0
+                array.fill(fill if array.dtype.kind == "f" else int(math.isnan(fill)))
+            return out
+
+        monkeypatch.setattr(vector_module, "_new_out", poisoned)
+        env = QuadcopterVectorEnv(3, model="cf2x", action=action, episode_seconds=0.1, randomize="cf2x")
+        obs, _ = env.reset(seed=11)
+        out = [obs]
+        for a in np.random.default_rng(5).uniform(-0.2, 0.4, (25, 3, 4)).astype(np.float32):
+            obs, reward, terminated, truncated, info = env.step(a)
+            out += [obs, reward, terminated, truncated, info["state"], info["motor_speeds_rad_s"]]
+        env.close()
+        return out
+
+    for a, b in zip(run(np.nan), run(0.0), strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -50,16 +50,22 @@ def cf2x_recipe_run(tmp_path_factory):
     return train(config, output_dir=root, run_name="ppo_hover_cf2x", config_name="ppo_hover_cf2x").run_dir
 
 
-def _recipe_as_its_header_runs_it(tmp_path_factory, name: str):
-    """``configs/<name>.yaml`` as its header runs it (seed 0, ``--stop-at-criterion``, its own budget)."""
+def _recipe_as_its_header_runs_it(tmp_path_factory, name: str, stop_at_criterion: bool = True):
+    """``configs/<name>.yaml`` as its header runs it (seed 0, its own budget, ``--stop-at-criterion`` or not)."""
     torch.set_num_threads(1)
     root = tmp_path_factory.mktemp(name)
-    return train(load_config(CONFIG_DIR / f"{name}.yaml"), output_dir=root, config_name=name, stop_at_criterion=True)
+    config = load_config(CONFIG_DIR / f"{name}.yaml")
+    return train(config, output_dir=root, config_name=name, stop_at_criterion=stop_at_criterion)
 
 
 @pytest.fixture(scope="module")
 def fast_recipe_summary(tmp_path_factory):
     return _recipe_as_its_header_runs_it(tmp_path_factory, "ppo_hover_cf2x_fast")
+
+
+@pytest.fixture(scope="module")
+def ctbr_recipe_summary(tmp_path_factory):
+    return _recipe_as_its_header_runs_it(tmp_path_factory, "ppo_hover_cf2x_ctbr", stop_at_criterion=False)
 
 
 def _stops_and_hovers_the_held_out_suites(summary, name: str) -> None:
@@ -112,6 +118,19 @@ def test_the_fast_cf2x_recipe_stops_at_the_criterion_and_flies_the_held_out_suit
     _stops_and_hovers_the_held_out_suites(fast_recipe_summary, "ppo_hover_cf2x_fast")
 
 
+def test_the_ctbr_recipe_meets_the_criterion_halfway_and_flies_the_held_out_suites(ctbr_recipe_summary):
+    """configs/ppo_hover_cf2x_ctbr.yaml as its header runs it (its whole budget). Measured on the AMD EPYC: the
+    criterion first met after 491,520 of 1,048,576 env steps, robust 100/100, nominal 100/100."""
+    summary = ctbr_recipe_summary
+    assert summary.status == "finished" and summary.criterion_met, summary.evaluations[-3:]
+    assert summary.criterion_timesteps <= 786_432, summary.evaluations
+    policy, own = load_controller(summary.run_dir)
+    assert own["action"] == "ctbr"
+    for suite in ("robust", "nominal"):
+        result = evaluate_controller(policy, suite_env_kwargs(SUITES[suite], own), seed=SUITES[suite].seed)
+        assert result.successes >= 90, (suite, result)
+
+
 # ----------------------------------------------------------------------------------------------------
 # The exported policies fly
 
@@ -147,14 +166,15 @@ def test_the_c_policy_flies_the_robust_suite_as_the_torch_policy_does(cf2x_recip
 
 
 @pytest.mark.parametrize("fmt", ["c", "onnx"])
+@pytest.mark.parametrize("recipe", ["fast_recipe_summary", "ctbr_recipe_summary"])
 def test_the_fast_recipes_exported_policy_flies_the_robust_suite_as_the_torch_policy_does(
-    fmt, fast_recipe_summary, tmp_path
+    fmt, recipe, request, tmp_path
 ):
-    """The fast recipe's policy (a residual on the mean of its 8 past actions) exported to C and to ONNX flies
-    the held-out robust suite episode for episode as the torch policy does."""
+    """The fast recipes' policies (a residual on the mean of 8 past actions; motor speeds, and thrust + body
+    rates) exported to C and to ONNX fly the held-out robust suite episode for episode as the torch policy does."""
     if fmt == "onnx":
         pytest.importorskip("onnxruntime")
-    run_dir = fast_recipe_summary.run_dir
+    run_dir = request.getfixturevalue(recipe).run_dir
     main([str(run_dir), "--format", fmt, "--output", str(tmp_path), "--no-check"])
     if fmt == "c":
         exported = CPolicyController(tmp_path / "policy.h")
