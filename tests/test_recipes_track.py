@@ -18,7 +18,7 @@ from agents.train import final_evaluation, train
 
 pytestmark = pytest.mark.slow
 
-RECIPES = ("ppo_track_cf2x",)
+RECIPES = ("ppo_track_cf2x", "ppo_track_cf2x_ctbr")
 
 
 @pytest.fixture(scope="module", params=RECIPES)
