@@ -54,10 +54,12 @@ CONFIG_TYPES: dict[str, type | tuple[type, ...]] = {
     "eval_freq": int,
     "eval_episodes": int,
     "stop_successes": int,
+    "mixed_starts": dict,
 }
 #: Keys of ``policy_kwargs`` and ``normalize`` (they become SB3 arguments, so typos must not pass silently).
 POLICY_KWARGS = (
     "net_arch", "activation_fn", "log_std_init", "ortho_init", "initial_action", "shared_log_std", "residual_history",
+    "heading_frame",
 )  # fmt: skip
 NORMALIZE_KWARGS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward")
 #: Ranges of the numeric values (SB3's meaning): (low, high, low inclusive, high inclusive).
@@ -117,6 +119,15 @@ def validate_config(config: Mapping[str, Any], source: str = "config") -> dict[s
     _check_policy_kwargs(config.get("policy_kwargs", {}), source)
     if "residual_history" in config.get("policy_kwargs", {}):
         _check_residual_history(config, source)
+    if config.get("policy_kwargs", {}).get("heading_frame") and config["env"].get("observation") != "rotation_matrix":
+        raise ValueError(
+            f"policy_kwargs.heading_frame in {source} turns the observation's rotation matrix: "
+            "set env.observation: rotation_matrix"
+        )
+    if config.get("policy_kwargs", {}).get("heading_frame") and config.get("normalize", {}).get("norm_obs", False):
+        raise ValueError(
+            f"policy_kwargs.heading_frame in {source} turns the raw observation: set normalize.norm_obs: false"
+        )
     for key in ("norm_obs", "norm_reward"):
         value = config.get("normalize", {}).get(key, False)
         if not isinstance(value, bool):
@@ -157,7 +168,7 @@ def _check_policy_kwargs(kwargs: Mapping[str, Any], source: str) -> None:
         value = kwargs["log_std_init"]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise ValueError(f"{where % 'log_std_init'} must be a finite number (log of the std), got {value!r}")
-    for key in ("ortho_init", "shared_log_std"):
+    for key in ("ortho_init", "shared_log_std", "heading_frame"):
         if key in kwargs and not isinstance(kwargs[key], bool):
             raise ValueError(f"{where % key} must be true or false, got {kwargs[key]!r}")
     if "net_arch" in kwargs:
@@ -417,6 +428,15 @@ def _define_hover_policy() -> type:
     return HoverPolicy
 
 
+def heading_frame_arguments(env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """SB3's features-extractor arguments of ``policy_kwargs.heading_frame`` for the env's observation layout."""
+    from agents.heading_frame import HeadingBlocks, heading_extractor_class
+    from quadcopter_env.env import EnvSettings
+
+    blocks = HeadingBlocks.of(EnvSettings.from_kwargs(**env_kwargs).observation_layout)
+    return {"features_extractor_class": heading_extractor_class(), "features_extractor_kwargs": blocks.as_kwargs()}
+
+
 def policy_arguments(config: Mapping[str, Any], hover_action: Any) -> tuple[type | str, dict[str, Any]]:
     """The SB3 policy (class or name) and its keyword arguments from a validated config."""
     import torch
@@ -425,6 +445,8 @@ def policy_arguments(config: Mapping[str, Any], hover_action: Any) -> tuple[type
     kwargs["activation_fn"] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU}[
         kwargs.get("activation_fn", "tanh")
     ]
+    if kwargs.pop("heading_frame", False):
+        kwargs.update(heading_frame_arguments(config["env"]))
     if config.get("policy", "HoverPolicy") == "MlpPolicy":
         for key in ("initial_action", "shared_log_std", "residual_history"):
             if key in kwargs:

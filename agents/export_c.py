@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.export_policy import COMMANDS, ExportedPolicy
+from agents.heading_frame import DEGENERATE_NORM, HeadingBlocks
 from agents.policies import LAYOUT_NAMES
 from quadcopter_env import crazyflie_firmware as fw
 from quadcopter_env.layout import ACTION_SIZE, action_history_slice
@@ -55,8 +56,8 @@ def c_header(policy: ExportedPolicy) -> str:
     """The policy as one C99 header (see the module docstring)."""
     n_obs, n_act = policy.obs_size, policy.action_size
     widths = policy.widths
-    scratch = max(n_obs, *widths)
-    arch = " -> ".join(str(n) for n in (n_obs, *widths))
+    scratch = max(policy.input_size, *widths)
+    arch = " -> ".join(str(n) for n in (policy.input_size, *widths))
     norm = policy.obs_mean is not None
     activation = _C_ACTIVATION[policy.activation].format(alpha=_c_float(policy.elu_alpha))
     command_arg = C_ARGUMENTS[policy.actuator]
@@ -67,6 +68,12 @@ def c_header(policy: ExportedPolicy) -> str:
         if policy.residual_history
         else ""
     )
+    heading_doc = (
+        "\n * Heading frame: the network reads the frame-N blocks turned to the vehicle's heading, and cos psi,"
+        "\n * sin psi after the observation (agents/heading_frame.py), computed here from the observation."
+        if policy.heading is not None
+        else ""
+    )
     command = policy.command
     parts = [
         f"""/* policy.h: the hover policy of {Path(policy.source).name}
@@ -75,9 +82,9 @@ def c_header(policy: ExportedPolicy) -> str:
 {_interface_doc(policy)}
  *
  * Network: {arch}, {policy.activation.lower()} after each hidden layer.
- * Observation normalisation: {"the training statistics, in the header" if norm else "none"}.{residual_doc}
+ * Observation normalisation: {"the training statistics, in the header" if norm else "none"}.{residual_doc}{heading_doc}
  * Trained at {policy.control_hz:g} Hz. C99; no allocation ({scratch} floats of scratch on the stack); from libm only
- * tanhf and expf. Every function is static inline, so the header can be included where it is used.
+ * tanhf, expf and sqrtf. Every function is static inline, so the header can be included where it is used.
  */
 #ifndef QUAD_POLICY_H
 #define QUAD_POLICY_H
@@ -155,7 +162,9 @@ static inline void quad_policy_action(const float obs[QUAD_POLICY_OBS_SIZE], flo
         )
     else:
         parts.append("        a[i] = obs[i];\n    }")
-    n_in, src, dst = n_obs, "a", "b"
+    if policy.heading is not None:
+        parts.append(_c_heading_frame(policy.heading, n_obs))
+    n_in, src, dst = policy.input_size, "a", "b"
     for k, n_out in enumerate(widths):
         parts.append(
             f"    quad_policy_dense(&quad_policy_w{k}[0][0], quad_policy_b{k}, {n_in}, {n_out}, {src}, {dst});"
@@ -186,6 +195,32 @@ static inline void quad_policy_step(const float obs[QUAD_POLICY_OBS_SIZE], float
 """
     )
     return "\n".join(parts)
+
+
+def _c_heading_frame(heading: HeadingBlocks, n_obs: int) -> str:
+    """C statements turning ``a`` (the observation) to the heading frame, ``cos psi, sin psi`` after it, as
+    :func:`agents.heading_frame.to_heading_frame` does."""
+    r = heading.rotation
+    pairs = heading.pairs()
+    turns = "\n".join(
+        f"        a[{i}] = c * obs[{i}] + s * obs[{j}];\n        a[{j}] = -s * obs[{i}] + c * obs[{j}];"
+        for i, j in pairs
+    )
+    return f"""    {{ /* the heading frame: psi, the twist of R_NC about n_z (0 upside down) */
+        float c = obs[{r}] + obs[{r + 4}];
+        float s = obs[{r + 3}] - obs[{r + 1}];
+        float norm = sqrtf(c * c + s * s);
+        if (norm < {_c_float(DEGENERATE_NORM)}) {{
+            c = 1.0f;
+            s = 0.0f;
+        }} else {{
+            c = c / norm;
+            s = s / norm;
+        }}
+{turns}
+        a[{n_obs}] = c;
+        a[{n_obs + 1}] = s;
+    }}"""
 
 
 #: The C argument of each actuator's command (today's ``omega_rad_s`` for motor speeds).

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.heading_frame import HEADING_SIZE, HeadingBlocks, heading_extractor_class
 from agents.policies import Controller
 from quadcopter_env import crazyflie_firmware as fw
 from quadcopter_env.params import MOTOR_ORDER
@@ -140,6 +141,13 @@ class ExportedPolicy:
     layout: str = "plus"
     #: the run's actuator (its env's ``action`` keyword): the :data:`COMMANDS` entry the exports compute
     actuator: str = "motor_speeds"
+    #: the observation's blocks the first layer reads in the heading frame (:mod:`agents.heading_frame`), or None
+    heading: HeadingBlocks | None = None
+
+    @property
+    def input_size(self) -> int:
+        """Entries the first layer reads: the observation, and ``cos psi, sin psi`` in the heading frame."""
+        return self.obs_size + (HEADING_SIZE if self.heading is not None else 0)
 
     @property
     def motors(self) -> tuple[str, ...]:
@@ -254,7 +262,16 @@ def load_policy(run_dir: str | Path) -> ExportedPolicy:
         residual_history=int(getattr(model.policy, "residual_history", 0)),
         layout=str(settings.params.layout),
         actuator=settings.actuator,
+        heading=_heading_blocks(model.policy),
     )
+
+
+def _heading_blocks(policy: Any) -> HeadingBlocks | None:
+    """The heading frame's blocks of a policy whose features extractor is :class:`HeadingFrameExtractor`."""
+    extractor = policy.pi_features_extractor
+    if isinstance(extractor, heading_extractor_class()):
+        return HeadingBlocks(extractor.rotation, tuple(extractor.vectors))
+    return None
 
 
 def _first_line(err: BaseException) -> str:
@@ -281,7 +298,7 @@ def _actor_layers(policy: Any, run_dir: Path) -> tuple[tuple[np.ndarray, ...], t
         raise unsupported(f"its action space is {policy.action_space}, not a 1-D Box")
     if not isinstance(policy.action_dist, DiagGaussianDistribution) or policy.squash_output:
         raise unsupported(f"its action distribution is {type(policy.action_dist).__name__} (squashed or not Gaussian)")
-    if not isinstance(policy.pi_features_extractor, FlattenExtractor):
+    if not isinstance(policy.pi_features_extractor, (FlattenExtractor, heading_extractor_class())):
         raise unsupported(f"its features extractor is {type(policy.pi_features_extractor).__name__}")
     modules = [*policy.mlp_extractor.policy_net, policy.action_net]
     weights, biases, activations = [], [], set()

@@ -21,6 +21,7 @@ from agents.evaluate import (
     VALIDATION_SEED,
     HoverCriterion,
 )
+from agents.mixed_starts import check_mixed_starts, make_training_vec_env, part_env_kwargs
 from agents.policies import Controller
 from quadcopter_env.env import EnvSettings
 from quadcopter_env.sb3 import make_sb3_vec_env
@@ -52,6 +53,7 @@ def check_seed(seed: int, n_envs: int, eval_episodes: int) -> None:
 def check_config(config: Mapping[str, Any]) -> None:
     """Fail before training on what only shows at run time: the env keywords, seeds and stop threshold."""
     EnvSettings.from_kwargs(**config["env"])
+    check_mixed_starts(config)
     check_seed(int(config.get("seed", 0)), config["n_envs"], config.get("eval_episodes", 100))
     stop_successes(config)
 
@@ -76,7 +78,7 @@ def make_training_env(config: Mapping[str, Any], seed: int) -> Any:
     """The SB3 VecEnv PPO trains on: the native vector env, a monitor, and ``VecNormalize``. Its kernels are
     compiled (or loaded) here, before the training clock starts (:func:`compile_step`)."""
     compile_step(config)
-    venv = VecMonitor(make_sb3_vec_env(config["n_envs"], seed=seed, **config["env"]))
+    venv = VecMonitor(make_training_vec_env(config, seed))
     normalize = {"norm_obs": False, "norm_reward": False, **config.get("normalize", {})}
     return VecNormalize(venv, gamma=config.get("gamma", 0.99), **normalize)
 
@@ -85,10 +87,11 @@ def compile_step(config: Mapping[str, Any]) -> None:
     """Compile the training env's kernels (or load them from the cache) on a throwaway env of the same size and
     keywords, reset and stepped once: a first run of a new env composition then spends its compile time here,
     not in the training clock, and the env PPO trains on is untouched."""
-    env = make_sb3_vec_env(config["n_envs"], seed=0, **config["env"])
-    env.reset()
-    env.step(np.zeros((config["n_envs"], *env.action_space.shape), dtype=np.float32))
-    env.close()
+    for kwargs in part_env_kwargs(config):
+        env = make_sb3_vec_env(config["n_envs"], seed=0, **kwargs)
+        env.reset()
+        env.step(np.zeros((config["n_envs"], *env.action_space.shape), dtype=np.float32))
+        env.close()
 
 
 def build_model(config: Mapping[str, Any], venv: Any, seed: int) -> Any:

@@ -240,6 +240,38 @@ def test_a_residual_history_policy_exports_as_predict_acts(tmp_path):
     np.testing.assert_allclose(action, expected, rtol=0, atol=1e-5)
 
 
+def test_a_heading_frame_policy_exports_as_predict_acts(tmp_path):
+    """The exports turn the observation to the vehicle's heading before the first layer, as the policy's features
+    extractor does, at every yaw (thrown starts: any heading, up to 90 degrees of tilt)."""
+    torch.set_num_threads(1)
+    config = apply_overrides(
+        load_config(CONFIG_DIR / "ppo_hover_cf2x_ctbr.yaml"),
+        [*ACTUATOR_TINY, "policy_kwargs.heading_frame=true", "env.max_tilt_rad=3.14159"],
+    )
+    run = train(config, output_dir=tmp_path, run_name="heading").run_dir
+    policy = load_policy(run)
+    assert policy.heading is not None and policy.input_size == policy.obs_size + 2
+    controller, env_kwargs = load_controller(run)
+    thrown = {**env_kwargs, "start_euler_rad": [1.5, 1.5, 3.14159], "start_body_rate_rad_s": 4.0}
+    recorded = record_observations(controller, thrown, episodes=20, steps=50, seed=7)
+    expected = reference_actions(policy, recorded)
+    with torch.no_grad():  # the same layers on the observation as it is would act otherwise
+        sb3 = policy.model.policy
+        as_observed = torch.as_tensor(np.c_[recorded, np.ones((1000, 2), np.float32)])
+        unturned = sb3.action_net(sb3.mlp_extractor.policy_net(as_observed))
+        unturned = np.clip(unturned.numpy() + sb3.history_mean(torch.as_tensor(recorded)).numpy(), -1, 1)
+    assert np.max(np.abs(unturned - expected)) > 1e-3
+    header = tmp_path / "c" / "policy.h"
+    main([str(run), "--format", "c", "--output", str(header.parent), "--no-check"])
+    np.testing.assert_allclose(CPolicyController(header)(recorded), expected, rtol=0, atol=1e-5)
+    obj = compile_object(header, header.parent, "void fly(const float *obs, float *s) { quad_policy_step(obs, s); }")
+    undefined = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True, check=True).stdout.split()
+    assert {s for s in undefined if s != "U"} == {"tanhf", "sqrtf"}
+    main([str(run), "--format", "onnx", "--output", str(tmp_path / "onnx"), "--no-check"])
+    action, _ = OnnxPolicyController(tmp_path / "onnx" / "policy.onnx").outputs(recorded)
+    np.testing.assert_allclose(action, expected, rtol=0, atol=1e-5)
+
+
 # ----------------------------------------------------------------------------------------------------
 # The command of the pwm and ctbr actuators
 
