@@ -18,6 +18,11 @@ LQR baseline and the open-loop
 printed. PPO collects whole rollouts of ``n_envs x n_steps`` env steps before each update, so it trains the
 budget rounded up to a whole number of rollouts (the start line and the progress bar count those steps).
 
+Two config options change what PPO trains on and reads: ``mixed_starts`` moves a share of the training
+vehicles to other env keywords, such as the ``thrown`` suite's starts, while the run's own env (its evaluations,
+its ``nominal`` suite) stays ``env`` (:mod:`agents.mixed_starts`); ``policy_kwargs.heading_frame`` has the policy
+read its observation turned to the vehicle's heading, one problem for every yaw (:mod:`agents.heading_frame`).
+
 Ctrl-C and SIGTERM save the latest model and mark the run ``interrupted`` (a second signal waits for the
 save); ``--resume`` continues from it, with the next block of env seeds (so a resumed run is reproducible,
 but not bit-for-bit the run it would have been uninterrupted). A signal before the run folder is made (while

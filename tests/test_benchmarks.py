@@ -96,3 +96,19 @@ def test_the_side_by_side_run_names_its_configs_and_gives_one_ratio_per_later_co
         assert list(run["suite_successes"]) == ["nominal"] and 0 <= run["suite_successes"]["nominal"] <= 100
     (ratio,) = output["ratios_to_first"]
     assert ratio["config"] == configs[1] and ratio["against"] == configs[0]
+
+
+def test_the_thrown_starts_report_is_the_union_of_the_controllers_and_the_suites_true_starts(capsys):
+    from benchmarks.thrown_starts import main as thrown_starts_main
+
+    report = thrown_starts_main(["lqr_lag", "geometric", "--episodes", "20"])
+    assert json.loads(capsys.readouterr().out) == report
+    first, second = report["controllers"]
+    assert first["recovered_by_some_so_far"] == first["successes"]
+    assert max(first["successes"], second["successes"]) <= second["recovered_by_some_so_far"] <= 20
+    assert len(report["recovered_by_none"]) == 20 - second["recovered_by_some_so_far"]
+    assert len(report["failed_by_first"]) == 20 - first["successes"] > 0
+    none = {row["episode"] for row in report["recovered_by_none"]}
+    assert none <= {row["episode"] for row in report["failed_by_first"]}
+    for row in report["failed_by_first"]:  # the thrown suite's starts: 1.5 +- 0.5 m, tilt up to 90 degrees
+        assert 1.0 <= row["height_m"] <= 2.0 and 0 <= row["tilt_deg"] <= 90.0 and row["ended"]
