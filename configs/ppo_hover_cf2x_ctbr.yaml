@@ -1,10 +1,10 @@
 # The fast cf2x recipe (configs/ppo_hover_cf2x_fast.yaml) flying collective thrust + body rates (action="ctbr"):
 # the firmware's rate PID closes the inner loop, as on a Crazyflie sent cflib setpoints (docs/export.md). Half its
 # learning rate, clip range 0.2 and a budget of 1,048,576 env steps, trained whole (no --stop-at-criterion).
-# Measured on the shared 2-core AMD EPYC (one torch thread, two trainings at once, load average 2), seeds N = 0, 1, 2:
+# Measured on the 2-core AMD EPYC (one torch thread, one training at a time), seeds N = 0, 1, 2, one after another:
 #   python -m agents.train --config configs/ppo_hover_cf2x_ctbr.yaml --seed N
-# criterion first met after 491,520, 589,824, 425,984 env steps and 26.5, 42.0, 26.2 s of training (median 26.5 s);
-# the whole budget took 60.0, 68.9, 60.1 s; its final table 99, 98, 99/100 (fresh seeds, the run's randomised env).
+# criterion first met after 491,520, 589,824, 425,984 env steps and 20.9, 32.5, 16.7 s of training (median 20.9 s);
+# the whole budget took 49.8, 52.0, 45.9 s; its final table 99, 98, 99/100 (fresh seeds, the run's randomised env).
 #   python -m agents.evaluate runs/<s0> runs/<s1> runs/<s2> --suite all     (100 held-out episodes each)
 # nominal cf2x 100, 99, 100/100 and robust 100, 97, 100/100 (steady error 14-21 mm mean), thrown 28, 26, 29/100.
 env_id: Quadcopter-v0
