@@ -119,6 +119,7 @@ CONTROLLER_KEYWORDS: tuple[str, ...] = (
     "observation",
     "action_history",
     "position_error_integral",
+    "position_error_integral_radius_m",
     "observation_delay_steps",
     "imu",
     "control_hz",
@@ -228,6 +229,7 @@ def suite_env_kwargs(
         "observation": "euler",
         "action_history": 0,
         "position_error_integral": None,
+        "position_error_integral_radius_m": None,
         "observation_delay_steps": 0,
     }
     for key, value in suite.env.items():

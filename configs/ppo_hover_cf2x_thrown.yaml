@@ -1,19 +1,23 @@
 # The ctbr recipe (configs/ppo_hover_cf2x_ctbr.yaml) taught to recover from a throw: three quarters of its training
-# vehicles start as the thrown suite does (mixed_starts: tilt up to 90 deg, any yaw, 4 rad/s, 1 m/s), and its policy
-# reads the observation turned to the vehicle's own heading (policy_kwargs.heading_frame); a budget of 3,670,016
-# env steps, trained whole. Its own env (evaluations, nominal suite) keeps the hover starts.
-# Measured on the shared 2-core AMD EPYC (one torch thread, two trainings at once, load average 2), seeds N = 0, 1, 2:
+# vehicles start as the thrown suite does (mixed_starts: tilt up to 90 deg, any yaw, 4 rad/s, 1 m/s), its policy
+# reads the observation turned to the vehicle's own heading (policy_kwargs.heading_frame), and its position error
+# integral adds the error only within 0.25 m of the target (env.position_error_integral_radius_m), so that a
+# recovery does not wind it up; a budget of 7,340,032 env steps, trained whole. Its own env (evaluations, nominal
+# suite) keeps the hover starts.
+# Measured on the shared 2-core AMD EPYC (one torch thread; seeds 0 and 2 at once, then seed 1 beside their
+# evaluations), N = 0, 1, 2:
 #   python -m agents.train --config configs/ppo_hover_cf2x_thrown.yaml --seed N
-# the whole budget took 268.4, 282.8, 219.1 s of training; its final table 99, 96, 97/100 (fresh seeds, the run's
+# the whole budget took 81.6, 114.0, 81.6 s of training; its final table 99, 99, 99/100 (fresh seeds, the run's
 # randomised env, hover starts).
 #   python -m agents.evaluate runs/<run> lqr_lag --suite all     (100 held-out episodes each)
-# nominal cf2x 100, 100, 100/100; robust 98, 95, 98/100; thrown 97, 88, 99/100 (lqr_lag: 100, 99, 15/100).
+# nominal cf2x 100, 100, 100/100; robust 100, 100, 100/100; thrown 99, 98, 98/100 (lqr_lag: 100, 99, 15/100).
 env_id: Quadcopter-v0
 env:
   model: cf2x
   observation: rotation_matrix   # 18 values; no gimbal lock
   action_history: 8              # last 8 actions: the lagging motor commands it cannot see, and its integrator
   position_error_integral: 0.5   # sum of the observed position error x dt (m s, each axis clipped to 0.5)
+  position_error_integral_radius_m: 0.25   # ... added only within 0.25 m of the target: a throw does not wind it up
   randomize:                     # the cf2x recipe's ranges: a new vehicle every episode
     mass: [0.027, 0.031]
     k_force: [2.6311e-8, 3.1322e-8]
@@ -26,7 +30,7 @@ env:
   action: ctbr                   # thrust + body rates through the firmware's rate PID (500 Hz), mixer and motor lag
 seed: 0
 n_envs: 256
-n_timesteps: 3670016            # the whole budget (14 evaluations of 262,144 env steps)
+n_timesteps: 7340032            # the whole budget (28 evaluations of 262,144 env steps)
 policy: HoverPolicy
 policy_kwargs:
   net_arch: {pi: [64, 64], vf: [64, 64]}

@@ -288,6 +288,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | action_history          | 0                    | the last K actions appended to the observation, oldest first |
     | position_error_integral | None                 | None, or b > 0 (m s): the observed position error's   |
     |                         |                      | integral appended, each axis clipped to +-b           |
+    | position_error_integral | None                 | None, or r > 0 (m): the integral adds the error only  |
+    | _radius_m               |                      | while the observed error is within r (no windup far away) |
     | observation_noise       | None                 | None, ``"l2f"`` or a mapping of Gaussian sigmas per component |
     | observation_delay_steps | 0                    | the policy sees the measurement of k control steps ago |
     | randomize               | None                 | None, ``"cf2x"``, mapping name -> (low, high) |
@@ -334,6 +336,9 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
       body rates through the firmware's 500 Hz rate PIDs and X mixer). The hover action, the effort penalty's
       reference and the action history's start, is now one value per action entry; the default trajectories
       are bit for bit unchanged.
+    - v0, later: the realism option ``position_error_integral_radius_m`` (conditional integration: the
+      position error integral holds while the observed error is farther than r from the target), off by
+      default: the default trajectories and every existing option's observations are bit for bit unchanged.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 100}

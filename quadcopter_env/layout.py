@@ -168,6 +168,7 @@ OPTIONS = Layout(
         ("randomize", 1),  # 1 with randomisation
         ("randomize_ranges", 2 * len(RANDOMIZABLE)),  # (low, high) pairs in RANDOMIZABLE order; NaN: not drawn
         ("integral_bound_m_s", 1),  # the position error integral's clip; 0: off
+        ("integral_radius_m", 1),  # it adds the error only within this distance of the target; inf: always
         ("control_dt_s", 1),  # the control period the integral multiplies
     ),
 )  # fmt: skip
@@ -183,6 +184,7 @@ O_ACCEL_LSB, O_GYRO_LSB = OPTIONS.offset("accel_lsb_per_g"), OPTIONS.offset("gyr
 O_ACCEL_SIGMA, O_GYRO_SIGMA = OPTIONS.offset("accel_sigma_g"), OPTIONS.offset("gyro_sigma_dps")
 O_RANDOMIZE, O_RANGES = OPTIONS.offset("randomize"), OPTIONS.offset("randomize_ranges")
 O_INTEGRAL_BOUND, O_CONTROL_DT = OPTIONS.offset("integral_bound_m_s"), OPTIONS.offset("control_dt_s")
+O_INTEGRAL_RADIUS = OPTIONS.offset("integral_radius_m")
 OPTIONS_SIZE = OPTIONS.size
 
 # ----------------------------------------------------------------------------------------------------

@@ -18,6 +18,9 @@ keyword                       meaning
 ``position_error_integral``   None, or a bound b > 0 (m s): the integral of the observed position error
                               (``sum e dt`` over the episode, each axis clipped to ``+-b``, 0 at the
                               start) appended after the measurement, before the action history
+``position_error_integral_    None, or r > 0 (m): the integral adds the error only while the observed
+radius_m``                    position error is within r of the target (conditional integration: no
+                              windup while far away, as after a throw); None: always
 ``observation_noise``         None, ``"l2f"`` or a mapping of :class:`ObservationNoise` fields
 ``observation_delay_steps``   k >= 0: the policy sees the measurement of k control steps ago
 ``randomize``                 None, ``"cf2x"`` or a mapping of parameter name to ``(low, high)``
@@ -70,6 +73,22 @@ def _number(value: Any, name: str, what: str, lower: float = 0.0, strict: bool =
         bound = ">" if strict else ">="
         raise ValueError(f"{name} must be a finite number {bound} {lower:g} ({what}), got {value!r}")
     return value
+
+
+def _integral_radius(radius: Any, bound: Any) -> float | None:
+    if radius is None:
+        return None
+    if bound is None:
+        raise ValueError(
+            "position_error_integral_radius_m needs position_error_integral (the integral it conditions): "
+            f"give position_error_integral=b, or leave the radius None (got {radius!r})"
+        )
+    return _number(
+        radius,
+        "position_error_integral_radius_m",
+        "the distance to the target within which the integral adds the error, m; None: always",
+        strict=True,
+    )
 
 
 def _count(value: Any, name: str, what: str) -> int:
@@ -204,6 +223,7 @@ KEYWORDS: tuple[str, ...] = (
     "observation",
     "action_history",
     "position_error_integral",
+    "position_error_integral_radius_m",
     "observation_noise",
     "observation_delay_steps",
     "randomize",
@@ -219,6 +239,7 @@ class RealismSettings:
     observation: str = "euler"
     action_history: int = 0
     position_error_integral: float | None = None
+    position_error_integral_radius_m: float | None = None
     observation_noise: ObservationNoise | None = None
     observation_delay_steps: int = 0
     randomize: dict[str, tuple[float, float]] | None = None
@@ -231,6 +252,7 @@ class RealismSettings:
         observation: Any = "euler",
         action_history: Any = 0,
         position_error_integral: Any = None,
+        position_error_integral_radius_m: Any = None,
         observation_noise: Any = None,
         observation_delay_steps: Any = 0,
         randomize: Any = None,
@@ -253,6 +275,9 @@ class RealismSettings:
                 "position_error_integral",
                 "the clip bound of each axis of the observed position error integral, m s; None: off",
                 strict=True,
+            ),
+            position_error_integral_radius_m=_integral_radius(
+                position_error_integral_radius_m, position_error_integral
             ),
             observation_noise=_fields_from(ObservationNoise, observation_noise, "observation_noise", NOISE_PROFILES),
             observation_delay_steps=_count(observation_delay_steps, "observation_delay_steps", "control steps"),
@@ -325,6 +350,9 @@ class RealismSettings:
             "gyro_sigma_dps": float(np.max(gyro_sigma_dps)),
             "randomize_ranges": np.nan,  # NaN: not drawn
             "integral_bound_m_s": 0.0 if self.position_error_integral is None else self.position_error_integral,
+            "integral_radius_m": (
+                math.inf if self.position_error_integral_radius_m is None else self.position_error_integral_radius_m
+            ),
             "control_dt_s": dt,
         }
         d = self.disturbance

@@ -25,6 +25,7 @@ from quadcopter_env.layout import (
     O_GYRO_SIGMA,
     O_HISTORY,
     O_INTEGRAL_BOUND,
+    O_INTEGRAL_RADIUS,
     O_MEASURE_SIZE,
     O_MODE,
     O_NOISE,
@@ -182,7 +183,8 @@ def observe_delayed_s(
 @njit(cache=True, inline="always")
 def integrate_error_s(v: np.ndarray, options: np.ndarray, obs: np.ndarray, start: bool, at: int) -> None:
     """Add the observed position error times the control period to the vehicle's integral (each axis
-    clipped to the bound: anti-windup; 0 at the start) and write it at entry ``at`` of ``obs``.
+    clipped to the bound: anti-windup; 0 at the start) and write it at entry ``at`` of ``obs``. Beyond the
+    radius (the observed error's norm) the integral holds its value: conditional integration.
 
     It integrates what the policy observes (after noise and delay, as a float32 observation), as a
     vehicle's firmware would from its state estimate.
@@ -190,10 +192,19 @@ def integrate_error_s(v: np.ndarray, options: np.ndarray, obs: np.ndarray, start
     bound = options[O_INTEGRAL_BOUND]
     if bound == 0.0:
         return
-    size, dt = int(options[O_MEASURE_SIZE]), options[O_CONTROL_DT]
+    size, dt, radius = int(options[O_MEASURE_SIZE]), options[O_CONTROL_DT], options[O_INTEGRAL_RADIUS]
     error = size - POSITION_ERROR_FROM_END  # as far from the measurement's end in every mode
+    distance_sq = 0.0
     for j in range(3):
-        total = 0.0 if start else min(bound, max(-bound, v[V_INTEGRAL + j] + obs[error + j] * dt))
+        distance_sq += float(obs[error + j]) * float(obs[error + j])
+    adds = distance_sq <= radius * radius  # inf * inf = inf: always, without the option
+    for j in range(3):
+        if start:
+            total = 0.0
+        elif adds:
+            total = min(bound, max(-bound, v[V_INTEGRAL + j] + obs[error + j] * dt))
+        else:
+            total = v[V_INTEGRAL + j]
         v[V_INTEGRAL + j] = total
         obs[at + j] = total
 

@@ -134,10 +134,11 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     OpenMP). Exporting ``OMP_WAIT_POLICY=passive`` before Python starts works in every case.
 
     The realism keywords (``disturbance``, ``observation``, ``action_history``, ``position_error_integral``,
-    ``observation_noise``, ``observation_delay_steps``, ``randomize``, ``imu``) apply to every sub-env; each
-    sub-env draws its disturbance, noise and parameters from its own generator inside the step kernel, so it
-    still equals the single env seeded ``seed + i``. ``infos`` then also hold ``disturbance`` ``(N, 6)`` and
-    ``episode_params`` ``(N, C)`` (``final_info`` does not: after an autoreset they describe the new episode).
+    ``position_error_integral_radius_m``, ``observation_noise``, ``observation_delay_steps``, ``randomize``,
+    ``imu``) apply to every sub-env; each sub-env draws its disturbance, noise and parameters from its own
+    generator inside the step kernel, so it still equals the single env seeded ``seed + i``. ``infos`` then also
+    hold ``disturbance`` ``(N, 6)`` and ``episode_params`` ``(N, C)`` (``final_info`` does not: after an
+    autoreset they describe the new episode).
 
     ``reset(options=...)`` takes the single env's options (applied to every reset sub-env) and
     ``reset_mask``, a ``(N,)`` bool array choosing which sub-envs to reset.

@@ -16,6 +16,7 @@ from test_vector_env import assert_same
 
 import quadcopter_env  # noqa: F401 (registers the ids)
 from quadcopter_env import sensors
+from quadcopter_env.controllers import LagLQRController
 from quadcopter_env.dynamics import make_state, rk4_motor_step, rk4_step, state_derivative
 from quadcopter_env.env import QuadcopterEnv
 from quadcopter_env.layout import MEASUREMENTS, Layout, action_history_slice, observation_layout
@@ -309,11 +310,14 @@ def test_the_action_history_is_the_last_block_of_every_observation():
     np.testing.assert_array_equal(obs[action_history_slice(obs.shape[0], 2)], np.full(8, h))
 
 
-def _integral_reference(observed_errors: np.ndarray, dt: float, bound: float) -> np.ndarray:
-    """The clipped running sum of ``observed_errors`` (T, 3) x dt, 0 at the first observation."""
+def _integral_reference(observed_errors: np.ndarray, dt: float, bound: float, radius: float = math.inf) -> np.ndarray:
+    """The clipped running sum of ``observed_errors`` (T, 3) x dt, 0 at the first observation; an error
+    farther than ``radius`` from the target adds nothing."""
     total, out = np.zeros(3), [np.zeros(3)]
     for e in observed_errors[1:]:
-        total = np.clip(total + e.astype(np.float64) * dt, -bound, bound)
+        e = e.astype(np.float64)
+        if e[0] * e[0] + e[1] * e[1] + e[2] * e[2] <= radius * radius:
+            total = np.clip(total + e * dt, -bound, bound)
         out.append(total)
     return np.array(out)
 
@@ -341,6 +345,33 @@ def test_position_error_integral_is_the_clipped_sum_of_the_observed_errors(obser
         np.testing.assert_array_equal(seen[:, size : size + 3], integral.astype(np.float32))
         assert np.all(integral[0] == 0.0) and np.any(np.abs(integral) == bound)  # starts at 0, reaches the clip
         np.testing.assert_array_equal(seen[-1, size + 3 :], np.concatenate(actions[-K:]))  # history after it
+
+
+@pytest.mark.parametrize("observation", ["euler", "rotation_matrix"])
+def test_the_integral_radius_holds_the_integral_while_the_observed_error_is_beyond_it(observation):
+    bound, radius = 0.5, 0.3
+    kwargs = {**EACH["integral"], "position_error_integral": bound, "observation": observation}
+    env = QuadcopterEnv(
+        **kwargs, model="cf2x", position_error_integral_radius_m=radius, episode_seconds=2.0, start_position_m=0.4
+    )
+    size = {"euler": 12, "rotation_matrix": 18}[observation]
+    lqr = LagLQRController(CF2X, dt=env.settings.dt, observation=observation, action_history=2)
+    inside = beyond = 0
+    for seed in range(6):
+        obs, _ = env.reset(seed=seed)
+        seen, done = [obs], False
+        lqr.reset(1)
+        while not done:
+            obs, _, terminated, truncated, _ = env.step(lqr(obs))
+            seen.append(obs)
+            done = terminated or truncated
+        seen = np.array(seen)
+        errors = seen[:, size - 6 : size - 3]
+        integral = _integral_reference(errors, env.settings.dt, bound, radius)
+        np.testing.assert_array_equal(seen[:, size : size + 3], integral.astype(np.float32))
+        far = np.linalg.norm(errors[1:].astype(np.float64), axis=1) > radius
+        beyond, inside = beyond + far.sum(), inside + (~far).sum()
+    assert beyond > 20 and inside > 20  # both branches flown: it starts beyond the radius and settles within it
 
 
 def test_position_error_integral_restarts_at_every_autoreset():
@@ -586,6 +617,11 @@ def test_pickled_envs_continue_the_same_trajectory():
         ({"position_error_integral": 0.0}, r"position_error_integral must be a finite number > 0"),
         ({"position_error_integral": "0.5"}, r"position_error_integral must be a finite number > 0"),
         ({"position_error_integral": True}, r"position_error_integral must be a finite number > 0"),
+        ({"position_error_integral_radius_m": 0.2}, r"position_error_integral_radius_m needs position_error_integral"),
+        (
+            {"position_error_integral": 0.5, "position_error_integral_radius_m": 0.0},
+            r"position_error_integral_radius_m must be a finite number > 0",
+        ),
     ],
 )
 def test_bad_option_values_are_rejected_at_construction(kwargs, match):

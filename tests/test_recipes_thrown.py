@@ -29,7 +29,7 @@ def thrown_recipe_summary(tmp_path_factory):
 def test_the_thrown_recipe_recovers_from_a_throw_and_still_hovers_the_robust_and_nominal_suites(
     thrown_recipe_summary,
 ):
-    """One policy for every hover suite. Measured on the AMD EPYC (seed 0): thrown 97/100, robust 98/100, nominal
+    """One policy for every hover suite. Measured on the AMD EPYC (seed 0): thrown 99/100, robust 100/100, nominal
     100/100; the bound, 90, leaves room for other CPUs' floating point."""
     summary = thrown_recipe_summary
     assert summary.status == "finished", summary.evaluations[-3:]

@@ -90,6 +90,16 @@ def test_the_lqrs_read_past_the_position_error_integral():
         euler_layout(i_obs[:-1], "rotation_matrix", 2)
 
 
+def test_every_hover_suite_flies_the_runs_integral_radius():
+    """The radius decides what the policy observes: a suite keeps the run's, as it keeps the integral's bound."""
+    own = {"model": "cf2x", "observation": "rotation_matrix", "position_error_integral": 0.5, "randomize": "cf2x"}
+    for suite in (s for s in SUITES.values() if s.task == "hover"):
+        assert "position_error_integral_radius_m" not in suite_env_kwargs(suite, own)
+        kwargs = suite_env_kwargs(suite, {**own, "position_error_integral_radius_m": 0.25})
+        assert kwargs["position_error_integral_radius_m"] == 0.25, suite.name
+        gym.make("Quadcopter-v0", **kwargs)
+
+
 def test_lag_lqr_predicts_the_motor_speeds_the_env_applies():
     env = gym.make("Quadcopter-v0", model="cf2x")
     lqr = LagLQRController(CF2X)
