@@ -402,7 +402,8 @@ def test_position_error_integral_restarts_at_every_autoreset():
         assert starts >= 2 * n
 
 
-def test_parallel_kernel_equals_the_serial_one_with_the_position_error_integral(monkeypatch):
+@pytest.mark.parametrize("radius", [None, 0.4])
+def test_parallel_kernel_equals_the_serial_one_with_the_position_error_integral(monkeypatch, radius):
     import numba
 
     from quadcopter_env import vector_env
@@ -411,7 +412,7 @@ def test_parallel_kernel_equals_the_serial_one_with_the_position_error_integral(
         pytest.skip("Numba has one thread here: parallel=True always steps with the serial kernel")
     n = 64
     monkeypatch.setattr(vector_env, "PARALLEL_MIN_VEHICLES_PER_THREAD", 8)  # let 64 vehicles take the threads
-    kwargs = {**EACH["integral"], "episode_seconds": 0.25}
+    kwargs = {**EACH["integral"], "episode_seconds": 0.25, "position_error_integral_radius_m": radius}
     serial = QuadcopterVectorEnv(n, **kwargs)
     threaded = QuadcopterVectorEnv(n, parallel=True, **kwargs)
     threaded._kernels = vector_env.FasterKernel(candidates=(1,))
