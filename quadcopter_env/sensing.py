@@ -194,10 +194,12 @@ def integrate_error_s(v: np.ndarray, options: np.ndarray, obs: np.ndarray, start
         return
     size, dt, radius = int(options[O_MEASURE_SIZE]), options[O_CONTROL_DT], options[O_INTEGRAL_RADIUS]
     error = size - POSITION_ERROR_FROM_END  # as far from the measurement's end in every mode
-    distance_sq = 0.0
-    for j in range(3):
-        distance_sq += float(obs[error + j]) * float(obs[error + j])
-    adds = distance_sq <= radius * radius  # inf * inf = inf: always, without the option
+    adds = True
+    if radius != math.inf:  # without the option (inf) the distance decides nothing
+        distance_sq = 0.0
+        for j in range(3):
+            distance_sq += float(obs[error + j]) * float(obs[error + j])
+        adds = distance_sq <= radius * radius
     for j in range(3):
         if start:
             total = 0.0
