@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 from quadcopter_env.layout import ACTION_SIZE, action_history_slice
-from quadcopter_env.params import CONFIG_DIR, read_yaml_mapping
+from quadcopter_env.physics.params import CONFIG_DIR, read_yaml_mapping
 
 #: The shipped training config: what ``python -m agents.train`` uses by default.
 DEFAULT_CONFIG = CONFIG_DIR / "ppo_hover.yaml"
@@ -431,7 +431,7 @@ def _define_hover_policy() -> type:
 def heading_frame_arguments(env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
     """SB3's features-extractor arguments of ``policy_kwargs.heading_frame`` for the env's observation layout."""
     from agents.heading_frame import HeadingBlocks, heading_extractor_class
-    from quadcopter_env.env import EnvSettings
+    from quadcopter_env.envs.env import EnvSettings
 
     blocks = HeadingBlocks.of(EnvSettings.from_kwargs(**env_kwargs).observation_layout)
     return {"features_extractor_class": heading_extractor_class(), "features_extractor_kwargs": blocks.as_kwargs()}

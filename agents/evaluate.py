@@ -16,7 +16,7 @@ seeded start distribution, the deterministic policy. An episode succeeds if it i
 its last 5 s, the distance to the target stays under 0.10 m with a mean under 0.05 m and the tilt stays under
 10 degrees. A controller passes with at least 95 successes of 100 episodes.
 
-**The tracking criterion** (:class:`TrackingCriterion`, the ``track`` suites; :mod:`quadcopter_env.track`). An
+**The tracking criterion** (:class:`TrackingCriterion`, the ``track`` suites; :mod:`quadcopter_env.tasks.track`). An
 episode succeeds if it is not terminated and the RMS distance ``|p_N - p*|`` to the moving reference (the task
 state's ``reference_N`` after each step) over its last 5 s is under 0.1 m; 95 of 100 episodes must succeed.
 
@@ -64,7 +64,7 @@ evaluation. The other sections are kept, ``evaluation`` (the final evaluation of
 Episodes are seeded ``seed, seed + 1, ...``. The suites' seed ranges (:data:`MAX_SUITE_EPISODES` each) are
 never used by training: training envs are seeded from the training seed (small numbers; ``agents.train``
 refuses an overlap) and its periodic evaluation from :data:`VALIDATION_SEED`. All episodes fly in one
-:class:`~quadcopter_env.vector_env.QuadcopterVectorEnv`, so a controller sees one batch of observations per
+:class:`~quadcopter_env.envs.vector_env.QuadcopterVectorEnv`, so a controller sees one batch of observations per
 control step.
 """
 
@@ -91,12 +91,12 @@ from agents.policies import (
     load_controller,
 )
 from agents.rollout import Flight
-from quadcopter_env import track
-from quadcopter_env.dynamics import P_N, Q_NC
-from quadcopter_env.params import MOTOR_ORDER
-from quadcopter_env.rotations import euler_from_quat, tilt_angle
-from quadcopter_env.tasks import TERMINATION_REASONS
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
+from quadcopter_env.physics.dynamics import P_N, Q_NC
+from quadcopter_env.physics.params import MOTOR_ORDER
+from quadcopter_env.physics.rotations import euler_from_quat, tilt_angle
+from quadcopter_env.tasks import track
+from quadcopter_env.tasks.hover import TERMINATION_REASONS
 
 #: First episode seed of the final evaluation (``seed, seed + 1, ...``); no training run uses this range.
 EVAL_SEED = 1_000_000
@@ -293,8 +293,8 @@ class HoverCriterion:
 @dataclasses.dataclass(frozen=True)
 class TrackingCriterion:
     """When an episode tracks its moving reference, and how many must: the tracking task's criterion
-    (:mod:`quadcopter_env.track`: :data:`~quadcopter_env.track.CRITERION_RMS_M`,
-    :data:`~quadcopter_env.track.CRITERION_WINDOW_S`, :func:`~quadcopter_env.track.tracking_rms_m`).
+    (:mod:`quadcopter_env.tasks.track`: :data:`~quadcopter_env.tasks.track.CRITERION_RMS_M`,
+    :data:`~quadcopter_env.tasks.track.CRITERION_WINDOW_S`, :func:`~quadcopter_env.tasks.track.tracking_rms_m`).
 
     ================  =======================================================================  =====  ========
     attribute         meaning                                                                  unit   default
@@ -334,7 +334,7 @@ class Rollout:
     the moving reference of the tracking task, the target of hover), ``tilt_rad`` the angle of c_z from n_z,
     ``euler_rad`` the paper's roll, pitch, yaw of the true state (in every observation mode), ``omega_rad_s``
     the applied motor speeds, ``reward`` the per-step reward. Rows after an episode's end (``steps_flown``)
-    belong to no episode and are zero. ``layout`` is the airframe's (:data:`~quadcopter_env.params.MOTOR_ORDER`
+    belong to no episode and are zero. ``layout`` is the airframe's (:data:`~quadcopter_env.physics.params.MOTOR_ORDER`
     names the motors of ``omega_rad_s``).
     """
 
@@ -509,7 +509,7 @@ def judge(
 
 def _judge_tracking(run: Rollout, name: str, seed: int, criterion: TrackingCriterion) -> TrackingEvaluation:
     """The tracking criterion on every episode of ``run``: not terminated, and the RMS distance to the
-    reference over the last ``window_s`` (:func:`quadcopter_env.track.tracking_rms_m`) under ``rms_m``."""
+    reference over the last ``window_s`` (:func:`quadcopter_env.tasks.track.tracking_rms_m`) under ``rms_m``."""
     hover = judge(run, name, seed, HoverCriterion(window_s=criterion.window_s))  # the window's figures
     survived = ~run.terminated
     control_hz = 1.0 / run.dt

@@ -16,7 +16,7 @@ import numpy as np
 from agents.export_policy import COMMANDS, ExportedPolicy
 from agents.heading_frame import DEGENERATE_NORM, HeadingBlocks
 from agents.policies import LAYOUT_NAMES
-from quadcopter_env import crazyflie_firmware as fw
+from quadcopter_env.actuators import crazyflie_firmware as fw
 from quadcopter_env.layout import ACTION_SIZE, action_history_slice
 
 #: Flags the C header is checked with (the tests and :class:`CPolicyController` compile with them).
@@ -371,7 +371,7 @@ def c_compiler() -> str | None:
 
 
 class CPolicyController:
-    """An exported C header as a :class:`~quadcopter_env.controllers.Controller`, called through ctypes.
+    """An exported C header as a :class:`~quadcopter_env.control.lqr.Controller`, called through ctypes.
 
     The header is compiled with a small shim (:data:`C_FLAGS`, ``-O2``) into a shared library in a temporary
     folder, which is deleted once the library is loaded. Observations ``(..., obs_size)`` go in as float32,

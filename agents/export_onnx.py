@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from agents.export_policy import ExportedPolicy, ExportError
-from quadcopter_env import crazyflie_firmware as fw
+from quadcopter_env.actuators import crazyflie_firmware as fw
 from quadcopter_env.layout import ACTION_SIZE, action_history_slice
 
 #: ONNX opset of the export: the one the dynamo-based exporter builds in (torch 2.13), so no conversion runs.

@@ -22,8 +22,8 @@ import numpy as np
 
 from agents.heading_frame import HEADING_SIZE, HeadingBlocks, heading_extractor_class
 from agents.policies import Controller
-from quadcopter_env import crazyflie_firmware as fw
-from quadcopter_env.params import MOTOR_ORDER
+from quadcopter_env.actuators import crazyflie_firmware as fw
+from quadcopter_env.physics.params import MOTOR_ORDER
 
 #: Activation modules the exports understand, by SB3/torch class name.
 ACTIVATIONS = ("Tanh", "ReLU", "ELU")
@@ -151,7 +151,8 @@ class ExportedPolicy:
 
     @property
     def motors(self) -> tuple[str, ...]:
-        """The motor of each action entry, in order (:data:`~quadcopter_env.params.MOTOR_ORDER` of :attr:`layout`)."""
+        """The motor of each action entry, in order (:data:`~quadcopter_env.physics.params.MOTOR_ORDER` of
+        :attr:`layout`)."""
         return MOTOR_ORDER[self.layout]
 
     @property
@@ -205,7 +206,7 @@ def check_output_dir(output_dir: str | Path) -> Path:
 def load_policy(run_dir: str | Path) -> ExportedPolicy:
     """Read a run folder's policy, normalisation and motor limits into an :class:`ExportedPolicy`."""
     from agents.policies import load_controller
-    from quadcopter_env.env import EnvSettings
+    from quadcopter_env.envs.env import EnvSettings
 
     run_dir = check_run_folder(run_dir)
     try:
@@ -379,7 +380,7 @@ def record_observations(
     Each vehicle flies its first ``steps`` control steps from the env's seeded start distribution, where the
     errors, and so the actions, are largest (an episode that ends is restarted).
     """
-    from quadcopter_env.vector_env import QuadcopterVectorEnv
+    from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 
     env = QuadcopterVectorEnv(episodes, **dict(env_kwargs))
     obs, _ = env.reset(seed=seed)

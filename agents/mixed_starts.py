@@ -28,8 +28,8 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from agents.evaluate import CONTROLLER_KEYWORDS
-from quadcopter_env.env import EnvSettings
-from quadcopter_env.sb3 import QuadcopterSB3VecEnv, make_sb3_vec_env
+from quadcopter_env.envs.env import EnvSettings
+from quadcopter_env.envs.sb3 import QuadcopterSB3VecEnv, make_sb3_vec_env
 
 KEYS = ("share", "env")
 

@@ -18,7 +18,7 @@ Baselines are named: ``lqr`` (designed with instant motors), ``lqr_lag`` (design
 ``geometric`` (SE(3) tracking with feed-forward, the motor lag led) and the paper's constant controllers
 (``balanced``, ``zero``, ...). Every controller takes a batch of observations ``(n, obs_size)`` and returns
 actions ``(n, 4)`` in [-1, 1], one per motor in the order of the model's airframe layout
-(:data:`~quadcopter_env.params.MOTOR_ORDER`).
+(:data:`~quadcopter_env.physics.params.MOTOR_ORDER`).
 
 **A run folder is code.** Loading one unpickles ``vecnormalize.pkl`` and ``model.zip`` (SB3's loader), and
 unpickling runs whatever its author put there: load only run folders you made or trust (:data:`TRUST_NOTICE`).
@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from quadcopter_env.actuators import NAME as MOTOR_SPEEDS
+from quadcopter_env.actuators.motor_speeds import NAME as MOTOR_SPEEDS
 from quadcopter_env.layout import Layout
-from quadcopter_env.params import MOTOR_ORDER, QuadParams  # MOTOR_ORDER is a fact of the airframe, read here
+from quadcopter_env.physics.params import MOTOR_ORDER, QuadParams  # MOTOR_ORDER is a fact of the airframe, read here
 
 Controller = Callable[[np.ndarray], np.ndarray]
 
@@ -55,7 +55,7 @@ def describe_layout(layout: str) -> str:
 
 def env_layout(env_kwargs: Mapping[str, Any]) -> str:
     """The airframe layout (``"plus"`` or ``"x"``) of the model that the env keywords ``env_kwargs`` build."""
-    from quadcopter_env.env import EnvSettings
+    from quadcopter_env.envs.env import EnvSettings
 
     return str(EnvSettings.from_kwargs(**dict(env_kwargs)).params.layout)
 
@@ -76,7 +76,7 @@ def check_layout(who: str, trained: str, flown: str, where: str, fix: str) -> No
 
 def read_run_config(run_dir: str | Path) -> dict[str, Any]:
     """The resolved config of a run folder (``config.yaml``); errors name the file."""
-    from quadcopter_env.params import read_yaml_mapping
+    from quadcopter_env.physics.params import read_yaml_mapping
 
     path = Path(run_dir) / "config.yaml"
     if not path.is_file():
@@ -153,7 +153,7 @@ class PPOController:
 
 def baseline_names() -> tuple[str, ...]:
     """Names accepted by :func:`load_controller` besides run folders."""
-    from quadcopter_env.controllers import CONSTANT_CONTROLLERS
+    from quadcopter_env.control.lqr import CONSTANT_CONTROLLERS
 
     return ("lqr", "lqr_lag", "geometric", *CONSTANT_CONTROLLERS)
 
@@ -168,17 +168,17 @@ def baseline_controller(
 ) -> Controller:
     """A baseline for the model ``params`` and the env's observation mode (and appended action count).
 
-    ``lqr``: :class:`~quadcopter_env.controllers.LQRController` (designed with instant motors); ``lqr_lag``:
-    :class:`~quadcopter_env.controllers.LagLQRController` (designed with the model's motor lag, integral
-    action); ``geometric``: :class:`~quadcopter_env.geometric.GeometricController` (SE(3) tracking with
+    ``lqr``: :class:`~quadcopter_env.control.lqr.LQRController` (designed with instant motors); ``lqr_lag``:
+    :class:`~quadcopter_env.control.lqr.LagLQRController` (designed with the model's motor lag, integral
+    action); ``geometric``: :class:`~quadcopter_env.control.geometric.GeometricController` (SE(3) tracking with
     feed-forward and the motor lag led), reading the env's observation ``layout`` (default: the default env's)
     at the control period ``dt`` (s); or a constant controller of the paper.
     On a task's observation (``layout`` with the task's blocks, such as the tracking task's velocity error) the
     LQRs read the hover observation's blocks by name (:class:`HoverObservationView`): they regulate to the
     reference position as it moves, without its velocity.
     """
-    from quadcopter_env.controllers import CONSTANT_CONTROLLERS, LagLQRController, LQRController, constant_action
-    from quadcopter_env.geometric import GeometricController
+    from quadcopter_env.control.geometric import GeometricController
+    from quadcopter_env.control.lqr import CONSTANT_CONTROLLERS, LagLQRController, LQRController, constant_action
 
     if name == "geometric":
         return GeometricController(params, dt, observation=layout)
@@ -229,7 +229,7 @@ def load_controller(source: str | Path, env_kwargs: dict[str, Any] | None = None
     among them of another airframe layout than the run's is refused (:func:`check_layout`). For a baseline they
     are ``env_kwargs`` (default: the env's defaults), and the baseline is derived for that env's model.
     """
-    from quadcopter_env.env import EnvSettings
+    from quadcopter_env.envs.env import EnvSettings
 
     path = Path(source)
     if path.is_dir():

@@ -11,7 +11,7 @@ seeds ``seed, seed+1, ...``; ``--sequential`` puts them one after another on one
 the viewer on the written file when a display exists; otherwise the command prints one that opens it
 (:func:`viewer_command`: this interpreter's ``-m rerun``, which works without the virtual environment on the
 ``PATH``). Any task replays: a run folder trained on ``task=track`` (or ``--set task=track``) records the
-moving reference, its path and the distance to it (:mod:`quadcopter_env.replay`).
+moving reference, its path and the distance to it (:mod:`quadcopter_env.viz.replay`).
 
 **A run folder is code.** Loading one unpickles its ``vecnormalize.pkl`` and ``model.zip``, which runs whatever
 its author put there, as running their script would: replay only run folders you made or trust.
@@ -33,7 +33,7 @@ from typing import Any
 from agents.common import parse_env_overrides
 from agents.policies import TRUST_NOTICE, Controller, baseline_names, check_source, load_controller
 from agents.rollout import Flight
-from quadcopter_env.replay import Trajectory, TrajectoryBuilder, chain_episodes, write_recording
+from quadcopter_env.viz.replay import Trajectory, TrajectoryBuilder, chain_episodes, write_recording
 
 
 def rollout(controller: Controller, env_kwargs: dict[str, Any], episodes: int, seed: int = 0) -> list[Trajectory]:
@@ -158,8 +158,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
         env_kwargs = parse_env_overrides(args.set) or None
         _, checked_kwargs = load_controller(args.source, env_kwargs)  # a damaged run folder, before any work
-        from quadcopter_env.env import EnvSettings
-        from quadcopter_env.replay import import_rerun
+        from quadcopter_env.envs.env import EnvSettings
+        from quadcopter_env.viz.replay import import_rerun
 
         EnvSettings.from_kwargs(**checked_kwargs)
 

@@ -1,12 +1,12 @@
 """Fly a controller through episodes of ``Quadcopter-v0`` in lockstep: the one rollout of ``agents.evaluate`` and
 ``agents.replay``.
 
-:class:`Flight` makes one :class:`~quadcopter_env.vector_env.QuadcopterVectorEnv` (next-step autoreset, so the
+:class:`Flight` makes one :class:`~quadcopter_env.envs.vector_env.QuadcopterVectorEnv` (next-step autoreset, so the
 observation of an episode's last step is the one returned, not a reset's), resets episode ``i`` with
 ``seed + i`` and steps every episode still flying by one control period per iteration. The controller gets one
 batch of observations per control step: those of the episodes still flying, ``(n_flying, obs_size)`` float32,
 and returns actions ``(n_flying, 4)``. A controller with state (``stateful = True``, such as
-:class:`~quadcopter_env.controllers.LagLQRController`) is ``reset(episodes)`` first and then gets every episode's
+:class:`~quadcopter_env.control.lqr.LagLQRController`) is ``reset(episodes)`` first and then gets every episode's
 row at every step, so that its rows stay the episodes'; the actions of the ended ones are dropped.
 
 What is recorded is the caller's: :func:`agents.evaluate.rollout` keeps arrays for the hover criterion,
@@ -22,10 +22,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from agents.policies import Controller
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 
 if TYPE_CHECKING:
-    from quadcopter_env.simulator import VectorStepOut
+    from quadcopter_env.engine.simulator import VectorStepOut
 
 
 @dataclasses.dataclass(frozen=True)

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from agents.common import apply_overrides, load_config, set_dotted_key, validate_config
-from quadcopter_env.params import CONFIG_DIR, read_yaml_mapping
+from quadcopter_env.physics.params import CONFIG_DIR, read_yaml_mapping
 
 #: The shipped sweep config.
 DEFAULT_SWEEP = CONFIG_DIR / "sweep_ppo_hover.yaml"

@@ -7,7 +7,7 @@
     python -m agents.train --resume RUN --set n_timesteps=4000000   # ... or to a larger one
     python -m agents.train --replay                          # also write the run's replay.rrd
 
-PPO steps the native vector env through the SB3 adapter (:mod:`quadcopter_env.sb3`). Every ``eval_freq`` env
+PPO steps the native vector env through the SB3 adapter (:mod:`quadcopter_env.envs.sb3`). Every ``eval_freq`` env
 steps the deterministic policy flies the hover criterion (100 episodes, seeds from
 :data:`~agents.evaluate.VALIDATION_SEED`) and the run folder is checkpointed. With ``--stop-at-criterion``
 training ends at the first evaluation that meets the criterion with ``stop_successes`` hovering episodes (all

@@ -23,8 +23,8 @@ from agents.evaluate import (
 )
 from agents.mixed_starts import check_mixed_starts, make_training_vec_env, part_env_kwargs
 from agents.policies import Controller
-from quadcopter_env.env import EnvSettings
-from quadcopter_env.sb3 import make_sb3_vec_env
+from quadcopter_env.envs.env import EnvSettings
+from quadcopter_env.envs.sb3 import make_sb3_vec_env
 
 #: PPO keyword arguments taken from the config as they are.
 PPO_KEYS = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef")

@@ -96,7 +96,7 @@ def run_sb3(algo: str, budget: int, n_envs: int, seed: int, tracker: Tracker) ->
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from quadcopter_env.sb3 import make_sb3_vec_env
+    from quadcopter_env.envs.sb3 import make_sb3_vec_env
 
     class Evaluate(BaseCallback):
         def _on_step(self) -> bool:

@@ -19,8 +19,8 @@ import json
 from typing import Any
 
 from agents.evaluate import EVAL_SEED, evaluate_controller
-from quadcopter_env.controllers import LQRController
-from quadcopter_env.params import PRESETS
+from quadcopter_env.control.lqr import LQRController
+from quadcopter_env.physics.params import PRESETS
 
 CF2X = PRESETS["cf2x"]
 #: The airframes flown: cf2x with its identified motor lag, and the same with instant motors (so that each

@@ -26,8 +26,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from benchmarks.substep_error import state_error, tilt
-from quadcopter_env.dynamics import make_state, rk4_motor_step
-from quadcopter_env.params import PRESETS, QuadParams
+from quadcopter_env.physics.dynamics import make_state, rk4_motor_step
+from quadcopter_env.physics.params import PRESETS, QuadParams
 
 DT = 0.01
 SUBSTEPS = (1, 2, 3, 4, 5, 8)

@@ -5,7 +5,7 @@
 The episodes are real LQR flights of ``Quadcopter-v0`` from the default start distribution (seeds 0, 1, ...).
 Write times are medians over ``--repeats`` writes after one warm-up write (the first import of rerun is
 reported separately). The recording wrapper's cost is the median per-step time of a 1000-step episode with
-:class:`~quadcopter_env.replay.RecordReplay` minus the same episode without it. Prints JSON.
+:class:`~quadcopter_env.viz.replay.RecordReplay` minus the same episode without it. Prints JSON.
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ import numpy as np
 
 import quadcopter_env  # noqa: F401  (registers Quadcopter-v0)
 from agents.replay import rollout
-from quadcopter_env.controllers import LQRController
-from quadcopter_env.params import PRESETS
-from quadcopter_env.replay import RecordReplay, import_rerun, write_recording
+from quadcopter_env.control.lqr import LQRController
+from quadcopter_env.physics.params import PRESETS
+from quadcopter_env.viz.replay import RecordReplay, import_rerun, write_recording
 
 
 def write_figures(trajectories: list, folder: Path, repeats: int) -> dict:

@@ -25,9 +25,9 @@ from typing import Any
 import numpy as np
 
 from agents.evaluate import EVAL_SEED
-from quadcopter_env.controllers import LQRController
-from quadcopter_env.tasks import REWARD_TERMS, RewardWeights, hover_action
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.control.lqr import LQRController
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
+from quadcopter_env.tasks.hover import REWARD_TERMS, RewardWeights, hover_action
 
 Policy = Callable[[np.ndarray, int], np.ndarray]
 

@@ -16,7 +16,7 @@ mixed units m, m/s, 1, rad/s as in the state):
 * accumulated: the library integrated on its own from the start, worst over the first 1 s of each
   trajectory (or its whole length, when it tilts out earlier).
 
-The smallest n meeting TARGET fixes the longest RK4 step the envs take, ``quadcopter_env.env.MAX_RK4_STEP_S``
+The smallest n meeting TARGET fixes the longest RK4 step the envs take, ``quadcopter_env.envs.env.MAX_RK4_STEP_S``
 = DT / n: their substep count follows ``control_hz`` so that no step is longer (a coarser one must be asked
 for with ``allow_coarse_rk4=True``).
 
@@ -35,8 +35,8 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from quadcopter_env.dynamics import make_state, rk4_step
-from quadcopter_env.params import PRESETS, QuadParams
+from quadcopter_env.physics.dynamics import make_state, rk4_step
+from quadcopter_env.physics.params import PRESETS, QuadParams
 
 DT = 0.01  # s, 100 Hz control
 SUBSTEPS = (1, 2, 3, 4, 5, 8, 10)

@@ -61,10 +61,10 @@ import gymnasium as gym
 import numpy as np
 
 import quadcopter_env  # noqa: F401 (registers the ids)
-from quadcopter_env import dynamics
-from quadcopter_env.env import DEFAULT_SUBSTEPS
-from quadcopter_env.params import PRESETS
-from quadcopter_env.vector_env import FasterKernel
+from quadcopter_env.envs.env import DEFAULT_SUBSTEPS
+from quadcopter_env.envs.vector_env import FasterKernel
+from quadcopter_env.physics import dynamics
+from quadcopter_env.physics.params import PRESETS
 
 ROOT = Path(__file__).resolve().parents[1]
 C_SOURCE = ROOT / "benchmarks" / "c_limit.c"
@@ -586,7 +586,7 @@ def ppo_figures(args: argparse.Namespace, run: Run, c: CLimit) -> Rate:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from quadcopter_env.sb3 import make_sb3_vec_env
+    from quadcopter_env.envs.sb3 import make_sb3_vec_env
 
     torch.set_num_threads(1)  # two threads ran PPO 2.5-4x slower on a 2-core machine
     settings = ppo_settings(args.ppo_config)

@@ -22,8 +22,8 @@ import numpy as np
 
 from agents.evaluate import SUITES, judge, rollout, suite_env_kwargs
 from agents.policies import baseline_names, load_controller
-from quadcopter_env.rotations import tilt_angle
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
+from quadcopter_env.physics.rotations import tilt_angle
 
 
 def start_states(env_kwargs: dict, episodes: int, seed: int) -> np.ndarray:

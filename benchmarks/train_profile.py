@@ -188,8 +188,8 @@ def instrumented(profile: Profile, captured: dict[str, Any]) -> Iterator[None]:
     import agents.callbacks
     import agents.train
     from agents.common import hover_policy_class
-    from quadcopter_env.sb3 import QuadcopterSB3VecEnv
-    from quadcopter_env.vector_env import QuadcopterVectorEnv
+    from quadcopter_env.envs.sb3 import QuadcopterSB3VecEnv
+    from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 
     learn = profile.wrap(ROOT_KEY, PPO.learn, root=True)
 
@@ -308,7 +308,7 @@ def layer_sizes(policy: Any) -> tuple[list[int], list[int]]:
 def env_alone_rates(config: dict[str, Any], seconds: float = 1.0, repeats: int = 3) -> dict[str, float]:
     """env-steps/s of the recipe's env with its ``n_envs``, random actions ``(n_envs, 4)``: the native
     ``step_arrays`` and the SB3 adapter's ``step``, medians of ``repeats``."""
-    from quadcopter_env.sb3 import make_sb3_vec_env
+    from quadcopter_env.envs.sb3 import make_sb3_vec_env
 
     n = config["n_envs"]
     env = make_sb3_vec_env(n, seed=int(config.get("seed", 0)), **config["env"])

@@ -1,4 +1,4 @@
-# The original author's ICM-20948 settings (sensor.yaml), verbatim: loads with quadcopter_env.sensors.load_sensor_config.
+# The original author's ICM-20948 settings (sensor.yaml), verbatim: loads with quadcopter_env.sim.sensors.load_sensor_config.
 # ICM-20948 
 GYRO_FS_SEL: 0 # Gyro Scale Parameter
 ACCEL_FS_SEL: 0 # Accelerometer Scale Parameter

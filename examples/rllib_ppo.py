@@ -9,7 +9,7 @@ Two settings matter, both in :func:`build_config`:
 - The env is named ``"quadcopter_env:Quadcopter-v0"``: remote env runners are fresh processes that never
   imported ``quadcopter_env``, so the plain id is not registered there; the module prefix imports it.
 - ``gym_env_vectorize_mode="vector_entry_point"`` makes each env runner build one
-  :class:`~quadcopter_env.vector_env.QuadcopterVectorEnv` for all its envs (one compiled kernel steps them),
+  :class:`~quadcopter_env.envs.vector_env.QuadcopterVectorEnv` for all its envs (one compiled kernel steps them),
   instead of RLlib's default of a Python ``SyncVectorEnv`` of single envs. RLlib's env runner assumes
   Gymnasium's next-step autoreset: it records the observation returned with ``terminated`` or ``truncated``
   as the episode's last and starts the next episode one step later. The env's ``autoreset_mode`` is
@@ -34,7 +34,7 @@ ENV_ID = "quadcopter_env:Quadcopter-v0"
 
 def past_limits(obs: np.ndarray, env_kwargs: dict[str, Any] | None = None) -> bool:
     """Whether an observation lies past one of the default task's termination limits (tilt, volume, ground)."""
-    from quadcopter_env.tasks import HoverTask
+    from quadcopter_env.tasks.hover import HoverTask
 
     task = HoverTask(**{k: v for k, v in (env_kwargs or {}).items() if k in HoverTask.__dataclass_fields__})
     a, b = float(obs[0]), float(obs[1])

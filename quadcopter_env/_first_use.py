@@ -95,7 +95,7 @@ def parallel_vehicles() -> int:
     """The fewest vehicles for which ``parallel=True`` steps on Numba's threads here (0: never, one thread)."""
     import numba
 
-    from quadcopter_env.vector_env import PARALLEL_MIN_VEHICLES_PER_THREAD, _prefer_sleeping_threads
+    from quadcopter_env.envs.vector_env import PARALLEL_MIN_VEHICLES_PER_THREAD, _prefer_sleeping_threads
 
     _prefer_sleeping_threads()
     threads = numba.get_num_threads()
@@ -103,7 +103,7 @@ def parallel_vehicles() -> int:
 
 
 def _parallel_vector_env() -> None:
-    from quadcopter_env.vector_env import FasterKernel
+    from quadcopter_env.envs.vector_env import FasterKernel
 
     n = parallel_vehicles()
     if n:
@@ -114,7 +114,8 @@ def _parallel_vector_env() -> None:
 def _dynamics() -> None:
     import numpy as np
 
-    from quadcopter_env import PRESETS, dynamics
+    from quadcopter_env import PRESETS
+    from quadcopter_env.physics import dynamics
 
     p = PRESETS["cf2x"]
     x = dynamics.make_state(p_N=(0, 0, 1), euler=(0.1, 0, 0))

@@ -18,27 +18,37 @@ STAMP_NAME = "quadcopter_env-kernels.sha256"
 CACHE_SUFFIXES = (".nbi", ".nbc")
 
 
+def source_folders(package_dir: Path = PACKAGE_DIR) -> list[Path]:
+    """The package's folder and each of its subpackages' (every folder below it that holds ``.py`` files)."""
+    folders = {path.parent for path in package_dir.rglob("*.py") if "__pycache__" not in path.parts}
+    return sorted(folders | {package_dir})
+
+
 def sources_digest(package_dir: Path = PACKAGE_DIR) -> str:
-    """SHA-256 over the names and bytes of every ``.py`` file of the package."""
+    """SHA-256 over the paths (relative to the package) and bytes of every ``.py`` file of the package and its
+    subpackages."""
     digest = hashlib.sha256()
-    for path in sorted(package_dir.glob("*.py")):
-        digest.update(path.name.encode())
-        digest.update(path.read_bytes())
+    for folder in source_folders(package_dir):
+        for path in sorted(folder.glob("*.py")):
+            digest.update(path.relative_to(package_dir).as_posix().encode())
+            digest.update(path.read_bytes())
     return digest.hexdigest()
 
 
 def cache_dirs(package_dir: Path = PACKAGE_DIR) -> list[Path]:
-    """Where Numba may keep this package's kernels: ``__pycache__`` beside the sources, and the folder of
-    this package under NUMBA_CACHE_DIR and under Numba's user-wide cache (used where ``__pycache__`` cannot
-    be written); Numba names the latter two after the source folder, as here."""
-    dirs = [package_dir / "__pycache__"]
+    """Where Numba may keep this package's kernels: ``__pycache__`` beside the sources of each folder, and
+    each folder's place under NUMBA_CACHE_DIR and under Numba's user-wide cache (used where ``__pycache__``
+    cannot be written); Numba names the latter two after the source folder, as here."""
+    folders = source_folders(package_dir)
+    dirs = [folder / "__pycache__" for folder in folders]
     try:
         from numba.core.caching import _CacheLocator
         from numba.misc.appdirs import AppDirs
 
-        subpath = _CacheLocator.get_suitable_cache_subpath(str(package_dir / "__init__.py"))
         roots = [os.environ.get("NUMBA_CACHE_DIR", ""), AppDirs(appname="numba", appauthor=False).user_cache_dir]
-        dirs += [Path(root) / subpath for root in roots if root]
+        for folder in folders:
+            subpath = _CacheLocator.get_suitable_cache_subpath(str(folder / "__init__.py"))
+            dirs += [Path(root) / subpath for root in roots if root]
     except (ImportError, AttributeError):  # another Numba: the in-tree cache, where it caches by default
         pass
     return dirs

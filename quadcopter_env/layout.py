@@ -9,9 +9,9 @@ names from here and never count offsets themselves.
 ===================  =============================================================================
 layout               holds
 ===================  =============================================================================
-:data:`STATE`        one vehicle's true state ``p_N, v_N, q_NC, w_C`` (:mod:`quadcopter_env.dynamics`)
-:data:`PARAMS`       one vehicle's model (:class:`~quadcopter_env.params.QuadParams` packed; ``P_*``)
-:data:`OPTIONS`      the env-wide realism options (``O_*``; :mod:`quadcopter_env.realism` fills it)
+:data:`STATE`        one vehicle's true state ``p_N, v_N, q_NC, w_C`` (:mod:`quadcopter_env.physics.dynamics`)
+:data:`PARAMS`       one vehicle's model (:class:`~quadcopter_env.physics.params.QuadParams` packed; ``P_*``)
+:data:`OPTIONS`      the env-wide realism options (``O_*``; :mod:`quadcopter_env.sim.realism` fills it)
 :data:`VEHICLE`      one vehicle's episode: its drawn model (``PARAMS`` first), motors, disturbance,
                      step count, then from :data:`V_TASK` the task's and the actuator's states and
                      the observation's rings (``V_*``)
@@ -111,7 +111,7 @@ class Layout:
 
 
 # ----------------------------------------------------------------------------------------------------
-# The true state of one vehicle (quadcopter_env.dynamics; its docstring tables units and frames).
+# The true state of one vehicle (quadcopter_env.physics.dynamics; its docstring tables units and frames).
 
 STATE = Layout("state", (("p_N", 3), ("v_N", 3), ("q_NC", 4), ("w_C", 3)))
 STATE_SIZE = STATE.size

@@ -10,7 +10,7 @@ import gymnasium as gym
 ENV_IDS: tuple[str, ...] = ("Quadcopter-v0",)
 
 #: The tasks by the name the env's ``task`` keyword takes: modules with the compiled task interface
-#: (:mod:`quadcopter_env.tasks`; docs/extending.md).
+#: (:mod:`quadcopter_env.tasks.hover`; docs/extending.md).
 TASKS: dict[str, types.ModuleType] = {}
 
 
@@ -27,7 +27,7 @@ _TASK_INTERFACE = (
 
 
 #: The actuators by the name the env's ``action`` keyword takes (``EnvSettings.actuator``): modules with the
-#: compiled actuator interface (:mod:`quadcopter_env.actuators`; docs/extending.md).
+#: compiled actuator interface (:mod:`quadcopter_env.actuators.motor_speeds`; docs/extending.md).
 ACTUATORS: dict[str, types.ModuleType] = {}
 
 
@@ -58,8 +58,8 @@ def register_envs() -> None:
         return
     gym.register(
         id="Quadcopter-v0",
-        entry_point="quadcopter_env.env:QuadcopterEnv",
-        vector_entry_point="quadcopter_env.vector_env:QuadcopterVectorEnv",
+        entry_point="quadcopter_env.envs.env:QuadcopterEnv",
+        vector_entry_point="quadcopter_env.envs.vector_env:QuadcopterVectorEnv",
         # The env truncates itself after episode_seconds, so it needs no TimeLimit wrapper.
         max_episode_steps=None,
     )

@@ -1,7 +1,7 @@
 """A plain-Python transcription of the Crazyflie firmware's rate loop, mixer and thrust maps, from its C source.
 
 Written from bitcraze/crazyflie-firmware at commit 2a18fc299d7b48cf094d26c38a79f33dec64b5d7, line by line, as
-the reference the compiled actuators (quadcopter_env/actuator_ctbr.py, actuator_pwm.py) are tested against:
+the reference the compiled actuators (quadcopter_env/actuators/ctbr.py, actuator_pwm.py) are tested against:
 
 - ``src/utils/src/pid.c``: ``pidInit``, ``pidReset``, ``pidSetIntegralLimit``, ``pidUpdate``;
 - ``src/modules/src/controller/attitude_pid_controller.c``: ``saturateSignedInt16``,

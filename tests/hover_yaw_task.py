@@ -17,16 +17,16 @@ import math
 import numpy as np
 from numba import njit
 
-from quadcopter_env import tasks as hover
 from quadcopter_env.layout import Layout
-from quadcopter_env.rotations import euler_from_quat_s
+from quadcopter_env.physics.rotations import euler_from_quat_s
+from quadcopter_env.tasks import hover
 
 NAME = "hover_yaw"
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class HoverYawTask(hover.HoverTask):
-    """:class:`~quadcopter_env.tasks.HoverTask` with a yaw command.
+    """:class:`~quadcopter_env.tasks.hover.HoverTask` with a yaw command.
 
     Attributes:
         yaw_command_rad: the yaw to turn to (rad, in (-pi, pi]).

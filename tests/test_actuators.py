@@ -17,10 +17,11 @@ from gymnasium.vector import AutoresetMode
 from test_vector_env import assert_same
 
 import quadcopter_env  # noqa: F401 (registers the ids)
-from quadcopter_env import actuator_ctbr, actuator_pwm
-from quadcopter_env import crazyflie_firmware as fw
-from quadcopter_env.params import PRESETS
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.actuators import crazyflie_firmware as fw
+from quadcopter_env.actuators import ctbr as actuator_ctbr
+from quadcopter_env.actuators import pwm as actuator_pwm
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
+from quadcopter_env.physics.params import PRESETS
 
 CF2X = PRESETS["cf2x"]
 DEG = 180.0 / math.pi
@@ -264,7 +265,7 @@ def test_single_native_vector_and_sync_vector_envs_agree_bit_for_bit_through_aut
 def test_the_sb3_adapter_equals_dummy_vec_env_over_single_envs(action):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from quadcopter_env.sb3 import make_sb3_vec_env
+    from quadcopter_env.envs.sb3 import make_sb3_vec_env
 
     kwargs = {"action": action, "model": "cf2x", "episode_seconds": 0.1}
     adapter = make_sb3_vec_env(2, seed=3, **kwargs)
@@ -325,7 +326,7 @@ def test_ctbr_takes_the_substeps_of_its_2_ms_loop():
 def test_a_step_reads_nothing_of_its_output_buffers(action, monkeypatch):
     """The single env hands the kernels new, uninitialised arrays for the observation, state and motor speeds
     each step: the trajectory must not depend on what they held (NaN or 0 before the kernels write them)."""
-    import quadcopter_env.env as env_module
+    import quadcopter_env.envs.env as env_module
 
     def run(fill: float) -> list[np.ndarray]:
         monkeypatch.setattr(env_module, "_empty", lambda shape, dtype=float: np.full(shape, fill, dtype))
@@ -346,7 +347,7 @@ def test_a_step_reads_nothing_of_its_output_buffers(action, monkeypatch):
 def test_a_vector_step_reads_nothing_of_its_output_buffers(action, monkeypatch):
     """The vector env's kernel writes each step into new, uninitialised arrays (the motor speeds' rows are the
     actuators' command buffers): its results, through autoresets, must not depend on what they held."""
-    import quadcopter_env.vector_env as vector_module
+    import quadcopter_env.envs.vector_env as vector_module
 
     new_out = vector_module._new_out
 

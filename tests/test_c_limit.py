@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from benchmarks.throughput import C_SOURCE, CLimit, build_c_library
-from quadcopter_env import dynamics
-from quadcopter_env.params import PRESETS
+from quadcopter_env.physics import dynamics
+from quadcopter_env.physics.params import PRESETS
 
 #: Absolute state difference (m, m/s, quaternion, rad/s) the C limit may have after 40 control periods. Fully
 #: contracted into FMA (``--c-flags '-O3 -march=native'``) it measured 1.4e-14; rounding alone stays below that.

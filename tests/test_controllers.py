@@ -9,17 +9,17 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from quadcopter_env import controllers as ctl
-from quadcopter_env import tasks
-from quadcopter_env.dynamics import (
+from quadcopter_env.control import lqr as ctl
+from quadcopter_env.physics.dynamics import (
     make_state,
     paper_state_from_state,
     rk4_step,
     state_derivative,
     state_from_paper_state,
 )
-from quadcopter_env.params import PRESETS, QuadParams
-from quadcopter_env.rotations import tilt_angle
+from quadcopter_env.physics.params import PRESETS, QuadParams
+from quadcopter_env.physics.rotations import tilt_angle
+from quadcopter_env.tasks import hover as tasks
 
 PRESET_NAMES = ("seed", "crazyflie")
 DT, SUBSTEPS = 0.01, 2

@@ -17,7 +17,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
-from quadcopter_env.dynamics import (
+from quadcopter_env.physics.dynamics import (
     STATE_SIZE,
     euler_state_derivative,
     make_state,
@@ -26,8 +26,8 @@ from quadcopter_env.dynamics import (
     state_derivative,
     state_from_paper_state,
 )
-from quadcopter_env.params import PRESETS, QuadParams
-from quadcopter_env.rotations import euler_from_quat, quat_multiply, rotmat_from_quat
+from quadcopter_env.physics.params import PRESETS, QuadParams
+from quadcopter_env.physics.rotations import euler_from_quat, quat_multiply, rotmat_from_quat
 
 SEED = PRESETS["seed"]
 CRAZYFLIE = PRESETS["crazyflie"]

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import quadcopter_env
-from quadcopter_env import dynamics, rotations
-from quadcopter_env.env import QuadcopterEnv
-from quadcopter_env.params import CONFIG_DIR, PRESETS
-from quadcopter_env.tasks import REWARD_TERMS, TERMINATION_REASONS, hover_action
+from quadcopter_env.envs.env import QuadcopterEnv
+from quadcopter_env.physics import dynamics, rotations
+from quadcopter_env.physics.params import CONFIG_DIR, PRESETS
+from quadcopter_env.tasks.hover import REWARD_TERMS, TERMINATION_REASONS, hover_action
 
 CF = PRESETS["crazyflie"]
 HOVER_ACTION = hover_action(CF.omega_hover, CF.omega_min, CF.omega_max)
@@ -355,7 +355,7 @@ def test_model_keyword_accepts_presets_yaml_and_params(model):
 
 
 def test_config_yaml_files_equal_the_presets():
-    from quadcopter_env.params import load_params
+    from quadcopter_env.physics.params import load_params
 
     for name in ("seed", "crazyflie"):
         assert load_params(CONFIG_DIR / f"{name}.yaml") == PRESETS[name]

@@ -10,11 +10,11 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import quadcopter_env  # noqa: F401 (registers the ids)
-from quadcopter_env import dynamics
-from quadcopter_env.env import DEFAULT_SUBSTEPS, MAX_RK4_STEP_S, EnvSettings, QuadcopterEnv, substeps_for
-from quadcopter_env.params import PRESETS
-from quadcopter_env.tasks import hover_action
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.envs.env import DEFAULT_SUBSTEPS, MAX_RK4_STEP_S, EnvSettings, QuadcopterEnv, substeps_for
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
+from quadcopter_env.physics import dynamics
+from quadcopter_env.physics.params import PRESETS
+from quadcopter_env.tasks.hover import hover_action
 
 CF = PRESETS["crazyflie"]
 HOVER_ACTION = hover_action(CF.omega_hover, CF.omega_min, CF.omega_max)
@@ -185,7 +185,8 @@ import time
 import gymnasium as gym
 import numpy as np
 import quadcopter_env
-from quadcopter_env import PRESETS, dynamics
+from quadcopter_env import PRESETS
+from quadcopter_env.physics import dynamics
 from quadcopter_env._first_use import QUIET_SECONDS
 
 env = gym.make("Quadcopter-v0")
@@ -248,24 +249,24 @@ def test_the_notice_counts_nested_compilations_once_and_ignores_other_packages(m
     notice = _first_use.CompileNotice(stream=out)
     for status, module in [
         (EventStatus.START, "numba.cpython.builtins"),  # Numba's own: never announced
-        (EventStatus.START, "quadcopter_env.simulator"),
-        (EventStatus.START, "quadcopter_env.dynamics"),  # compiled as part of the first
-        (EventStatus.END, "quadcopter_env.dynamics"),
-        (EventStatus.END, "quadcopter_env.simulator"),
+        (EventStatus.START, "quadcopter_env.engine.simulator"),
+        (EventStatus.START, "quadcopter_env.physics.dynamics"),  # compiled as part of the first
+        (EventStatus.END, "quadcopter_env.physics.dynamics"),
+        (EventStatus.END, "quadcopter_env.engine.simulator"),
     ]:
         notice.notify(_compile_event(status, module))
     assert out.getvalue() == _first_use.NOTICE + "\n"
     clock[0] += _first_use.QUIET_SECONDS / 2  # the same burst
-    notice.notify(_compile_event(EventStatus.START, "quadcopter_env.tasks"))
-    notice.notify(_compile_event(EventStatus.END, "quadcopter_env.tasks"))
+    notice.notify(_compile_event(EventStatus.START, "quadcopter_env.tasks.hover"))
+    notice.notify(_compile_event(EventStatus.END, "quadcopter_env.tasks.hover"))
     clock[0] += 2 * _first_use.QUIET_SECONDS  # a new one
-    notice.notify(_compile_event(EventStatus.START, "quadcopter_env.vector_env"))
+    notice.notify(_compile_event(EventStatus.START, "quadcopter_env.envs.vector_env"))
     assert notice.notices == 2 and out.getvalue().count(_first_use.NOTICE) == 2
 
 
 def test_the_setup_steps_the_threaded_vector_kernel(monkeypatch):
     from quadcopter_env._first_use import compile_kernels, parallel_vehicles
-    from quadcopter_env.vector_env import FasterKernel
+    from quadcopter_env.envs.vector_env import FasterKernel
 
     if not parallel_vehicles():
         pytest.skip("one Numba thread here: parallel=True never steps on threads")

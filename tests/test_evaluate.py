@@ -18,7 +18,7 @@ from agents import export as export_cli
 from agents import replay as replay_cli
 from agents.evaluate import EVAL_SEED, HoverCriterion, Rollout, evaluate_controller, judge, rollout
 from agents.policies import TRUST_NOTICE, baseline_controller
-from quadcopter_env.params import PRESETS
+from quadcopter_env.physics.params import PRESETS
 
 CRAZYFLIE = PRESETS["crazyflie"]
 

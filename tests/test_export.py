@@ -32,10 +32,10 @@ from agents.export import (
 )
 from agents.policies import MOTOR_ORDER, load_controller
 from agents.train import train
-from quadcopter_env import actuator_ctbr
-from quadcopter_env import crazyflie_firmware as fw
-from quadcopter_env.params import PRESETS
-from quadcopter_env.tasks import motor_speeds_from_action
+from quadcopter_env.actuators import crazyflie_firmware as fw
+from quadcopter_env.actuators import ctbr as actuator_ctbr
+from quadcopter_env.physics.params import PRESETS
+from quadcopter_env.tasks.hover import motor_speeds_from_action
 
 pytestmark = pytest.mark.skipif(c_compiler() is None, reason="the C export is compiled with gcc (or $CC)")
 

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 import quadcopter_env  # noqa: F401 (registers the ids)
-from quadcopter_env import actuators
+from quadcopter_env.actuators import motor_speeds as actuators
+from quadcopter_env.engine.settings import EnvSettings
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
+from quadcopter_env.physics.rotations import euler_from_quat
 from quadcopter_env.registration import _ACTUATOR_INTERFACE, ACTUATORS, TASKS, register_actuator, register_task
-from quadcopter_env.rotations import euler_from_quat
-from quadcopter_env.settings import EnvSettings
-from quadcopter_env.vector_env import QuadcopterVectorEnv
 
 register_task("hover_yaw", hover_yaw_task)  # the one registration line
 

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadcopter_env.actuators import motor_speeds_from_action
-from quadcopter_env.dynamics import make_state, rk4_motor_step, state_derivative
-from quadcopter_env.geometric import GeometricController, GeometricGains, MotorLagPredictor, mixer_matrix
-from quadcopter_env.params import resolve_params
-from quadcopter_env.rotations import rotmat_from_quat
+from quadcopter_env.actuators.motor_speeds import motor_speeds_from_action
+from quadcopter_env.control.geometric import GeometricController, GeometricGains, MotorLagPredictor, mixer_matrix
+from quadcopter_env.physics.dynamics import make_state, rk4_motor_step, state_derivative
+from quadcopter_env.physics.params import resolve_params
+from quadcopter_env.physics.rotations import rotmat_from_quat
 
 CF2X = resolve_params("cf2x")
 DT_S = 0.01
@@ -103,8 +103,8 @@ def test_as_a_baseline_it_passes_the_hover_suites_and_recovers_more_throws_than_
 
 
 def test_it_reads_the_euler_and_the_rotation_matrix_observation_alike():
-    from quadcopter_env.env import EnvSettings
-    from quadcopter_env.vector_env import QuadcopterVectorEnv
+    from quadcopter_env.envs.env import EnvSettings
+    from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 
     actions = []
     for observation in ("euler", "rotation_matrix"):
@@ -121,7 +121,7 @@ def test_it_reads_the_euler_and_the_rotation_matrix_observation_alike():
 
 
 def test_an_observation_without_the_attitude_is_refused_in_one_line():
-    from quadcopter_env.env import EnvSettings
+    from quadcopter_env.envs.env import EnvSettings
 
     layout = EnvSettings.from_kwargs(model="cf2x", observation="imu").observation_layout
     with pytest.raises(ValueError, match="the geometric controller reads the attitude"):

@@ -10,11 +10,11 @@ import torch
 
 from agents.common import apply_overrides, load_config, policy_arguments
 from agents.heading_frame import HEADING_SIZE, HeadingBlocks, heading_extractor_class, to_heading_frame
-from quadcopter_env.env import EnvSettings, QuadcopterEnv
+from quadcopter_env.envs.env import EnvSettings, QuadcopterEnv
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 from quadcopter_env.layout import observation_layout
-from quadcopter_env.rotations import euler_from_rotmat, rotmat_from_euler
-from quadcopter_env.track import OBSERVATION as TRACK_OBSERVATION
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.physics.rotations import euler_from_rotmat, rotmat_from_euler
+from quadcopter_env.tasks.track import OBSERVATION as TRACK_OBSERVATION
 
 OWN = {"observation": "rotation_matrix", "action_history": 2, "position_error_integral": 0.5, "max_tilt_rad": math.pi}
 

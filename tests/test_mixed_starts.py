@@ -12,8 +12,8 @@ from agents.common import apply_overrides, load_config
 from agents.mixed_starts import ConcatVecEnv, check_mixed_starts, make_training_vec_env, part_sizes
 from agents.policies import load_controller
 from agents.train import train
-from quadcopter_env.rotations import tilt_angle
-from quadcopter_env.sb3 import make_sb3_vec_env
+from quadcopter_env.envs.sb3 import make_sb3_vec_env
+from quadcopter_env.physics.rotations import tilt_angle
 
 RANDOMISED = {"model": "cf2x", "randomize": "cf2x", "disturbance": "l2f", "observation_noise": "l2f"}
 THROWN = {"max_tilt_rad": math.pi, "start_euler_rad": [math.pi / 2, math.pi / 2, math.pi], "start_body_rate_rad_s": 4.0}

@@ -9,7 +9,7 @@ import re
 import numpy as np
 import pytest
 
-from quadcopter_env.env import QuadcopterEnv, observation_space
+from quadcopter_env.envs.env import QuadcopterEnv, observation_space
 from quadcopter_env.layout import MEASUREMENT_SIZES, MEASUREMENTS, observation_layout
 
 
@@ -96,7 +96,7 @@ def test_the_realism_table_places_the_position_error_integral_after_the_measurem
 
 
 def test_the_track_table_places_its_blocks_after_the_measurement():
-    from quadcopter_env import track
+    from quadcopter_env.tasks import track
 
     rows = TABLES["Num (track) | Observation"]
     blocks = (("velocity_error_m_s", "v", "_error"), ("reference_acceleration_m_s2", "a", "_reference"))

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from quadcopter_env.params import (
+from quadcopter_env.physics.params import (
     AUTHOR_KEYS,
     COLUMNS,
     FIELDS,

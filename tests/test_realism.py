@@ -15,15 +15,15 @@ from scipy.integrate import solve_ivp
 from test_vector_env import assert_same
 
 import quadcopter_env  # noqa: F401 (registers the ids)
-from quadcopter_env import sensors
-from quadcopter_env.controllers import LagLQRController
-from quadcopter_env.dynamics import make_state, rk4_motor_step, rk4_step, state_derivative
-from quadcopter_env.env import QuadcopterEnv
+from quadcopter_env.control.lqr import LagLQRController
+from quadcopter_env.envs.env import QuadcopterEnv
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 from quadcopter_env.layout import MEASUREMENTS, Layout, action_history_slice, observation_layout
-from quadcopter_env.params import COLUMNS, PRESETS, QuadParams
-from quadcopter_env.realism import RANDOMIZABLE, RANDOMIZE_PROFILES
-from quadcopter_env.tasks import action_from_motor_speeds, hover_action, observe
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.physics.dynamics import make_state, rk4_motor_step, rk4_step, state_derivative
+from quadcopter_env.physics.params import COLUMNS, PRESETS, QuadParams
+from quadcopter_env.sim import sensors
+from quadcopter_env.sim.realism import RANDOMIZABLE, RANDOMIZE_PROFILES
+from quadcopter_env.tasks.hover import action_from_motor_speeds, hover_action, observe
 
 CF2X = PRESETS["cf2x"]
 CF = PRESETS["crazyflie"]
@@ -406,7 +406,7 @@ def test_position_error_integral_restarts_at_every_autoreset():
 def test_parallel_kernel_equals_the_serial_one_with_the_position_error_integral(monkeypatch, radius):
     import numba
 
-    from quadcopter_env import vector_env
+    from quadcopter_env.envs import vector_env
 
     if numba.get_num_threads() < 2:
         pytest.skip("Numba has one thread here: parallel=True always steps with the serial kernel")
@@ -456,7 +456,7 @@ def test_imu_noise_has_the_datasheet_sigma():
 def test_rotation_matrix_observation():
     env = QuadcopterEnv(observation="rotation_matrix")
     obs, info = env.reset(seed=4)
-    from quadcopter_env.rotations import rotmat_from_quat
+    from quadcopter_env.physics.rotations import rotmat_from_quat
 
     x = info["state"]
     np.testing.assert_allclose(obs[:9], rotmat_from_quat(x[6:10]).reshape(9), atol=1e-7)
@@ -573,7 +573,7 @@ def test_checkers_pass_with_each_option(name):
 
 
 def test_sb3_adapter_runs_every_option():
-    from quadcopter_env.sb3 import QuadcopterSB3VecEnv
+    from quadcopter_env.envs.sb3 import QuadcopterSB3VecEnv
 
     venv = QuadcopterSB3VecEnv(4, seed=0, **ALL_ON)
     obs = venv.reset()
@@ -614,7 +614,7 @@ def test_pickled_envs_continue_the_same_trajectory():
         ({"randomize": {"weight": (1, 2)}}, r"unknown randomize key 'weight'"),
         ({"randomize": {"mass": (0.03, 0.02)}}, r"randomize 'mass' must be a pair \(low, high\)"),
         ({"randomize": {"motor_tau_up_s": (0.05, 0.09)}}, r"give both motor_tau_up_s and motor_tau_down_s"),
-        ({"imu": "icm"}, r"imu must be a quadcopter_env.sensors.SensorConfig"),
+        ({"imu": "icm"}, r"imu must be a quadcopter_env.sim.sensors.SensorConfig"),
         ({"position_error_integral": 0.0}, r"position_error_integral must be a finite number > 0"),
         ({"position_error_integral": "0.5"}, r"position_error_integral must be a finite number > 0"),
         ({"position_error_integral": True}, r"position_error_integral must be a finite number > 0"),

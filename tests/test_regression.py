@@ -17,7 +17,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import quadcopter_env  # noqa: F401 (registers the ids)
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 
 SINGLE_STEPS, VECTOR_STEPS, NUM_ENVS = 3000, 400, 8
 # Short episodes and actions far around hover: crashes and time-outs, hence many autoresets.

@@ -12,9 +12,10 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.wrappers import RenderCollection
 
 import quadcopter_env  # noqa: F401  (registers Quadcopter-v0)
-from quadcopter_env.env import QuadcopterEnv
-from quadcopter_env.params import PRESETS
-from quadcopter_env.render import (
+from quadcopter_env.envs.env import QuadcopterEnv
+from quadcopter_env.physics.params import PRESETS
+from quadcopter_env.tasks.hover import HoverTask
+from quadcopter_env.viz.render import (
     _FAST_RGB,
     _HOVER_RGB,
     _SLOW_RGB,
@@ -26,7 +27,6 @@ from quadcopter_env.render import (
     rotor_positions_C,
     thrust_over_weight,
 )
-from quadcopter_env.tasks import HoverTask
 
 MOTORS_OFF = -np.ones(4, dtype=np.float32)
 STATE_LEVEL = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])

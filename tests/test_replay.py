@@ -19,11 +19,20 @@ from scipy.spatial.transform import Rotation
 
 import quadcopter_env  # noqa: F401  (registers Quadcopter-v0)
 from agents import replay as replay_cli
-from quadcopter_env.controllers import LQRController
+from quadcopter_env.control.lqr import LQRController
 from quadcopter_env.layout import MEASUREMENTS
-from quadcopter_env.params import FRONT_MOTORS, MOTOR_ORDER, PRESETS
-from quadcopter_env.render import ARM_RGB, FRONT_ARM_RGB
-from quadcopter_env.replay import (
+from quadcopter_env.physics.params import FRONT_MOTORS, MOTOR_ORDER, PRESETS
+from quadcopter_env.physics.rotations import (
+    euler_from_quat,
+    euler_rates_from_body_rates,
+    quat_from_euler,
+    quat_from_xyzw,
+    quat_to_xyzw,
+    rotmat_from_quat,
+)
+from quadcopter_env.tasks.hover import REWARD_TERMS, HoverTask
+from quadcopter_env.viz.render import ARM_RGB, FRONT_ARM_RGB
+from quadcopter_env.viz.replay import (
     PLOT_GROUPS,
     RecordReplay,
     RecordReplayVector,
@@ -35,15 +44,6 @@ from quadcopter_env.replay import (
     quat_to_rerun,
     write_recording,
 )
-from quadcopter_env.rotations import (
-    euler_from_quat,
-    euler_rates_from_body_rates,
-    quat_from_euler,
-    quat_from_xyzw,
-    quat_to_xyzw,
-    rotmat_from_quat,
-)
-from quadcopter_env.tasks import REWARD_TERMS, HoverTask
 
 SHORT = {"episode_seconds": 0.5}
 CRAZYFLIE = PRESETS["crazyflie"]
@@ -243,7 +243,7 @@ def test_modes_without_euler_angles_plot_the_true_states_measurement_and_x_airfr
 
 
 def test_the_replay_module_exports_what_its_parts_define():
-    from quadcopter_env import record_replay, replay, trajectory
+    from quadcopter_env.viz import record_replay, replay, trajectory
 
     assert replay.Trajectory is trajectory.Trajectory and replay.TrajectoryBuilder is trajectory.TrajectoryBuilder
     assert replay.chain_episodes is trajectory.chain_episodes
@@ -280,9 +280,9 @@ def test_rerun_rrd_verify_accepts_the_file(lqr_file):
 KILLED_WRITER = """
 import os, signal, sys
 import numpy as np
-from quadcopter_env.params import PRESETS
-from quadcopter_env.replay import ReplayWriter, Trajectory
-from quadcopter_env.tasks import HoverTask
+from quadcopter_env.physics.params import PRESETS
+from quadcopter_env.viz.replay import ReplayWriter, Trajectory
+from quadcopter_env.tasks.hover import HoverTask
 
 n = 200
 state = np.zeros((n + 1, 13))
@@ -583,7 +583,7 @@ import gymnasium as gym
 import numpy as np
 
 import quadcopter_env  # noqa: F401
-from quadcopter_env.replay import RecordReplay
+from quadcopter_env.viz.replay import RecordReplay
 
 env = RecordReplay(gym.make("Quadcopter-v0", episode_seconds=0.2), sys.argv[1])
 for seed in (0, 1):

@@ -15,8 +15,10 @@ from test_replay import PLOT_GROUPS, expected_entities, ns, read_recording, temp
 import quadcopter_env  # noqa: F401  (registers Quadcopter-v0)
 from agents import replay as replay_cli
 from agents.policies import load_controller
-from quadcopter_env import track
-from quadcopter_env.replay import (
+from quadcopter_env.tasks import track
+from quadcopter_env.tasks.hover import REWARD_TERMS as HOVER_TERMS
+from quadcopter_env.tasks.hover import HoverTask
+from quadcopter_env.viz.replay import (
     REFERENCE_PLOT_GROUPS,
     RecordReplay,
     RecordReplayVector,
@@ -25,8 +27,6 @@ from quadcopter_env.replay import (
     plot_groups,
     plot_series_names,
 )
-from quadcopter_env.tasks import REWARD_TERMS as HOVER_TERMS
-from quadcopter_env.tasks import HoverTask
 
 #: Short tracking episodes on the cf2x, which the geometric baseline flies.
 TRACK = {"task": "track", "model": "cf2x", "episode_seconds": 0.3}

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from benchmarks.reward_returns import controllers, fly
-from quadcopter_env.rotations import quat_from_euler
-from quadcopter_env.tasks import HoverTask, RewardWeights, reward_s, tilt_s
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
+from quadcopter_env.physics.rotations import quat_from_euler
+from quadcopter_env.tasks.hover import HoverTask, RewardWeights, reward_s, tilt_s
 
 
 def random_states(rng: np.random.Generator, n: int, task: HoverTask) -> np.ndarray:

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
-from quadcopter_env.rotations import (
+from quadcopter_env.physics.rotations import (
     body_rates_from_euler_rates,
     euler_from_quat,
     euler_from_rotmat,

@@ -16,8 +16,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecCheckNan, VecMonito
 from vector_helpers import SHORT, N, wild_actions
 
 import quadcopter_env  # noqa: F401 (registers the ids)
-from quadcopter_env.sb3 import QuadcopterSB3VecEnv, make_sb3_vec_env
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.envs.sb3 import QuadcopterSB3VecEnv, make_sb3_vec_env
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 
 
 def test_equals_dummy_vec_env_over_single_envs_including_bootstrapping_keys():

@@ -7,10 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from quadcopter_env import sensors
-from quadcopter_env.dynamics import make_state
-from quadcopter_env.params import CONFIG_DIR, PRESETS, QuadParams
-from quadcopter_env.sensors import SensorConfig
+from quadcopter_env.physics.dynamics import make_state
+from quadcopter_env.physics.params import CONFIG_DIR, PRESETS, QuadParams
+from quadcopter_env.sim import sensors
+from quadcopter_env.sim.sensors import SensorConfig
 
 PRESET_NAMES = ("seed", "crazyflie")
 AUTHOR_SENSOR_YAML = CONFIG_DIR / "author_sensor.yaml"  # the author's sensor.yaml, verbatim

@@ -16,10 +16,10 @@ from agents import replay as replay_cli
 from agents.evaluate import SUITES, evaluate_controller, suite_env_kwargs
 from agents.policies import MOTOR_ORDER
 from agents.train import check_seed
-from quadcopter_env.controllers import LagLQRController, LQRController, euler_layout
-from quadcopter_env.params import LAYOUTS, resolve_params
-from quadcopter_env.tasks import TERMINATION_REASONS
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.control.lqr import LagLQRController, LQRController, euler_layout
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
+from quadcopter_env.physics.params import LAYOUTS, resolve_params
+from quadcopter_env.tasks.hover import TERMINATION_REASONS
 
 CF2X = resolve_params("cf2x")
 

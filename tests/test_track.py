@@ -1,4 +1,4 @@
-"""The tracking task (quadcopter_env/track.py): its references against their closed forms, its episode draws,
+"""The tracking task (quadcopter_env/tasks/track.py): its references against their closed forms, its episode draws,
 observation, reward and termination against the state, and its envs bit for bit alike through autoresets.
 
 One composition (track, motor speeds), serial kernels and short episodes keep the compile small.
@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 import quadcopter_env  # noqa: F401 (registers the ids and the task)
-from quadcopter_env import track
-from quadcopter_env.tasks import hover_action
-from quadcopter_env.track import TrackTask, meets_tracking_criterion, reference_path, tracking_rms_m
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
+from quadcopter_env.tasks import track
+from quadcopter_env.tasks.hover import hover_action
+from quadcopter_env.tasks.track import TrackTask, meets_tracking_criterion, reference_path, tracking_rms_m
 
 HOVER = np.float32(1.0 / 3.0)  # the crazyflie's hover action
 SHORT = {"task": "track", "episode_seconds": 0.15}
@@ -292,7 +292,7 @@ def test_gymnasium_and_sb3_checkers_pass():
 
 def test_the_sb3_adapter_reports_the_tasks_termination():
     pytest.importorskip("stable_baselines3")
-    from quadcopter_env.sb3 import make_sb3_vec_env
+    from quadcopter_env.envs.sb3 import make_sb3_vec_env
 
     kwargs = {"task": "track", "episode_seconds": 1.0, "max_position_error_m": 0.3, "start_position_m": 0.05}
     env = make_sb3_vec_env(num_envs=2, seed=0, **kwargs)

@@ -13,8 +13,8 @@ from run_helpers import untrained_run
 import agents.evaluate as ev
 from agents.evaluate import SUITES, Rollout, TrackingCriterion, TrackingEvaluation, judge, rollout, suite_env_kwargs
 from agents.policies import load_controller
-from quadcopter_env import track
-from quadcopter_env.dynamics import P_N
+from quadcopter_env.physics.dynamics import P_N
+from quadcopter_env.tasks import track
 
 TRACK = SUITES["track"]
 REFERENCE = track.STATE["reference_N"]
@@ -101,7 +101,7 @@ def geometric_track(tmp_path_factory):
 
 
 def test_the_criterion_of_a_recorded_track_episode_is_track_tracking_rms_m(geometric_track):
-    """The evaluation's per-episode RMS against :func:`quadcopter_env.track.tracking_rms_m` of the recorded
+    """The evaluation's per-episode RMS against :func:`quadcopter_env.tasks.track.tracking_rms_m` of the recorded
     distances (a rollout of the same seeds), and its successes against ``meets_tracking_criterion``."""
     results, _ = geometric_track
     controller, kwargs = load_controller("geometric", suite_env_kwargs(TRACK, {}, adapts=True))

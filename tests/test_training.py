@@ -26,8 +26,8 @@ from agents.common import (
 from agents.evaluate import EVAL_SEED, VALIDATION_SEED
 from agents.policies import load_controller
 from agents.train import build_model, check_seed, main, make_training_env, stop_successes, train
-from quadcopter_env.params import CONFIG_DIR, PRESETS
-from quadcopter_env.tasks import RewardWeights, hover_action
+from quadcopter_env.physics.params import CONFIG_DIR, PRESETS
+from quadcopter_env.tasks.hover import RewardWeights, hover_action
 
 ROOT = Path(__file__).resolve().parent.parent
 CRAZYFLIE = PRESETS["crazyflie"]

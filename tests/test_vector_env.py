@@ -13,8 +13,8 @@ from gymnasium.vector import AutoresetMode
 from vector_helpers import CF, HOVER_ACTION, SHORT, N, wild_actions
 
 import quadcopter_env  # noqa: F401 (registers the ids)
-from quadcopter_env.tasks import REWARD_TERMS
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
+from quadcopter_env.tasks.hover import REWARD_TERMS
 
 
 def assert_same(a: Any, b: Any, path: str = "") -> None:

@@ -11,8 +11,8 @@ import pytest
 from test_vector_env import assert_same
 from vector_helpers import SHORT, wild_actions
 
-from quadcopter_env import vector_env
-from quadcopter_env.vector_env import PARALLEL_MIN_VEHICLES_PER_THREAD, FasterKernel, QuadcopterVectorEnv
+from quadcopter_env.envs import vector_env
+from quadcopter_env.envs.vector_env import PARALLEL_MIN_VEHICLES_PER_THREAD, FasterKernel, QuadcopterVectorEnv
 
 
 def test_parallel_kernel_equals_the_serial_one(monkeypatch):
@@ -87,7 +87,7 @@ if sys.argv[1] == "torch":
     import torch
     torch.ones(64, 64) @ torch.ones(64, 64)
 import numba, numpy as np
-from quadcopter_env.vector_env import QuadcopterVectorEnv
+from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 env = QuadcopterVectorEnv(2048, parallel=True)
 env.reset(seed=0)
 env.step(np.zeros((2048, 4), dtype=np.float32))

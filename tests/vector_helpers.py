@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadcopter_env.params import PRESETS
-from quadcopter_env.tasks import hover_action
+from quadcopter_env.physics.params import PRESETS
+from quadcopter_env.tasks.hover import hover_action
 
 CF = PRESETS["crazyflie"]
 HOVER_ACTION = hover_action(CF.omega_hover, CF.omega_min, CF.omega_max)

@@ -1,0 +1,157 @@
+"""The collective-thrust and body-rate actuator (``action="ctbr"``): the Crazyflie firmware's rate controller.
+
+=====  =====================================================  ======================================
+entry  meaning                                                action -1 .. 1
+=====  =====================================================  ======================================
+0      thrust command (counts), the setpoint's uint16 thrust  0 .. 65535, ``round((a + 1) / 2 * 65535)``
+1      roll rate setpoint ``w_x`` (deg/s, frame C)            -720 .. 720
+2      pitch rate setpoint ``w_y`` (deg/s, frame C)           -720 .. 720
+3      yaw rate setpoint ``w_z`` (deg/s, frame C)             -400 .. 400
+=====  =====================================================  ======================================
+
+The rates are of frame C (``c_x`` forward, ``c_y`` left, ``c_z`` up; docs/model.md), so a positive pitch rate
+lowers the nose; the firmware's own pitch setpoint is its negative (controller_pid.c negates the pitch gyro, and
+a cflib rate setpoint carries the firmware's sign). The ranges are the firmware's rate-mode maxima
+(:data:`~quadcopter_env.actuators.crazyflie_firmware.MAX_RATE_DPS`).
+
+Every 2 ms, before each RK4 substep (so the env's RK4 step must be 2 ms: ``control_hz * substeps == 500``), the
+rate loop runs as controllerPid does in rate mode: the three rate PIDs of attitude_pid_controller.c on the true
+body rates (the firmware reads its filtered gyro), each output saturated to int16, the yaw output negated, the
+X-layout mixing and capping of power_distribution_quadrotor.c, and the battery compensation of motors.c, taken as
+ideal (a command c gives c / 65535 * 0.12 N, 0 below its minimum thrust; the cap acts on the commands). Each
+motor's thrust becomes the model's motor speed of it (``F = k_force omega^2``, clipped), which the model's motor
+lag follows. A thrust command of 0 stops the motors and resets the PIDs, as controllerPid does; every episode
+begins with them reset (pidReset: integral 0, previous measurement 0).
+
+The mixer is the Crazyflie's X layout (M1 front-right, M2 back-right, M3 back-left, M4 front-left), so the
+actuator refuses the ``plus`` layout (the ``crazyflie`` preset): use ``model="cf2x"``. The gains and thrust are
+the Crazyflie's, unscaled: a model whose hover needs 0.12 N per motor or more is refused.
+
+The compiled interface is that of :mod:`quadcopter_env.actuators.motor_speeds` (docs/extending.md).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+from numba import njit
+
+from quadcopter_env.actuators import crazyflie_firmware as fw
+from quadcopter_env.layout import ACTION_SIZE, P_K, P_WMAX, P_WMIN, V_MOTOR, Layout
+from quadcopter_env.physics.params import QuadParams
+from quadcopter_env.registration import register_actuator
+
+NAME = "ctbr"
+ROW = Layout("ctbr_row", ())
+ROW_SIZE = ROW.size
+#: Per vehicle: the setpoint (thrust counts; roll, pitch, yaw rates in deg/s in the firmware's controller
+#: frame, pitch negated), each rate PID's integral (deg) and previous measurement (deg/s), the motor commands.
+STATE = Layout(
+    "ctbr_state",
+    (("thrust_counts", 1), ("rate_setpoint_dps", 3), ("pid_integral_deg", 3), ("pid_previous_dps", 3),
+     ("motor_counts", 4)),
+)  # fmt: skip
+STATE_SIZE = STATE.size
+#: The rate loop's rate: the env's RK4 steps must be its period.
+LOOP_HZ = fw.RATE_LOOP_HZ
+_THRUST, _SETPOINT = STATE.offset("thrust_counts"), STATE.offset("rate_setpoint_dps")
+_INTEG, _PREV = STATE.offset("pid_integral_deg"), STATE.offset("pid_previous_dps")
+_MOTORS = STATE.offset("motor_counts")
+_DEG_PER_RAD = 180.0 / math.pi
+_KP0, _KP1, _KP2 = fw.RATE_KP
+_KI0, _KI1, _KI2 = fw.RATE_KI
+_KD0, _KD1, _KD2 = fw.RATE_KD
+_IL0, _IL1, _IL2 = fw.RATE_INTEGRATION_LIMIT
+_MAX0, _MAX1, _MAX2 = fw.MAX_RATE_DPS
+
+
+def check_model(params: QuadParams) -> None:
+    """Refuse a model the firmware's X mixer or its thrust range does not fit."""
+    if params.layout != "x":
+        raise ValueError(
+            f"action='ctbr' mixes for the Crazyflie's X layout (power_distribution_quadrotor.c), but the model has "
+            f"layout={params.layout!r}: use model='cf2x' (or a model with layout='x')"
+        )
+    fw.check_thrust_range(NAME, params, fw.THRUST_MAX_N, "THRUST_MAX of platform_defaults_cf2.h")
+
+
+@njit(cache=True, inline="always")
+def command_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, action: np.ndarray, cmd: np.ndarray) -> None:
+    """Clip the action to [-1, 1] in place and hold its setpoint for the rate loop; ``cmd`` gets the motor state
+    (the loop's first tick, before the first substep, rewrites it; the motor lag starts from it before that)."""
+    for j in range(ACTION_SIZE):
+        action[j] = min(1.0, max(-1.0, action[j]))
+        cmd[j] = v[V_MOTOR + j]  # never what the caller's buffer held
+    state[_THRUST] = fw.command_counts_s(action[0])
+    state[_SETPOINT] = action[1] * _MAX0
+    state[_SETPOINT + 1] = -(action[2] * _MAX1)  # the firmware's pitch is -w_y
+    state[_SETPOINT + 2] = action[3] * _MAX2
+
+
+@njit(cache=True, inline="always")
+def _reset_s(state: np.ndarray) -> None:
+    for j in range(3):
+        state[_INTEG + j] = 0.0
+        state[_PREV + j] = 0.0
+
+
+@njit(cache=True, inline="always")
+def rate_loop_s(state: np.ndarray, wx_rad_s: float, wy_rad_s: float, wz_rad_s: float) -> None:
+    """One 2 ms tick of the rate loop at the body rates ``w_C`` (rad/s): the motor commands (counts) into
+    ``state``'s ``motor_counts``."""
+    thrust = state[_THRUST]
+    if thrust == 0.0:  # controllerPid: no thrust, no motors, PIDs reinitialised
+        _reset_s(state)
+        for j in range(4):
+            state[_MOTORS + j] = 0.0
+        return
+    pid = state[_INTEG : _PREV + 3]
+    roll = fw.rate_pid_s(state[_SETPOINT], wx_rad_s * _DEG_PER_RAD, pid[0:4:3], _KP0, _KI0, _KD0, _IL0)
+    pitch = fw.rate_pid_s(state[_SETPOINT + 1], -wy_rad_s * _DEG_PER_RAD, pid[1:5:3], _KP1, _KI1, _KD1, _IL1)
+    yaw = fw.rate_pid_s(state[_SETPOINT + 2], wz_rad_s * _DEG_PER_RAD, pid[2:6:3], _KP2, _KI2, _KD2, _IL2)
+    fw.mix_x_s(
+        thrust, fw.saturate_int16_s(roll), fw.saturate_int16_s(pitch), -fw.saturate_int16_s(yaw),
+        state[_MOTORS : _MOTORS + 4],
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def substep_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, x: np.ndarray, cmd: np.ndarray) -> bool:
+    """A tick of the rate loop on the true body rates of ``x``; the motor speeds of its commands into ``cmd``."""
+    rate_loop_s(state, x[10], x[11], x[12])
+    for j in range(4):
+        thrust = fw.compensated_thrust_s(state[_MOTORS + j])
+        cmd[j] = fw.motor_speed_of_thrust_s(thrust, v[P_K], v[P_WMIN], v[P_WMAX])
+    return True
+
+
+@njit(cache=True, inline="always")
+def begin_s(row: np.ndarray, state: np.ndarray, v: np.ndarray) -> None:
+    """pidReset of the three rate PIDs; no setpoint, motors off until the first step's."""
+    _reset_s(state)
+    state[_THRUST] = 0.0
+    for j in range(3):
+        state[_SETPOINT + j] = 0.0
+    for j in range(4):
+        state[_MOTORS + j] = 0.0
+
+
+@njit(cache=True, inline="always")
+def hover_action_s(row: np.ndarray, v: np.ndarray, omega_hover: float, out: np.ndarray) -> None:
+    """The hover thrust command of the model at ``omega_hover`` (rad/s) and zero rates."""
+    thrust = v[P_K] * omega_hover * omega_hover
+    out[0] = min(1.0, 2.0 * thrust / fw.THRUST_MAX_N - 1.0)
+    for j in range(1, 4):
+        out[j] = 0.0
+
+
+def hover_action(params: QuadParams) -> np.ndarray:
+    """The action ``(4,)`` float32 that holds the hover of ``params`` (its first vehicle's, if it holds many)."""
+    out = np.zeros(4)
+    hover_action_s(ROW.pack(), params.as_array()[0], float(np.ravel(params.omega_hover)[0]), out)
+    return out.astype(np.float32)
+
+
+register_actuator(NAME, sys.modules[__name__])
