@@ -23,6 +23,11 @@ motor's thrust becomes the model's motor speed of it (``F = k_force omega^2``, c
 lag follows. A thrust command of 0 stops the motors and resets the PIDs, as controllerPid does; every episode
 begins with them reset (pidReset: integral 0, previous measurement 0).
 
+The yaw is where the model departs from the firmware: in rate mode controllerPid integrates the yaw rate setpoint
+into a yaw angle setpoint, and its yaw *attitude* PID (on the estimated yaw) sets the yaw rate PID's setpoint; here
+the yaw rate setpoint goes to the yaw rate PID directly. Given the yaw rate PID's setpoint, the loop follows the
+firmware's compiled code to float32 rounding (tests/test_firmware_golden.py).
+
 The mixer is the Crazyflie's X layout (M1 front-right, M2 back-right, M3 back-left, M4 front-left), so the
 actuator refuses the ``plus`` layout (the ``crazyflie`` preset): use ``model="cf2x"``. The gains and thrust are
 the Crazyflie's, unscaled: a model whose hover needs 0.12 N per motor or more is refused.
