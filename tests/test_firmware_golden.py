@@ -23,9 +23,10 @@ control.thrust                             exact (the setpoint's, held between r
 
 The firmware's yaw differs from the project's model: in rate mode controllerPid integrates the yaw rate setpoint
 into a yaw angle setpoint and its yaw *attitude* PID (``PID_YAW_K*``: 6, 1, 0.35) sets the yaw rate PID's
-setpoint, where the ``ctbr`` actuator feeds the yaw rate setpoint to the yaw rate PID directly. The vectors
-record the yaw rate setpoint the firmware's yaw rate PID had (``pid_yaw_rate_desired_dps``), so the rate loop is
-compared on it; :func:`test_the_firmware_yaw_rate_setpoint_is_not_the_commanded_rate` records the difference.
+setpoint, where the ``ctbr`` actuator feeds the yaw rate setpoint to the yaw rate PID directly (docs/export.md
+lists it among the differences). The vectors record the yaw rate setpoint the firmware's yaw rate PID had
+(``pid_yaw_rate_desired_dps``), so the rate loop is compared on it;
+:func:`test_the_firmware_yaw_rate_setpoint_is_not_the_commanded_rate` records the difference.
 """
 
 from __future__ import annotations
