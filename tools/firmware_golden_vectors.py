@@ -8,22 +8,25 @@ so the vectors are the firmware's alone::
 
     PYTHONPATH=<firmware>/build python tools/firmware_golden_vectors.py
 
-=======================  ==================================================================================
-vectors (npz prefix)     what they hold
-=======================  ==================================================================================
-``pid_``                 ``controllerPid`` calls, one per main-loop tick (1000 Hz), in sequences that carry
-                         the controller's state (its statics) and the caller's ``control_t`` between calls:
-                         the inputs (tick, setpoint thrust and roll/pitch/yaw rates in modeVelocity, gyro,
-                         estimated yaw), the outputs (``control``'s thrust and int16 roll, pitch, yaw) and
-                         the motors of ``powerDistribution`` + ``powerDistributionCap`` of that control
-``pid_yaw_rate_desired``  the yaw rate (deg/s) the firmware's yaw rate PID was set to at each executed tick:
-                         in rate mode controllerPid integrates the yaw rate setpoint into a yaw angle and
-                         its yaw *attitude* PID makes the rate; reconstructed here in float32 and checked
-                         (see :func:`_check_float32`) against the firmware's int16 outputs, bit for bit
-``mix_``                 ``powerDistribution`` (controlModeLegacy) of random controls, then
-                         ``powerDistributionCap``: uncapped int32 motors, capped PWM, the cap flag
-``cap_``                 ``powerDistributionCap`` alone, of random uncapped int32 motors
-=======================  ==================================================================================
+============================  =============================================================================
+vectors (npz key or prefix)   what they hold
+============================  =============================================================================
+``pid_``                      ``controllerPid`` calls, one per main-loop tick (1000 Hz), in sequences that
+                              carry the controller's state (its statics) and the caller's ``control_t``
+                              between calls: the inputs (tick, setpoint thrust and roll/pitch/yaw rates in
+                              modeVelocity, gyro, estimated yaw), the outputs (``control``'s thrust and int16
+                              roll, pitch, yaw) and the motors of ``powerDistribution`` +
+                              ``powerDistributionCap`` of that control
+``pid_yaw_rate_desired_dps``  the yaw rate (deg/s) the firmware's yaw rate PID was set to at each executed
+                              tick (NaN between): in rate mode controllerPid integrates the yaw rate setpoint
+                              into a yaw angle and its yaw *attitude* PID makes the rate; reconstructed here
+                              in float32 (:class:`_Shadow`), which must give the firmware's int16 outputs bit
+                              for bit or the script stops
+``mix_``                      ``powerDistribution`` (controlModeLegacy) of random controls, then
+                              ``powerDistributionCap``: uncapped int32 motors, capped PWM, the cap flag
+``cap_``                      ``powerDistributionCap`` alone, of random uncapped int32 motors
+``meta``                      JSON: the firmware commit, the functions, the seed, every input the script sets
+============================  =============================================================================
 
 Every sequence starts with a tick at thrust 0: the commit has no ``controllerPidReset``, and a call whose thrust
 is 0 is what resets the controller (controllerPidReinitialize, the yaw setpoint to the estimate), so each
@@ -255,7 +258,9 @@ def _run_mix(rng: np.random.Generator, count: int) -> dict[str, np.ndarray]:
     for t, (roll, pitch, yaw) in zip(thrust, rpy, strict=True):
         control.thrust, control.roll, control.pitch, control.yaw = float(t), int(roll), int(pitch), int(yaw)
         u, p, c = _motors(control)
-        uncapped.append(u), pwm.append(p), capped.append(c)
+        uncapped.append(u)
+        pwm.append(p)
+        capped.append(c)
     return {
         "thrust": thrust, "control_rpy": rpy.astype(np.int16), "uncapped": np.array(uncapped, dtype=np.int32),
         "motors": np.array(pwm, dtype=np.uint16), "capped": np.array(capped),
