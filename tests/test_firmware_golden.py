@@ -1,7 +1,7 @@
 """The ``ctbr`` actuator against the Crazyflie firmware's own compiled C code: golden vectors.
 
 tests/data/firmware_golden.npz holds what the firmware's Python bindings (``cffirmware``, built from
-bitcraze/crazyflie-firmware at :data:`~quadcopter_env.crazyflie_firmware.FIRMWARE_COMMIT`) returned for random
+bitcraze/crazyflie-firmware at :data:`~quadcopter_env.actuators.crazyflie_firmware.FIRMWARE_COMMIT`) returned for random
 inputs; tools/firmware_golden_vectors.py wrote it and says how. The project computes in float64 where the firmware
 has float32, so an integer it truncates can differ by one count where the exact value lies within float32
 rounding of an integer; the tolerances say how far:
@@ -40,8 +40,8 @@ import firmware_reference as ref
 import numpy as np
 import pytest
 
-from quadcopter_env import actuator_ctbr
-from quadcopter_env import crazyflie_firmware as fw
+from quadcopter_env.actuators import crazyflie_firmware as fw
+from quadcopter_env.actuators import ctbr as actuator_ctbr
 
 GOLDEN_PATH = Path(__file__).parent / "data" / "firmware_golden.npz"
 GOLDEN = dict(np.load(GOLDEN_PATH))

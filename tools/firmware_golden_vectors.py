@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-#: The commit the project's transcription follows (quadcopter_env.crazyflie_firmware.FIRMWARE_COMMIT).
+#: The commit the project's transcription follows (quadcopter_env.actuators.crazyflie_firmware.FIRMWARE_COMMIT).
 FIRMWARE_COMMIT = "2a18fc299d7b48cf094d26c38a79f33dec64b5d7"
 
 try:
