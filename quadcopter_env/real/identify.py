@@ -4,7 +4,7 @@
 |---|---|---|---|
 | stand thrust | stand | ``F_total = k sum w_i^2`` (``+ k1 sum w_i`` where it lowers the RMS by 10 %) | ``k_stand`` |
 | PWM curve | stand | ``w = c0 + c1 V_m + c2 V_m^2``, ``V_m = pwm / 65535 * vbat`` | ``pwm_c0..c2`` |
-| motor lag | flights with vbat | ``dw/dt = (s_i w_ss(t - delay) - w) / tau``, tau up or down | ``tau``, ``delay``, trims ``s_i`` |
+| motor lag | flights with vbat | ``dw/dt = (s_i w_ss(t - delay) - w) / tau``, up or down | ``tau``, delay, trims |
 | rotor to IMU delay | flights | shift maximising the roll/pitch fit | ``imu_delay_s`` |
 | thrust in flight | flights | ``m acc_z = k sum w_i^2 - d_z v_z`` | ``k_force``, ``drag_z`` |
 | drag | flights | ``m acc_xy = -d_xy v_xy`` (body frame) | ``drag_xy`` |
@@ -215,16 +215,20 @@ def pwm_curve_rad_s(curve: tuple[float, float, float], pwm: np.ndarray, vbat_V: 
     return pwm_features(pwm, vbat_V) @ np.asarray(curve)
 
 
+PWM_FIT_MIN_RPM = 5000.0  # below it the brushed motors stall near their start-up PWM: not the flown range
+
+
 def fit_stand_pwm(stand: ThrustStand) -> tuple[tuple[float, float, float], Estimate, np.ndarray]:
-    """The PWM curve of the four motors' mean speed; its RMS estimate row and the per-motor stand ratios."""
-    on = stand_rows(stand)
+    """The PWM curve of the four motors' mean speed (rows above :data:`PWM_FIT_MIN_RPM`); its RMS estimate
+    row and the per-motor stand ratios."""
+    on = stand_rows(stand) & (stand.rotor_speed_rad_s.mean(axis=1) >= PWM_FIT_MIN_RPM * RPM_TO_RAD_S)
     A = pwm_features(stand.pwm[on], stand.vbat_V[on])
     w = stand.rotor_speed_rad_s[on]
     coef, rms = _lstsq(A, w.mean(axis=1))
     spread = _bootstrap_std(A, w.mean(axis=1))
     ratios = np.mean(w / (A @ coef)[:, None], axis=0)
     curve = (float(coef[0]), float(coef[1]), float(coef[2]))
-    return curve, Estimate("pwm_c1", curve[1], "rad/s/V", rms, "rad/s", float(spread[1]), "stand"), ratios
+    return curve, Estimate("pwm_c1", curve[1], "rad/s/V", rms, "rad/s", float(spread[1]), "stand, >= 5000 rpm"), ratios
 
 
 # ----------------------------------------------------------------------------------------------- motor lag
@@ -282,7 +286,7 @@ def fit_motor_lag(flights: list[Flight], curve) -> dict[str, object]:
     dt = float(np.median([f.dt_s for f in usable]))
     best = None
     for delay_s in DELAYS_S:  # the RMS is unimodal in the delay: stop at the first rise
-        n = int(round(delay_s / dt))
+        n = round(float(delay_s) / dt)
         up, down, rms = _fit_lag(usable, curve, n)
         if best is not None and rms >= best[3]:
             break
@@ -478,22 +482,33 @@ def identify(
         "I_xx": E("I_xx", rot["I_xx"][0], "kg m^2", rot["I_xx"][1], "rad/s^2", rot["I_xx"][2], names_meas),
         "I_yy": E("I_yy", rot["I_yy"][0], "kg m^2", rot["I_yy"][1], "rad/s^2", rot["I_yy"][2], names_meas),
         "k_torque_over_I_zz": E(
-            "k_torque/I_zz", rot["yaw_gain"][0], "1/rad^2", rot["yaw_gain"][1], "rad/s^2", rot["yaw_gain"][2], names_meas
+            "k_torque/I_zz",
+            rot["yaw_gain"][0],
+            "1/rad^2",
+            rot["yaw_gain"][1],
+            "rad/s^2",
+            rot["yaw_gain"][2],
+            names_meas,
         ),
         "I_zz": E("I_zz", rot["I_zz"], "kg m^2", math.nan, "", math.nan, "I_xx x cf2x I_zz/I_xx (not identifiable)"),
         "k_torque": E(
-            "k_torque", rot["k_torque"][0], "N m/(rad/s)^2", rot["k_torque"][1], "rad/s^2", rot["k_torque"][2], names_meas
+            "k_torque",
+            rot["k_torque"][0],
+            "N m/(rad/s)^2",
+            rot["k_torque"][1],
+            "rad/s^2",
+            rot["k_torque"][2],
+            names_meas,
         ),
-        "omega_max": E(
-            "omega_max", omega_max, "rad/s", math.nan, "", math.nan, "PWM curve x max trim at 65535, 3.7 V"
-        ),
+        "omega_max": E("omega_max", omega_max, "rad/s", math.nan, "", math.nan, "PWM curve x max trim at 65535, 3.7 V"),
     }
     for a, axis in enumerate("xyz"):
         b = rot["bias"][a]
         est[f"alpha_bias_{axis}"] = E(f"alpha_bias_{axis}", b[0], "rad/s^2", b[1], "rad/s^2", b[2], names_meas)
     notes = [thrust_note]
     notes.append(
-        "stand per-motor speed / curve: " + ", ".join(f"{r:.4f}" for r in stand_ratios)
+        "stand per-motor speed / curve: "
+        + ", ".join(f"{r:.4f}" for r in stand_ratios)
         + f"; roll/pitch/yaw fit R^2: {', '.join(f'{r:.3f}' for r in rot['r2'])}"
     )
     for f in logs:

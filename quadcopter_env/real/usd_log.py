@@ -7,7 +7,7 @@ The format, as the firmware's ``usddeck.c`` writes it (all little-endian):
 | magic | ``uint8`` | ``0xBC`` |
 | version | ``uint16`` | 1: ``uint32`` timestamps in ms; 2: ``uint64`` timestamps in us |
 | event types | ``uint16`` | how many event types the header describes |
-| per event type | ``uint16`` id, name ``\\0``, ``uint16`` n, n x ``"group.name(T)\\0"`` | ``T`` a ``struct`` code of ``BbHhIife`` |
+| per event type | ``uint16`` id, name ``\\0``, ``uint16`` n, n x ``"group.name(T)\\0"`` | ``T``: one of ``BbHhIife`` |
 | records | ``uint16`` id, timestamp, the variables packed | until the last 4 bytes |
 | CRC | ``uint32`` | ``zlib.crc32`` of every byte before it |
 

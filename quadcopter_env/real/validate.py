@@ -67,7 +67,7 @@ class FlightScore:
 
 
 def _delay_n(model: RigidModel, f: Flight) -> int:
-    return int(round(model.delay_s / f.dt_s))
+    return round(model.delay_s / f.dt_s)
 
 
 def one_step(model: RigidModel, f: Flight) -> tuple[float, np.ndarray, np.ndarray]:
@@ -85,11 +85,11 @@ def one_step(model: RigidModel, f: Flight) -> tuple[float, np.ndarray, np.ndarra
 
 def drift(model: RigidModel, f: Flight, horizon_s: float) -> tuple[float, float]:
     """Mean position (m) and attitude (rad) error after ``horizon_s`` of open-loop rollout."""
-    h = int(round(horizon_s / f.dt_s))
+    h = round(horizon_s / f.dt_s)
     rotors = shifted(f.rotor_rad_s, _delay_n(model, f))
     ok = no_gap_mask(f.time_s, 1)  # a gap inside a window would hold the rotor speeds across it
     bad_before = np.concatenate([[0], np.cumsum(~ok)])
-    starts = np.arange(1, f.n - h - 1, max(1, int(round(START_EVERY_S / f.dt_s))))
+    starts = np.arange(1, f.n - h - 1, max(1, round(START_EVERY_S / f.dt_s)))
     starts = starts[bad_before[starts + h + 1] - bad_before[starts] == 0]
     if starts.size == 0:
         return float("nan"), float("nan")
@@ -128,16 +128,33 @@ def _levels(stand: ThrustStand) -> list[np.ndarray]:
 
 def stand_checks(ident: Identification, stand: ThrustStand) -> dict[str, float]:
     """Largest relative error of cf21's thrust and PWM curve against the stand's steps in the rpm range."""
-    thrust_rel, pwm_rel = [], []
+    thrust_rel, pwm_rel, rpm = [], [], []
     lo, hi = (r * RPM_TO_RAD_S for r in STAND_RPM_RANGE)
     for g in _levels(stand):
         w = stand.rotor_speed_rad_s[g]
         if not lo <= w.mean() <= hi:
             continue
+        rpm.append(w.mean() / RPM_TO_RAD_S)
         thrust_rel.append(ident["k_force"] * np.mean(np.sum(w**2, axis=1)) / np.mean(stand.thrust_total_N[g]) - 1.0)
         curve = pwm_curve_rad_s(ident.pwm_curve, stand.pwm[g].mean(), stand.vbat_V[g].mean())
         pwm_rel.append(curve / w.mean() - 1.0)  # the stand curve is the four motors' mean speed
+    order = np.argsort(rpm)
+    rpm_sorted, thrust_sorted, pwm_sorted = (
+        np.asarray(rpm)[order],
+        np.asarray(thrust_rel)[order],
+        np.asarray(pwm_rel)[order],
+    )
+
+    def within_from(rel: np.ndarray, limit: float) -> float:
+        """The lowest speed (rpm) from which every step is within ``limit``."""
+        outside = np.flatnonzero(np.abs(rel) > limit)
+        if outside.size == 0:
+            return float(rpm_sorted[0])
+        return float(rpm_sorted[outside[-1] + 1]) if outside[-1] + 1 < rpm_sorted.size else float("nan")
+
     return {
+        "thrust_within_above_rpm": within_from(thrust_sorted, TARGETS["thrust_rel"]),
+        "pwm_within_above_rpm": within_from(pwm_sorted, TARGETS["pwm_rel"]),
         "thrust_rel_max": float(np.max(np.abs(thrust_rel))),
         "thrust_rel_mean": float(np.mean(thrust_rel)),
         "pwm_rel_max": float(np.max(np.abs(pwm_rel))),
@@ -182,12 +199,14 @@ class Validation:
             ),
             (
                 f"cf21 thrust within {t['thrust_rel'] * 100:.0f} % of the stand at 5000-22000 rpm",
-                f"max {self.stand['thrust_rel_max'] * 100:.2f} % (mean {self.stand['thrust_rel_mean'] * 100:+.2f} %)",
+                f"max {self.stand['thrust_rel_max'] * 100:.2f} % (mean {self.stand['thrust_rel_mean'] * 100:+.2f} %; "
+                f"within 5 % from {self.stand['thrust_within_above_rpm']:.0f} rpm up)",
                 self.stand["thrust_rel_max"] <= t["thrust_rel"],
             ),
             (
                 f"PWM curve within {t['pwm_rel'] * 100:.0f} % at the stand's voltages (5000-22000 rpm)",
-                f"max {self.stand['pwm_rel_max'] * 100:.2f} %",
+                f"max {self.stand['pwm_rel_max'] * 100:.2f} % "
+                f"(within 7 % from {self.stand['pwm_within_above_rpm']:.0f} rpm up)",
                 self.stand["pwm_rel_max"] <= t["pwm_rel"],
             ),
         ]
