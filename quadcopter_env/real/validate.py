@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import sys
 from pathlib import Path
 
@@ -126,39 +127,61 @@ def _levels(stand: ThrustStand) -> list[np.ndarray]:
     return [g for g in np.split(on, breaks) if g.size >= 3]
 
 
-def stand_checks(ident: Identification, stand: ThrustStand) -> dict[str, float]:
-    """Largest relative error of cf21's thrust and PWM curve against the stand's steps in the rpm range."""
-    thrust_rel, pwm_rel, rpm = [], [], []
-    lo, hi = (r * RPM_TO_RAD_S for r in STAND_RPM_RANGE)
-    for g in _levels(stand):
-        w = stand.rotor_speed_rad_s[g]
-        if not lo <= w.mean() <= hi:
-            continue
-        rpm.append(w.mean() / RPM_TO_RAD_S)
-        thrust_rel.append(ident["k_force"] * np.mean(np.sum(w**2, axis=1)) / np.mean(stand.thrust_total_N[g]) - 1.0)
-        curve = pwm_curve_rad_s(ident.pwm_curve, stand.pwm[g].mean(), stand.vbat_V[g].mean())
-        pwm_rel.append(curve / w.mean() - 1.0)  # the stand curve is the four motors' mean speed
-    order = np.argsort(rpm)
-    rpm_sorted, thrust_sorted, pwm_sorted = (
-        np.asarray(rpm)[order],
-        np.asarray(thrust_rel)[order],
-        np.asarray(pwm_rel)[order],
-    )
+STAND_BIN_RPM = 1000.0  # thrust compared per speed bin, each bin the mean of the up and the down sweep
 
-    def within_from(rel: np.ndarray, limit: float) -> float:
-        """The lowest speed (rpm) from which every step is within ``limit``."""
-        outside = np.flatnonzero(np.abs(rel) > limit)
-        if outside.size == 0:
-            return float(rpm_sorted[0])
-        return float(rpm_sorted[outside[-1] + 1]) if outside[-1] + 1 < rpm_sorted.size else float("nan")
+
+def stand_checks(ident: Identification, stand: ThrustStand) -> dict[str, float | str]:
+    """cf21's thrust and PWM curve against the stand in :data:`STAND_RPM_RANGE`.
+
+    | key | meaning |
+    |---|---|
+    | ``thrust_rel_max`` | largest ``k w^2 / F - 1`` over 1000-rpm bins, ``F`` the mean of the up and down sweeps |
+    | ``thrust_rel_mean`` | its mean over the bins |
+    | ``sweep_rel_max`` | largest half-difference of the up and down sweeps in a bin (the stand's hysteresis) |
+    | ``pwm_rel_max`` | largest ``curve / w - 1`` over the stand's PWM steps (each at its own voltage) |
+    | ``thrust_within``, ``pwm_within`` | how many bins / steps are within the target, and their speed span |
+    """
+    on = stand_rows(stand)
+    w = stand.rotor_speed_rad_s
+    rpm = w.mean(axis=1) / RPM_TO_RAD_S
+    top = int(np.argmax(np.where(on, stand.pwm, -1)))
+    up = np.arange(stand.pwm.size) <= top
+    lo, hi = STAND_RPM_RANGE
+    edges = np.arange(lo, hi + 1.0, STAND_BIN_RPM)
+    bins_rpm, thrust_rel, sweep_rel = [], [], []
+    for a, b in itertools.pairwise(edges):
+        k_sweeps = []
+        for sweep in (up, ~up):
+            rows = on & sweep & (rpm >= a) & (rpm < b)
+            if rows.sum() >= 3:
+                k_sweeps.append(np.sum(stand.thrust_total_N[rows]) / np.sum(w[rows] ** 2))
+        if not k_sweeps:
+            continue
+        k_stand = float(np.mean(k_sweeps))
+        bins_rpm.append(0.5 * (a + b))
+        thrust_rel.append(ident["k_force"] / k_stand - 1.0)
+        sweep_rel.append(0.5 * abs(k_sweeps[0] - k_sweeps[-1]) / k_stand)
+    steps_rpm, pwm_rel = [], []
+    for g in _levels(stand):
+        speed = w[g].mean()
+        if lo <= speed / RPM_TO_RAD_S <= hi:
+            steps_rpm.append(speed / RPM_TO_RAD_S)
+            curve = pwm_curve_rad_s(ident.pwm_curve, stand.pwm[g].mean(), stand.vbat_V[g].mean())
+            pwm_rel.append(curve / speed - 1.0)  # the stand curve is the four motors' mean speed
+
+    def within(speeds: list[float], rel: list[float], limit: float) -> str:
+        """Which bins or steps are within ``limit``: their count and speed span (rpm)."""
+        ok = np.abs(np.asarray(rel)) <= limit
+        span = f" ({min(np.asarray(speeds)[ok]):.0f}-{max(np.asarray(speeds)[ok]):.0f} rpm)" if ok.any() else ""
+        return f"{int(ok.sum())}/{ok.size}{span}"
 
     return {
-        "thrust_within_above_rpm": within_from(thrust_sorted, TARGETS["thrust_rel"]),
-        "pwm_within_above_rpm": within_from(pwm_sorted, TARGETS["pwm_rel"]),
         "thrust_rel_max": float(np.max(np.abs(thrust_rel))),
         "thrust_rel_mean": float(np.mean(thrust_rel)),
+        "sweep_rel_max": float(np.max(sweep_rel)),
+        "thrust_within": within(bins_rpm, thrust_rel, TARGETS["thrust_rel"]),
         "pwm_rel_max": float(np.max(np.abs(pwm_rel))),
-        "levels": float(len(thrust_rel)),
+        "pwm_within": within(steps_rpm, pwm_rel, TARGETS["pwm_rel"]),
     }
 
 
@@ -200,13 +223,13 @@ class Validation:
             (
                 f"cf21 thrust within {t['thrust_rel'] * 100:.0f} % of the stand at 5000-22000 rpm",
                 f"max {self.stand['thrust_rel_max'] * 100:.2f} % (mean {self.stand['thrust_rel_mean'] * 100:+.2f} %; "
-                f"within 5 % from {self.stand['thrust_within_above_rpm']:.0f} rpm up)",
+                f"bins within 5 %: {self.stand['thrust_within']}; the stand's up and down sweeps "
+                f"differ by up to +-{self.stand['sweep_rel_max'] * 100:.1f} %)",
                 self.stand["thrust_rel_max"] <= t["thrust_rel"],
             ),
             (
                 f"PWM curve within {t['pwm_rel'] * 100:.0f} % at the stand's voltages (5000-22000 rpm)",
-                f"max {self.stand['pwm_rel_max'] * 100:.2f} % "
-                f"(within 7 % from {self.stand['pwm_within_above_rpm']:.0f} rpm up)",
+                f"max {self.stand['pwm_rel_max'] * 100:.2f} % (steps within 7 %: {self.stand['pwm_within']})",
                 self.stand["pwm_rel_max"] <= t["pwm_rel"],
             ),
         ]
