@@ -38,6 +38,9 @@ SAVGOL_ORDER = 2
 # Zero-phase low-pass (Hz) applied alike to measured and predicted angular accelerations: the differentiated
 # gyro is dominated by frame vibration above it.
 ANG_ACC_BAND_HZ = 15.0
+# High-pass (Hz) of the band in which angular accelerations are compared: below it a slowly drifting torque
+# imbalance that the rotor speeds do not explain (motor and propeller efficiency, centre of mass) dominates.
+ANG_ACC_HIGHPASS_HZ = 1.0
 
 
 @dataclasses.dataclass
@@ -116,6 +119,11 @@ class Flight:
         """``x`` (n, ...) through the zero-phase :data:`ANG_ACC_BAND_HZ` Butterworth (order 2) along time."""
         b, a = butter(2, ANG_ACC_BAND_HZ / (0.5 / self.dt_s))
         return filtfilt(b, a, x, axis=0)
+
+    def bandpass(self, x: np.ndarray) -> np.ndarray:
+        """``x`` through :meth:`lowpass` and a zero-phase :data:`ANG_ACC_HIGHPASS_HZ` high-pass (order 2)."""
+        b, a = butter(2, ANG_ACC_HIGHPASS_HZ / (0.5 / self.dt_s), "high")
+        return filtfilt(b, a, self.lowpass(x), axis=0)
 
 
 def rotor_validity(rotor_rad_s: np.ndarray) -> np.ndarray:

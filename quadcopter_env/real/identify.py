@@ -8,7 +8,7 @@
 | rotor to IMU delay | flights | shift maximising the roll/pitch fit | ``imu_delay_s`` |
 | thrust in flight | flights | ``m acc_z = k sum w_i^2 - d_z v_z`` | ``k_force``, ``drag_z`` |
 | drag | flights | ``m acc_xy = -d_xy v_xy`` (body frame) | ``drag_xy`` |
-| rotation | flights | ``alpha = I^-1 (torque - w x I w) + bias`` | ``I_xx``, ``I_yy``, ``k_torque / I_zz``, biases |
+| rotation | flights | ``alpha = I^-1 (torque - w x I w) + bias``, gains in 1-15 Hz | ``I_xx, I_yy, k_tau/I_zz``, bias |
 
 Only the yaw ratio ``k_torque / I_zz`` is identifiable from flight; ``I_zz`` takes the cf2x preset's
 ``I_zz / I_xx`` ratio (Foerster 2015) times the identified ``I_xx``. Uncertainties are the spread (standard
@@ -33,6 +33,8 @@ from scipy.optimize import minimize, minimize_scalar
 
 from quadcopter_env.params import PRESETS, QuadParams, params_from_mapping
 from quadcopter_env.real.flight import (
+    ANG_ACC_BAND_HZ,
+    ANG_ACC_HIGHPASS_HZ,
     FIT_FLIGHTS,
     STAND_CSV,
     Flight,
@@ -52,6 +54,7 @@ DELAYS_S = np.arange(0.0, 0.0301, 0.002)  # motor-lag delay grid
 IMU_SHIFTS = range(0, 11)  # rotor-to-IMU delay grid, samples
 BOOTSTRAP = 200
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+BAND = f"rad/s^2 {ANG_ACC_HIGHPASS_HZ:g}-{ANG_ACC_BAND_HZ:g}Hz"  # angular accelerations are fitted in this band
 
 
 @dataclasses.dataclass(frozen=True)
@@ -359,22 +362,26 @@ def fit_rotation(flights: list[Flight], k_force: float, prior: QuadParams) -> di
     d = ARM_LENGTH_M / math.sqrt(2.0)
 
     def regress(fl: list[Flight], n: int):
+        """Per axis ``((gain, bias), rms, r2)``: the gain from the band-passed signals (slow unmodelled torque
+        drifts dominate below the band), the bias from the low-passed ones; rms and r2 in the band."""
         out = []
         for axis, mix in enumerate((ROLL, PITCH, YAW)):
-            X, Y = [], []
+            X, Y, X_lp, Y_lp = [], [], [], []
             for f in fl:
                 m = _fit_mask(f, n)
-                alpha = f.lowpass(f.ang_acc_B_rad_s2)
-                w2 = f.lowpass(shifted(f.rotor_rad_s, n) ** 2)[m]  # filtered alike: a linear regressor
-                g = f.gyro_B_rad_s[m]
+                g = f.gyro_B_rad_s
                 gyroscopic = np.cross(g, ratio * g)[:, axis] / ratio[axis]  # (w x I w) / I_axis, prior ratios
+                w2 = shifted(f.rotor_rad_s, n) ** 2
                 u = k_force * w2 @ mix if axis < 2 else w2 @ mix
-                X.append(np.column_stack([u, np.ones_like(u)]))
-                Y.append(alpha[m][:, axis] + gyroscopic)
-            A, y = np.concatenate(X), np.concatenate(Y)
-            coef, rms = _lstsq(A, y)
-            r2 = 1.0 - rms**2 / np.var(y)
-            out.append((coef, rms, r2))
+                y = f.ang_acc_B_rad_s2[:, axis] + gyroscopic
+                X.append(f.bandpass(u)[m])  # filtered alike: the regression stays linear
+                Y.append(f.bandpass(y)[m])
+                X_lp.append(f.lowpass(u)[m])
+                Y_lp.append(f.lowpass(y)[m])
+            A, y = np.concatenate(X)[:, None], np.concatenate(Y)
+            (gain,), rms = _lstsq(A, y)
+            bias = float(np.mean(np.concatenate(Y_lp) - gain * np.concatenate(X_lp)))
+            out.append((np.array([gain, bias]), rms, 1.0 - rms**2 / np.var(y)))
         return out
 
     best = max(IMU_SHIFTS, key=lambda n: sum(r[2] for r in regress(flights, n)[:2]))
@@ -479,14 +486,14 @@ def identify(
         "imu_delay_s": E(
             "imu_delay_s", rot["shift"] * dt, "s", math.nan, "", math.nan, f"{names_meas} (grid {dt * 1e3:.3g} ms)"
         ),
-        "I_xx": E("I_xx", rot["I_xx"][0], "kg m^2", rot["I_xx"][1], "rad/s^2", rot["I_xx"][2], names_meas),
-        "I_yy": E("I_yy", rot["I_yy"][0], "kg m^2", rot["I_yy"][1], "rad/s^2", rot["I_yy"][2], names_meas),
+        "I_xx": E("I_xx", rot["I_xx"][0], "kg m^2", rot["I_xx"][1], BAND, rot["I_xx"][2], names_meas),
+        "I_yy": E("I_yy", rot["I_yy"][0], "kg m^2", rot["I_yy"][1], BAND, rot["I_yy"][2], names_meas),
         "k_torque_over_I_zz": E(
             "k_torque/I_zz",
             rot["yaw_gain"][0],
-            "1/rad^2",
+            "(rad/s^2)/(rad/s)^2",
             rot["yaw_gain"][1],
-            "rad/s^2",
+            BAND,
             rot["yaw_gain"][2],
             names_meas,
         ),
@@ -496,7 +503,7 @@ def identify(
             rot["k_torque"][0],
             "N m/(rad/s)^2",
             rot["k_torque"][1],
-            "rad/s^2",
+            BAND,
             rot["k_torque"][2],
             names_meas,
         ),
@@ -504,7 +511,7 @@ def identify(
     }
     for a, axis in enumerate("xyz"):
         b = rot["bias"][a]
-        est[f"alpha_bias_{axis}"] = E(f"alpha_bias_{axis}", b[0], "rad/s^2", b[1], "rad/s^2", b[2], names_meas)
+        est[f"alpha_bias_{axis}"] = E(f"alpha_bias_{axis}", b[0], "rad/s^2", b[1], BAND, b[2], names_meas)
     notes = [thrust_note]
     notes.append(
         "stand per-motor speed / curve: "

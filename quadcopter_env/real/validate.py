@@ -3,8 +3,9 @@
 | metric | definition |
 |---|---|
 | ``sf_rmse`` | RMS over samples of the 3-vector error of the predicted accelerometer reading (m/s^2) |
-| ``aa_rmse`` | RMS per body axis of the angular-acceleration error (rad/s^2), both sides low-passed alike |
-| ``aa_corr`` | correlation of predicted and measured roll and pitch angular acceleration |
+| ``aa_rmse`` | RMS per body axis of the angular-acceleration error (rad/s^2), both sides band-passed 1-15 Hz |
+| ``aa_corr`` | correlation of predicted and measured roll and pitch angular acceleration, 1-15 Hz |
+| ``aa_corr_lp`` | the same in 0-15 Hz (slow torque drifts the rotor speeds do not explain included) |
 | ``pos_0.1``, ``pos_0.5`` | mean position error (m) after rolling the model out 0.1 s / 0.5 s from the logged state |
 | ``att_0.1``, ``att_0.5`` | the same for the attitude (rad, angle of the relative rotation) |
 
@@ -62,6 +63,7 @@ class FlightScore:
     sf_rmse: float
     aa_rmse: tuple[float, float, float]
     aa_corr: tuple[float, float]
+    aa_corr_lp: tuple[float, float]
     pos_err_m: tuple[float, ...]
     att_err_rad: tuple[float, ...]
     imputed: tuple[int, ...]
@@ -71,17 +73,20 @@ def _delay_n(model: RigidModel, f: Flight) -> int:
     return round(model.delay_s / f.dt_s)
 
 
-def one_step(model: RigidModel, f: Flight) -> tuple[float, np.ndarray, np.ndarray]:
-    """``(sf_rmse, aa_rmse (3,), aa_corr (2,))`` of ``model`` on flight ``f``."""
+def one_step(model: RigidModel, f: Flight) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """``(sf_rmse, aa_rmse (3,), aa_corr (2,), aa_corr_lp (2,))`` of ``model`` on flight ``f``: the angular
+    acceleration in the 1-15 Hz band, and the roll/pitch correlation also in 0-15 Hz."""
     rotors = shifted(f.rotor_rad_s, _delay_n(model, f))
     mask = f.smooth
     sf = model.specific_force_B_m_s2(rotors, f.vel_B_m_s)
     sf_rmse = float(np.sqrt(np.mean(np.sum((sf - f.acc_B_m_s2)[mask] ** 2, axis=1))))
-    pred = f.lowpass(model.ang_acc_B_rad_s2(rotors, f.gyro_B_rad_s))[mask]
-    meas = f.lowpass(f.ang_acc_B_rad_s2)[mask]
+    alpha = model.ang_acc_B_rad_s2(rotors, f.gyro_B_rad_s)
+    pred, meas = f.bandpass(alpha)[mask], f.bandpass(f.ang_acc_B_rad_s2)[mask]
     aa_rmse = np.sqrt(np.mean((pred - meas) ** 2, axis=0))
     corr = np.array([np.corrcoef(pred[:, a], meas[:, a])[0, 1] for a in (0, 1)])
-    return sf_rmse, aa_rmse, corr
+    pred_lp, meas_lp = f.lowpass(alpha)[mask], f.lowpass(f.ang_acc_B_rad_s2)[mask]
+    corr_lp = np.array([np.corrcoef(pred_lp[:, a], meas_lp[:, a])[0, 1] for a in (0, 1)])
+    return sf_rmse, aa_rmse, corr, corr_lp
 
 
 def drift(model: RigidModel, f: Flight, horizon_s: float) -> tuple[float, float]:
@@ -106,7 +111,7 @@ def drift(model: RigidModel, f: Flight, horizon_s: float) -> tuple[float, float]
 
 
 def score(model: RigidModel, f: Flight) -> FlightScore:
-    sf, aa, corr = one_step(model, f)
+    sf, aa, corr, corr_lp = one_step(model, f)
     drifts = [drift(model, f, h) for h in HORIZONS_S]
     return FlightScore(
         flight=f.name,
@@ -114,6 +119,7 @@ def score(model: RigidModel, f: Flight) -> FlightScore:
         sf_rmse=sf,
         aa_rmse=tuple(float(v) for v in aa),
         aa_corr=tuple(float(v) for v in corr),
+        aa_corr_lp=tuple(float(v) for v in corr_lp),
         pos_err_m=tuple(d[0] for d in drifts),
         att_err_rad=tuple(d[1] for d in drifts),
         imputed=f.imputed_M,
@@ -203,6 +209,8 @@ class Validation:
         low = min(ratios, key=ratios.get)
         corr = {k: min(s.aa_corr) for k, s in cf21.items()}
         worst_corr = min(corr, key=corr.get)
+        corr_lp = {k: min(s.aa_corr_lp) for k, s in cf21.items()}
+        worst_lp = min(corr_lp, key=corr_lp.get)
         t = TARGETS
         return [
             (
@@ -216,8 +224,8 @@ class Validation:
                 ratios[low] >= t["sf_ratio_min"],
             ),
             (
-                f"cf21 roll and pitch angular-acceleration correlation >= {t['aa_corr_min']}",
-                f"min {corr[worst_corr]:.3f} ({worst_corr})",
+                f"cf21 roll and pitch angular-acceleration correlation >= {t['aa_corr_min']} (1-15 Hz)",
+                f"min {corr[worst_corr]:.3f} ({worst_corr}); in 0-15 Hz min {corr_lp[worst_lp]:.3f} ({worst_lp})",
                 corr[worst_corr] >= t["aa_corr_min"],
             ),
             (
@@ -237,18 +245,24 @@ class Validation:
     def table(self) -> str:
         head = (
             f"{'flight':<7} {'model':<10} {'sf_rmse':>8} {'aa_rmse x,y,z rad/s^2':>23} {'corr x,y':>12} "
+            f"{'0-15Hz x,y':>12} "
             f"{'pos@0.1':>8} {'pos@0.5':>8} {'att@0.1':>8} {'att@0.5':>8}  note"
         )
         lines = [head]
         for s in self.scores:
             aa = ",".join(f"{v:.2f}" for v in s.aa_rmse)
             corr = ",".join(f"{v:.2f}" for v in s.aa_corr)
+            corr_lp = ",".join(f"{v:.2f}" for v in s.aa_corr_lp)
             note = f"M{','.join(map(str, s.imputed))} speed from PWM" if s.imputed else ""
             lines.append(
-                f"{s.flight:<7} {s.model:<10} {s.sf_rmse:>8.3f} {aa:>23} {corr:>12} {s.pos_err_m[0]:>8.3f} "
+                f"{s.flight:<7} {s.model:<10} {s.sf_rmse:>8.3f} {aa:>23} {corr:>12} {corr_lp:>12} "
+                f"{s.pos_err_m[0]:>8.3f} "
                 f"{s.pos_err_m[1]:>8.3f} {s.att_err_rad[0]:>8.4f} {s.att_err_rad[1]:>8.4f}  {note}"
             )
-        lines.append("units: sf_rmse m/s^2, pos m, att rad; drone-models cf2x_L250 at commit " + DRONE_MODELS_COMMIT)
+        lines.append(
+            "units: sf_rmse m/s^2, pos m, att rad; aa_rmse and corr x,y in 1-15 Hz; drone-models cf2x_L250 at "
+            "commit " + DRONE_MODELS_COMMIT
+        )
         lines.append("targets:")
         for name, measured, met in self.targets():
             lines.append(f"  [{'met' if met else 'NOT met'}] {name}: {measured}")
