@@ -96,15 +96,17 @@ def test_flight_thrust_and_rotation_recover_constants():
     prior = PRESETS["cf2x"]
     ratio = np.asarray(prior.inertia_diag) / prior.inertia_diag[0]
     inertia = tuple(2.0e-5 * ratio)
-    k, k_tau = 2.0e-8, 2.0e-10
-    true = RigidModel("true", ident.MASS_KG, ident.ARM_LENGTH_M / math.sqrt(2), (0, 0, k), (0, 0, k_tau), inertia)
+    k, k_tau, j_r = 2.0e-8, 2.0e-10, 6.0e-8
+    d = ident.ARM_LENGTH_M / math.sqrt(2)
+    true = RigidModel("true", ident.MASS_KG, d, (0, 0, k), (0, 0, k_tau), inertia, rotor_inertia_kg_m2=j_r)
     flights = []
     for i in range(3):
         n = 6000
         w = _rotor_signal(n)
         gyro = np.zeros((n, 3))
+        w_dot = np.gradient(w, DT, axis=0)
         for s in range(n - 1):  # integrate Euler's equations so the gyro's derivative is the model's
-            gyro[s + 1] = gyro[s] + DT * true.ang_acc_B_rad_s2(w[s], gyro[s])
+            gyro[s + 1] = gyro[s] + DT * true.ang_acc_B_rad_s2(0.5 * (w[s] + w[s + 1]), gyro[s], w_dot[s])
         gyro -= gyro.mean(axis=0)  # keep the rates small; the constant offset barely changes the torque balance
         acc = true.specific_force_B_m_s2(w, np.zeros((n, 3))) + RNG.normal(0, 0.1, (n, 3))
         flights.append(synthetic_flight(n, rotor=w, gyro=gyro, acc=acc, name=f"r{i}"))
@@ -113,7 +115,7 @@ def test_flight_thrust_and_rotation_recover_constants():
     rot = ident.fit_rotation(flights, thrust["k"], prior)
     assert rot["shift"] == 0
     assert abs(rot["I_xx"][0] / inertia[0] - 1) < 0.05 and abs(rot["I_yy"][0] / inertia[1] - 1) < 0.05
-    assert abs(rot["k_torque"][0] / k_tau - 1) < 0.05
+    assert abs(rot["k_torque"][0] / k_tau - 1) < 0.05 and abs(rot["rotor_inertia"][0] / j_r - 1) < 0.1
 
 
 def test_yaml_round_trip(tmp_path):
@@ -133,6 +135,7 @@ def test_yaml_round_trip(tmp_path):
             "drag_z": 0.0,
             "motor_delay_s": 0.004,
             "imu_delay_s": 0.004,
+            "rotor_inertia": 6e-8,
         }.items()
     }
     result = ident.Identification(est, CURVE, (1, 1, 1, 1), None, ["synthetic"], [])

@@ -9,10 +9,11 @@
 | thrust in flight | flights | ``m acc_z = k sum w_i^2 - d_z v_z`` | ``k_force``, ``drag_z`` |
 | drag | flights | ``m acc_xy = -d_xy v_xy`` (body frame) | ``drag_xy`` |
 | rotation | flights | ``alpha = I^-1 (torque - w x I w) + bias``, gains in 1-15 Hz | ``I_xx, I_yy, k_tau/I_zz``, bias |
+| yaw | flights | yaw torque ``k_tau sum +-w_i^2 + J_r sum +-dw_i/dt`` | ``k_tau/I_zz``, ``J_r/I_zz`` |
 
-Only the yaw ratio ``k_torque / I_zz`` is identifiable from flight; ``I_zz`` takes the cf2x preset's
-``I_zz / I_xx`` ratio (Foerster 2015) times the identified ``I_xx``. Uncertainties are the spread (standard
-deviation) of per-flight estimates, or of 200 bootstrap resamples for the stand.
+Only the yaw ratios ``k_torque / I_zz`` and ``J_r / I_zz`` are identifiable from flight; ``I_zz`` takes the
+cf2x preset's ``I_zz / I_xx`` ratio (Foerster 2015) times the identified ``I_xx``. Uncertainties: the spread
+(standard deviation) of per-flight estimates, or of 200 bootstrap resamples for the stand.
 
 CLI: ``python -m quadcopter_env.real.identify --data <clone of IMRCLab/crazyflie-data-collection> [--out
 params.yaml]`` prints the table and writes YAML that :func:`quadcopter_env.params.load_params` loads.
@@ -30,12 +31,15 @@ from pathlib import Path
 import numba
 import numpy as np
 from scipy.optimize import minimize, minimize_scalar
+from scipy.signal import savgol_filter
 
 from quadcopter_env.params import PRESETS, QuadParams, params_from_mapping
 from quadcopter_env.real.flight import (
     ANG_ACC_BAND_HZ,
     ANG_ACC_HIGHPASS_HZ,
     FIT_FLIGHTS,
+    SAVGOL_ORDER,
+    SAVGOL_WINDOW,
     STAND_CSV,
     Flight,
     load_flights,
@@ -120,6 +124,7 @@ class Identification:
                 "drag_B_N_s_m": (self["drag_xy"], self["drag_xy"], self["drag_z"]),
                 "alpha_bias_rad_s2": (self["alpha_bias_x"], self["alpha_bias_y"], self["alpha_bias_z"]),
                 "delay_s": self["imu_delay_s"],
+                "rotor_inertia_kg_m2": self["rotor_inertia"],
             }
         return RigidModel(
             name=name,
@@ -150,7 +155,7 @@ class Identification:
         lines = ["# Crazyflie 2.1 (34.7 g, RPM and micro-SD decks) identified by quadcopter_env.real.identify."]
         lines += [f"# source: {s}" for s in self.sources]
         lines.append("# Identified but not QuadParams fields (for reference):")
-        for key in ("k_stand", "drag_xy", "drag_z", "motor_delay_s", "imu_delay_s"):
+        for key in ("k_stand", "drag_xy", "drag_z", "motor_delay_s", "imu_delay_s", "rotor_inertia"):
             e = self.estimates[key]
             lines.append(f"#   {key}: {e.value:.6g} {e.unit} (+- {e.uncertainty:.3g})")
         c0, c1, c2 = self.pwm_curve
@@ -356,51 +361,62 @@ def _fit_mask(f: Flight, n: int) -> np.ndarray:
     return f.smooth & shifted(f.all_measured, n) & f.all_measured
 
 
+def rotor_acc_rad_s2(f: Flight, rotors_rad_s: np.ndarray) -> np.ndarray:
+    """(n, 4) rotor angular accelerations: the Savitzky-Golay derivative of the rotor speeds."""
+    return savgol_filter(rotors_rad_s, SAVGOL_WINDOW, SAVGOL_ORDER, deriv=1, delta=f.dt_s, axis=0)
+
+
 def fit_rotation(flights: list[Flight], k_force: float, prior: QuadParams) -> dict[str, object]:
-    """Roll, pitch and yaw gains (``d/I_xx``, ``d/I_yy``, ``k_tau/I_zz``), biases and the rotor-to-IMU shift."""
+    """Roll and pitch gains ``d k / I`` and the yaw gains ``k_tau / I_zz`` (rotor drag) and ``J_r / I_zz``
+    (the reaction to the rotors' angular acceleration), biases, and the rotor-to-IMU shifts (roll/pitch, yaw)."""
     ratio = np.asarray(prior.inertia_diag) / prior.inertia_diag[0]
     d = ARM_LENGTH_M / math.sqrt(2.0)
 
-    def regress(fl: list[Flight], n: int):
-        """Per axis ``((gain, bias), rms, r2)``: the gain from the band-passed signals (slow unmodelled torque
-        drifts dominate below the band), the bias from the low-passed ones; rms and r2 in the band."""
-        out = []
-        for axis, mix in enumerate((ROLL, PITCH, YAW)):
-            X, Y, X_lp, Y_lp = [], [], [], []
-            for f in fl:
-                m = _fit_mask(f, n)
-                g = f.gyro_B_rad_s
-                gyroscopic = np.cross(g, ratio * g)[:, axis] / ratio[axis]  # (w x I w) / I_axis, prior ratios
-                w2 = shifted(f.rotor_rad_s, n) ** 2
-                u = k_force * w2 @ mix if axis < 2 else w2 @ mix
-                y = f.ang_acc_B_rad_s2[:, axis] + gyroscopic
-                X.append(f.bandpass(u)[m])  # filtered alike: the regression stays linear
-                Y.append(f.bandpass(y)[m])
-                X_lp.append(f.lowpass(u)[m])
-                Y_lp.append(f.lowpass(y)[m])
-            A, y = np.concatenate(X)[:, None], np.concatenate(Y)
-            (gain,), rms = _lstsq(A, y)
-            bias = float(np.mean(np.concatenate(Y_lp) - gain * np.concatenate(X_lp)))
-            out.append((np.array([gain, bias]), rms, 1.0 - rms**2 / np.var(y)))
-        return out
+    def regress(fl: list[Flight], n: int, axis: int):
+        """``(coef, bias, rms, r2)``: gains from the band-passed signals (slow unmodelled torque drifts
+        dominate below the band), the bias from the low-passed ones; rms and r2 in the band."""
+        mix = (ROLL, PITCH, YAW)[axis]
+        X, Y, X_lp, Y_lp = [], [], [], []
+        for f in fl:
+            m = _fit_mask(f, n)
+            g = f.gyro_B_rad_s
+            gyroscopic = np.cross(g, ratio * g)[:, axis] / ratio[axis]  # (w x I w) / I_axis, prior ratios
+            w = shifted(f.rotor_rad_s, n)
+            if axis < 2:
+                u = (k_force * w**2 @ mix)[:, None]
+            else:
+                u = np.column_stack([w**2 @ mix, rotor_acc_rad_s2(f, w) @ mix])
+            y = f.ang_acc_B_rad_s2[:, axis] + gyroscopic
+            X.append(f.bandpass(u)[m])  # filtered alike: the regression stays linear
+            Y.append(f.bandpass(y)[m])
+            X_lp.append(f.lowpass(u)[m])
+            Y_lp.append(f.lowpass(y)[m])
+        y = np.concatenate(Y)
+        coef, rms = _lstsq(np.concatenate(X), y)
+        bias = float(np.mean(np.concatenate(Y_lp) - np.concatenate(X_lp) @ coef))
+        return coef, bias, rms, 1.0 - rms**2 / np.var(y)
 
-    best = max(IMU_SHIFTS, key=lambda n: sum(r[2] for r in regress(flights, n)[:2]))
-    pooled = regress(flights, best)
-    per_flight = np.array([[r[0] for r in regress([f], best)] for f in flights])  # (flights, 3, 2)
-    gains = [p[0][0] for p in pooled]
-    I_xx, I_yy = d / gains[0], d / gains[1]
+    shift = max(IMU_SHIFTS, key=lambda n: regress(flights, n, 0)[3] + regress(flights, n, 1)[3])
+    shift_yaw = max(IMU_SHIFTS, key=lambda n: regress(flights, n, 2)[3])
+    shifts = (shift, shift, shift_yaw)
+    pooled = [regress(flights, shifts[a], a) for a in range(3)]
+    per = [[regress([f], shifts[a], a) for a in range(3)] for f in flights]
+    I_xx, I_yy = d / pooled[0][0][0], d / pooled[1][0][0]
     I_zz = ratio[2] * I_xx
-    with np.errstate(divide="ignore"):
-        I_xx_f, I_yy_f = d / per_flight[:, 0, 0], d / per_flight[:, 1, 0]
+    I_xx_f = np.array([d / p[0][0][0] for p in per])
+    I_yy_f = np.array([d / p[1][0][0] for p in per])
+    yaw_f = np.array([p[2][0] for p in per])  # (flights, 2)
     return {
-        "shift": best,
-        "I_xx": (I_xx, pooled[0][1], float(np.std(I_xx_f))),
-        "I_yy": (I_yy, pooled[1][1], float(np.std(I_yy_f))),
-        "yaw_gain": (gains[2], pooled[2][1], float(np.std(per_flight[:, 2, 0]))),
+        "shift": shift,
+        "shift_yaw": shift_yaw,
+        "I_xx": (I_xx, pooled[0][2], float(np.std(I_xx_f))),
+        "I_yy": (I_yy, pooled[1][2], float(np.std(I_yy_f))),
         "I_zz": I_zz,
-        "k_torque": (gains[2] * I_zz, pooled[2][1], float(np.std(per_flight[:, 2, 0] * ratio[2] * I_xx_f))),
-        "bias": [(p[0][1], p[1], float(np.std(per_flight[:, a, 1]))) for a, p in enumerate(pooled)],
-        "r2": [p[2] for p in pooled],
+        "yaw_drag_gain": (pooled[2][0][0], pooled[2][2], float(np.std(yaw_f[:, 0]))),
+        "k_torque": (pooled[2][0][0] * I_zz, pooled[2][2], float(np.std(yaw_f[:, 0] * ratio[2] * I_xx_f))),
+        "rotor_inertia": (pooled[2][0][1] * I_zz, pooled[2][2], float(np.std(yaw_f[:, 1] * ratio[2] * I_xx_f))),
+        "bias": [(pooled[a][1], pooled[a][2], float(np.std([p[a][1] for p in per]))) for a in range(3)],
+        "r2": [p[3] for p in pooled],
     }
 
 
@@ -490,11 +506,11 @@ def identify(
         "I_yy": E("I_yy", rot["I_yy"][0], "kg m^2", rot["I_yy"][1], BAND, rot["I_yy"][2], names_meas),
         "k_torque_over_I_zz": E(
             "k_torque/I_zz",
-            rot["yaw_gain"][0],
-            "(rad/s^2)/(rad/s)^2",
-            rot["yaw_gain"][1],
+            rot["yaw_drag_gain"][0],
+            "1/rad",
+            rot["yaw_drag_gain"][1],
             BAND,
-            rot["yaw_gain"][2],
+            rot["yaw_drag_gain"][2],
             names_meas,
         ),
         "I_zz": E("I_zz", rot["I_zz"], "kg m^2", math.nan, "", math.nan, "I_xx x cf2x I_zz/I_xx (not identifiable)"),
@@ -506,6 +522,18 @@ def identify(
             BAND,
             rot["k_torque"][2],
             names_meas,
+        ),
+        "rotor_inertia": E(
+            "rotor_inertia",
+            rot["rotor_inertia"][0],
+            "kg m^2",
+            rot["rotor_inertia"][1],
+            BAND,
+            rot["rotor_inertia"][2],
+            names_meas,
+        ),
+        "imu_delay_yaw_s": E(
+            "imu_delay_yaw_s", rot["shift_yaw"] * dt, "s", math.nan, "", math.nan, f"{names_meas} (yaw fit)"
         ),
         "omega_max": E("omega_max", omega_max, "rad/s", math.nan, "", math.nan, "PWM curve x max trim at 65535, 3.7 V"),
     }

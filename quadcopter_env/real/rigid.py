@@ -9,7 +9,7 @@ thrust ``F_i`` and drag torque ``Q_i``:
 | thrust ``F_i`` (N) | ``c0 + c1 w_i + c2 w_i^2`` (w in rad/s) |
 | roll torque (N m) | ``d (F3 + F4 - F1 - F2)`` |
 | pitch torque (N m) | ``d (F2 + F3 - F1 - F4)`` |
-| yaw torque (N m) | ``Q2 + Q4 - Q1 - Q3``, ``Q_i = e0 + e1 w_i + e2 w_i^2`` |
+| yaw torque (N m) | ``Q2 + Q4 - Q1 - Q3``, ``Q_i = e0 + e1 w_i + e2 w_i^2 + J_r dw_i/dt`` (drag, spin-up reaction) |
 | specific force in B (m/s^2) | ``(0, 0, sum F_i) / m - drag * v_B / m`` |
 | angular acceleration (rad/s^2) | ``I^-1 (torque - w x I w) + alpha_bias`` |
 """
@@ -44,6 +44,7 @@ class RigidModel:
     | ``drag_B_N_s_m`` | N/(m/s) | linear drag per body axis, ``F = -drag * v_B`` |
     | ``alpha_bias_rad_s2`` | rad/s^2 | constant angular acceleration (trim: centre-of-mass offset) |
     | ``delay_s`` | s | rotor speeds act this long after they are logged |
+    | ``rotor_inertia_kg_m2`` | kg m^2 | ``J_r`` of one rotor (motor and propeller) about its axis |
     | ``g_m_s2`` | m/s^2 | gravity |
     """
 
@@ -56,17 +57,20 @@ class RigidModel:
     drag_B_N_s_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     alpha_bias_rad_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     delay_s: float = 0.0
+    rotor_inertia_kg_m2: float = 0.0
     g_m_s2: float = 9.81
 
     def thrust_N(self, w: np.ndarray) -> np.ndarray:
         c0, c1, c2 = self.thrust_coef
         return c0 + c1 * w + c2 * w * w
 
-    def torque_B_N_m(self, w: np.ndarray) -> np.ndarray:
-        """(..., 3) body torque of (..., 4) rotor speeds."""
+    def torque_B_N_m(self, w: np.ndarray, w_dot: np.ndarray | None = None) -> np.ndarray:
+        """(..., 3) body torque of (..., 4) rotor speeds (and their rates of change, rad/s^2)."""
         F = self.thrust_N(w)
         e0, e1, e2 = self.yaw_coef
         Q = e0 + e1 * w + e2 * w * w
+        if w_dot is not None:
+            Q = Q + self.rotor_inertia_kg_m2 * w_dot
         return np.stack([self.arm_d_m * F @ ROLL, self.arm_d_m * F @ PITCH, Q @ YAW], axis=-1)
 
     def specific_force_B_m_s2(self, w: np.ndarray, vel_B_m_s: np.ndarray) -> np.ndarray:
@@ -75,11 +79,11 @@ class RigidModel:
         f[..., 2] += np.sum(self.thrust_N(w), axis=-1) / self.mass_kg
         return f
 
-    def ang_acc_B_rad_s2(self, w: np.ndarray, gyro_B_rad_s: np.ndarray) -> np.ndarray:
-        """(..., 3) angular acceleration from rotor speeds and body rates (Euler's equations)."""
+    def ang_acc_B_rad_s2(self, w: np.ndarray, gyro_B_rad_s: np.ndarray, w_dot: np.ndarray | None = None) -> np.ndarray:
+        """(..., 3) angular acceleration from rotor speeds (and their rates) and body rates (Euler's equations)."""
         inertia = np.asarray(self.inertia_kg_m2)
         gyroscopic = np.cross(gyro_B_rad_s, inertia * gyro_B_rad_s)
-        return (self.torque_B_N_m(w) - gyroscopic) / inertia + np.asarray(self.alpha_bias_rad_s2)
+        return (self.torque_B_N_m(w, w_dot) - gyroscopic) / inertia + np.asarray(self.alpha_bias_rad_s2)
 
 
 def model_from_params(params: QuadParams, name: str, **extra: object) -> RigidModel:
@@ -110,6 +114,7 @@ DRONE_MODELS_CF2X_L250 = RigidModel(
     yaw_coef=(0.0, 1.410454111996297e-9 / _RPM, 1.4592584373980652e-12 / _RPM**2),
     inertia_kg_m2=(16.8e-6, 16.8e-6, 29.8e-6),
     drag_B_N_s_m=(0.01471782, 0.01471782, 0.01277641),  # its drag_matrix is -these, F_B = D v_B
+    rotor_inertia_kg_m2=34.52e-9,  # its prop_inertia (the yaw reaction term of first_principles/model.py)
 )
 
 
@@ -133,7 +138,9 @@ def attitude_error_rad(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
     return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
 
 
-def _derivative(model: RigidModel, v: np.ndarray, q: np.ndarray, w_B: np.ndarray, rotors: np.ndarray) -> tuple:
+def _derivative(
+    model: RigidModel, v: np.ndarray, q: np.ndarray, w_B: np.ndarray, rotors: np.ndarray, rotor_acc: np.ndarray | None
+) -> tuple:
     from quadcopter_env.real.flight import quat_to_rot
 
     R = quat_to_rot(q)
@@ -142,7 +149,7 @@ def _derivative(model: RigidModel, v: np.ndarray, q: np.ndarray, w_B: np.ndarray
     acc_W[:, 2] -= model.g_m_s2
     omega_quat = np.concatenate([np.zeros((w_B.shape[0], 1)), w_B], axis=1)
     q_dot = 0.5 * quat_multiply(q, omega_quat)
-    return v, acc_W, q_dot, model.ang_acc_B_rad_s2(rotors, w_B)
+    return v, acc_W, q_dot, model.ang_acc_B_rad_s2(rotors, w_B, rotor_acc)
 
 
 def rollout(
@@ -153,6 +160,7 @@ def rollout(
     gyro_B_rad_s: np.ndarray,
     rotors_rad_s: np.ndarray,
     dt_s: np.ndarray,
+    rotor_acc_rad_s2: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Integrate (RK4) batches of rigid-body states over ``h`` steps, each holding its rotor speeds.
 
@@ -161,16 +169,18 @@ def rollout(
     | ``pos_W_m`` .. ``gyro_B_rad_s`` | (b, 3) / (b, 4) | start states |
     | ``rotors_rad_s`` | (h, b, 4) | rotor speeds of each step (zero-order hold) |
     | ``dt_s`` | (h, b) | each step's length |
+    | ``rotor_acc_rad_s2`` | (h, b, 4) or None | rotor angular accelerations (the yaw reaction), held too |
 
     Returns the position (b, 3) and quaternion (b, 4) after the ``h`` steps.
     """
     p, v, q, w = (np.array(a, dtype=np.float64) for a in (pos_W_m, vel_W_m_s, quat_WB, gyro_B_rad_s))
     for k in range(rotors_rad_s.shape[0]):
         u, h = rotors_rad_s[k], dt_s[k][:, None]
-        k1 = _derivative(model, v, q, w, u)
-        k2 = _derivative(model, v + 0.5 * h * k1[1], q + 0.5 * h * k1[2], w + 0.5 * h * k1[3], u)
-        k3 = _derivative(model, v + 0.5 * h * k2[1], q + 0.5 * h * k2[2], w + 0.5 * h * k2[3], u)
-        k4 = _derivative(model, v + h * k3[1], q + h * k3[2], w + h * k3[3], u)
+        ud = None if rotor_acc_rad_s2 is None else rotor_acc_rad_s2[k]
+        k1 = _derivative(model, v, q, w, u, ud)
+        k2 = _derivative(model, v + 0.5 * h * k1[1], q + 0.5 * h * k1[2], w + 0.5 * h * k1[3], u, ud)
+        k3 = _derivative(model, v + 0.5 * h * k2[1], q + 0.5 * h * k2[2], w + 0.5 * h * k2[3], u, ud)
+        k4 = _derivative(model, v + h * k3[1], q + h * k3[2], w + h * k3[3], u, ud)
         p = p + h / 6.0 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
         v = v + h / 6.0 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
         q = q + h / 6.0 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])

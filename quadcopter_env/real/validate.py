@@ -34,6 +34,7 @@ from quadcopter_env.real.identify import (
     identify,
     impute_rotors,
     pwm_curve_rad_s,
+    rotor_acc_rad_s2,
     shifted,
     stand_rows,
 )
@@ -80,7 +81,7 @@ def one_step(model: RigidModel, f: Flight) -> tuple[float, np.ndarray, np.ndarra
     mask = f.smooth
     sf = model.specific_force_B_m_s2(rotors, f.vel_B_m_s)
     sf_rmse = float(np.sqrt(np.mean(np.sum((sf - f.acc_B_m_s2)[mask] ** 2, axis=1))))
-    alpha = model.ang_acc_B_rad_s2(rotors, f.gyro_B_rad_s)
+    alpha = model.ang_acc_B_rad_s2(rotors, f.gyro_B_rad_s, rotor_acc_rad_s2(f, rotors))
     pred, meas = f.bandpass(alpha)[mask], f.bandpass(f.ang_acc_B_rad_s2)[mask]
     aa_rmse = np.sqrt(np.mean((pred - meas) ** 2, axis=0))
     corr = np.array([np.corrcoef(pred[:, a], meas[:, a])[0, 1] for a in (0, 1)])
@@ -101,8 +102,16 @@ def drift(model: RigidModel, f: Flight, horizon_s: float) -> tuple[float, float]
         return float("nan"), float("nan")
     steps = starts[None, :] + np.arange(h)[:, None]  # (h, b)
     dt = f.time_s[steps + 1] - f.time_s[steps]
+    rotor_acc = rotor_acc_rad_s2(f, rotors)
     p, q = rollout(
-        model, f.pos_W_m[starts], f.vel_W_m_s[starts], f.quat_WB[starts], f.gyro_B_rad_s[starts], rotors[steps], dt
+        model,
+        f.pos_W_m[starts],
+        f.vel_W_m_s[starts],
+        f.quat_WB[starts],
+        f.gyro_B_rad_s[starts],
+        rotors[steps],
+        dt,
+        rotor_acc[steps],
     )
     end = starts + h
     pos = float(np.mean(np.linalg.norm(p - f.pos_W_m[end], axis=1)))
