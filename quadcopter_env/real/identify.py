@@ -420,13 +420,14 @@ def fit_rotation(flights: list[Flight], k_force: float, prior: QuadParams) -> di
     }
 
 
-def fit_flight_thrust(flights: list[Flight], n: int) -> dict[str, object]:
-    """``m acc_z = k sum w^2 - d_z v_z`` (body z), pooled and per flight."""
+def fit_flight_thrust(flights: list[Flight], n: int, imputed_ok: bool = False) -> dict[str, object]:
+    """``m acc_z = k sum w^2 - d_z v_z`` (body z), pooled and per flight; ``imputed_ok`` also takes samples
+    whose failed rotor readings :func:`impute_rotors` replaced."""
 
     def regress(fl: list[Flight]):
         X, Y = [], []
         for f in fl:
-            m = _fit_mask(f, n)
+            m = f.smooth if imputed_ok else _fit_mask(f, n)
             X.append(np.column_stack([np.sum(shifted(f.rotor_rad_s, n)[m] ** 2, axis=1), -f.vel_B_m_s[m][:, 2]]))
             Y.append(MASS_KG * f.acc_B_m_s2[m][:, 2])
         return _lstsq(np.concatenate(X), np.concatenate(Y))
@@ -473,10 +474,12 @@ def identify(
     k_stand, linear, thrust_note = fit_stand_thrust(stand)
     curve, pwm_est, stand_ratios = fit_stand_pwm(stand)
     lag = fit_motor_lag(logs, curve)
-    vbat_est = impute_rotors(logs, curve, lag)  # only samples with four measured speeds enter the fits below
+    vbat_est = impute_rotors(logs, curve, lag)
+    # The thrust fit takes the imputed M1 too (its steady speed matters there, checked on jana10/11); the
+    # rotation fit only flights with four measured speeds (it differentiates them).
     measured = [f for f in logs if np.mean(f.all_measured) > 0.5]
     rot_first = fit_rotation(measured, k_stand.value, prior)
-    thrust = fit_flight_thrust(measured, rot_first["shift"])
+    thrust = fit_flight_thrust(logs, rot_first["shift"], imputed_ok=True)
     rot = fit_rotation(measured, thrust["k"], prior)
     drag = fit_drag(logs)
     dt = float(np.median([f.dt_s for f in logs]))
@@ -487,9 +490,9 @@ def identify(
     est = {
         "k_stand": k_stand,
         "k_force": E(
-            "k_force", thrust["k"], "N/(rad/s)^2", thrust["rms_m_s2"], "m/s^2", thrust["spread"][0], names_meas
+            "k_force", thrust["k"], "N/(rad/s)^2", thrust["rms_m_s2"], "m/s^2", thrust["spread"][0], names_all
         ),
-        "drag_z": E("drag_z", thrust["d_z"], "N/(m/s)", thrust["rms_m_s2"], "m/s^2", thrust["spread"][1], names_meas),
+        "drag_z": E("drag_z", thrust["d_z"], "N/(m/s)", thrust["rms_m_s2"], "m/s^2", thrust["spread"][1], names_all),
         "drag_xy": E("drag_xy", drag["d"], "N/(m/s)", drag["rms_m_s2"], "m/s^2", drag["spread"], names_all),
         "pwm_c1": pwm_est,
         "motor_tau_up_s": E(
