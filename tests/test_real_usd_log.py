@@ -71,9 +71,11 @@ def test_thrust_stand(tmp_path):
 
 
 def test_cli_bad_data_is_one_line(tmp_path, capsys):
-    from quadcopter_env.real import identify, validate
+    from quadcopter_env.real import figures, identify, validate
 
     assert identify.main(["--data", str(tmp_path)]) == 2
     assert validate.main(["--data", str(tmp_path)]) == 2
+    assert figures.main(["--data", str(tmp_path), "--out", str(tmp_path / "fig")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 2 and all(line.startswith("error: ") for line in err)
+    assert len(err) == 3 and all(line.startswith("error: ") for line in err)
+    assert "cf2.1-stock-prop.csv: no such file" in err[0]  # names the missing file

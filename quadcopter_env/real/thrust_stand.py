@@ -67,6 +67,10 @@ def read_thrust_stand(path: str | Path) -> ThrustStand:
     path = str(path)
     try:
         text = Path(path).read_text()
+    except FileNotFoundError as err:
+        raise ThrustStandError(
+            f"{path}: no such file (is --data a clone of IMRCLab/crazyflie-data-collection?)"
+        ) from err
     except (OSError, UnicodeDecodeError) as err:
         raise ThrustStandError(f"{path}: cannot read as text ({err})") from err
     rows = list(csv.reader(text.splitlines()))

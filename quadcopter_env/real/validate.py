@@ -84,9 +84,10 @@ def one_step(model: RigidModel, f: Flight) -> tuple[float, np.ndarray, np.ndarra
     alpha = model.ang_acc_B_rad_s2(rotors, f.gyro_B_rad_s, rotor_acc_rad_s2(f, rotors))
     pred, meas = f.bandpass(alpha)[mask], f.bandpass(f.ang_acc_B_rad_s2)[mask]
     aa_rmse = np.sqrt(np.mean((pred - meas) ** 2, axis=0))
-    corr = np.array([np.corrcoef(pred[:, a], meas[:, a])[0, 1] for a in (0, 1)])
     pred_lp, meas_lp = f.lowpass(alpha)[mask], f.lowpass(f.ang_acc_B_rad_s2)[mask]
-    corr_lp = np.array([np.corrcoef(pred_lp[:, a], meas_lp[:, a])[0, 1] for a in (0, 1)])
+    with np.errstate(invalid="ignore", divide="ignore"):  # a constant signal has no correlation: nan
+        corr = np.array([np.corrcoef(pred[:, a], meas[:, a])[0, 1] for a in (0, 1)])
+        corr_lp = np.array([np.corrcoef(pred_lp[:, a], meas_lp[:, a])[0, 1] for a in (0, 1)])
     return sf_rmse, aa_rmse, corr, corr_lp
 
 
