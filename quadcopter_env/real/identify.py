@@ -16,7 +16,7 @@ cf2x preset's ``I_zz / I_xx`` ratio (Foerster 2015) times the identified ``I_xx`
 (standard deviation) of per-flight estimates, or of 200 bootstrap resamples for the stand.
 
 CLI: ``python -m quadcopter_env.real.identify --data <clone of IMRCLab/crazyflie-data-collection> [--out
-params.yaml]`` prints the table and writes YAML that :func:`quadcopter_env.params.load_params` loads.
+params.yaml]`` prints the table and writes YAML that the project's ``load_params`` loads.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 from scipy.signal import savgol_filter
 
-from quadcopter_env.params import PRESETS, QuadParams, params_from_mapping
+from quadcopter_env.real._params import PRESETS, QuadParams, params_from_mapping
 from quadcopter_env.real.flight import (
     ANG_ACC_BAND_HZ,
     ANG_ACC_HIGHPASS_HZ,
@@ -151,7 +151,7 @@ class Identification:
         return "\n".join(lines)
 
     def yaml_text(self) -> str:
-        """YAML for :func:`quadcopter_env.params.load_params`, with a header naming the sources."""
+        """YAML for the project's ``load_params``, with a header naming the sources."""
         lines = ["# Crazyflie 2.1 (34.7 g, RPM and micro-SD decks) identified by quadcopter_env.real.identify."]
         lines += [f"# source: {s}" for s in self.sources]
         lines.append("# Identified but not QuadParams fields (for reference):")

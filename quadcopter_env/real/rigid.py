@@ -1,7 +1,7 @@
 """Rigid-body model of an X-layout Crazyflie driven by measured rotor speeds, for fits and validation.
 
 Frames as in :mod:`quadcopter_env.real.flight`; motors M1 front-right, M2 back-right, M3 back-left,
-M4 front-left (``quadcopter_env.params.MOTOR_ORDER["x"]``), each ``d`` off both body axes. With per-motor
+M4 front-left (the project's ``MOTOR_ORDER["x"]``), each ``d`` off both body axes. With per-motor
 thrust ``F_i`` and drag torque ``Q_i``:
 
 | quantity | formula |
@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from quadcopter_env.params import QuadParams
+from quadcopter_env.real._params import QuadParams
 
 _RPM = 2.0 * math.pi / 60.0
 ROLL = np.array([-1.0, -1.0, 1.0, 1.0])
