@@ -136,6 +136,7 @@ def test_yaml_round_trip(tmp_path):
             "motor_delay_s": 0.004,
             "imu_delay_s": 0.004,
             "rotor_inertia": 6e-8,
+            "imu_delay_yaw_s": 0.0,
         }.items()
     }
     result = ident.Identification(est, CURVE, (1, 1, 1, 1), None, ["synthetic"], [])

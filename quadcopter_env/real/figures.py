@@ -24,13 +24,11 @@ from quadcopter_env.real.identify import (
     identify,
     impute_rotors,
     pwm_curve_rad_s,
-    rotor_acc_rad_s2,
-    shifted,
     stand_rows,
 )
 from quadcopter_env.real.thrust_stand import ThrustStandError, read_thrust_stand
 from quadcopter_env.real.usd_log import UsdLogError
-from quadcopter_env.real.validate import default_models, validate
+from quadcopter_env.real.validate import default_models, model_inputs, validate
 
 WINDOW_S = (2.0, 6.0)  # the stretch of a held-out flight drawn, seconds after its first record
 COLORS = {"cf21": "C0", "cf21-yaml": "C9", "cf2x": "C3", "cf2x_L250": "C2"}
@@ -86,7 +84,7 @@ def make_figures(data_dir: str | Path, out_dir: str | Path, flight_names: tuple[
         ax.plot(t[sel], f.acc_B_m_s2[sel, 2], color="k", lw=1, label="accelerometer z")
         for name in ("cf21", "cf2x", "cf2x_L250"):
             m = models[name]
-            sf = m.specific_force_B_m_s2(shifted(f.rotor_rad_s, round(m.delay_s / f.dt_s)), f.vel_B_m_s)
+            sf = m.specific_force_B_m_s2(model_inputs(m, f)[0], f.vel_B_m_s)
             ax.plot(t[sel], sf[sel, 2], color=COLORS[name], lw=1, label=name)
         note = f" (M{','.join(map(str, f.imputed_M))} speed from PWM)" if f.imputed_M else ""
         ax.set(xlabel="time (s)", ylabel="specific force z (m/s^2)", title=f"{f.name}, held out{note}")
@@ -104,8 +102,8 @@ def make_figures(data_dir: str | Path, out_dir: str | Path, flight_names: tuple[
     fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
     for name in ("cf21", "cf2x"):
         m = models[name]
-        rotors = shifted(f.rotor_rad_s, round(m.delay_s / f.dt_s))
-        pred = f.bandpass(m.ang_acc_B_rad_s2(rotors, f.gyro_B_rad_s, rotor_acc_rad_s2(f, rotors)))
+        rotors, rotors_yaw, rotor_acc = model_inputs(m, f)
+        pred = f.bandpass(m.ang_acc_B_rad_s2(rotors, f.gyro_B_rad_s, rotor_acc, rotors_yaw))
         for a, ax in enumerate(axes):
             ax.plot(t[sel], pred[sel, a], color=COLORS[name], lw=1, label=name)
     for a, (ax, label) in enumerate(zip(axes, ("roll", "pitch", "yaw"), strict=True)):

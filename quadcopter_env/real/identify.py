@@ -124,6 +124,7 @@ class Identification:
                 "drag_B_N_s_m": (self["drag_xy"], self["drag_xy"], self["drag_z"]),
                 "alpha_bias_rad_s2": (self["alpha_bias_x"], self["alpha_bias_y"], self["alpha_bias_z"]),
                 "delay_s": self["imu_delay_s"],
+                "delay_yaw_s": self["imu_delay_yaw_s"],
                 "rotor_inertia_kg_m2": self["rotor_inertia"],
             }
         return RigidModel(
@@ -155,7 +156,7 @@ class Identification:
         lines = ["# Crazyflie 2.1 (34.7 g, RPM and micro-SD decks) identified by quadcopter_env.real.identify."]
         lines += [f"# source: {s}" for s in self.sources]
         lines.append("# Identified but not QuadParams fields (for reference):")
-        for key in ("k_stand", "drag_xy", "drag_z", "motor_delay_s", "imu_delay_s", "rotor_inertia"):
+        for key in ("k_stand", "drag_xy", "drag_z", "motor_delay_s", "imu_delay_s", "imu_delay_yaw_s", "rotor_inertia"):
             e = self.estimates[key]
             lines.append(f"#   {key}: {e.value:.6g} {e.unit} (+- {e.uncertainty:.3g})")
         c0, c1, c2 = self.pwm_curve
@@ -292,15 +293,20 @@ def fit_motor_lag(flights: list[Flight], curve) -> dict[str, object]:
     if not usable:
         raise UsdLogError("motor lag: no flight logs the battery voltage (pm.vbatMV); the PWM curve needs it")
     dt = float(np.median([f.dt_s for f in usable]))
-    best = None
-    for delay_s in DELAYS_S:  # the RMS is unimodal in the delay: stop at the first rise
-        n = round(float(delay_s) / dt)
-        up, down, rms = _fit_lag(usable, curve, n)
-        if best is not None and rms >= best[3]:
-            break
-        best = (n, up, down, rms)
-    n, up, down, rms = best
+
+    def best_delay(fl: list[Flight]) -> tuple[int, float, float, float]:
+        best = None
+        for delay_s in DELAYS_S:  # the RMS is unimodal in the delay: stop at the first rise
+            n = round(float(delay_s) / dt)
+            up, down, rms = _fit_lag(fl, curve, n)
+            if best is not None and rms >= best[3]:
+                break
+            best = (n, up, down, rms)
+        return best
+
+    n, up, down, rms = best_delay(usable)
     per_flight = np.array([_fit_lag([f], curve, n)[:2] for f in usable])
+    delay_per_flight = [best_delay([f])[0] * dt for f in usable]
     _, _, scales = _lag_residuals(usable, curve, up, down, n)
     return {
         "delay_n": n,
@@ -309,6 +315,7 @@ def fit_motor_lag(flights: list[Flight], curve) -> dict[str, object]:
         "tau_down": down,
         "rms": rms,
         "tau_spread": np.std(per_flight, axis=0),
+        "delay_spread": float(np.std(delay_per_flight)),
         "trims": tuple(float(v) for v in np.nanmean(scales, axis=0)),
         "trim_spread": np.nanstd(scales, axis=0),
         "names": ", ".join(f.name for f in usable),
@@ -399,6 +406,8 @@ def fit_rotation(flights: list[Flight], k_force: float, prior: QuadParams) -> di
     shift = max(IMU_SHIFTS, key=lambda n: regress(flights, n, 0)[3] + regress(flights, n, 1)[3])
     shift_yaw = max(IMU_SHIFTS, key=lambda n: regress(flights, n, 2)[3])
     shifts = (shift, shift, shift_yaw)
+    shift_f = [max(IMU_SHIFTS, key=lambda n, f=f: regress([f], n, 0)[3] + regress([f], n, 1)[3]) for f in flights]
+    shift_yaw_f = [max(IMU_SHIFTS, key=lambda n, f=f: regress([f], n, 2)[3]) for f in flights]
     pooled = [regress(flights, shifts[a], a) for a in range(3)]
     per = [[regress([f], shifts[a], a) for a in range(3)] for f in flights]
     I_xx, I_yy = d / pooled[0][0][0], d / pooled[1][0][0]
@@ -409,9 +418,12 @@ def fit_rotation(flights: list[Flight], k_force: float, prior: QuadParams) -> di
     return {
         "shift": shift,
         "shift_yaw": shift_yaw,
+        "shift_spread": float(np.std(shift_f)),
+        "shift_yaw_spread": float(np.std(shift_yaw_f)),
         "I_xx": (I_xx, pooled[0][2], float(np.std(I_xx_f))),
         "I_yy": (I_yy, pooled[1][2], float(np.std(I_yy_f))),
         "I_zz": I_zz,
+        "I_zz_spread": float(ratio[2] * np.std(I_xx_f)),
         "yaw_drag_gain": (pooled[2][0][0], pooled[2][2], float(np.std(yaw_f[:, 0]))),
         "k_torque": (pooled[2][0][0] * I_zz, pooled[2][2], float(np.std(yaw_f[:, 0] * ratio[2] * I_xx_f))),
         "rotor_inertia": (pooled[2][0][1] * I_zz, pooled[2][2], float(np.std(yaw_f[:, 1] * ratio[2] * I_xx_f))),
@@ -501,9 +513,17 @@ def identify(
         "motor_tau_down_s": E(
             "motor_tau_down_s", lag["tau_down"], "s", lag["rms"], "rad/s", lag["tau_spread"][1], lag["names"]
         ),
-        "motor_delay_s": E("motor_delay_s", lag["delay_s"], "s", lag["rms"], "rad/s", math.nan, lag["names"]),
+        "motor_delay_s": E(
+            "motor_delay_s", lag["delay_s"], "s", lag["rms"], "rad/s", lag["delay_spread"], lag["names"]
+        ),
         "imu_delay_s": E(
-            "imu_delay_s", rot["shift"] * dt, "s", math.nan, "", math.nan, f"{names_meas} (grid {dt * 1e3:.3g} ms)"
+            "imu_delay_s",
+            rot["shift"] * dt,
+            "s",
+            rot["r2"][0],
+            "R^2 roll",
+            rot["shift_spread"] * dt,
+            f"{names_meas} (grid {dt * 1e3:.3g} ms)",
         ),
         "I_xx": E("I_xx", rot["I_xx"][0], "kg m^2", rot["I_xx"][1], BAND, rot["I_xx"][2], names_meas),
         "I_yy": E("I_yy", rot["I_yy"][0], "kg m^2", rot["I_yy"][1], BAND, rot["I_yy"][2], names_meas),
@@ -516,7 +536,9 @@ def identify(
             rot["yaw_drag_gain"][2],
             names_meas,
         ),
-        "I_zz": E("I_zz", rot["I_zz"], "kg m^2", math.nan, "", math.nan, "I_xx x cf2x I_zz/I_xx (not identifiable)"),
+        "I_zz": E(
+            "I_zz", rot["I_zz"], "kg m^2", math.nan, "", rot["I_zz_spread"], "I_xx x cf2x I_zz/I_xx (not identifiable)"
+        ),
         "k_torque": E(
             "k_torque",
             rot["k_torque"][0],
@@ -536,9 +558,23 @@ def identify(
             names_meas,
         ),
         "imu_delay_yaw_s": E(
-            "imu_delay_yaw_s", rot["shift_yaw"] * dt, "s", math.nan, "", math.nan, f"{names_meas} (yaw fit)"
+            "imu_delay_yaw_s",
+            rot["shift_yaw"] * dt,
+            "s",
+            rot["r2"][2],
+            "R^2 yaw",
+            rot["shift_yaw_spread"] * dt,
+            f"{names_meas} (yaw fit)",
         ),
-        "omega_max": E("omega_max", omega_max, "rad/s", math.nan, "", math.nan, "PWM curve x max trim at 65535, 3.7 V"),
+        "omega_max": E(
+            "omega_max",
+            omega_max,
+            "rad/s",
+            math.nan,
+            "",
+            float(np.max(lag["trim_spread"]) * pwm_curve_rad_s(curve, PWM_FULL, VBAT_NOMINAL_V)),
+            "PWM curve x max trim at 65535, 3.7 V",
+        ),
     }
     for a, axis in enumerate("xyz"):
         b = rot["bias"][a]

@@ -43,7 +43,8 @@ class RigidModel:
     | ``inertia_kg_m2`` | kg m^2 | diagonal ``(I_xx, I_yy, I_zz)`` |
     | ``drag_B_N_s_m`` | N/(m/s) | linear drag per body axis, ``F = -drag * v_B`` |
     | ``alpha_bias_rad_s2`` | rad/s^2 | constant angular acceleration (trim: centre-of-mass offset) |
-    | ``delay_s`` | s | rotor speeds act this long after they are logged |
+    | ``delay_s`` | s | rotor speeds act on thrust (and roll, pitch) this long after they are logged |
+    | ``delay_yaw_s`` | s | the same for the yaw torque (drag and spin-up reaction) |
     | ``rotor_inertia_kg_m2`` | kg m^2 | ``J_r`` of one rotor (motor and propeller) about its axis |
     | ``g_m_s2`` | m/s^2 | gravity |
     """
@@ -57,6 +58,7 @@ class RigidModel:
     drag_B_N_s_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     alpha_bias_rad_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     delay_s: float = 0.0
+    delay_yaw_s: float = 0.0
     rotor_inertia_kg_m2: float = 0.0
     g_m_s2: float = 9.81
 
@@ -64,11 +66,15 @@ class RigidModel:
         c0, c1, c2 = self.thrust_coef
         return c0 + c1 * w + c2 * w * w
 
-    def torque_B_N_m(self, w: np.ndarray, w_dot: np.ndarray | None = None) -> np.ndarray:
-        """(..., 3) body torque of (..., 4) rotor speeds (and their rates of change, rad/s^2)."""
+    def torque_B_N_m(
+        self, w: np.ndarray, w_dot: np.ndarray | None = None, w_yaw: np.ndarray | None = None
+    ) -> np.ndarray:
+        """(..., 3) body torque of (..., 4) rotor speeds; ``w_yaw`` (default ``w``) and its rate of change
+        ``w_dot`` (rad/s^2) give the yaw torque (they may be delayed differently)."""
         F = self.thrust_N(w)
         e0, e1, e2 = self.yaw_coef
-        Q = e0 + e1 * w + e2 * w * w
+        wz = w if w_yaw is None else w_yaw
+        Q = e0 + e1 * wz + e2 * wz * wz
         if w_dot is not None:
             Q = Q + self.rotor_inertia_kg_m2 * w_dot
         return np.stack([self.arm_d_m * F @ ROLL, self.arm_d_m * F @ PITCH, Q @ YAW], axis=-1)
@@ -79,11 +85,19 @@ class RigidModel:
         f[..., 2] += np.sum(self.thrust_N(w), axis=-1) / self.mass_kg
         return f
 
-    def ang_acc_B_rad_s2(self, w: np.ndarray, gyro_B_rad_s: np.ndarray, w_dot: np.ndarray | None = None) -> np.ndarray:
-        """(..., 3) angular acceleration from rotor speeds (and their rates) and body rates (Euler's equations)."""
+    def ang_acc_B_rad_s2(
+        self,
+        w: np.ndarray,
+        gyro_B_rad_s: np.ndarray,
+        w_dot: np.ndarray | None = None,
+        w_yaw: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """(..., 3) angular acceleration from rotor speeds and body rates (Euler's equations); ``w_dot`` and
+        ``w_yaw`` as in :meth:`torque_B_N_m`."""
         inertia = np.asarray(self.inertia_kg_m2)
         gyroscopic = np.cross(gyro_B_rad_s, inertia * gyro_B_rad_s)
-        return (self.torque_B_N_m(w, w_dot) - gyroscopic) / inertia + np.asarray(self.alpha_bias_rad_s2)
+        torque = self.torque_B_N_m(w, w_dot, w_yaw)
+        return (torque - gyroscopic) / inertia + np.asarray(self.alpha_bias_rad_s2)
 
 
 def model_from_params(params: QuadParams, name: str, **extra: object) -> RigidModel:
@@ -139,7 +153,13 @@ def attitude_error_rad(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
 
 
 def _derivative(
-    model: RigidModel, v: np.ndarray, q: np.ndarray, w_B: np.ndarray, rotors: np.ndarray, rotor_acc: np.ndarray | None
+    model: RigidModel,
+    v: np.ndarray,
+    q: np.ndarray,
+    w_B: np.ndarray,
+    rotors: np.ndarray,
+    rotor_acc: np.ndarray | None,
+    rotors_yaw: np.ndarray | None,
 ) -> tuple:
     from quadcopter_env.real.flight import quat_to_rot
 
@@ -149,7 +169,7 @@ def _derivative(
     acc_W[:, 2] -= model.g_m_s2
     omega_quat = np.concatenate([np.zeros((w_B.shape[0], 1)), w_B], axis=1)
     q_dot = 0.5 * quat_multiply(q, omega_quat)
-    return v, acc_W, q_dot, model.ang_acc_B_rad_s2(rotors, w_B, rotor_acc)
+    return v, acc_W, q_dot, model.ang_acc_B_rad_s2(rotors, w_B, rotor_acc, rotors_yaw)
 
 
 def rollout(
@@ -161,6 +181,7 @@ def rollout(
     rotors_rad_s: np.ndarray,
     dt_s: np.ndarray,
     rotor_acc_rad_s2: np.ndarray | None = None,
+    rotors_yaw_rad_s: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Integrate (RK4) batches of rigid-body states over ``h`` steps, each holding its rotor speeds.
 
@@ -170,6 +191,7 @@ def rollout(
     | ``rotors_rad_s`` | (h, b, 4) | rotor speeds of each step (zero-order hold) |
     | ``dt_s`` | (h, b) | each step's length |
     | ``rotor_acc_rad_s2`` | (h, b, 4) or None | rotor angular accelerations (the yaw reaction), held too |
+    | ``rotors_yaw_rad_s`` | (h, b, 4) or None | rotor speeds for the yaw torque (default ``rotors_rad_s``) |
 
     Returns the position (b, 3) and quaternion (b, 4) after the ``h`` steps.
     """
@@ -177,10 +199,11 @@ def rollout(
     for k in range(rotors_rad_s.shape[0]):
         u, h = rotors_rad_s[k], dt_s[k][:, None]
         ud = None if rotor_acc_rad_s2 is None else rotor_acc_rad_s2[k]
-        k1 = _derivative(model, v, q, w, u, ud)
-        k2 = _derivative(model, v + 0.5 * h * k1[1], q + 0.5 * h * k1[2], w + 0.5 * h * k1[3], u, ud)
-        k3 = _derivative(model, v + 0.5 * h * k2[1], q + 0.5 * h * k2[2], w + 0.5 * h * k2[3], u, ud)
-        k4 = _derivative(model, v + h * k3[1], q + h * k3[2], w + h * k3[3], u, ud)
+        uz = None if rotors_yaw_rad_s is None else rotors_yaw_rad_s[k]
+        k1 = _derivative(model, v, q, w, u, ud, uz)
+        k2 = _derivative(model, v + 0.5 * h * k1[1], q + 0.5 * h * k1[2], w + 0.5 * h * k1[3], u, ud, uz)
+        k3 = _derivative(model, v + 0.5 * h * k2[1], q + 0.5 * h * k2[2], w + 0.5 * h * k2[3], u, ud, uz)
+        k4 = _derivative(model, v + h * k3[1], q + h * k3[2], w + h * k3[3], u, ud, uz)
         p = p + h / 6.0 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
         v = v + h / 6.0 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
         q = q + h / 6.0 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])

@@ -70,18 +70,22 @@ class FlightScore:
     imputed: tuple[int, ...]
 
 
-def _delay_n(model: RigidModel, f: Flight) -> int:
-    return round(model.delay_s / f.dt_s)
+def model_inputs(model: RigidModel, f: Flight) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The logged rotor speeds as ``model`` sees them: ``(rotors, rotors for yaw, their rate of change)``,
+    each delayed by the model's delays."""
+    rotors = shifted(f.rotor_rad_s, round(model.delay_s / f.dt_s))
+    rotors_yaw = shifted(f.rotor_rad_s, round(model.delay_yaw_s / f.dt_s))
+    return rotors, rotors_yaw, rotor_acc_rad_s2(f, rotors_yaw)
 
 
 def one_step(model: RigidModel, f: Flight) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     """``(sf_rmse, aa_rmse (3,), aa_corr (2,), aa_corr_lp (2,))`` of ``model`` on flight ``f``: the angular
     acceleration in the 1-15 Hz band, and the roll/pitch correlation also in 0-15 Hz."""
-    rotors = shifted(f.rotor_rad_s, _delay_n(model, f))
+    rotors, rotors_yaw, rotor_acc = model_inputs(model, f)
     mask = f.smooth
     sf = model.specific_force_B_m_s2(rotors, f.vel_B_m_s)
     sf_rmse = float(np.sqrt(np.mean(np.sum((sf - f.acc_B_m_s2)[mask] ** 2, axis=1))))
-    alpha = model.ang_acc_B_rad_s2(rotors, f.gyro_B_rad_s, rotor_acc_rad_s2(f, rotors))
+    alpha = model.ang_acc_B_rad_s2(rotors, f.gyro_B_rad_s, rotor_acc, rotors_yaw)
     pred, meas = f.bandpass(alpha)[mask], f.bandpass(f.ang_acc_B_rad_s2)[mask]
     aa_rmse = np.sqrt(np.mean((pred - meas) ** 2, axis=0))
     pred_lp, meas_lp = f.lowpass(alpha)[mask], f.lowpass(f.ang_acc_B_rad_s2)[mask]
@@ -94,7 +98,7 @@ def one_step(model: RigidModel, f: Flight) -> tuple[float, np.ndarray, np.ndarra
 def drift(model: RigidModel, f: Flight, horizon_s: float) -> tuple[float, float]:
     """Mean position (m) and attitude (rad) error after ``horizon_s`` of open-loop rollout."""
     h = round(horizon_s / f.dt_s)
-    rotors = shifted(f.rotor_rad_s, _delay_n(model, f))
+    rotors, rotors_yaw, rotor_acc = model_inputs(model, f)
     ok = no_gap_mask(f.time_s, 1)  # a gap inside a window would hold the rotor speeds across it
     bad_before = np.concatenate([[0], np.cumsum(~ok)])
     starts = np.arange(1, f.n - h - 1, max(1, round(START_EVERY_S / f.dt_s)))
@@ -103,7 +107,6 @@ def drift(model: RigidModel, f: Flight, horizon_s: float) -> tuple[float, float]
         return float("nan"), float("nan")
     steps = starts[None, :] + np.arange(h)[:, None]  # (h, b)
     dt = f.time_s[steps + 1] - f.time_s[steps]
-    rotor_acc = rotor_acc_rad_s2(f, rotors)
     p, q = rollout(
         model,
         f.pos_W_m[starts],
@@ -113,6 +116,7 @@ def drift(model: RigidModel, f: Flight, horizon_s: float) -> tuple[float, float]
         rotors[steps],
         dt,
         rotor_acc[steps],
+        rotors_yaw[steps],
     )
     end = starts + h
     pos = float(np.mean(np.linalg.norm(p - f.pos_W_m[end], axis=1)))
