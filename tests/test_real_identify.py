@@ -145,3 +145,12 @@ def test_yaml_round_trip(tmp_path):
     params = load_params(path)
     assert params.k_force == 2.0e-8 and params.layout == "x" and params.inertia == (2e-5, 2.1e-5, 3.5e-5)
     assert path.read_text().startswith("# Crazyflie 2.1") and "# source: synthetic" in path.read_text()
+
+
+def test_committed_cf21_config_loads():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "configs" / "cf21.yaml"
+    params = load_params(path).check_can_lift()
+    assert params.layout == "x" and params.mass == 0.0347 and params.has_motor_lag
+    assert "IMRCLab/crazyflie-data-collection commit" in path.read_text()
