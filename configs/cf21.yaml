@@ -7,8 +7,9 @@
 #   k_stand: 2.09813e-08 N/(rad/s)^2 (+- 2.33e-11)
 #   drag_xy: 0.0144862 N/(m/s) (+- 0.0197)
 #   drag_z: 0.0128763 N/(m/s) (+- 0.0114)
-#   motor_delay_s: 0 s (+- nan)
-#   imu_delay_s: 0.005916 s (+- nan)
+#   motor_delay_s: 0 s (+- 0.000891)
+#   imu_delay_s: 0.005916 s (+- 0.00222)
+#   imu_delay_yaw_s: 0 s (+- 0.00656)
 #   rotor_inertia: 5.9825e-08 kg m^2 (+- 1.99e-08)
 #   pwm curve: w_rad_s = 419.943 + 553.177 V_m + 43.601 V_m^2, V_m = pwm/65535*vbat_V
 #   motor trims M1..M4: 0.94724, 0.96874, 0.94888, 0.98287
@@ -18,7 +19,7 @@ g: 9.810000e+00
 k_force: 1.985843e-08  # +- 2.31e-10
 k_torque: 1.058953e-10  # +- 2.98e-11
 omega_min: 0.000000e+00
-omega_max: 3.011119e+03
+omega_max: 3.011119e+03  # +- 21.7
 motor_tau_up_s: 6.013995e-02  # +- 0.0249
 motor_tau_down_s: 1.101811e-01  # +- 0.0583
 layout: x
