@@ -14,9 +14,35 @@ ENV_IDS: tuple[str, ...] = ("Quadcopter-v0",)
 TASKS: dict[str, types.ModuleType] = {}
 
 
+#: Each registered task's settings class -> its module: how an env's settings find their task's component.
+TASK_OF_SETTINGS: dict[type, types.ModuleType] = {}
+
+
 def register_task(name: str, module: types.ModuleType) -> None:
-    """Make the task ``module`` (its ``SETTINGS``, ``WEIGHTS`` and compiled interface) ``task=name``."""
+    """Make the task ``module`` (its ``SETTINGS``, ``WEIGHTS`` and compiled interface) ``task=name``.
+
+    ``SETTINGS`` must be a class of the module's own (a subclass of another task's settings is fine): the
+    settings an env holds name their task by their class, so two tasks cannot share one.
+    """
+    settings = getattr(module, "SETTINGS", None)
+    if isinstance(settings, type) and settings.__module__ != module.__name__:
+        raise ValueError(
+            f"task module {module.__name__}: SETTINGS is {settings.__module__}.{settings.__qualname__}, another "
+            "module's class; define the task's own settings class in its module (a subclass is enough; "
+            "docs/extending.md)"
+        )
     _register(TASKS, "task", _TASK_INTERFACE, name, module)
+    TASK_OF_SETTINGS[settings] = module
+
+
+def task_component(task_settings: object) -> types.ModuleType:
+    """The registered task module whose ``SETTINGS`` class ``task_settings`` is an instance of."""
+    module = TASK_OF_SETTINGS.get(type(task_settings))
+    if module is None:
+        raise TypeError(
+            f"{type(task_settings).__name__} is no registered task's settings (register_task; docs/extending.md)"
+        )
+    return module
 
 
 _TASK_INTERFACE = (

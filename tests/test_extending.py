@@ -11,7 +11,7 @@ import hover_yaw_task
 import numpy as np
 import pytest
 
-import quadcopter_env  # noqa: F401 (registers the ids)
+import quadcopter_env
 from quadcopter_env.actuators import motor_speeds as actuators
 from quadcopter_env.engine.settings import EnvSettings
 from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
@@ -123,3 +123,67 @@ def test_registering_a_task_without_its_interface_gives_one_line():
     assert str(err.value).startswith("task module partial_task lacks REWARD_TERMS, NUM_TERMS, ")
     assert str(err.value).endswith(", reward_terms_s (see docs/extending.md)")
     assert "partial" not in TASKS
+
+
+def test_a_task_with_a_termination_reason_of_its_own_names_it_in_the_single_and_the_vector_env():
+    import landed_scratch_task
+
+    register_task("landed_scratch", landed_scratch_task)
+    options = {"position": (0.0, 0.0, 1.0), "velocity": (0.0, 0.0, 0.0), "euler": (0.0, 0.0, 0.0)}
+    fall = np.full(4, -1.0, dtype=np.float32)  # motors at their least: the vehicle sinks below 0.8 m
+    env = gym.make("Quadcopter-v0", task="landed_scratch")
+    env.reset(seed=0, options=options)
+    steps = 0
+    while steps < 200:
+        _, _, terminated, truncated, info = env.step(fall)
+        steps += 1
+        if terminated or truncated:
+            break
+    assert terminated and info["termination"] == "landed"
+    vector = QuadcopterVectorEnv(2, task="landed_scratch")
+    vector.reset(seed=0, options=options)
+    for _ in range(steps):
+        _, _, vterminated, _, vinfo = vector.step(np.stack([fall, fall]))
+    assert vterminated.all() and list(vinfo["termination"]) == ["landed", "landed"]
+
+
+def test_a_task_whose_settings_class_is_another_modules_is_refused_in_one_line():
+    borrowed = types.ModuleType("borrowed_settings_task")
+    borrowed.__dict__.update({k: v for k, v in vars(hover_yaw_task).items() if not k.startswith("__")})
+    borrowed.SETTINGS = quadcopter_env.HoverTask  # would fly hover, silently, with hover's observation
+    with pytest.raises(ValueError, match=r"^task module borrowed_settings_task: SETTINGS is .*HoverTask, another") as e:
+        register_task("borrowed", borrowed)
+    assert "\n" not in str(e.value) and "borrowed" not in TASKS
+
+
+def test_every_simulator_function_that_reaches_a_component_is_rebuilt_by_compose():
+    """compose rebinds ``task`` and ``actuator`` in the functions of _COMPOSED and the kernels only: a function
+    that reaches a component and is in neither would compile with the hover task and the motor-speed actuator
+    in every composition."""
+    from quadcopter_env.engine import simulator
+
+    functions = {
+        name: value.py_func
+        for name, value in vars(simulator).items()
+        if hasattr(value, "py_func") and value.py_func.__module__ == simulator.__name__
+    }
+    kernel_names = {name for name, value in vars(simulator).items() if any(value is k for k in simulator._DEFAULT)}
+
+    def names(f):  # globals a function reads, its nested functions' too
+        found = set(f.__code__.co_names)
+        for const in f.__code__.co_consts:
+            if isinstance(const, types.CodeType):
+                found |= set(const.co_names)
+        return found
+
+    reaching = {"task", "actuator"}
+    while True:
+        grown = reaching | {name for name, f in functions.items() if names(f) & reaching}
+        if grown == reaching:
+            break
+        reaching = grown
+    reaching -= {"task", "actuator"}
+    assert reaching, "no simulator function reaches a component: the check would pass vacuously"
+    assert reaching - kernel_names <= set(simulator._COMPOSED), sorted(
+        reaching - kernel_names - set(simulator._COMPOSED)
+    )

@@ -201,11 +201,18 @@ def wait_for(predicate, timeout_s: float) -> None:
         time.sleep(0.1)
 
 
+def default_sigint() -> None:
+    # A caller that ignores SIGINT (a background job of a shell script) would pass that on to the command.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_a_signal_saves_the_run_and_marks_it_interrupted_and_a_second_one_is_harmless(tmp_path, signum):
     sets = [arg for item in [*TINY, "n_timesteps=1000000"] for arg in ("--set", item)]
     cmd = [sys.executable, "-m", "agents.train", *sets, "--output-dir", str(tmp_path), "--run-name", "s"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint
+    )
     run = tmp_path / "s"
     try:
         # The first checkpoint, and SB3's first log row (written after the rollout the checkpoint ends).
@@ -249,25 +256,35 @@ train.main()
 
 def train_signalled_at(point: str, signum: int, *args: str) -> subprocess.CompletedProcess:
     command = [sys.executable, "-c", SIGNAL_AT, point, str(int(signum)), *args]
-    return subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    return subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600, preexec_fn=default_sigint)
+
+
+#: ``python -m agents.train`` with a Ctrl-C of its own as it starts to import Stable-Baselines3 (after numpy and
+#: torch): at a fixed point of the libraries' loading, whatever the machine's load.
+_CTRL_C_WHILE_LOADING = """
+import os, runpy, signal, sys
+
+
+class CtrlCAtImport:
+    def find_spec(self, name, path=None, target=None):
+        if name == "stable_baselines3":
+            sys.meta_path.remove(self)
+            os.kill(os.getpid(), signal.SIGINT)
+        return None
+
+
+sys.meta_path.insert(0, CtrlCAtImport())
+sys.argv[0] = "agents.train"
+runpy.run_module("agents.train", run_name="__main__", alter_sys=True)
+"""
 
 
 def test_a_ctrl_c_while_the_libraries_load_ends_the_command_in_one_line(tmp_path):
-    # -X importtime writes a line as each module is loaded (nested ones indented): numpy is among the first of the
-    # libraries.
-    command = [sys.executable, "-X", "importtime", "-m", "agents.train", *tiny_argv(tmp_path)]
-    proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        for line in proc.stderr:
-            if line.rpartition("|")[2].strip() == "numpy":
-                break
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=300)
-    finally:
-        proc.kill()
-    lines = [line for line in err.splitlines() if not line.startswith("import time:")]
-    assert proc.returncode == 130 and lines == ["stopped by SIGINT while the libraries loaded: nothing was written"]
-    assert out == "" and list(tmp_path.iterdir()) == []
+    command = [sys.executable, "-c", _CTRL_C_WHILE_LOADING, *tiny_argv(tmp_path)]
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300, preexec_fn=default_sigint)
+    assert done.returncode == 130, done.stderr
+    assert done.stderr.splitlines() == ["stopped by SIGINT while the libraries loaded: nothing was written"]
+    assert done.stdout == "" and list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize(

@@ -343,6 +343,38 @@ def test_bad_values_give_one_line_at_construction(kwargs, message):
     assert "\n" not in str(err.value)
 
 
-def test_a_keyword_of_another_task_gives_one_line():
-    with pytest.raises(TypeError, match=r"^unknown Quadcopter-v0 keyword\(s\) \['target_N'\]; known keywords: .*"):
+def test_a_keyword_of_another_task_gives_one_line_that_names_the_task():
+    with pytest.raises(TypeError, match=r"^unknown .* \['target_N'\] for task='track': .* pass task='hover'") as err:
         gym.make("Quadcopter-v0", task="track", target_N=(0, 0, 1))
+    assert "\n" not in str(err.value)
+    with pytest.raises(
+        TypeError, match=r"\['reference'\] for task='hover': keywords of task 'track'; pass task='track'"
+    ):
+        gym.make("Quadcopter-v0", reference="figure8")
+    with pytest.raises(TypeError, match=r"^unknown Quadcopter-v0 keyword\(s\) \['referense'\]; known keywords: .*"):
+        gym.make("Quadcopter-v0", task="track", referense="figure8")  # no task has it: the list of known ones
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        (
+            {"reference": "figure8", "lissajous_ratio": (1, 3)},
+            r"^lissajous_ratio, lissajous_phase_rad shape.*'lissajous'",
+        ),
+        ({"reference": "circle", "lissajous_phase_rad": 0.0}, r"^lissajous_ratio, lissajous_phase_rad .*'lissajous'"),
+        (
+            {"reference": "lissajous", "lissajous_ratio": (1.5, 2)},
+            r"^lissajous_ratio must be whole numbers .*\(1.5, 2\)",
+        ),
+    ],
+)
+def test_lissajous_keywords_that_would_be_ignored_or_never_close_give_one_line(kwargs, message):
+    with pytest.raises(ValueError, match=message) as err:
+        gym.make("Quadcopter-v0", task="track", **kwargs)
+    assert "\n" not in str(err.value)
+
+
+def test_a_whole_lissajous_ratio_is_taken():
+    env = gym.make("Quadcopter-v0", task="track", reference="lissajous", lissajous_ratio=(1, 3))
+    assert env.unwrapped.settings.task.lissajous() == (1.0, 3.0, env.unwrapped.settings.task.lissajous_phase_rad)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 import types
 from collections.abc import Mapping
 from pathlib import Path
@@ -28,7 +27,7 @@ from quadcopter_env.physics.rotations import (
     euler_from_quat_s,
     quat_from_euler_s,
 )
-from quadcopter_env.registration import ACTUATORS, TASKS
+from quadcopter_env.registration import ACTUATORS, TASKS, task_component
 from quadcopter_env.sim.realism import KEYWORDS as REALISM_KEYWORDS
 from quadcopter_env.sim.realism import V_MOTOR, V_OMEGA_HOVER, RealismSettings
 from quadcopter_env.tasks import hover as hover_task
@@ -115,6 +114,16 @@ class EnvSettings:
         fields = {f.name for f in dataclasses.fields(component.SETTINGS)}
         unknown = sorted(set(task_kwargs) - fields)
         if unknown:
+            owners = [
+                other
+                for other, module in TASKS.items()
+                if other != task and set(unknown) <= {f.name for f in dataclasses.fields(module.SETTINGS)}
+            ]
+            if owners:
+                raise TypeError(
+                    f"unknown Quadcopter-v0 keyword(s) {unknown} for task={task!r}: keywords of task "
+                    f"{owners[0]!r}; pass task={owners[0]!r}"
+                )
             known = ", ".join(
                 [
                     "model",
@@ -154,9 +163,9 @@ class EnvSettings:
 
     @property
     def task_component(self) -> types.ModuleType:
-        """The task's compiled component: the module of the task's settings class
-        (:mod:`quadcopter_env.tasks.hover`)."""
-        return sys.modules[type(self.task).__module__]
+        """The task's compiled component: the module registered with the task's settings class
+        (:func:`~quadcopter_env.registration.task_component`; by default :mod:`quadcopter_env.tasks.hover`)."""
+        return task_component(self.task)
 
     @property
     def actuator_component(self) -> types.ModuleType:

@@ -33,7 +33,6 @@ from quadcopter_env.engine.simulator import compiled_entry
 from quadcopter_env.layout import W_OMEGA, W_TERMS, Layout, observation_low
 from quadcopter_env.physics.params import QuadParams
 from quadcopter_env.sim.realism import RealismSettings
-from quadcopter_env.tasks.hover import TERMINATION_REASONS
 
 
 def _max_episode_steps_of_make(frame: types.FrameType) -> int | None:
@@ -471,7 +470,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             "reward_crash": crash,
             "state": state,
             "motor_speeds_rad_s": omega,
-            "termination": TERMINATION_REASONS[code],
+            "termination": self._reasons[code],
         }
         if self._info_columns:
             self._add_realism_info(info)

@@ -125,6 +125,10 @@ def _pair(value: Any, name: str, unit: str) -> np.ndarray:
     return array
 
 
+#: The Lissajous reference's default frequencies (units of w) and phase of x (rad).
+_DEFAULT_RATIO, _DEFAULT_PHASE_RAD = (3.0, 2.0), math.pi / 2
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class TrackTask:
     """Follow a reference path (module docstring): its shape, where an episode starts and where it ends.
@@ -133,8 +137,9 @@ class TrackTask:
         reference: ``"circle"``, ``"figure8"``, ``"lissajous"`` or ``"waypoints"``.
         size_m: half extents ``(s_x, s_y)`` of the periodic references along x and y (m), one number or two.
         period_s: period of the periodic references (s); ``w = 2 pi / period_s``.
-        lissajous_ratio: the Lissajous frequencies ``(a, b)`` in units of ``w`` (positive numbers).
-        lissajous_phase_rad: the Lissajous phase ``phi`` of x (rad).
+        lissajous_ratio: the Lissajous frequencies ``(a, b)`` in units of ``w`` (positive whole numbers, so that
+            the curve closes over ``period_s``); ``reference="lissajous"`` only.
+        lissajous_phase_rad: the Lissajous phase ``phi`` of x (rad); ``reference="lissajous"`` only.
         speed_m_s: speed along the waypoint loop (m/s).
         num_waypoints: waypoints of a loop, 2 to :data:`MAX_WAYPOINTS`.
         waypoint_box_m: waypoints are uniform in ``centre_N +- waypoint_box_m`` per axis (m), scalar or 3.
@@ -152,8 +157,8 @@ class TrackTask:
     reference: str = "figure8"
     size_m: Any = 1.0
     period_s: float = 10.0
-    lissajous_ratio: Any = (3.0, 2.0)
-    lissajous_phase_rad: float = math.pi / 2
+    lissajous_ratio: Any = _DEFAULT_RATIO
+    lissajous_phase_rad: float = _DEFAULT_PHASE_RAD
     speed_m_s: float = 1.0
     num_waypoints: int = 4
     waypoint_box_m: Any = (1.0, 1.0, 0.3)
@@ -172,9 +177,23 @@ class TrackTask:
             raise ValueError(f"reference must be one of {', '.join(map(repr, REFERENCES))}, got {self.reference!r}")
         object.__setattr__(self, "size_m", _pair(self.size_m, "size_m", "m"))
         object.__setattr__(self, "period_s", real_number("period_s", self.period_s, unit="s", positive=True))
+        given_ratio = self.lissajous_ratio
         object.__setattr__(self, "lissajous_ratio", _pair(self.lissajous_ratio, "lissajous_ratio", "in units of w"))
         phase = real_number("lissajous_phase_rad", self.lissajous_phase_rad, unit="rad")
         object.__setattr__(self, "lissajous_phase_rad", phase)
+        if self.reference != "lissajous" and (
+            np.any(self.lissajous_ratio != _DEFAULT_RATIO) or self.lissajous_phase_rad != _DEFAULT_PHASE_RAD
+        ):
+            raise ValueError(
+                f"lissajous_ratio, lissajous_phase_rad shape only reference='lissajous' (the {self.reference!r} "
+                "has its own); drop them or pass reference='lissajous'"
+            )
+        # Whole frequencies (in units of w) close the curve over period_s, the span random_phase draws over.
+        if np.any(self.lissajous_ratio != np.round(self.lissajous_ratio)):
+            raise ValueError(
+                f"lissajous_ratio must be whole numbers (a, b) so that the curve closes over period_s, got "
+                f"{given_ratio!r}; scale period_s instead"
+            )
         object.__setattr__(self, "speed_m_s", real_number("speed_m_s", self.speed_m_s, unit="m/s", positive=True))
         k = positive_integer("num_waypoints", self.num_waypoints)
         if not 2 <= k <= MAX_WAYPOINTS:

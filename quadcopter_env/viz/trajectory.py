@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-import sys
 import types
 from collections.abc import Mapping, Sequence
 from functools import cached_property
@@ -22,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from quadcopter_env import registration
 from quadcopter_env.layout import ACTION_SIZE, MEASUREMENT_SIZES, OBSERVATION_MODES, STATE_SIZE
 from quadcopter_env.physics.dynamics import P_N
 from quadcopter_env.physics.params import QuadParams
@@ -33,13 +33,7 @@ def task_component(task: Any) -> types.ModuleType:
     """The module of a task's settings (``HoverTask``: :mod:`quadcopter_env.tasks.hover`, ``TrackTask``:
     :mod:`quadcopter_env.tasks.track`): its ``REWARD_TERMS``, ``TERMINATION_REASONS`` and ``STATE`` layout, as
     :attr:`~quadcopter_env.engine.settings.EnvSettings.task_component` finds it."""
-    module = sys.modules.get(type(task).__module__)
-    if module is None or not hasattr(module, "REWARD_TERMS") or not hasattr(module, "TERMINATION_REASONS"):
-        raise TypeError(
-            f"{type(task).__name__} is no task's settings: its module has no REWARD_TERMS and TERMINATION_REASONS "
-            "(docs/extending.md)"
-        )
-    return module
+    return registration.task_component(task)
 
 
 def has_moving_reference(task: Any) -> bool:
