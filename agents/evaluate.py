@@ -96,7 +96,6 @@ from quadcopter_env.physics.dynamics import P_N, Q_NC
 from quadcopter_env.physics.params import MOTOR_ORDER
 from quadcopter_env.physics.rotations import euler_from_quat, tilt_angle
 from quadcopter_env.tasks import track
-from quadcopter_env.tasks.hover import TERMINATION_REASONS
 
 #: First episode seed of the final evaluation (``seed, seed + 1, ...``); no training run uses this range.
 EVAL_SEED = 1_000_000
@@ -403,7 +402,7 @@ def rollout(
         reward=reward,
         steps_flown=steps_flown,
         terminated=code != 0,
-        termination=np.asarray(TERMINATION_REASONS)[code],
+        termination=np.asarray(settings.task_component.TERMINATION_REASONS)[code],
         layout=str(p.layout),
     )
 

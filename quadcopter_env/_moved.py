@@ -5,11 +5,7 @@ object, with a :class:`DeprecationWarning` that names the new path. Names that l
 and ``quadcopter_env.actuators`` (then modules, now packages) are found the same way through
 :func:`forward_names`.
 
-==============================================  ===================================================
-old path                                        new path
-==============================================  ===================================================
-see :data:`MOVED`                               one subpackage per layer (README "Package layout")
-==============================================  ===================================================
+The README's "Package layout" table says what each subpackage holds.
 """
 
 from __future__ import annotations

@@ -31,6 +31,11 @@ def register_task(name: str, module: types.ModuleType) -> None:
             "module's class; define the task's own settings class in its module (a subclass is enough; "
             "docs/extending.md)"
         )
+    not_callable = [hook for hook in _TASK_OPTIONAL if hasattr(module, hook) and not callable(getattr(module, hook))]
+    if not_callable:
+        raise ValueError(
+            f"task module {module.__name__}: {', '.join(not_callable)} must be a function (docs/extending.md)"
+        )
     _register(TASKS, "task", _TASK_INTERFACE, name, module)
     TASK_OF_SETTINGS[settings] = module
 
@@ -50,6 +55,12 @@ _TASK_INTERFACE = (
     "OBSERVATION", "OBSERVATION_SIZE", "row", "initial_s", "reference_s", "observation_s", "terminal_s",
     "reward_terms_s",
 )  # fmt: skip
+
+
+#: The optional hooks of a task: ``reference_path(settings, task_state, times_s) -> (T, 3)``, the reference
+#: position (m, frame N) at episode times ``times_s`` from the task state at the reset, for a task whose reference
+#: moves with episode time (the replay draws it; :func:`quadcopter_env.viz.trajectory.has_moving_reference`).
+_TASK_OPTIONAL = ("reference_path",)
 
 
 #: The actuators by the name the env's ``action`` keyword takes (``EnvSettings.actuator``): modules with the

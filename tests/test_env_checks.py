@@ -274,3 +274,31 @@ def test_the_setup_steps_the_threaded_vector_kernel(monkeypatch):
     monkeypatch.setattr(FasterKernel, "next", lambda self: used.append(next_kernel(self)) or used[-1])
     compile_kernels(["parallel vector env"])
     assert FasterKernel.KERNELS[1] in used  # compiled (or loaded from the cache) by make setup
+
+
+def test_the_import_paths_of_before_the_subpackages_give_the_same_modules_with_a_warning():
+    import importlib
+    import sys
+    import warnings
+
+    from quadcopter_env._moved import MOVED
+
+    first_imports = 0
+    for old, new in MOVED.items():
+        first = old not in sys.modules  # only the first import of an old path warns; later ones find it there
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            module = importlib.import_module(old)
+        assert module is importlib.import_module(new), old
+        if first:
+            first_imports += 1
+            assert [str(w.message) for w in caught] == [f"{old} moved to {new}: import it from there"]
+    assert first_imports > 0
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        from quadcopter_env.tasks import HoverTask  # a name of the hover task's old module
+    from quadcopter_env.tasks.hover import HoverTask as HoverTaskNow
+
+    assert HoverTask is HoverTaskNow and "quadcopter_env.tasks.HoverTask moved to" in str(caught[0].message)
+    with pytest.raises(ImportError, match="cannot import name 'NoSuchName'"):
+        from quadcopter_env.actuators import NoSuchName  # noqa: F401

@@ -145,6 +145,14 @@ def test_a_task_with_a_termination_reason_of_its_own_names_it_in_the_single_and_
     for _ in range(steps):
         _, _, vterminated, _, vinfo = vector.step(np.stack([fall, fall]))
     assert vterminated.all() and list(vinfo["termination"]) == ["landed", "landed"]
+    # agents.evaluate's rollouts name it too (they fly the vector env's kernels).
+    from agents.evaluate import rollout
+
+    def falling(obs):
+        return np.tile(fall, (len(obs), 1))
+
+    flown = rollout(falling, {"task": "landed_scratch"}, episodes=3, seed=0)
+    assert list(flown.termination) == ["landed"] * 3
 
 
 def test_a_task_whose_settings_class_is_another_modules_is_refused_in_one_line():

@@ -9,7 +9,9 @@ model (``agents/``) build one; it packs the compiled step's constants and vehicl
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
+import pkgutil
 import types
 from collections.abc import Mapping
 from pathlib import Path
@@ -17,8 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from quadcopter_env import actuators as actuators_package
+from quadcopter_env import tasks as tasks_package
 from quadcopter_env._checks import positive_integer, real_number
-from quadcopter_env.actuators import ctbr, pwm  # noqa: F401 (each registers itself)
 from quadcopter_env.actuators import motor_speeds as actuators
 from quadcopter_env.layout import C_TASK, CONSTANTS, Layout, vehicle_width
 from quadcopter_env.physics.params import COLUMNS, QuadParams, resolve_params
@@ -31,8 +34,18 @@ from quadcopter_env.registration import ACTUATORS, TASKS, task_component
 from quadcopter_env.sim.realism import KEYWORDS as REALISM_KEYWORDS
 from quadcopter_env.sim.realism import V_MOTOR, V_OMEGA_HOVER, RealismSettings
 from quadcopter_env.tasks import hover as hover_task
-from quadcopter_env.tasks import track  # noqa: F401 (registers itself)
 from quadcopter_env.tasks.hover import HoverTask, RewardWeights, termination_reason, tilt_s
+
+
+def _import_shipped_components() -> None:
+    """Import every module of the ``tasks`` and ``actuators`` subpackages: each shipped component registers
+    itself at the end of its module, so a new one is a new file there."""
+    for package in (tasks_package, actuators_package):
+        for module in pkgutil.iter_modules(package.__path__, package.__name__ + "."):
+            importlib.import_module(module.name)
+
+
+_import_shipped_components()
 
 #: Longest RK4 step (s) the accuracy study allows: 4 steps per 10 ms control period are the fewest that keep
 #: every control step of the crazyflie within 1e-6 of a DOP853 reference (worst 5.2e-7 at 4, 1.6e-6 at 3, on
