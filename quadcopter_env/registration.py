@@ -14,9 +14,40 @@ ENV_IDS: tuple[str, ...] = ("Quadcopter-v0",)
 TASKS: dict[str, types.ModuleType] = {}
 
 
+#: Each registered task's settings class -> its module: how an env's settings find their task's component.
+TASK_OF_SETTINGS: dict[type, types.ModuleType] = {}
+
+
 def register_task(name: str, module: types.ModuleType) -> None:
-    """Make the task ``module`` (its ``SETTINGS``, ``WEIGHTS`` and compiled interface) ``task=name``."""
+    """Make the task ``module`` (its ``SETTINGS``, ``WEIGHTS`` and compiled interface) ``task=name``.
+
+    ``SETTINGS`` must be a class of the module's own (a subclass of another task's settings is fine): the
+    settings an env holds name their task by their class, so two tasks cannot share one.
+    """
+    settings = getattr(module, "SETTINGS", None)
+    if isinstance(settings, type) and settings.__module__ != module.__name__:
+        raise ValueError(
+            f"task module {module.__name__}: SETTINGS is {settings.__module__}.{settings.__qualname__}, another "
+            "module's class; define the task's own settings class in its module (a subclass is enough; "
+            "docs/extending.md)"
+        )
+    not_callable = [hook for hook in _TASK_OPTIONAL if hasattr(module, hook) and not callable(getattr(module, hook))]
+    if not_callable:
+        raise ValueError(
+            f"task module {module.__name__}: {', '.join(not_callable)} must be a function (docs/extending.md)"
+        )
     _register(TASKS, "task", _TASK_INTERFACE, name, module)
+    TASK_OF_SETTINGS[settings] = module
+
+
+def task_component(task_settings: object) -> types.ModuleType:
+    """The registered task module whose ``SETTINGS`` class ``task_settings`` is an instance of."""
+    module = TASK_OF_SETTINGS.get(type(task_settings))
+    if module is None:
+        raise TypeError(
+            f"{type(task_settings).__name__} is no registered task's settings (register_task; docs/extending.md)"
+        )
+    return module
 
 
 _TASK_INTERFACE = (
@@ -24,6 +55,12 @@ _TASK_INTERFACE = (
     "OBSERVATION", "OBSERVATION_SIZE", "row", "initial_s", "reference_s", "observation_s", "terminal_s",
     "reward_terms_s",
 )  # fmt: skip
+
+
+#: The optional hooks of a task: ``reference_path(settings, task_state, times_s) -> (T, 3)``, the reference
+#: position (m, frame N) at episode times ``times_s`` from the task state at the reset, for a task whose reference
+#: moves with episode time (the replay draws it; :func:`quadcopter_env.viz.trajectory.has_moving_reference`).
+_TASK_OPTIONAL = ("reference_path",)
 
 
 #: The actuators by the name the env's ``action`` keyword takes (``EnvSettings.actuator``): modules with the
