@@ -24,7 +24,7 @@ def result():
 
 
 def test_yaml_loads(result, tmp_path):
-    from quadcopter_env.real._params import load_params
+    from quadcopter_env.physics.params import load_params
 
     ident, _ = result
     path = Path(tmp_path) / "cf21.yaml"

@@ -4,8 +4,8 @@ import math
 
 import numpy as np
 
+from quadcopter_env.physics.params import PRESETS, load_params
 from quadcopter_env.real import identify as ident
-from quadcopter_env.real._params import PRESETS, load_params
 from quadcopter_env.real.flight import Flight
 from quadcopter_env.real.rigid import RigidModel
 from quadcopter_env.real.thrust_stand import ThrustStand

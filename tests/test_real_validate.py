@@ -4,8 +4,8 @@ import math
 
 import numpy as np
 
+from quadcopter_env.physics.params import PRESETS
 from quadcopter_env.real import validate as val
-from quadcopter_env.real._params import PRESETS
 from quadcopter_env.real.flight import Flight
 from quadcopter_env.real.rigid import RigidModel, model_from_params, rollout
 

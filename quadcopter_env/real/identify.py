@@ -33,7 +33,7 @@ import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 from scipy.signal import savgol_filter
 
-from quadcopter_env.real._params import PRESETS, QuadParams, params_from_mapping
+from quadcopter_env.physics.params import PRESETS, QuadParams, params_from_mapping
 from quadcopter_env.real.flight import (
     ANG_ACC_BAND_HZ,
     ANG_ACC_HIGHPASS_HZ,

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from quadcopter_env.real._params import QuadParams
+from quadcopter_env.physics.params import QuadParams
 
 _RPM = 2.0 * math.pi / 60.0
 ROLL = np.array([-1.0, -1.0, 1.0, 1.0])

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadcopter_env.real._params import PRESETS, load_params
+from quadcopter_env.physics.params import PRESETS, load_params
 from quadcopter_env.real.flight import HELD_OUT_FLIGHTS, STAND_CSV, Flight, load_flights, no_gap_mask
 from quadcopter_env.real.identify import (
     RPM_TO_RAD_S,
