@@ -55,6 +55,7 @@ CONFIG_TYPES: dict[str, type | tuple[type, ...]] = {
     "eval_episodes": int,
     "stop_successes": int,
     "mixed_starts": dict,
+    "imports": list,
 }
 #: Keys of ``policy_kwargs`` and ``normalize`` (they become SB3 arguments, so typos must not pass silently).
 POLICY_KWARGS = (
@@ -117,6 +118,9 @@ def validate_config(config: Mapping[str, Any], source: str = "config") -> dict[s
     _check_keys(config.get("normalize", {}), NORMALIZE_KWARGS, f"normalize in {source}")
     _check_ranges(config, source)
     _check_policy_kwargs(config.get("policy_kwargs", {}), source)
+    for name in config.get("imports", []):
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"imports in {source} must be module names (such as my_tasks.hover_yaw), got {name!r}")
     if "residual_history" in config.get("policy_kwargs", {}):
         _check_residual_history(config, source)
     if config.get("policy_kwargs", {}).get("heading_frame") and config["env"].get("observation") != "rotation_matrix":
@@ -243,7 +247,7 @@ def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise SystemExit(f"--set takes KEY=VALUE (an env keyword), got {item!r}")
+            raise ValueError(f"--set takes KEY=VALUE (an env keyword, e.g. episode_seconds=5.0), got {item!r}")
         kwargs[key] = yaml.safe_load(value)
     return kwargs
 

@@ -80,6 +80,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.cli import OneLineParser, import_task_modules
 from agents.common import atomic_write_text, parse_env_overrides, read_json_document
 from agents.policies import (
     TRUST_NOTICE,
@@ -737,9 +738,7 @@ def plot_rollouts(rollouts: Mapping[str, Rollout], path: str | Path, episodes: i
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     """Run the command line; returns the evaluations by controller name (``suite/name`` for several suites)."""
-    parser = argparse.ArgumentParser(
-        prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0], epilog=TRUST_NOTICE
-    )
+    parser = OneLineParser(prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0], epilog=TRUST_NOTICE)
     parser.add_argument(
         "sources", nargs="*", help=f"run folders (from agents.train) and/or baselines: {', '.join(baseline_names())}"
     )
@@ -761,6 +760,14 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     parser.add_argument("--seed", type=int, help=f"first episode seed (default: the suite's; nominal {EVAL_SEED})")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="env keyword override")
     parser.add_argument(
+        "--import",
+        dest="imports",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="import a module that registers a task (or is one), for --set task=NAME (a run imports its own)",
+    )
+    parser.add_argument(
         "--output",
         "-o",
         type=Path,
@@ -771,6 +778,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     args = parser.parse_args(argv)
 
     try:
+        import_task_modules(args.imports)
         suites, strict = parse_suites(args.suite)
         check_episodes(args.episodes)
         if not args.sources:
@@ -785,7 +793,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
             reasons = "; ".join(skipped.values())
             raise ValueError(f"no controller can fly {', '.join(s.name for s in suites)}: {reasons}")
     except (ValueError, TypeError, FileNotFoundError, ImportError) as err:
-        parser.error(str(err))
+        parser.fail(str(err))
     for (suite_name, name), reason in skipped.items():
         print(f"skipped {name} in suite {suite_name}: {reason}")
 

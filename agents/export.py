@@ -53,7 +53,6 @@ observations the check records), :mod:`agents.export_c` (the header and :class:`
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -61,6 +60,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.cli import OneLineParser
 from agents.export_c import C_FLAGS, CPolicyController, c_compiler, c_header
 from agents.export_onnx import ONNX_OPSET, OnnxPolicyController, check_onnx_installed, onnx_module, write_onnx
 from agents.export_policy import (
@@ -187,9 +187,7 @@ def check_export(policy: ExportedPolicy, path: Path, fmt: str, observations: int
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the command line; returns the export summary."""
-    parser = argparse.ArgumentParser(
-        prog="python -m agents.export", description=__doc__.split("\n\n")[0], epilog=TRUST_NOTICE
-    )
+    parser = OneLineParser(prog="python -m agents.export", description=__doc__.split("\n\n")[0], epilog=TRUST_NOTICE)
     parser.add_argument("run", type=Path, help="run folder written by python -m agents.train")
     # Not argparse choices: a bad format gets the same one-line error as every other bad argument.
     parser.add_argument("--format", "-f", required=True, metavar="{c,onnx}", help="c (a C99 header) or onnx")
@@ -199,7 +197,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     try:
         summary = export(args.run, args.format, args.output, check=not args.no_check)
     except ExportError as err:
-        parser.exit(2, f"{parser.prog}: error: {err}\n")
+        parser.fail(str(err))
     print(
         f"wrote {summary['file']} ({summary['bytes']:,} bytes): network "
         f"{' -> '.join(map(str, summary['network']))}, {summary['activation'].lower()}, "

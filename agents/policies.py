@@ -76,6 +76,7 @@ def check_layout(who: str, trained: str, flown: str, where: str, fix: str) -> No
 
 def read_run_config(run_dir: str | Path) -> dict[str, Any]:
     """The resolved config of a run folder (``config.yaml``); errors name the file."""
+    from agents.cli import import_task_modules
     from quadcopter_env.physics.params import read_yaml_mapping
 
     path = Path(run_dir) / "config.yaml"
@@ -84,6 +85,10 @@ def read_run_config(run_dir: str | Path) -> dict[str, Any]:
     config = dict(read_yaml_mapping(path, "training settings"))
     if not isinstance(config.get("env") or {}, dict):
         raise ValueError(f"{path}: 'env' must be a mapping of env keywords, got {config['env']!r}")
+    imports = config.get("imports") or []
+    if not isinstance(imports, list):
+        raise ValueError(f"{path}: 'imports' must be a list of module names, got {imports!r}")
+    import_task_modules(imports, f"imports in {path}")  # a task registered from Python, as when it trained
     return config
 
 

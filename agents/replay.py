@@ -19,7 +19,6 @@ its author put there, as running their script would: replay only run folders you
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shlex
@@ -30,6 +29,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from agents.cli import OneLineParser
 from agents.common import parse_env_overrides
 from agents.policies import TRUST_NOTICE, Controller, baseline_names, check_source, load_controller
 from agents.rollout import Flight
@@ -128,9 +128,7 @@ def write_replay(
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the command line; returns the summary it prints (JSON)."""
-    parser = argparse.ArgumentParser(
-        prog="python -m agents.replay", description=__doc__.split("\n\n")[0], epilog=TRUST_NOTICE
-    )
+    parser = OneLineParser(prog="python -m agents.replay", description=__doc__.split("\n\n")[0], epilog=TRUST_NOTICE)
     parser.add_argument("source", help=f"a run folder (from agents.train) or a baseline: {', '.join(baseline_names())}")
     parser.add_argument(
         "--output",
@@ -165,7 +163,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
         import_rerun()
     except (ValueError, TypeError, FileNotFoundError, ImportError) as err:
-        parser.error(str(err))
+        parser.fail(str(err))
 
     summary = write_replay(
         args.source,

@@ -79,7 +79,6 @@ The parts, one module each: :mod:`agents.sweep_plan` (the plan, checked before R
 
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import sys
@@ -88,6 +87,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from agents.cli import OneLineParser
 from agents.common import DEFAULT_CONFIG, atomic_write_text, check_parent_folder
 from agents.sweep_plan import DEFAULT_SWEEP, Plan, SweepConfigError, parse_seeds, plan_study, plan_sweep
 from agents.sweep_tables import distribution, report_study, report_sweep
@@ -128,9 +128,7 @@ def _new_folder(output_dir: Path, name: str | None, default: str) -> Path:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the command line; returns the sweep's rows or the study's document (and the folder)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(
-        prog="python -m agents.sweep", description=__doc__.split("\n\n")[0], epilog=objective_note()
-    )
+    parser = OneLineParser(prog="python -m agents.sweep", description=__doc__.split("\n\n")[0], epilog=objective_note())
     parser.add_argument(
         "--config",
         type=Path,
@@ -183,7 +181,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             if not tune.Tuner.can_restore(str(args.resume / "tune")):
                 raise SweepConfigError(f"--resume {args.resume}: Tune saved no experiment in it to restore")
     except SweepConfigError as err:
-        parser.error(str(err))
+        parser.fail(str(err))
 
     folder = Path(plan.folder)
     if args.resume is None:

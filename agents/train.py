@@ -82,6 +82,7 @@ try:  # the libraries load for seconds: a Ctrl-C meanwhile ends the command in o
     from stable_baselines3.common.vec_env import VecNormalize
 
     from agents.callbacks import DEFAULT_EVAL_FREQ, EvaluationCallback, RolloutProgressBar, TrainingMonitor
+    from agents.cli import OneLineParser
     from agents.common import DEFAULT_CONFIG, apply_overrides, load_config, validate_config
     from agents.evaluate import (
         EVAL_SEED,
@@ -317,14 +318,21 @@ def final_evaluation(run_dir: Path, env_kwargs: Mapping[str, Any], seed: int = E
 # Command line
 
 
-def main(argv: Sequence[str] | None = None) -> TrainingSummary:
-    """Run the command line; returns the summary (exits with status 130 after Ctrl-C)."""
-    program = argv is None  # the process is this command (not a caller of main): it may ignore late signals
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__.split("\n\n")[0])
+def build_parser() -> OneLineParser:
+    """The command line's parser (its errors are one line: :class:`~agents.cli.OneLineParser`)."""
+    parser = OneLineParser(prog="python -m agents.train", description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", type=Path, help=f"training config (YAML; default {DEFAULT_CONFIG.name})")
     parser.add_argument("--seed", type=int, help="training seed (overrides the config's)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
+    parser.add_argument(
+        "--import",
+        dest="imports",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="import a module that registers a task (or is one) before the env is built, for --set env.task=NAME; "
+        "kept in config.yaml's imports (docs/extending.md)",
+    )
     parser.add_argument("--output-dir", type=Path, help="parent of the run folder (default runs/)")
     parser.add_argument("--run-name", help="name of the run folder (default: config-seed-time)")
     parser.add_argument(
@@ -342,6 +350,14 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
         default=sys.stdout.isatty(),
         help="show a progress bar (default: on a terminal)",
     )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> TrainingSummary:
+    """Run the command line; returns the summary (exits with status 130 after Ctrl-C)."""
+    program = argv is None  # the process is this command (not a caller of main): it may ignore late signals
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
     args = parser.parse_args(argv)
 
     guard = SignalGuard()
@@ -381,7 +397,7 @@ def main(argv: Sequence[str] | None = None) -> TrainingSummary:
     return summary
 
 
-def _checked_config(parser: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+def _checked_config(parser: OneLineParser, args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     """The run's config and name, everything checked before any work: or the one-line usage error."""
     try:
         config, config_name = _config_from_args(args)
@@ -392,7 +408,7 @@ def _checked_config(parser: argparse.ArgumentParser, args: argparse.Namespace) -
         else:
             plan_run_dir(args.output_dir or "runs", args.run_name, config_name, int(config.get("seed", 0)))
     except (ValueError, TypeError, FileNotFoundError, FileExistsError, ImportError) as err:
-        parser.error(str(err))
+        parser.fail(str(err))
     return config, config_name
 
 
@@ -415,7 +431,7 @@ def _config_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
     overrides = [*args.set, *([f"seed={args.seed}"] if args.seed is not None else [])]
     if args.resume is None:
         path = args.config or DEFAULT_CONFIG
-        return apply_overrides(load_config(path), overrides), path.stem
+        return with_imports(apply_overrides(load_config(path), overrides), args.imports), path.stem
     given = [name for name, value in (("--config", args.config), ("--output-dir", args.output_dir),
                                       ("--run-name", args.run_name)) if value is not None]  # fmt: skip
     if given:
@@ -425,7 +441,17 @@ def _config_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
         )
     if not (args.resume / "config.yaml").is_file():
         raise FileNotFoundError(f"--resume {args.resume}: not a run folder of agents.train (it has no config.yaml)")
-    return apply_overrides(load_config(args.resume / "config.yaml"), overrides), args.resume.name
+    config = apply_overrides(load_config(args.resume / "config.yaml"), overrides)
+    return with_imports(config, args.imports), args.resume.name
+
+
+def with_imports(config: dict[str, Any], modules: Sequence[str]) -> dict[str, Any]:
+    """``config`` with ``--import`` modules added to its ``imports`` (once each, in order); config.yaml keeps them,
+    so evaluating or exporting the run imports them again."""
+    if not modules:
+        return config
+    imports = list(dict.fromkeys([*config.get("imports", []), *modules]))
+    return validate_config({**config, "imports": imports}, source="the config after --import")
 
 
 def _exit_before_start(resume: Path | None, argv: Sequence[str], signum: int | None, program: bool) -> None:

@@ -10,6 +10,7 @@ import numpy as np
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
+from agents.cli import import_task_modules, unknown_task_hint
 from agents.common import LearningRateSchedule, policy_arguments
 from agents.evaluate import (
     EVAL_SEED,
@@ -52,7 +53,11 @@ def check_seed(seed: int, n_envs: int, eval_episodes: int) -> None:
 
 def check_config(config: Mapping[str, Any]) -> None:
     """Fail before training on what only shows at run time: the env keywords, seeds and stop threshold."""
-    EnvSettings.from_kwargs(**config["env"])
+    import_task_modules(config.get("imports", []), "--import/imports")
+    try:
+        EnvSettings.from_kwargs(**config["env"])
+    except ValueError as err:
+        raise ValueError(f"{err}{unknown_task_hint(config['env'])}") from None
     check_mixed_starts(config)
     check_seed(int(config.get("seed", 0)), config["n_envs"], config.get("eval_episodes", 100))
     stop_successes(config)
