@@ -145,6 +145,12 @@ def export(run_dir: str | Path, fmt: str, output_dir: str | Path | None = None, 
         "actuator": policy.actuator,
         "command": policy.command.name,
         "command_entries": list(policy.command.entries(policy.motors)),
+        "task": policy.task,
+        "observation": [block.as_dict() for block in policy.observation_blocks],
+        "hover_action": [float(v) for v in policy.hover_action],
+        "action_history": policy.action_history,
+        "position_error_integral_m_s": policy.integral_bound_m_s,
+        "position_error_integral_radius_m": policy.integral_radius_m,
     }
     if check:
         summary.update(check_export(policy, path, fmt))

@@ -76,10 +76,12 @@ def c_header(policy: ExportedPolicy) -> str:
     )
     command = policy.command
     parts = [
-        f"""/* policy.h: the hover policy of {Path(policy.source).name}
+        f"""/* policy.h: the policy of {Path(policy.source).name} for {task_phrase(policy)}
  * (quadcopter_env, exported by python -m agents.export).
  *
 {_interface_doc(policy)}
+ *
+{_observation_doc(policy)}
  *
  * Network: {arch}, {policy.activation.lower()} after each hidden layer.
  * Observation normalisation: {"the training statistics, in the header" if norm else "none"}.{residual_doc}{heading_doc}
@@ -97,7 +99,7 @@ def c_header(policy: ExportedPolicy) -> str:
 #define QUAD_POLICY_CONTROL_HZ {_c_float(policy.control_hz)}
 #define QUAD_POLICY_OMEGA_MIN_RAD_S {_c_float(policy.omega_min_rad_s)}
 #define QUAD_POLICY_OMEGA_MAX_RAD_S {_c_float(policy.omega_max_rad_s)}
-{_command_defines(policy)}"""
+{_command_defines(policy)}{_state_defines(policy)}"""
     ]
     if norm:
         parts.append(_c_array("quad_policy_obs_mean", policy.obs_mean))
@@ -106,6 +108,7 @@ def c_header(policy: ExportedPolicy) -> str:
     for k, (w, b) in enumerate(zip(policy.weights, policy.biases, strict=True)):
         parts.append(_c_array(f"quad_policy_w{k}", w))
         parts.append(_c_array(f"quad_policy_b{k}", b))
+    parts.append(_c_array("quad_policy_hover_action", _hover_action(policy)))
     parts.append(_c_array("quad_policy_action_low", policy.action_low))
     parts.append(_c_array("quad_policy_action_high", policy.action_high))
     parts.append(
@@ -227,13 +230,71 @@ def _c_heading_frame(heading: HeadingBlocks, n_obs: int) -> str:
 C_ARGUMENTS = {"motor_speeds": "omega_rad_s", "pwm": "pwm_counts", "ctbr": "setpoint"}
 
 
+def task_phrase(policy: ExportedPolicy) -> str:
+    """The run's task as the header names it: ``task 'track' (reference='circle')``, its config's task keywords."""
+    given = ", ".join(f"{k}={v!r}" for k, v in policy.task_kwargs.items())
+    return f"task {policy.task!r} ({given or 'the task defaults'})"
+
+
+def _hover_action(policy: ExportedPolicy) -> np.ndarray:
+    if policy.hover_action is None:
+        raise ValueError(f"{policy.source}: the exported policy has no hover action (build it with load_policy)")
+    return np.asarray(policy.hover_action, dtype=np.float32)
+
+
+def _observation_doc(policy: ExportedPolicy) -> str:
+    """The header comment's lines on the observation: every block of the run's layout (entries, meaning, unit,
+    frame), then the state the caller keeps for the action history and the position error integral."""
+    blocks = policy.observation_blocks
+    width = max(len(f"obs[{b.start}..{b.stop - 1}]") for b in blocks)
+    lines = [f"Observation: {policy.obs_size} floats, these blocks in order (frame N: world, z up; C: body):"]
+    for b in blocks:
+        where = f"obs[{b.start}..{b.stop - 1}]"
+        lines.append(f"  {where:<{width}}  {b.name} ({b.size}): {b.meaning}; {b.unit}; frame {b.frame}")
+    names = {b.name: b for b in blocks}
+    if "position_error_integral_m_s" in names:
+        b, e = names["position_error_integral_m_s"], names["position_error_m"]
+        radius = (
+            ", but a call with |e| > QUAD_POLICY_INTEGRAL_RADIUS_M leaves I as it is"
+            if policy.integral_radius_m is not None
+            else ""
+        )
+        lines += [
+            "  Integral: the caller keeps I, 0 at the first call; before each later call, per axis,",
+            "  I = clip(I + e dt, -QUAD_POLICY_INTEGRAL_BOUND_M_S, QUAD_POLICY_INTEGRAL_BOUND_M_S) with e = "
+            f"obs[{e.start}..{e.stop - 1}]",
+            f"  and dt = 1 / QUAD_POLICY_CONTROL_HZ{radius}; the call feeds I as obs[{b.start}..{b.stop - 1}].",
+        ]
+    if "action_history" in names:
+        b = names["action_history"]
+        lines += [
+            "  Action history: the last QUAD_POLICY_ACTION_HISTORY actions this policy returned, oldest first; at",
+            f"  the start fill all of obs[{b.start}..{b.stop - 1}] with quad_policy_hover_action, the action the env"
+            " fills it",
+            "  with at reset (the actuator's hover action of the nominal model).",
+        ]
+    return "\n".join(f" * {line}".rstrip() for line in lines)
+
+
+def _state_defines(policy: ExportedPolicy) -> str:
+    """The macros of the run's task and of the state a caller keeps (action history, position error integral)."""
+    lines = [f'#define QUAD_POLICY_TASK "{policy.task}"']
+    if policy.action_history:
+        lines.append(f"#define QUAD_POLICY_ACTION_HISTORY {policy.action_history}")
+    if policy.integral_bound_m_s is not None:
+        lines.append(f"#define QUAD_POLICY_INTEGRAL_BOUND_M_S {_c_float(policy.integral_bound_m_s)}")
+    if policy.integral_radius_m is not None:
+        lines.append(f"#define QUAD_POLICY_INTEGRAL_RADIUS_M {_c_float(policy.integral_radius_m)}")
+    return "\n".join(lines) + "\n"
+
+
 def _interface_doc(policy: ExportedPolicy) -> str:
     """The header comment's lines on the functions: the action, the command (units, order) and how to send it."""
     command, arg = policy.command, C_ARGUMENTS[policy.actuator]
     layout = LAYOUT_NAMES[policy.layout]
     lines = [
         "quad_policy_action(obs, action): the deterministic action of the trained SB3 PPO policy",
-        "  obs     float[QUAD_POLICY_OBS_SIZE], the env's observation (layout and units: docs/export.md);",
+        "  obs     float[QUAD_POLICY_OBS_SIZE], the env's observation (its blocks below; docs/export.md);",
     ]
     if command.per_motor:
         lines += [
@@ -332,6 +393,14 @@ _SHIM = """#include "policy.h"
 int quad_policy_shim_obs_size(void) { return QUAD_POLICY_OBS_SIZE; }
 int quad_policy_shim_action_size(void) { return QUAD_POLICY_ACTION_SIZE; }
 
+void quad_policy_shim_hover_action(float *out)
+{
+    int i;
+    for (i = 0; i < QUAD_POLICY_ACTION_SIZE; i++) {
+        out[i] = quad_policy_hover_action[i];
+    }
+}
+
 void quad_policy_shim_actions(const float *obs, float *action, long n)
 {
     long k;
@@ -406,6 +475,11 @@ class CPolicyController:
             function.restype = None
         self.obs_size = int(self._lib.quad_policy_shim_obs_size())
         self.action_size = int(self._lib.quad_policy_shim_action_size())
+        self._lib.quad_policy_shim_hover_action.argtypes = [floats]
+        self._lib.quad_policy_shim_hover_action.restype = None
+        #: the header's ``quad_policy_hover_action``: what to fill the action history with at the start
+        self.hover_action = np.empty(self.action_size, dtype=np.float32)
+        self._lib.quad_policy_shim_hover_action(self.hover_action)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.ascontiguousarray(obs, dtype=np.float32)

@@ -113,8 +113,42 @@ def write_onnx(policy: ExportedPolicy, path: str | Path) -> Path:
     program.save(str(path))
     import onnx
 
+    model = onnx.load(str(path))
+    onnx.helper.set_model_props(model, onnx_metadata(policy))
+    onnx.save(model, str(path))
     onnx.checker.check_model(str(path), full_check=True)
     return path
+
+
+def onnx_metadata(policy: ExportedPolicy) -> dict[str, str]:
+    """The file's metadata (``metadata_props``; onnxruntime: ``get_modelmeta().custom_metadata_map``), each value
+    JSON, what the C header defines beside its functions:
+
+    ====================================  ====================================================================
+    key                                   value
+    ====================================  ====================================================================
+    ``task``                              the run's task (``"hover"``, ``"track"``, ...)
+    ``task_kwargs``                       the task keywords of the run's config (the rest: the task defaults)
+    ``observation``                       every block of the observation, in order: name, start, size,
+                                          meaning, unit, frame
+    ``hover_action``                      the 4 floats the env fills the action history with at reset
+    ``action_history``                    K: the observation ends with the last K actions (0: none)
+    ``position_error_integral_m_s``       the integral's clip bound (m s), null when the run has none
+    ``position_error_integral_radius_m``  the distance within which it adds the error (m), null: always
+    ====================================  ====================================================================
+    """
+    import json
+
+    hover = np.asarray(policy.hover_action, dtype=np.float32)
+    return {
+        "task": json.dumps(policy.task),
+        "task_kwargs": json.dumps(policy.task_kwargs),
+        "observation": json.dumps([block.as_dict() for block in policy.observation_blocks]),
+        "hover_action": json.dumps([float(v) for v in hover]),
+        "action_history": json.dumps(policy.action_history),
+        "position_error_integral_m_s": json.dumps(policy.integral_bound_m_s),
+        "position_error_integral_radius_m": json.dumps(policy.integral_radius_m),
+    }
 
 
 class OnnxPolicyController:
@@ -133,6 +167,10 @@ class OnnxPolicyController:
         self.path = Path(path)
         self.session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
         self.command_name = self.session.get_outputs()[1].name
+        import json
+
+        #: the file's metadata (:func:`onnx_metadata`), each value read back from its JSON
+        self.metadata = {k: json.loads(v) for k, v in self.session.get_modelmeta().custom_metadata_map.items()}
 
     def outputs(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(action, command)`` for observations ``(n, obs_size)``; the command as :attr:`command_name` says."""

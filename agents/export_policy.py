@@ -23,6 +23,7 @@ import numpy as np
 from agents.heading_frame import HEADING_SIZE, HeadingBlocks, heading_extractor_class
 from agents.policies import Controller
 from quadcopter_env.actuators import crazyflie_firmware as fw
+from quadcopter_env.layout import Layout
 from quadcopter_env.physics.params import MOTOR_ORDER
 
 #: Activation modules the exports understand, by SB3/torch class name.
@@ -107,6 +108,80 @@ COMMANDS = {
 }
 
 
+#: What each observation block holds, by its name in :func:`quadcopter_env.layout.observation_layout` (the
+#: measurement of every mode, the tracking task's blocks, the integral, the action history):
+#: ``(meaning, unit, frame)``. A block of another task is described from its name (:func:`describe_block`).
+OBSERVATION_BLOCKS: dict[str, tuple[str, str, str]] = {
+    "euler_rad": ("roll a, pitch b, yaw c of R_NC = Rx(a) Ry(b) Rz(c)", "rad", "-"),
+    "euler_rates_rad_s": ("Euler rates a_dot, b_dot, c_dot", "rad/s", "-"),
+    "R_NC": ("rotation matrix R_NC, row-major", "-", "C to N"),
+    "w_C_rad_s": ("body rates w_C", "rad/s", "C"),
+    "accel_C_m_s2": ("accelerometer: specific force", "m/s^2", "C"),
+    "gyro_C_rad_s": ("gyroscope: body rates", "rad/s", "C"),
+    "position_error_m": ("position error p_N - p* to the reference", "m", "N"),
+    "velocity_m_s": ("velocity v_N", "m/s", "N"),
+    "velocity_error_m_s": ("velocity error v_N - v* to the moving reference", "m/s", "N"),
+    "reference_acceleration_m_s2": ("the reference's acceleration a* (feed-forward)", "m/s^2", "N"),
+    "position_error_integral_m_s": ("integral of the position error, each axis clipped", "m s", "N"),
+    "action_history": ("the last actions, oldest first, 4 entries each", "-", "-"),
+}
+#: Units a block's name ends with (longest first), for a block :data:`OBSERVATION_BLOCKS` does not know.
+UNIT_SUFFIXES: tuple[tuple[str, str], ...] = (
+    ("_rad_s2", "rad/s^2"), ("_m_s2", "m/s^2"), ("_rad_s", "rad/s"), ("_m_s", "m/s"), ("_rad", "rad"), ("_m", "m"),
+)  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class ObservationBlock:
+    """One block of the observation as the exports document it.
+
+    ========  ====================================================================
+    field     meaning
+    ========  ====================================================================
+    name      the block's name in the observation layout
+    start     its first entry (index in the observation)
+    size      its entries
+    meaning   what it holds
+    unit      its unit (``-``: none)
+    frame     its frame (N world, z up; C body; ``-``: none)
+    ========  ====================================================================
+    """
+
+    name: str
+    start: int
+    size: int
+    meaning: str
+    unit: str
+    frame: str
+
+    @property
+    def stop(self) -> int:
+        return self.start + self.size
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def describe_block(name: str) -> tuple[str, str, str]:
+    """``(meaning, unit, frame)`` of an observation block: :data:`OBSERVATION_BLOCKS`, else from its name (unit
+    from its suffix, frame from a ``_N`` or ``_C`` part)."""
+    if name in OBSERVATION_BLOCKS:
+        return OBSERVATION_BLOCKS[name]
+    unit = next((u for suffix, u in UNIT_SUFFIXES if name.endswith(suffix)), "-")
+    parts = name.split("_")
+    frame = "N" if "N" in parts else "C" if "C" in parts else "-"
+    return name.replace("_", " "), unit, frame
+
+
+def observation_blocks(layout: Layout) -> tuple[ObservationBlock, ...]:
+    """The non-empty blocks of an observation ``layout``, in order, with their slices and descriptions."""
+    out = []
+    for name, width in layout.blocks:
+        if width:
+            out.append(ObservationBlock(name, layout.offset(name), width, *describe_block(name)))
+    return tuple(out)
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class ExportedPolicy:
     """Everything an export needs, as float32 arrays: normalisation, layers, action bounds, motor limits.
@@ -143,6 +218,26 @@ class ExportedPolicy:
     actuator: str = "motor_speeds"
     #: the observation's blocks the first layer reads in the heading frame (:mod:`agents.heading_frame`), or None
     heading: HeadingBlocks | None = None
+    #: the run's task (its env's ``task`` keyword) and the task keywords its config gives (the rest: defaults)
+    task: str = "hover"
+    task_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    #: the observation's blocks (the run's ``EnvSettings.observation_layout``); None: the default Euler hover one
+    observation: Layout | None = None
+    #: the ``(4,)`` action the env fills the action history with at reset (the actuator's ``hover_action_s`` of
+    #: the nominal model, float32, as the env stores it)
+    hover_action: np.ndarray | None = None
+    #: the env's ``action_history`` K: the observation ends with the last K actions
+    action_history: int = 0
+    #: the position error integral's clip bound (m s) and the radius within which it adds the error (m); None: off
+    integral_bound_m_s: float | None = None
+    integral_radius_m: float | None = None
+
+    @property
+    def observation_blocks(self) -> tuple[ObservationBlock, ...]:
+        """The blocks of the observation the policy reads, in order (:func:`observation_blocks`)."""
+        from quadcopter_env.layout import observation_layout
+
+        return observation_blocks(self.observation or observation_layout())
 
     @property
     def input_size(self) -> int:
@@ -236,6 +331,12 @@ def load_policy(run_dir: str | Path) -> ExportedPolicy:
     if omega_min.ndim or omega_max.ndim:
         raise ExportError(f"{run_dir}: the model has per-vehicle motor limits; export needs one omega_min/omega_max")
     model = controller.model
+    observation = settings.observation_layout
+    if observation.size != int(model.observation_space.shape[0]):
+        raise ExportError(
+            f"{run_dir}: the model reads {model.observation_space.shape[0]} observation entries, but the env of its "
+            f"config.yaml gives {observation.size}: the config does not belong to the model; retrain the run"
+        )
     weights, biases, activation, alpha = _actor_layers(model.policy, run_dir)
     normalization = controller.obs_normalization
     if normalization is not None and getattr(model.policy, "residual_history", 0):
@@ -264,7 +365,19 @@ def load_policy(run_dir: str | Path) -> ExportedPolicy:
         layout=str(settings.params.layout),
         actuator=settings.actuator,
         heading=_heading_blocks(model.policy),
+        task=str(env_kwargs.get("task", "hover")),
+        task_kwargs={k: env_kwargs[k] for k in sorted(env_kwargs) if k in _task_fields(settings)},
+        observation=observation,
+        hover_action=settings.hover_action,
+        action_history=settings.realism.action_history,
+        integral_bound_m_s=settings.realism.position_error_integral,
+        integral_radius_m=settings.realism.position_error_integral_radius_m,
     )
+
+
+def _task_fields(settings: Any) -> set[str]:
+    """The keywords of the run's task settings class (``reference``, ``period_s``, ...)."""
+    return {f.name for f in dataclasses.fields(type(settings.task))}
 
 
 def _heading_blocks(policy: Any) -> HeadingBlocks | None:

@@ -104,8 +104,10 @@ def test_train_names_a_task_module_with_import(unregistered, capsys, tmp_path):
     assert line.startswith("python -m agents.train: error: --import/imports no_such_task_module: cannot import it")
     assert line.endswith("put its folder on PYTHONPATH (or give its dotted name from the current folder)")
     line = error_line(capsys, train.main, [*argv, "--import", "yaml"])
-    assert line.endswith("--import/imports yaml: the module registers no task and is none (it lacks the task interface of "
-                         "docs/extending.md): give a module that calls register_task or defines a task")  # fmt: skip
+    assert line.endswith(
+        "--import/imports yaml: the module registers no task and is none (it lacks the task interface of "
+        "docs/extending.md): give a module that calls register_task or defines a task"
+    )
     assert list(tmp_path.iterdir()) == []
 
 

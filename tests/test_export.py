@@ -34,6 +34,8 @@ from agents.policies import MOTOR_ORDER, load_controller
 from agents.train import train
 from quadcopter_env.actuators import crazyflie_firmware as fw
 from quadcopter_env.actuators import ctbr as actuator_ctbr
+from quadcopter_env.engine.settings import EnvSettings
+from quadcopter_env.layout import Layout, observation_layout
 from quadcopter_env.physics.params import PRESETS
 from quadcopter_env.tasks.hover import motor_speeds_from_action
 
@@ -525,3 +527,111 @@ def test_onnx_without_the_export_extra_names_the_extra(runs, tmp_path, capsys, m
         main([str(runs["hover_tanh"]), "--format", "onnx", "--output", str(tmp_path / "out")])
     assert "--format onnx needs onnxruntime: pip install 'quadcopter_env[export]'" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+# ----------------------------------------------------------------------------------------------------
+# What the caller keeps: the action history's fill, the position error integral; the observation's blocks
+
+
+def header_comment(header) -> str:
+    text = header.read_text()
+    return text[: text.index("*/")]
+
+
+@pytest.mark.parametrize(
+    "env_kwargs",
+    [
+        {"action_history": 2, "episode_seconds": 5.0},
+        {
+            "model": "cf2x",
+            "action": "ctbr",
+            "action_history": 2,
+            "position_error_integral": 0.5,
+            "position_error_integral_radius_m": 0.25,
+            "episode_seconds": 5.0,
+        },
+    ],
+    ids=["motor_speeds", "ctbr"],
+)
+def test_the_exports_define_the_action_the_env_fills_the_history_with_at_reset(env_kwargs, tmp_path, capsys):
+    run = untrained_run(tmp_path / "run", env_kwargs)
+    summary = main([str(run), "--format", "c", "--no-check"])
+    env = gym.make("Quadcopter-v0", **env_kwargs)
+    obs, _ = env.reset(seed=5)
+    env.close()
+    layout = EnvSettings.from_kwargs(**env_kwargs).observation_layout
+    history = obs[layout["action_history"]].reshape(env_kwargs["action_history"], 4)
+    controller = CPolicyController(run / "policy.h")
+    for action in history:  # every slot holds the hover action at reset
+        np.testing.assert_array_equal(controller.hover_action, action)
+    assert summary["hover_action"] == history[0].tolist() and summary["action_history"] == 2
+    text = (run / "policy.h").read_text()
+    comment = " ".join(header_comment(run / "policy.h").replace("*", " ").split())
+    span = layout["action_history"]
+    assert f"fill all of obs[{span.start}..{span.stop - 1}] with quad_policy_hover_action" in comment
+    assert "#define QUAD_POLICY_ACTION_HISTORY 2" in text
+    bound, radius = env_kwargs.get("position_error_integral"), env_kwargs.get("position_error_integral_radius_m")
+    for name, value, doc in (("BOUND_M_S", bound, "clip(I + e dt"), ("RADIUS_M", radius, "|e| > QUAD_POLICY_INTEGRAL")):
+        define = f"#define QUAD_POLICY_INTEGRAL_{name}"
+        if value is None:
+            assert define not in text and doc not in comment
+        else:
+            assert f"{define} {np.float32(value)}f" in text and doc in comment
+    if "onnxruntime" in sys.modules or __import__("importlib").util.find_spec("onnxruntime"):
+        main([str(run), "--format", "onnx", "--no-check", "--output", str(tmp_path / "onnx")])
+        metadata = OnnxPolicyController(tmp_path / "onnx" / "policy.onnx").metadata
+        np.testing.assert_array_equal(np.float32(metadata["hover_action"]), history[0])
+        assert metadata["action_history"] == 2 and metadata["position_error_integral_m_s"] == bound
+        assert metadata["position_error_integral_radius_m"] == radius
+        assert [(b["name"], b["start"], b["size"]) for b in metadata["observation"]] == [
+            (name, layout.offset(name), width) for name, width in layout.blocks if width
+        ]
+
+
+#: The unit and frame the header must give each block of a tracking run's observation.
+TRACK_BLOCKS = {
+    "euler_rad": ("rad", "-"),
+    "euler_rates_rad_s": ("rad/s", "-"),
+    "position_error_m": ("m", "N"),
+    "velocity_m_s": ("m/s", "N"),
+    "velocity_error_m_s": ("m/s", "N"),
+    "reference_acceleration_m_s2": ("m/s^2", "N"),
+    "position_error_integral_m_s": ("m s", "N"),
+    "action_history": ("-", "-"),
+}
+
+
+def test_a_tracking_policys_header_names_its_task_and_every_block_of_its_observation(tmp_path, capsys):
+    env_kwargs = {"model": "cf2x", "task": "track", "reference": "circle", "position_error_integral": 0.5,
+                  "action_history": 1, "episode_seconds": 5.0}  # fmt: skip
+    run = untrained_run(tmp_path / "track_run", env_kwargs)
+    summary = main([str(run), "--format", "c", "--no-check"])
+    comment = header_comment(run / "policy.h")
+    assert comment.startswith("/* policy.h: the policy of track_run for task 'track' (reference='circle')\n")
+    assert "hover policy" not in comment and summary["task"] == "track"
+    layout = EnvSettings.from_kwargs(**env_kwargs).observation_layout
+    blocks = [(name, width) for name, width in layout.blocks if width]
+    assert {"velocity_error_m_s", "reference_acceleration_m_s2"} <= {name for name, _ in blocks}
+    lines = [line.strip(" *") for line in comment.splitlines()]
+    rows = [line for line in lines if re.match(r"obs\[\d+\.\.\d+\] ", line)]
+    assert len(rows) == len(blocks) == len(TRACK_BLOCKS)
+    for row, (name, width) in zip(rows, blocks, strict=True):
+        span = layout[name]
+        unit, frame = TRACK_BLOCKS[name]
+        assert row.startswith(f"obs[{span.start}..{span.stop - 1}]") and f" {name} ({width}): " in row, row
+        assert row.endswith(f"; {unit}; frame {frame}"), row
+    assert f"Observation: {layout.size} floats, these blocks in order" in comment
+    compile_object(run / "policy.h", run, "int main(void) { return 0; }")
+
+
+def test_a_block_of_another_task_is_described_from_its_name():
+    import hover_yaw_task
+
+    from agents.export_policy import observation_blocks
+
+    layout = observation_layout("euler", task=hover_yaw_task.OBSERVATION)
+    block = observation_blocks(layout)[-1]
+    assert (block.name, block.start, block.size) == ("yaw_error_rad", layout.offset("yaw_error_rad"), 1)
+    assert (block.unit, block.frame) == ("rad", "-")
+    named = observation_blocks(Layout("x", (("wind_N_m_s", 3), ("spin_C_rad_s", 3), ("empty", 0))))
+    assert [(b.unit, b.frame) for b in named] == [("m/s", "N"), ("rad/s", "C")]
