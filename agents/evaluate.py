@@ -7,6 +7,7 @@
     python -m agents.evaluate runs/ppo_hover_cf2x-seed0 lqr_lag --suite nominal robust   # or nominal,robust
     python -m agents.evaluate runs/ppo_hover_cf2x-seed0 lqr lqr_lag --suite all   # every suite each one can fly
     python -m agents.evaluate lqr_lag geometric --suite track track_robust --set model=cf2x   # the tracking suites
+    python -m agents.evaluate runs/ppo_track_cf2x-seed0 geometric  # a tracking run: the track suite by default
 
 **A run folder is code.** Loading one unpickles its ``vecnormalize.pkl`` and ``model.zip``, which runs whatever
 its author put there, as running their script would: evaluate only run folders you made or trust.
@@ -38,8 +39,8 @@ suite             first seed             env keywords (criterion: hover, unless 
                                          +-90 deg (tilt up to 90 deg), yaw in +-180 deg, body rates +-4 rad/s
                                          and velocity +-1 m/s per axis
 ``track``         ``TRACK_SEED``         ``model="cf2x"`` nominal, ``task="track"``, ``reference="figure8"``
-                                         (the task's defaults: 1 m, period 10 s, peak speed 1.40 m/s, a random
-                                         phase per episode); the tracking criterion
+                                         (the task's defaults: size, period and a random phase per episode;
+                                         the suite's line gives the peak speed); the tracking criterion
 ``track_robust``  ``TRACK_ROBUST_SEED``  ``track``'s keywords and ``robust``'s perturbations:
                                          ``randomize="cf2x"``, ``disturbance="l2f"``,
                                          ``observation_noise="l2f"``; the tracking criterion
@@ -55,11 +56,23 @@ frame are the '+' frame's). Baselines are built for the suite's env (``lqr`` and
 observation mode, and of a task's observation the hover blocks: they regulate to the moving reference without its
 velocity; ``geometric`` reads the tracking task's velocity error block). ``--suite`` takes several names (``nominal
 robust`` or ``nominal,robust``); ``all`` flies every suite, skipping with a one-line note each suite a controller
-cannot fly, and ends with a table of successes per suite.
+cannot fly, and ends with a table of successes per suite. Without ``--suite`` the suites follow the first run
+folder's task (:data:`DEFAULT_SUITES`: ``nominal`` for hover, ``track`` for tracking; ``nominal`` for baselines
+alone). A run refused for its task is told which shipped training config trains the suite's task
+(``--config configs/ppo_track_cf2x.yaml``): ``--set env.task`` alone would keep the other task's reward weights.
+
+**Overridden suites.** ``--set`` goes on top of every suite's keywords. A ``--set`` that changes what defines a
+suite (one of its own keywords, its task's keywords or a perturbation: :func:`suite_overrides`) makes another
+suite: its line says what was flown (the reference path described from the flown keywords, and the changed
+keywords) and its results are printed and stored under a name that carries the change,
+``track[reference=circle]`` (:func:`suite_label`), never under the suite's own name. Other keywords
+(``episode_seconds``) keep the name; ``nominal`` is the controller's own env, so it keeps its name, and its
+``env`` in ``metrics.json`` says what ``--set`` made of it.
 
 **Where results go.** Into the first run folder's ``metrics.json`` (or ``--output``), section ``suites``: one
-entry per suite (criterion, env keywords, results by controller, skipped controllers), the suite's latest
-evaluation. The other sections are kept, ``evaluation`` (the final evaluation of ``agents.train``) among them.
+entry per suite, under its name or its overridden name (criterion, env keywords, results by controller,
+skipped controllers), the suite's latest evaluation. The other sections are kept, ``evaluation`` (the final
+evaluation of ``agents.train``) among them.
 
 Episodes are seeded ``seed, seed + 1, ...``. The suites' seed ranges (:data:`MAX_SUITE_EPISODES` each) are
 never used by training: training envs are seeded from the training seed (small numbers; ``agents.train``
@@ -145,7 +158,8 @@ class Suite:
         seed: first episode seed (``seed, seed + 1, ...``).
         env: the suite's env keywords; they replace the controller's own, except :data:`CONTROLLER_KEYWORDS`
             that the suite does not fix.
-        description: one line for the table.
+        description: one line for the table; ``{reference}`` in it stands for the flown reference path
+            (:func:`describe_suite`).
         criterion: what an episode must do: ``"hover"`` (:class:`HoverCriterion`) or ``"tracking"``
             (:class:`TrackingCriterion`), a key of :data:`CRITERIA`.
     """
@@ -190,7 +204,7 @@ SUITES: dict[str, Suite] = {
         "track",
         TRACK_SEED,
         {"model": "cf2x", "task": "track", "reference": "figure8"},
-        "cf2x nominal, tracking the default figure eight (1 m, 10 s period, peak 1.40 m/s)",
+        "cf2x nominal, tracking {reference}",
         criterion="tracking",
     ),
     "track_robust": Suite(
@@ -204,11 +218,92 @@ SUITES: dict[str, Suite] = {
             "disturbance": "l2f",
             "observation_noise": "l2f",
         },
-        "the track suite's figure eight with the robust suite's vehicle, force and torque, and noise",
+        "{reference}, as the track suite, with the robust suite's vehicle, force and torque, and noise",
         criterion="tracking",
     ),
 }
 SUITE_NAMES: tuple[str, ...] = tuple(SUITES)
+#: The suites a run of each task flies when ``--suite`` is not given: its task's nominal suite (another task's
+#: run, or baselines alone: ``nominal``).
+DEFAULT_SUITES: dict[str, tuple[str, ...]] = {"hover": ("nominal",), "track": ("track",)}
+
+
+def default_suites(sources: Sequence[str]) -> list[str]:
+    """The suites of a command without ``--suite``: :data:`DEFAULT_SUITES` of the first run folder's task."""
+    from agents.policies import read_run_config
+
+    runs = [s for s in sources if Path(s).is_dir() and (Path(s) / "config.yaml").is_file()]
+    if not runs:
+        return ["nominal"]
+    task = str((read_run_config(runs[0]).get("env") or {}).get("task", "hover"))
+    return list(DEFAULT_SUITES.get(task, ("nominal",)))
+
+
+#: The tracking task's references as the suite lines name them.
+REFERENCE_NAMES = {"circle": "circle", "figure8": "figure eight", "lissajous": "Lissajous curve"}
+
+
+def suite_overrides(suite: Suite, overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``--set`` keywords that change what defines ``suite``: its own keywords, its task's keywords and the
+    perturbations, each set to another value than the suite's (or the task's default). None for ``nominal``,
+    which is the controller's own env whatever ``--set`` gives (its ``env`` in ``metrics.json`` says it)."""
+    if suite.name == "nominal":
+        return {}
+    from quadcopter_env.registration import TASKS
+
+    settings = TASKS[suite.task].SETTINGS if suite.task in TASKS else None
+    fields = {f.name: f for f in dataclasses.fields(settings)} if settings else {}
+
+    def defined(key: str) -> Any:
+        if key in suite.env:
+            return suite.env[key]
+        field = fields.get(key)
+        if field is not None and field.default is not dataclasses.MISSING:
+            return field.default
+        return None  # a perturbation the suite leaves off
+
+    defining = {*suite.env, *fields, *PERTURBATION_KEYWORDS}
+    return {key: value for key, value in overrides.items() if key in defining and value != defined(key)}
+
+
+def suite_label(suite: Suite, overrides: Mapping[str, Any]) -> str:
+    """The name a suite's results are printed and stored under (``metrics.json`` ``suites``): its name, or,
+    when ``--set`` changes what defines it (:func:`suite_overrides`), its name and those keywords, as
+    ``track[reference=circle]``, so the suite's own entry keeps only evaluations on its own definition."""
+    changed = suite_overrides(suite, overrides)
+    if not changed:
+        return suite.name
+    return f"{suite.name}[{','.join(f'{k}={_value_text(v)}' for k, v in changed.items())}]"
+
+
+def _value_text(value: Any) -> str:
+    """A keyword's value as ``--set`` writes it (a string bare, anything else as JSON)."""
+    return value if isinstance(value, str) else json.dumps(value)
+
+
+def describe_suite(suite: Suite, env_kwargs: Mapping[str, Any], overrides: Mapping[str, Any]) -> str:
+    """The suite's line, from the keywords flown: the reference path the env builds from them (shape, size,
+    period and peak speed of the task's settings) and the keywords ``--set`` changed."""
+    description = suite.description
+    if "{reference}" in description:
+        from quadcopter_env.envs.env import EnvSettings
+
+        description = description.format(reference=describe_reference(EnvSettings.from_kwargs(**env_kwargs).task))
+    changed = suite_overrides(suite, overrides)
+    if changed:
+        description += f"; --set {' '.join(f'{k}={_value_text(v)}' for k, v in changed.items())}"
+    return description
+
+
+def describe_reference(task: Any) -> str:
+    """The tracking task's reference in words and figures, from its settings (:class:`~quadcopter_env.tasks.
+    track.TrackTask`): ``the figure eight (1 m, 10 s period, peak 1.40 m/s)``."""
+    if task.reference == "waypoints":
+        return f"a loop of {task.num_waypoints} waypoints at {task.speed_m_s:g} m/s"
+    s_x, s_y = (float(v) for v in task.size_m)
+    size = f"{s_x:g} m" if s_x == s_y else f"{s_x:g} x {s_y:g} m"
+    name = REFERENCE_NAMES.get(task.reference, task.reference)
+    return f"the {name} ({size}, {task.period_s:g} s period, peak {task.peak_speed_m_s():.2f} m/s)"
 
 
 def suite_env_kwargs(
@@ -223,7 +318,7 @@ def suite_env_kwargs(
     own = dict(own)
     own_task = str(own.get("task", "hover"))
     if not adapts and own_task != suite.task:
-        raise SuiteMismatchError(_task_mismatch(who, own_task, suite))
+        raise SuiteMismatchError(_task_mismatch(who, own_task, suite, own))
     if suite.name == "nominal":
         return {k: v for k, v in own.items() if k not in PERTURBATION_KEYWORDS}
     defaults = {
@@ -244,9 +339,10 @@ def suite_env_kwargs(
     return kwargs
 
 
-def _task_mismatch(who: str, own_task: str, suite: Suite) -> str:
+def _task_mismatch(who: str, own_task: str, suite: Suite, own: Mapping[str, Any] | None = None) -> str:
     """The one line refusing ``who``, made for ``own_task``, in ``suite`` (another task): the observation
-    blocks one task has and the other lacks, by name."""
+    blocks one task has and the other lacks, by name, and a training that makes a run the suite flies
+    (:func:`task_training_hint`)."""
     from quadcopter_env.registration import TASKS
 
     own_blocks = {b for b, width in TASKS[own_task].OBSERVATION.blocks if width} if own_task in TASKS else set()
@@ -262,8 +358,45 @@ def _task_mismatch(who: str, own_task: str, suite: Suite) -> str:
     )
     return (
         f"{who} was made for task={own_task!r}{why}, but the {suite.name} suite flies task={suite.task!r}: "
-        f"train with --set env.task={suite.task} (or leave the {suite.name} suite out)"
+        f"{task_training_hint(suite.task, own or {})} (or leave the {suite.name} suite out)"
     )
+
+
+def task_training_hint(task: str, own: Mapping[str, Any]) -> str:
+    """How to train a run of ``task``: a shipped training config of that task (the one nearest the run's
+    ``action``, ``model`` and ``observation``), since ``--set env.task`` alone keeps the config's reward weights,
+    whose terms are the other task's; without such a config, ``--set`` of the task and its default weights."""
+    from agents.common import CONFIG_DIR, load_config
+
+    def distance(path: Path) -> tuple[int, int]:
+        env = load_config(path).get("env", {})
+        keys = ("action", "model", "observation")
+        defaults = {"action": "motor_speeds", "model": "crazyflie", "observation": "euler"}
+        return sum(env.get(k, defaults[k]) != own.get(k, defaults[k]) for k in keys), len(path.name)
+
+    shipped = [p for p in sorted(CONFIG_DIR.glob("ppo_*.yaml")) if _config_task(p) == task]
+    if not shipped:
+        return f"train with --set env.task={task} --set env.reward_weights=null (the task's own reward weights)"
+    path = min(shipped, key=distance)
+    return f"train with --config {_shown_path(path)}, a {task} config"
+
+
+def _config_task(path: Path) -> str | None:
+    """The task a training config trains (None: not a training config this command can read)."""
+    from agents.common import load_config
+
+    try:
+        return str(load_config(path).get("env", {}).get("task", "hover"))
+    except (ValueError, TypeError, FileNotFoundError):
+        return None
+
+
+def _shown_path(path: Path) -> str:
+    """``path`` relative to the current folder when it lies below it (``configs/ppo_track_cf2x.yaml``)."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -745,10 +878,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     parser.add_argument(
         "--suite",
         nargs="+",
-        default=["nominal"],
         metavar="SUITE",
         help=f"one or more of {', '.join(SUITE_NAMES)} (space- or comma-separated), or all: every suite, each "
-        "controller skipped with a note where it cannot fly (default nominal: the hover criterion on the run's env)",
+        "controller skipped with a note where it cannot fly (default: the first run folder's task's, "
+        + ", ".join(f"{task}: {' '.join(names)}" for task, names in DEFAULT_SUITES.items())
+        + "; nominal without a run folder)",
     )
     parser.add_argument(
         "--episodes",
@@ -779,7 +913,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
 
     try:
         import_task_modules(args.imports)
-        suites, strict = parse_suites(args.suite)
+        suites, strict = parse_suites(default_suites(args.sources) if args.suite is None else args.suite)
         check_episodes(args.episodes)
         if not args.sources:
             raise ValueError(f"give at least one run folder or baseline ({', '.join(baseline_names())})")
@@ -797,34 +931,37 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     for (suite_name, name), reason in skipped.items():
         print(f"skipped {name} in suite {suite_name}: {reason}")
 
+    labels = {suite.name: suite_label(suite, overrides) for suite in suites}
     results: dict[str, list[Evaluation]] = {}
     rollouts, env_used = {}, {}
     for suite, name, controller, env_kwargs in plan:
         seed = suite.seed if args.seed is None else args.seed
         run = rollout(controller, env_kwargs, args.episodes, seed)
         results.setdefault(suite.name, []).append(judge(run, name=name, seed=seed, criterion=CRITERIA[suite.criterion]))
-        rollouts[name if len(suites) == 1 else f"{suite.name}/{name}"] = run
+        rollouts[name if len(suites) == 1 else f"{labels[suite.name]}/{name}"] = run
         env_used.setdefault(suite.name, env_kwargs)
     flown = [suite for suite in suites if suite.name in results]
     for suite in flown:
         if len(suites) > 1 or suite.name != "nominal":
             first = suite.seed if args.seed is None else args.seed
-            print(f"\nsuite {suite.name}: {suite.description}; {suite.criterion} criterion; seeds from {first}")
+            description = describe_suite(suite, env_used[suite.name], overrides)
+            print(f"\nsuite {labels[suite.name]}: {description}; {suite.criterion} criterion; seeds from {first}")
         print(format_table(results[suite.name]))
     if len(suites) > 1:
-        print("\n" + format_suite_summary({s.name: results.get(s.name, []) for s in suites}))
+        print("\n" + format_suite_summary({labels[s.name]: results.get(s.name, []) for s in suites}))
     if output is not None:
         documents = {}
         for suite in flown:
             criterion = CRITERIA[suite.criterion]
-            documents[suite.name] = metrics_document(results[suite.name], env_used[suite.name], criterion)
-            documents[suite.name]["skipped"] = {n: why for (s, n), why in skipped.items() if s == suite.name}
+            label = labels[suite.name]
+            documents[label] = metrics_document(results[suite.name], env_used[suite.name], criterion)
+            documents[label]["skipped"] = {n: why for (s, n), why in skipped.items() if s == suite.name}
         print(f"wrote {write_suite_metrics(output, documents)} (section suites: {', '.join(documents)})")
     if args.plot:
         print(f"wrote {plot_rollouts(rollouts, args.plot, args.plot_episodes)}")
     if len(suites) == 1:
         return {r.name: r for r in results[suites[0].name]}
-    return {f"{suite}/{r.name}": r for suite, rows in results.items() for r in rows}
+    return {f"{labels[suite]}/{r.name}": r for suite, rows in results.items() for r in rows}
 
 
 def format_suite_summary(results: Mapping[str, Sequence[Evaluation]]) -> str:

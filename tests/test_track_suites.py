@@ -4,6 +4,8 @@ the tracking criterion, the geometric baseline on them, and the refusal of a hov
 from __future__ import annotations
 
 import json
+import os
+import re
 
 import gymnasium as gym
 import numpy as np
@@ -11,8 +13,10 @@ import pytest
 from run_helpers import untrained_run
 
 import agents.evaluate as ev
+from agents.common import apply_overrides, load_config
 from agents.evaluate import SUITES, Rollout, TrackingCriterion, TrackingEvaluation, judge, rollout, suite_env_kwargs
 from agents.policies import load_controller
+from agents.training_setup import check_config
 from quadcopter_env.physics.dynamics import P_N
 from quadcopter_env.tasks import track
 
@@ -147,7 +151,7 @@ def test_a_hover_run_is_refused_by_the_track_suites_in_one_line_and_skipped_by_a
             .endswith(
                 f"error: {hover_run} was made for task='hover' (its observation lacks the track task's "
                 f"reference_acceleration_m_s2, velocity_error_m_s), but the {suite} suite flies task='track': "
-                "train with --set env.task=track "
+                "train with --config configs/ppo_track_cf2x.yaml, a track config "
                 f"(or leave the {suite} suite out)"
             )
         )
@@ -170,3 +174,74 @@ def test_geometric_passes_track_robust_where_lqr_lag_trails():
         )
     assert results["geometric"].successes >= 97 and results["geometric"].ss_error_rms_mean_m < 0.06, results
     assert results["lqr_lag"].successes == 0 and results["lqr_lag"].ss_error_rms_mean_m > 0.3, results
+
+
+# ----------------------------------------------------------------------------------------------------
+# The default suites follow the run's task; the skip hint trains a run the suite flies; overridden suites
+
+
+@pytest.fixture(scope="module")
+def track_run(tmp_path_factory):
+    """An untrained tracking run on cf2x (the track suite's airframe)."""
+    env = {"model": "cf2x", "task": "track", "episode_seconds": 5.0}
+    return untrained_run(tmp_path_factory.mktemp("track") / "track_run", env)
+
+
+def test_without_suite_a_track_run_flies_the_track_suite(track_run, capsys):
+    assert ev.default_suites([str(track_run), "geometric"]) == ["track"]
+    assert ev.default_suites(["geometric"]) == ["nominal"]  # baselines alone: the nominal suite, as before
+    results = ev.main([str(track_run), "geometric", "-n", "1"])
+    out = capsys.readouterr().out
+    assert set(results) == {"track_run", "geometric"}
+    assert results["track_run"].seed == ev.TRACK_SEED and isinstance(results["track_run"], TrackingEvaluation)
+    assert "suite track: cf2x nominal, tracking the figure eight" in out
+    suites = json.loads((track_run / "metrics.json").read_text())["suites"]
+    assert set(suites) == {"track"} and suites["track"]["criterion"]["name"] == "tracking"
+
+
+@pytest.mark.parametrize(
+    ("suite", "own"),
+    [
+        ("track", {"episode_seconds": 5.0}),  # the crazyflie hover run of the shipped config
+        ("track", {"model": "cf2x", "observation": "rotation_matrix", "action_history": 16}),
+        ("track_robust", {"model": "cf2x", "action": "ctbr"}),
+        ("nominal", {"model": "cf2x", "task": "track"}),
+        ("thrown", {"model": "cf2x", "task": "track"}),
+    ],
+)
+def test_the_skip_hint_of_another_task_names_a_training_that_works(suite, own, monkeypatch):
+    """The hint's training config trains the suite's task and passes every check agents.train makes; the old
+    hint, ``--set env.task`` on the run's config, kept the other task's reward weights and failed."""
+    with pytest.raises(ev.SuiteMismatchError) as err:
+        suite_env_kwargs(SUITES[suite], own, who="runs/x")
+    hint = re.search(r"train with --config (\S+), a (\w+) config \(or leave the (\w+) suite out\)$", str(err.value))
+    assert hint is not None, str(err.value)
+    monkeypatch.chdir(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository: configs/
+    config = apply_overrides(load_config(hint.group(1)), [])
+    check_config(config)
+    assert config["env"].get("task", "hover") == SUITES[suite].task == hint.group(2) and hint.group(3) == suite
+
+
+def test_an_overridden_suite_says_what_it_flew_and_is_stored_under_its_override(tmp_path, capsys):
+    """``--set`` of a keyword that defines the suite (its own, its task's, a perturbation): the printed line
+    describes the reference from the flown keywords, and the results go under ``track[reference=circle]``,
+    never under the suite's own name; a keyword the suite leaves to the run (episode_seconds) keeps the name."""
+    out = tmp_path / "m.json"
+    results = ev.main(["geometric", "--suite", "track", "-n", "1", "--set", "reference=circle", "-o", str(out)])
+    text = capsys.readouterr().out
+    circle = track.TrackTask(reference="circle")
+    peak = f"peak {circle.peak_speed_m_s():.2f} m/s"
+    assert "suite track[reference=circle]: cf2x nominal, tracking the circle (" in text and peak in text
+    assert "figure eight" not in text
+    assert set(results) == {"geometric"}
+    stored = json.loads(out.read_text())["suites"]
+    assert (
+        set(stored) == {"track[reference=circle]"} and stored["track[reference=circle]"]["env"]["reference"] == "circle"
+    )
+    assert ev.suite_label(TRACK, {"reference": "figure8", "model": "cf2x", "episode_seconds": 5.0}) == "track"
+    assert ev.suite_label(TRACK, {"period_s": track.TrackTask().period_s}) == "track"  # the task's default
+    assert ev.suite_label(TRACK, {"period_s": 5.0, "disturbance": "l2f"}) == "track[period_s=5.0,disturbance=l2f]"
+    assert ev.suite_label(SUITES["robust"], {"randomize": None}) == "robust[randomize=null]"
+    assert ev.suite_label(SUITES["nominal"], {"model": "cf2x"}) == "nominal"  # the run's own env, as --set makes it
+    figure8 = ev.describe_suite(TRACK, TRACK.env, {})
+    assert f"peak {track.TrackTask().peak_speed_m_s():.2f} m/s" in figure8 and "--set" not in figure8
