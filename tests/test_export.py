@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import re
 import shutil
 import subprocess
@@ -20,6 +21,7 @@ from agents.export import (
     C_FLAGS,
     COMMANDS,
     CPolicyController,
+    ExportError,
     OnnxPolicyController,
     c_compiler,
     c_header,
@@ -163,7 +165,8 @@ def test_c_header_compiles_strictly_and_needs_nothing_but_tanhf_or_expf(variant,
 
 
 def test_the_observation_size_is_the_models(tmp_path):
-    """A policy for another observation size (the env will have observation modes of 18 or 146 values)."""
+    """A policy for another observation size than the default's 12 (the rotation-matrix observation's 18); a
+    config whose env gives another size than the model reads is refused, naming both."""
 
     class Env18(gym.Env):
         observation_space = gym.spaces.Box(-np.inf, np.inf, (18,), np.float32)
@@ -182,6 +185,10 @@ def test_the_observation_size_is_the_models(tmp_path):
     model = PPO("MlpPolicy", Env18(), policy_kwargs={"net_arch": [20, 12]}, seed=3, device="cpu", n_steps=64)
     model.save(run / "model.zip")
     (run / "config.yaml").write_text(yaml.safe_dump({"env": {}}))
+    refusal = "the model reads 18 observation entries, but the env of its config.yaml gives 12: the config does not"
+    with pytest.raises(ExportError, match=re.escape(refusal)):
+        load_policy(run)
+    (run / "config.yaml").write_text(yaml.safe_dump({"env": {"observation": "rotation_matrix"}}))
     policy = load_policy(run)
     assert policy.obs_size == 18 and policy.widths == (20, 12, 4)
     (tmp_path / "policy.h").write_text(c_header(policy))
@@ -577,7 +584,7 @@ def test_the_exports_define_the_action_the_env_fills_the_history_with_at_reset(e
             assert define not in text and doc not in comment
         else:
             assert f"{define} {np.float32(value)}f" in text and doc in comment
-    if "onnxruntime" in sys.modules or __import__("importlib").util.find_spec("onnxruntime"):
+    if importlib.util.find_spec("onnxruntime") is not None:  # the export extra: its metadata says the same
         main([str(run), "--format", "onnx", "--no-check", "--output", str(tmp_path / "onnx")])
         metadata = OnnxPolicyController(tmp_path / "onnx" / "policy.onnx").metadata
         np.testing.assert_array_equal(np.float32(metadata["hover_action"]), history[0])
