@@ -1,4 +1,4 @@
-"""Export a trained hover policy as a dependency-free C99 header or as ONNX, and fly the exported C policy.
+"""Export a trained policy as a dependency-free C99 header or as ONNX, and fly the exported C policy.
 
     python -m agents.export runs/<run> --format c                  # writes runs/<run>/policy.h
     python -m agents.export runs/<run> --format onnx --output out  # writes out/policy.onnx
@@ -22,10 +22,16 @@ actuator          command                entries
 
 Per-motor entries are in the order of the airframe the run was trained on (:data:`~agents.policies.MOTOR_ORDER`:
 front, left, back, right on the '+' layout; M1 front-right, M2 back-right, M3 back-left, M4 front-left on the X
-layout of ``cf2x``), which the header names. The observation size is the model's. After writing, the command
-checks the export against SB3's ``predict`` on observations recorded from the policy's own flights and prints
-the largest action difference, and checks the export's command against :func:`command_of_action` (for C this
-needs a C compiler, ``gcc`` or ``$CC``).
+layout of ``cf2x``), which the header names. The observation size is the model's; the header's opening comment
+names the run's task and every block of its observation layout (entries, meaning, unit, frame), and the header
+defines what the caller's state starts from: ``quad_policy_hover_action`` (the action the env fills the action
+history with at reset, the actuator's hover action of the nominal model), ``QUAD_POLICY_ACTION_HISTORY`` and the
+position error integral's ``QUAD_POLICY_INTEGRAL_BOUND_M_S`` / ``QUAD_POLICY_INTEGRAL_RADIUS_M`` when the run
+has them. The ONNX file carries the same in its metadata (:func:`~agents.export_onnx.onnx_metadata`).
+
+After writing, the command checks the export against SB3's ``predict`` on observations recorded from the
+policy's own flights and prints the largest action difference, and checks the export's command against
+:func:`command_of_action` (for C this needs a C compiler, ``gcc`` or ``$CC``).
 
 **A run folder is code.** Loading one unpickles its ``vecnormalize.pkl`` and ``model.zip``, which runs whatever
 its author put there, as running their script would: export only run folders you made or trust.
