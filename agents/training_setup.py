@@ -57,10 +57,26 @@ def check_config(config: Mapping[str, Any]) -> None:
     try:
         EnvSettings.from_kwargs(**config["env"])
     except ValueError as err:
-        raise ValueError(f"{err}{unknown_task_hint(config['env'])}") from None
+        raise ValueError(f"{err}{unknown_task_hint(config['env'])}{reward_weights_hint(config['env'])}") from None
     check_mixed_starts(config)
     check_seed(int(config.get("seed", 0)), config["n_envs"], config.get("eval_episodes", 100))
     stop_successes(config)
+
+
+def reward_weights_hint(env: Mapping[str, Any]) -> str:
+    """The fix to add when the env's ``reward_weights`` name terms its task lacks (a config of another task with
+    ``--set env.task``): the task's default weights, or a shipped config of the task (``""``: they are its own)."""
+    from agents.evaluate import task_training_hint
+    from quadcopter_env.registration import TASKS
+
+    weights, task = env.get("reward_weights"), env.get("task", "hover")
+    component = TASKS.get(task) if isinstance(task, str) else None
+    if not isinstance(weights, Mapping) or component is None or set(weights) <= set(component.REWARD_TERMS):
+        return ""
+    return (
+        f": the config's reward_weights are another task's; --set env.reward_weights=null gives task {task!r} its "
+        f"default weights, or {task_training_hint(task, env)}"
+    )
 
 
 def stop_successes(config: Mapping[str, Any]) -> int:

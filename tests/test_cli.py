@@ -3,6 +3,8 @@ is named with --import MODULE (docs/extending.md)."""
 
 from __future__ import annotations
 
+import re
+
 import hover_yaw_task
 import pytest
 import yaml
@@ -121,3 +123,19 @@ def test_a_run_folder_imports_the_modules_its_config_names(unregistered, tmp_pat
 def test_a_module_that_registers_itself_is_imported_once(unregistered):
     assert import_task_modules(["quadcopter_env.tasks.track"]) == [TASKS["track"]]
     assert "hover_yaw" not in TASKS
+
+
+def test_switching_the_task_of_a_config_with_another_tasks_weights_names_both_fixes(capsys, tmp_path):
+    """``--set env.task=track`` on a hover config keeps its hover reward weights: the error says how to give the
+    task its own, and each fix it names passes every check of agents.train."""
+    argv = ["--config", "configs/ppo_hover_cf2x.yaml", "--set", "env.task=track", "--output-dir", str(tmp_path)]
+    line = error_line(capsys, train.main, argv)
+    fixes = re.search(r"--set env\.reward_weights=null gives task 'track' its default weights, or train with "
+                      r"--config (\S+), a track config$", line)  # fmt: skip
+    assert line.startswith("python -m agents.train: error: unknown reward term(s) ['position'] of task 'track'")
+    assert fixes is not None, line
+    shipped = ["--config", fixes.group(1), "--output-dir", str(tmp_path)]
+    for fixed in ([*argv, "--set", "env.reward_weights=null"], shipped):
+        config, _ = checked(fixed)
+        assert config["env"]["task"] == "track"
+    assert list(tmp_path.iterdir()) == []
