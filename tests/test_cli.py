@@ -139,3 +139,25 @@ def test_switching_the_task_of_a_config_with_another_tasks_weights_names_both_fi
         config, _ = checked(fixed)
         assert config["env"]["task"] == "track"
     assert list(tmp_path.iterdir()) == []
+
+
+#: A training of a few seconds (no periodic evaluation, no final table).
+TINY = ["n_envs=16", "n_steps=64", "batch_size=256", "n_epochs=1", "n_timesteps=1024", "eval_freq=1048576",
+        "env.episode_seconds=5.0"]  # fmt: skip
+
+
+def test_a_run_of_an_imported_task_trains_and_its_readers_import_it_again(unregistered, tmp_path, capsys):
+    """``--import hover_yaw_task --set env.task=hover_yaw`` trains; the run's config.yaml keeps the import, so
+    the export of the run, in a registry without the task, registers it again and documents its yaw error."""
+    sets = [arg for item in [*TINY, "env.task=hover_yaw", "env.yaw_command_rad=0.3"] for arg in ("--set", item)]
+    argv = [*sets, "--import", "hover_yaw_task", "--no-eval", "--no-progress-bar", "--output-dir", str(tmp_path)]
+    summary = train.main([*argv, "--run-name", "yaw"])
+    assert summary.status == "finished"
+    saved = yaml.safe_load((summary.run_dir / "config.yaml").read_text())
+    assert saved["imports"] == ["hover_yaw_task"] and saved["env"]["task"] == "hover_yaw"
+    del TASKS["hover_yaw"]  # as in a new process
+    exported = export.main([str(summary.run_dir), "--format", "c", "--no-check"])
+    assert TASKS["hover_yaw"] is hover_yaw_task and exported["task"] == "hover_yaw"
+    assert exported["observation"][-1]["name"] == "yaw_error_rad" and exported["observation"][-1]["unit"] == "rad"
+    header = (summary.run_dir / "policy.h").read_text()
+    assert header.startswith("/* policy.h: the policy of yaw for task 'hover_yaw' (yaw_command_rad=0.3)\n")
