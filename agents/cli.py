@@ -25,6 +25,8 @@ from typing import NoReturn
 
 #: The exit status of a usage error (argparse's).
 USAGE_ERROR = 2
+#: Modules :func:`import_task_modules` has accepted (each registered a task, or is one).
+_ACCEPTED: set[str] = set()
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -60,14 +62,15 @@ def import_task_modules(names: Iterable[str], where: str = "--import") -> list[t
                 f"{where} {name}: cannot import it ({err}): put its folder on PYTHONPATH (or give its dotted name "
                 "from the current folder)"
             ) from None
-        registered = before != TASKS or any(task is module for task in TASKS.values())
-        if not registered and all(hasattr(module, attr) for attr in _TASK_INTERFACE):
+        defines = all(hasattr(module, attr) for attr in _TASK_INTERFACE)
+        if defines and not any(task is module for task in TASKS.values()):
             register_task(str(module.NAME), module)  # a task module that leaves its registration to the caller
-        elif not registered:
+        elif not defines and before == TASKS and name not in _ACCEPTED:
             raise ValueError(
                 f"{where} {name}: the module registers no task and is none (it lacks the task interface of "
                 "docs/extending.md): give a module that calls register_task or defines a task"
             )
+        _ACCEPTED.add(name)  # imported again, it registers nothing new, and need not
         modules.append(module)
     return modules
 

@@ -120,9 +120,17 @@ def test_a_run_folder_imports_the_modules_its_config_names(unregistered, tmp_pat
     assert TASKS["hover_yaw"] is hover_yaw_task  # evaluate, export and replay read run folders this way
 
 
-def test_a_module_that_registers_itself_is_imported_once(unregistered):
+def test_a_module_that_registers_a_task_may_be_named_again(unregistered, tmp_path, monkeypatch):
     assert import_task_modules(["quadcopter_env.tasks.track"]) == [TASKS["track"]]
     assert "hover_yaw" not in TASKS
+    (tmp_path / "my_task_registry.py").write_text(
+        "import hover_yaw_task\nfrom quadcopter_env.registration import register_task\n\n"
+        "register_task('hover_yaw', hover_yaw_task)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for _ in range(2):  # every reader of a run imports its modules: the second import registers nothing new
+        import_task_modules(["my_task_registry"])
+        assert TASKS["hover_yaw"] is hover_yaw_task
 
 
 def test_switching_the_task_of_a_config_with_another_tasks_weights_names_both_fixes(capsys, tmp_path):
