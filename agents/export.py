@@ -1,4 +1,4 @@
-"""Export a trained hover policy as a dependency-free C99 header or as ONNX, and fly the exported C policy.
+"""Export a trained policy as a dependency-free C99 header or as ONNX, and fly the exported C policy.
 
     python -m agents.export runs/<run> --format c                  # writes runs/<run>/policy.h
     python -m agents.export runs/<run> --format onnx --output out  # writes out/policy.onnx
@@ -22,10 +22,16 @@ actuator          command                entries
 
 Per-motor entries are in the order of the airframe the run was trained on (:data:`~agents.policies.MOTOR_ORDER`:
 front, left, back, right on the '+' layout; M1 front-right, M2 back-right, M3 back-left, M4 front-left on the X
-layout of ``cf2x``), which the header names. The observation size is the model's. After writing, the command
-checks the export against SB3's ``predict`` on observations recorded from the policy's own flights and prints
-the largest action difference, and checks the export's command against :func:`command_of_action` (for C this
-needs a C compiler, ``gcc`` or ``$CC``).
+layout of ``cf2x``), which the header names. The observation size is the model's; the header's opening comment
+names the run's task and every block of its observation layout (entries, meaning, unit, frame), and the header
+defines what the caller's state starts from: ``quad_policy_hover_action`` (the action the env fills the action
+history with at reset, the actuator's hover action of the nominal model), ``QUAD_POLICY_ACTION_HISTORY`` and the
+position error integral's ``QUAD_POLICY_INTEGRAL_BOUND_M_S`` / ``QUAD_POLICY_INTEGRAL_RADIUS_M`` when the run
+has them. The ONNX file carries the same in its metadata (:func:`~agents.export_onnx.onnx_metadata`).
+
+After writing, the command checks the export against SB3's ``predict`` on observations recorded from the
+policy's own flights and prints the largest action difference, and checks the export's command against
+:func:`command_of_action` (for C this needs a C compiler, ``gcc`` or ``$CC``).
 
 **A run folder is code.** Loading one unpickles its ``vecnormalize.pkl`` and ``model.zip``, which runs whatever
 its author put there, as running their script would: export only run folders you made or trust.
@@ -53,7 +59,6 @@ observations the check records), :mod:`agents.export_c` (the header and :class:`
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -61,6 +66,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.cli import OneLineParser
 from agents.export_c import C_FLAGS, CPolicyController, c_compiler, c_header
 from agents.export_onnx import ONNX_OPSET, OnnxPolicyController, check_onnx_installed, onnx_module, write_onnx
 from agents.export_policy import (
@@ -145,6 +151,12 @@ def export(run_dir: str | Path, fmt: str, output_dir: str | Path | None = None, 
         "actuator": policy.actuator,
         "command": policy.command.name,
         "command_entries": list(policy.command.entries(policy.motors)),
+        "task": policy.task,
+        "observation": [block.as_dict() for block in policy.observation_blocks],
+        "hover_action": [float(v) for v in policy.hover_action],
+        "action_history": policy.action_history,
+        "position_error_integral_m_s": policy.integral_bound_m_s,
+        "position_error_integral_radius_m": policy.integral_radius_m,
     }
     if check:
         summary.update(check_export(policy, path, fmt))
@@ -187,9 +199,7 @@ def check_export(policy: ExportedPolicy, path: Path, fmt: str, observations: int
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """Run the command line; returns the export summary."""
-    parser = argparse.ArgumentParser(
-        prog="python -m agents.export", description=__doc__.split("\n\n")[0], epilog=TRUST_NOTICE
-    )
+    parser = OneLineParser(prog="python -m agents.export", description=__doc__.split("\n\n")[0], epilog=TRUST_NOTICE)
     parser.add_argument("run", type=Path, help="run folder written by python -m agents.train")
     # Not argparse choices: a bad format gets the same one-line error as every other bad argument.
     parser.add_argument("--format", "-f", required=True, metavar="{c,onnx}", help="c (a C99 header) or onnx")
@@ -199,7 +209,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     try:
         summary = export(args.run, args.format, args.output, check=not args.no_check)
     except ExportError as err:
-        parser.exit(2, f"{parser.prog}: error: {err}\n")
+        parser.fail(str(err))
     print(
         f"wrote {summary['file']} ({summary['bytes']:,} bytes): network "
         f"{' -> '.join(map(str, summary['network']))}, {summary['activation'].lower()}, "
