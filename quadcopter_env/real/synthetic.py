@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from quadcopter_env.real.flight import FLIGHTS_DIR, STAND_CSV
-from quadcopter_env.real.rigid import RigidModel, _derivative
+from quadcopter_env.real.flight import FLIGHTS_DIR, STAND_CSV, quat_to_rot
+from quadcopter_env.real.rigid import RigidModel, _derivative, quat_multiply
 from quadcopter_env.real.usd_log import write_usd_log
 
 DT_S = 0.002
@@ -81,9 +81,9 @@ def _quat_from_z(z_W: np.ndarray) -> np.ndarray:
 
 
 def simulate_flight(seconds: float, seed: int) -> dict[str, np.ndarray]:
-    """One closed-loop flight of :data:`TRUTH` at :data:`DT_S`: arrays named as :class:`~quadcopter_env.real.flight.Flight`'s
-    fields (``time_s``, ``pos_W_m``, ``vel_W_m_s``, ``quat_WB``, ``gyro_B_rad_s``, ``acc_B_m_s2``, ``rotor_rad_s``,
-    ``pwm``, ``vbat_V``), with sensor noise on the gyro and accelerometer."""
+    """One closed-loop flight of :data:`TRUTH` at :data:`DT_S`: arrays named as the fields of
+    :class:`~quadcopter_env.real.flight.Flight` (``time_s``, ``pos_W_m``, ``vel_W_m_s``, ``quat_WB``,
+    ``gyro_B_rad_s``, ``acc_B_m_s2``, ``rotor_rad_s``, ``pwm``, ``vbat_V``), with gyro and accelerometer noise."""
     rng = np.random.default_rng(seed)
     n = round(seconds / DT_S)
     m, g, k = TRUTH.mass_kg, TRUTH.g_m_s2, TRUTH.thrust_coef[2]
@@ -103,16 +103,12 @@ def simulate_flight(seconds: float, seed: int) -> dict[str, np.ndarray]:
             target = np.array([*rng.uniform(-0.4, 0.4, 2), rng.uniform(0.8, 1.2)])
         if s % 10 == 0:  # PWM dither held 20 ms: excites every motor independently
             dither = 1.0 + rng.normal(0.0, 0.04, 4)
-        from quadcopter_env.real.flight import quat_to_rot
-
         R = quat_to_rot(q[None])[0]
         acc_des = 6.0 * (target - p) - 4.0 * v + np.array([0.0, 0.0, g])
         z_des = acc_des / np.linalg.norm(acc_des)
         q_des = _quat_from_z(z_des)
         # Attitude error in B: the vector part of q^-1 q_des (yaw held at zero through q_des).
         qc = np.array([q[0], -q[1], -q[2], -q[3]])
-        from quadcopter_env.real.rigid import quat_multiply
-
         err = quat_multiply(qc, q_des)
         e_B = 2.0 * np.sign(err[0]) * err[1:]
         torque = inertia * (400.0 * e_B - 40.0 * w_B)
