@@ -195,7 +195,26 @@ def rollout(
 
     Returns the position (b, 3) and quaternion (b, 4) after the ``h`` steps.
     """
+    p, q = rollout_path(
+        model, pos_W_m, vel_W_m_s, quat_WB, gyro_B_rad_s, rotors_rad_s, dt_s, rotor_acc_rad_s2, rotors_yaw_rad_s
+    )
+    return p[-1], q[-1]
+
+
+def rollout_path(
+    model: RigidModel,
+    pos_W_m: np.ndarray,
+    vel_W_m_s: np.ndarray,
+    quat_WB: np.ndarray,
+    gyro_B_rad_s: np.ndarray,
+    rotors_rad_s: np.ndarray,
+    dt_s: np.ndarray,
+    rotor_acc_rad_s2: np.ndarray | None = None,
+    rotors_yaw_rad_s: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rollout` with every step kept: positions (h+1, b, 3) and quaternions (h+1, b, 4), row 0 the start."""
     p, v, q, w = (np.array(a, dtype=np.float64) for a in (pos_W_m, vel_W_m_s, quat_WB, gyro_B_rad_s))
+    path_p, path_q = [p], [q]
     for k in range(rotors_rad_s.shape[0]):
         u, h = rotors_rad_s[k], dt_s[k][:, None]
         ud = None if rotor_acc_rad_s2 is None else rotor_acc_rad_s2[k]
@@ -209,4 +228,6 @@ def rollout(
         q = q + h / 6.0 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
         q /= np.linalg.norm(q, axis=1, keepdims=True)
         w = w + h / 6.0 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
-    return p, q
+        path_p.append(p)
+        path_q.append(q)
+    return np.stack(path_p), np.stack(path_q)
