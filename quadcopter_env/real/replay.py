@@ -102,7 +102,7 @@ def fly_twin(model: RigidModel, f: Flight, start_s: float, seconds: float, resta
     pos = np.empty((index.size, 3))
     quat = np.empty((index.size, 4))
     restart = np.zeros(index.size, dtype=bool)
-    for a in range(0, index.size, h):
+    for a in range(0, index.size - 1, h):  # no restart at the last sample: it would fly nothing
         seg = index[a : a + h + 1]  # the segment's start and the samples it flies to
         s0 = seg[0]
         steps = seg[:-1]
