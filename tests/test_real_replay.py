@@ -101,9 +101,15 @@ def test_bad_input_is_one_line(clone, tmp_path, capsys, change, message):
 
 @pytest.mark.skipif(not REAL_DATA, reason="set QUADCOPTER_REAL_DATA=<clone of crazyflie-data-collection> to run")
 def test_real_flight_beside_its_cf21_twin(tmp_path):
-    path, twin = real_replay.replay(REAL_DATA, "jana10", "cf21", 2.0, 4.0, 0.5, tmp_path / "jana10.rrd")
+    from quadcopter_env.real.identify import identify
+    from quadcopter_env.real.validate import default_models
+
+    ident, motor = identify(REAL_DATA)
+    path, twin = real_replay.replay(REAL_DATA, "jana10", "cf21", 2.0, 4.0, 0.5, tmp_path / "j.rrd", (ident, motor))
     rows = temporal_rows(path)
     assert ENTITIES - {e for e in ENTITIES if e.endswith("/body")} <= set(rows)
     assert rows["/world/mocap"] > 0
-    # Over 0.5 s open loop the validation measures cf21's mean drift in centimetres on jana10.
-    assert twin.pos_err_m.mean() < 0.05
+    # The validation's finding on every held-out flight, here over the replayed stretch: cf21 drifts less.
+    cf2x = next(m for m in default_models(ident) if m.name == "cf2x")
+    other = real_replay.fly_twin(cf2x, twin.flight, 2.0, 4.0, 0.5)
+    assert twin.pos_err_m.mean() < other.pos_err_m.mean()

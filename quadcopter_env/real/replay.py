@@ -240,8 +240,10 @@ def replay(
     seconds: float = 10.0,
     restart_every_s: float = 0.5,
     out: str | Path | None = None,
+    identification: tuple | None = None,
 ) -> tuple[Path, Twin]:
-    """Identify on the clone, fly ``model``'s twin beside ``flight`` and write the recording (default
+    """Identify on the clone (unless ``identification``, :func:`~quadcopter_env.real.identify.identify`'s
+    return, is given), fly ``model``'s twin beside ``flight`` and write the recording (default
     ``real_<flight>.rrd``); ``ReplayError`` (one line) for a missing folder, unknown flight or bad option."""
     data = Path(data_dir)
     if not data.is_dir():
@@ -264,7 +266,7 @@ def replay(
     out = Path(out) if out is not None else Path(f"real_{flight}.rrd")
     if out.suffix != ".rrd":
         raise ReplayError(f"--out {out}: must end in .rrd")
-    ident, motor = identify(data)
+    ident, motor = identification if identification is not None else identify(data)
     models = {m.name: m for m in default_models(ident)}
     f = load_flight(folder / flight)
     impute_rotors([f], motor["curve"], motor["lag"])
