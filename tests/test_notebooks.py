@@ -25,6 +25,7 @@ EXPECTED = (
     "04_realism.ipynb",
     "05_robust_and_export.ipynb",
     "06_tracking_and_commands.ipynb",
+    "07_real_flights.ipynb",
 )
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 KERNEL = "python3"
