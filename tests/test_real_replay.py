@@ -4,6 +4,8 @@ without a viewer; the same on the real clone only when ``QUADCOPTER_REAL_DATA`` 
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -58,6 +60,8 @@ def test_cli_writes_a_complete_recording(clone, tmp_path, capsys):
     assert rows["/events/restarts"] == 4  # at 0, 0.5, 1.0, 1.5 s
     static = {c.entity_path for c in rr.chunk.RrdReader(out).stream().collect().stream() if c.is_static}
     assert {"/world/real/body", "/world/twin/body", "/world/ground"} <= static
+    verify = [sys.executable, "-m", "rerun", "rrd", "verify", str(out)]
+    assert subprocess.run(verify, capture_output=True, timeout=120).returncode == 0
 
 
 def test_twin_restarts_on_the_log_and_the_truth_like_model_drifts_least(clone):
