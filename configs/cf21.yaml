@@ -11,7 +11,6 @@
 #   imu_delay_s: 0.005916 s (+- 0.00222)
 #   imu_delay_yaw_s: 0 s (+- 0.00656)
 #   rotor_inertia: 5.9825e-08 kg m^2 (+- 1.99e-08)
-#   pwm curve: w_rad_s = 419.943 + 553.177 V_m + 43.601 V_m^2, V_m = pwm/65535*vbat_V
 #   motor trims M1..M4: 0.94724, 0.96874, 0.94888, 0.98287
 mass: 3.470000e-02
 arm_length: 4.600000e-02
@@ -24,3 +23,4 @@ motor_tau_up_s: 6.013995e-02  # +- 0.0249
 motor_tau_down_s: 1.101811e-01  # +- 0.0583
 layout: x
 inertia: [2.338986e-05, 2.510613e-05, 4.130086e-05]
+pwm_curve: [4.199430e+02, 5.531770e+02, 4.360100e+01]  # w_rad_s = c0 + c1 V_m + c2 V_m^2, V_m = pwm/65535*vbat_V

@@ -70,6 +70,13 @@ ACTUATORS: dict[str, types.ModuleType] = {}
 
 def register_actuator(name: str, module: types.ModuleType) -> None:
     """Make the actuator ``module`` (its layouts and compiled interface) ``EnvSettings(actuator=name)``."""
+    not_callable = [
+        hook for hook in _ACTUATOR_OPTIONAL if hasattr(module, hook) and not callable(getattr(module, hook))
+    ]
+    if not_callable:
+        raise ValueError(
+            f"actuator module {module.__name__}: {', '.join(not_callable)} must be a function (docs/extending.md)"
+        )
     _register(ACTUATORS, "actuator", _ACTUATOR_INTERFACE, name, module)
 
 
@@ -82,6 +89,10 @@ def _register(
         raise ValueError(f"{kind} module {module.__name__} lacks {', '.join(missing)} (see docs/extending.md)")
     registry[name] = module
 
+
+#: The optional hooks of an actuator: ``row(params, realism) -> (ROW_SIZE,)``, its env-wide row of the nominal model
+#: and the realism settings (``ValueError`` for what it cannot fly); without it the row is zeros.
+_ACTUATOR_OPTIONAL = ("row",)
 
 _ACTUATOR_INTERFACE = (
     "NAME", "ACTION_SIZE", "ROW", "ROW_SIZE", "STATE", "STATE_SIZE", "LOOP_HZ", "check_model", "command_s",

@@ -75,6 +75,30 @@ PWM_THRUST_MAX_N = float(
 )
 
 
+#: One LiPo cell's nominal voltage (V): the ``pwm`` actuator's battery on a stand curve unless
+#: ``battery_voltage_v`` is given, and the voltage at which quadcopter_env.real.identify sets ``omega_max``.
+BATTERY_NOMINAL_V = 3.7
+
+
+@njit(cache=True, inline="always")
+def stand_speed_s(pwm: float, battery_v: float, c0: float, c1: float, c2: float) -> float:
+    """Steady rotor speed (rad/s) of the command ``pwm`` (counts) on a stand curve: ``c0 + c1 V_m + c2 V_m^2``,
+    ``V_m = pwm / 65535 * battery_v`` (V)."""
+    vm = pwm / UINT16_MAX * battery_v
+    return c0 + c1 * vm + c2 * vm * vm
+
+
+@njit(cache=True, inline="always")
+def stand_pwm_of_speed_s(omega: float, battery_v: float, c0: float, c1: float, c2: float) -> float:
+    """The command (counts, not rounded) whose :func:`stand_speed_s` is ``omega`` (rad/s), clipped to [0, 65535]."""
+    rise = omega - c0
+    if rise <= 0.0:
+        return 0.0
+    # The root of c2 V^2 + c1 V = rise in the form without cancellation (it also holds for c2 = 0).
+    vm = 2.0 * rise / (c1 + math.sqrt(max(0.0, c1 * c1 + 4.0 * c2 * rise)))
+    return min(UINT16_MAX, vm / battery_v * UINT16_MAX)
+
+
 @njit(cache=True, inline="always")
 def pwm_thrust_s(pwm: float) -> float:
     """Thrust of one motor (N) at the command ``pwm`` in [0, 65535]: :data:`PWM_TABLE` interpolated."""

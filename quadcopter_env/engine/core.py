@@ -176,10 +176,12 @@ def realism_info_columns(realism: RealismSettings) -> tuple[tuple[str, slice], .
 
 
 def params_from_row(row: np.ndarray, nominal: QuadParams) -> QuadParams:
-    """The :class:`QuadParams` of one packed row (``COLUMNS``), layout from ``nominal``."""
+    """The :class:`QuadParams` of one packed row (``COLUMNS``), layout and PWM curve from ``nominal``."""
     fields = {name: float(row[j]) for j, name in enumerate(FIELDS)}
     inertia = None if row[P_IXX] == 0.0 else (float(row[P_IXX]), float(row[P_IYY]), float(row[P_IZZ]))
-    return QuadParams(**fields, layout=nominal.layout, inertia=inertia, source=nominal.source)
+    return QuadParams(
+        **fields, layout=nominal.layout, inertia=inertia, pwm_curve=nominal.pwm_curve, source=nominal.source
+    )
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -89,6 +89,13 @@ class EnvSettings:
             raise ValueError(f"action must be one of {', '.join(map(repr, choices))}, got {self.actuator!r}")
         actuator = ACTUATORS[self.actuator]
         actuator.check_model(self.params)
+        if hasattr(actuator, "row"):
+            actuator.row(self.params, self.realism)  # refuses, in one line, what its row cannot hold
+        elif self.realism.battery_voltage_v is not None:
+            raise ValueError(
+                f"battery_voltage_v sets the battery of action='pwm' on a stand PWM curve (model='cf21'); "
+                f"action={self.actuator!r} has no battery: leave battery_voltage_v out"
+            )
         if actuator.LOOP_HZ:
             substeps = loop_substeps(self.actuator, actuator.LOOP_HZ, control_hz, self.substeps)
         else:
@@ -200,6 +207,9 @@ class EnvSettings:
             params=self.params.as_array()[0],
         )
         row[C_TASK : C_TASK + task.ROW_SIZE] = task.row(self.task, self.reward_weights)
+        actuator = self.actuator_component
+        if hasattr(actuator, "row"):
+            row[C_TASK + task.ROW_SIZE :] = actuator.row(self.params, self.realism)
         return row
 
     @property

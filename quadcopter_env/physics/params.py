@@ -1,4 +1,4 @@
-"""Physical parameters of the quadcopter: one frozen dataclass, three presets, YAML loading.
+"""Physical parameters of the quadcopter: one frozen dataclass, four presets, YAML loading.
 
 Every field is in SI units. The hover speed is derived, never stored, and so is the inertia unless it is
 given, so a variant made with ``dataclasses.replace`` can never disagree with itself. Numeric fields may
@@ -81,6 +81,10 @@ class QuadParams:
             at 45 degrees, the Bitcraze order M1 front-right, M2 back-right, M3 back-left, M4 front-left).
         inertia: None for the paper's point mass (``I_xx = I_yy = m L^2 / 2``, ``I_zz = m L^2``), or the
             diagonal body inertia ``(I_xx, I_yy, I_zz)`` (kg m^2).
+        pwm_curve: None for Bitcraze's 2015 PWM-to-thrust table under ``action="pwm"``, or the steady rotor
+            speed of a PWM command identified on a thrust stand, ``(c0, c1, c2)`` of
+            ``w = c0 + c1 V_m + c2 V_m^2`` (rad/s, rad/s/V, rad/s/V^2), ``V_m = pwm / 65535 * V_battery``
+            (:mod:`quadcopter_env.actuators.pwm`).
     """
 
     mass: float
@@ -94,6 +98,7 @@ class QuadParams:
     motor_tau_down_s: float = 0.0
     layout: str = "plus"
     inertia: Any = None
+    pwm_curve: Any = None
     source: str = dataclasses.field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -138,6 +143,17 @@ class QuadParams:
                     f"got {self.inertia!r}"
                 )
             object.__setattr__(self, "inertia", tuple(float(v) for v in inertia))
+        if self.pwm_curve is not None:
+            try:
+                curve = np.asarray(self.pwm_curve, dtype=np.float64)
+            except (TypeError, ValueError):
+                curve = np.full(1, np.nan)
+            if curve.shape != (3,) or not np.all(np.isfinite(curve)) or curve[1] <= 0:
+                raise ValueError(
+                    f"QuadParams.pwm_curve{where} must be None or 3 numbers (c0, c1, c2) of w = c0 + c1 V_m + c2 V_m^2 "
+                    f"with c1 > 0 (rad/s, rad/s/V, rad/s/V^2), got {self.pwm_curve!r}"
+                )
+            object.__setattr__(self, "pwm_curve", tuple(float(v) for v in curve))
 
     def check_can_lift(self) -> QuadParams:
         """``self`` if full throttle lifts the vehicle (``omega_max`` above the hover speed), else ``ValueError``.
@@ -220,16 +236,21 @@ class QuadParams:
             out["layout"] = self.layout
         if self.inertia is not None:
             out["inertia"] = list(self.inertia)
+        if self.pwm_curve is not None:
+            out["pwm_curve"] = list(self.pwm_curve)
         return out
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, QuadParams):
             return NotImplemented
         same = all(np.array_equal(getattr(self, n), getattr(other, n)) for n in FIELDS)
-        return same and self.layout == other.layout and self.inertia == other.inertia
+        return (
+            same and self.layout == other.layout and self.inertia == other.inertia and self.pwm_curve == other.pwm_curve
+        )
 
     def __hash__(self) -> int:
-        return hash((*(np.asarray(getattr(self, n)).tobytes() for n in FIELDS), self.layout, self.inertia))
+        fields = (np.asarray(getattr(self, n)).tobytes() for n in FIELDS)
+        return hash((*fields, self.layout, self.inertia, self.pwm_curve))
 
 
 # Preset values and their sources: model.md section 6.
@@ -271,12 +292,44 @@ _CF2X = {
 }
 _CF2X["k_torque"] = 0.005965 * _CF2X["k_force"]  # torque/thrust ratio 0.005965 m (Foerster via learning-to-fly)
 
+# The Crazyflie 2.1 identified from real flights (docs/real-data.md; configs/cf21.yaml, which
+# quadcopter_env.real.identify writes from IMRCLab/crazyflie-data-collection commit
+# 4d777a5aef86ec45fb957f70dddb5b7fec2dfbe5). "+-": the spread across flights (or stand bootstrap resamples).
+_CF21 = {
+    "mass": 3.470000e-02,  # brushed_flights/README.md: 34.7 g with the RPM and micro-SD decks
+    "arm_length": 4.600000e-02,  # Bitcraze firmware ARM_LENGTH, as cf2x
+    "g": 9.810000e00,
+    "k_force": 1.985843e-08,  # flights jana00-06, 20, 23-25 (thrust k w^2 on the logged rotor speeds)
+    "k_torque": 1.058953e-10,  # the same flights' yaw acceleration
+    "omega_min": 0.0,
+    "omega_max": 3.011119e03,  # largest motor trim x the stand curve at full PWM and 3.7 V
+    "motor_tau_up_s": 6.013995e-02,  # first-order lag of the logged rotor speeds on the PWM curve, rising
+    "motor_tau_down_s": 1.101811e-01,  # the same, falling
+    "layout": "x",  # Bitcraze motor numbering M1..M4
+    "inertia": (2.338986e-05, 2.510613e-05, 4.130086e-05),  # I_xx, I_yy from the flights; I_zz: cf2x's I_zz/I_xx
+    "pwm_curve": (4.199430e02, 5.531770e02, 4.360100e01),  # stand system-id/data/cf21_bitcraze2021/cf2.1-stock-prop.csv
+}
+#: The cf21 preset's identification uncertainties (configs/cf21.yaml's ``+-``, same units as the fields): the
+#: standard deviation across flights (or stand bootstrap resamples) of each identified field.
+CF21_UNCERTAINTY: dict[str, float] = {
+    "k_force": 2.31e-10,
+    "k_torque": 2.98e-11,
+    "omega_max": 21.7,
+    "motor_tau_up_s": 0.0249,
+    "motor_tau_down_s": 0.0583,
+}
+
 PRESETS: dict[str, QuadParams] = {
     "seed": QuadParams(**_SEED, source="preset 'seed'"),
     # The '+' variant of the Crazyflie with the paper's point-mass inertia and instant motors.
     "crazyflie": QuadParams(**_CRAZYFLIE, source="preset 'crazyflie'"),
     "cf2x": QuadParams(**_CF2X, source="preset 'cf2x'"),
+    "cf21": QuadParams(**_CF21, source="preset 'cf21'"),
 }
+
+
+# Keys that are not one number: QuadParams checks them and names the source.
+_NON_NUMERIC = ("layout", "inertia", "pwm_curve")
 
 
 def params_from_mapping(values: Mapping[str, Any], source: str = "mapping") -> QuadParams:
@@ -289,12 +342,12 @@ def params_from_mapping(values: Mapping[str, Any], source: str = "mapping") -> Q
     fields: dict[str, Any] = {}
     for key, value in values.items():
         name = AUTHOR_KEYS.get(key, key)
-        if name not in (*FIELDS, "layout", "inertia"):
-            known = ", ".join((*FIELDS, "layout", "inertia", *AUTHOR_KEYS))
+        if name not in (*FIELDS, *_NON_NUMERIC):
+            known = ", ".join((*FIELDS, *_NON_NUMERIC, *AUTHOR_KEYS))
             raise ValueError(f"unknown key {key!r} in {source}; known keys: {known}")
         if name in fields:
             raise ValueError(f"key {key!r} in {source} sets {name!r} a second time")
-        if name in ("layout", "inertia"):
+        if name in _NON_NUMERIC:
             fields[name] = value  # QuadParams checks them and names the source
             continue
         if isinstance(value, bool) or not isinstance(value, (int, float)):

@@ -33,6 +33,7 @@ import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 from scipy.signal import savgol_filter
 
+from quadcopter_env.actuators.crazyflie_firmware import BATTERY_NOMINAL_V
 from quadcopter_env.physics.params import PRESETS, QuadParams, params_from_mapping
 from quadcopter_env.real.flight import (
     ANG_ACC_BAND_HZ,
@@ -52,7 +53,7 @@ MASS_KG = 0.0347  # brushed_flights/README.md: total weight with battery 34.7 g
 ARM_LENGTH_M = 0.046  # Bitcraze firmware ARM_LENGTH, centre to rotor (the cf2x preset's)
 G_M_S2 = 9.81
 PWM_FULL = 65535.0
-VBAT_NOMINAL_V = 3.7  # one LiPo cell's nominal voltage: sets omega_max from the PWM curve
+VBAT_NOMINAL_V = BATTERY_NOMINAL_V  # one LiPo cell's nominal voltage: sets omega_max from the PWM curve
 LINEAR_TERM_GAIN = 0.10  # a linear thrust term is kept only if it lowers the RMS by this fraction
 DELAYS_S = np.arange(0.0, 0.0301, 0.002)  # motor-lag delay grid
 IMU_SHIFTS = range(0, 11)  # rotor-to-IMU delay grid, samples
@@ -98,7 +99,7 @@ class Identification:
         return self.estimates[name].value
 
     def params(self, source: str = "identified cf21") -> QuadParams:
-        """The :class:`QuadParams` part (drag, delays, biases and the PWM curve have no field there)."""
+        """The :class:`QuadParams` part (drag, delays, biases and trims have no field there)."""
         return params_from_mapping(self.yaml_mapping(), source=source)
 
     def yaml_mapping(self) -> dict[str, object]:
@@ -114,6 +115,7 @@ class Identification:
             "motor_tau_down_s": self["motor_tau_down_s"],
             "layout": "x",
             "inertia": [self["I_xx"], self["I_yy"], self["I_zz"]],
+            "pwm_curve": list(self.pwm_curve),
         }
 
     def model(self, name: str = "cf21", full: bool = True) -> RigidModel:
@@ -159,8 +161,6 @@ class Identification:
         for key in ("k_stand", "drag_xy", "drag_z", "motor_delay_s", "imu_delay_s", "imu_delay_yaw_s", "rotor_inertia"):
             e = self.estimates[key]
             lines.append(f"#   {key}: {e.value:.6g} {e.unit} (+- {e.uncertainty:.3g})")
-        c0, c1, c2 = self.pwm_curve
-        lines.append(f"#   pwm curve: w_rad_s = {c0:.6g} + {c1:.6g} V_m + {c2:.6g} V_m^2, V_m = pwm/65535*vbat_V")
         lines.append("#   motor trims M1..M4: " + ", ".join(f"{s:.5f}" for s in self.motor_trims))
         mapping = self.yaml_mapping()
         for key, value in mapping.items():
@@ -172,6 +172,8 @@ class Identification:
                 text = f"{value:.6e}"
             unc = self.estimates[key].uncertainty if key in self.estimates else float("nan")
             note = f"  # +- {unc:.3g}" if np.isfinite(unc) else ""
+            if key == "pwm_curve":
+                note = "  # w_rad_s = c0 + c1 V_m + c2 V_m^2, V_m = pwm/65535*vbat_V"
             lines.append(f"{key}: {text}{note}")
         return "\n".join(lines) + "\n"
 

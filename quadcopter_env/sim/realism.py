@@ -23,8 +23,12 @@ radius_m``                    position error is within r of the target (conditio
                               windup while far away, as after a throw); None: always
 ``observation_noise``         None, ``"l2f"`` or a mapping of :class:`ObservationNoise` fields
 ``observation_delay_steps``   k >= 0: the policy sees the measurement of k control steps ago
-``randomize``                 None, ``"cf2x"`` or a mapping of parameter name to ``(low, high)``
+``randomize``                 None, ``"cf2x"``, ``"cf21"`` or a mapping of parameter name to ``(low, high)``
+                              (:data:`RANDOMIZE_PROFILES`)
 ``imu``                       :class:`~quadcopter_env.sim.sensors.SensorConfig` of the ``"imu"`` observation
+``battery_voltage_v``         None, or V > 0: the constant battery voltage of ``action="pwm"`` on a model with
+                              a stand PWM curve (``cf21``); None: 3.7 V
+                              (:mod:`quadcopter_env.actuators.pwm`)
 ============================  ===========================================================================
 """
 
@@ -37,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from quadcopter_env.actuators.crazyflie_firmware import BATTERY_NOMINAL_V
 from quadcopter_env.layout import (  # noqa: F401 (V_* re-exported: the vehicle columns the envs read here)
     MEASUREMENT_SIZES,
     MEASUREMENTS,
@@ -51,7 +56,7 @@ from quadcopter_env.layout import (  # noqa: F401 (V_* re-exported: the vehicle 
     observation_layout,
     vehicle_width,
 )
-from quadcopter_env.physics.params import QuadParams
+from quadcopter_env.physics.params import CF21_UNCERTAINTY, PRESETS, QuadParams
 from quadcopter_env.sim.sensors import SensorConfig, noise_sigmas
 
 #: Entries of each mode's measurement, by name (units in the names): :data:`quadcopter_env.layout.MEASUREMENTS`.
@@ -175,8 +180,45 @@ NOISE_PROFILES: dict[str, ObservationNoise] = {
     "l2f": ObservationNoise(position_m=1e-3, orientation=1e-3, velocity_m_s=2e-3, angular_velocity_rad_s=2e-3),
 }
 
-#: Crazyflie-scale ranges of rl-tools' l2f ``parameters/default.h`` comments (mass, motor time
-#: constants, thrust-to-weight) and RotorPy's k_eta range (+-8.7% around its nominal) applied to k_force.
+#: How many standard deviations of the identification the ``"cf21"`` ranges span on each side.
+IDENTIFIED_SIGMAS = 3.0
+
+
+def identified_ranges(
+    params: QuadParams, uncertainty: dict[str, float], sigmas: float = IDENTIFIED_SIGMAS
+) -> dict[str, tuple[float, float]]:
+    """The ``randomize`` ranges of an identified model: ``n exp(-+ k s / n)`` with ``k = sigmas``.
+
+    ====================  ======================================  ==========================================
+    quantity              nominal ``n``                           relative sigma ``s / n``
+    ====================  ======================================  ==========================================
+    ``k_force``,          the model's field                       the field's uncertainty over ``n``
+    ``k_torque``,
+    ``motor_tau_up_s``,
+    ``motor_tau_down_s``
+    ``thrust_to_weight``  ``(omega_max / omega_hover)^2``         ``2 x`` omega_max's uncertainty over it
+    ====================  ======================================  ==========================================
+
+    The uncertainty is the spread across flights (or stand resamples), so the range covers the flights; taken on
+    the log it stays positive where ``k`` sigmas exceed the value (the motor time constants) and is ``n -+ k s``
+    to first order where they are small. Quantities without an uncertainty (mass, arm, inertia) are not drawn.
+    """
+    relative = {name: uncertainty[name] / float(getattr(params, name)) for name in RANDOMIZABLE if name in uncertainty}
+    nominal = {name: float(getattr(params, name)) for name in relative}
+    if "omega_max" in uncertainty:
+        relative["thrust_to_weight"] = 2.0 * uncertainty["omega_max"] / float(params.omega_max)
+        nominal["thrust_to_weight"] = float(params.omega_max / params.omega_hover) ** 2
+    return {
+        name: (nominal[name] * math.exp(-sigmas * relative[name]), nominal[name] * math.exp(sigmas * relative[name]))
+        for name in RANDOMIZABLE
+        if name in relative
+    }
+
+
+#: Named ranges: ``"cf2x"``, Crazyflie-scale ranges of rl-tools' l2f ``parameters/default.h`` comments (mass, motor
+#: time constants, thrust-to-weight) and RotorPy's k_eta range (+-8.7% around its nominal) applied to k_force;
+#: ``"cf21"``, the ``cf21`` preset's identification (:func:`identified_ranges` of
+#: :data:`~quadcopter_env.physics.params.CF21_UNCERTAINTY`).
 RANDOMIZE_PROFILES: dict[str, dict[str, tuple[float, float]]] = {
     "cf2x": {
         "mass": (0.027, 0.031),
@@ -185,6 +227,7 @@ RANDOMIZE_PROFILES: dict[str, dict[str, tuple[float, float]]] = {
         "motor_tau_down_s": (0.07, 0.3),
         "thrust_to_weight": (1.5, 2.0),
     },
+    "cf21": identified_ranges(PRESETS["cf21"], CF21_UNCERTAINTY),
 }
 
 
@@ -228,6 +271,7 @@ KEYWORDS: tuple[str, ...] = (
     "observation_delay_steps",
     "randomize",
     "imu",
+    "battery_voltage_v",
 )
 
 
@@ -244,6 +288,7 @@ class RealismSettings:
     observation_delay_steps: int = 0
     randomize: dict[str, tuple[float, float]] | None = None
     imu: SensorConfig = DEFAULT_IMU
+    battery_voltage_v: float | None = None
 
     @classmethod
     def from_kwargs(
@@ -257,6 +302,7 @@ class RealismSettings:
         observation_delay_steps: Any = 0,
         randomize: Any = None,
         imu: Any = DEFAULT_IMU,
+        battery_voltage_v: Any = None,
     ) -> RealismSettings:
         if observation not in OBSERVATION_MODES:
             raise ValueError(
@@ -283,6 +329,14 @@ class RealismSettings:
             observation_delay_steps=_count(observation_delay_steps, "observation_delay_steps", "control steps"),
             randomize=_randomize(randomize),
             imu=imu,
+            battery_voltage_v=None
+            if battery_voltage_v is None
+            else _number(
+                battery_voltage_v,
+                "battery_voltage_v",
+                f"the battery voltage, V; None: {BATTERY_NOMINAL_V:g} V",
+                strict=True,
+            ),
         )
 
     @property
