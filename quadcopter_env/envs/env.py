@@ -90,7 +90,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     firmware writes, in the airframe's motor order (M1..M4 on ``cf2x``): ``round((a + 1) / 2 * 65535)``, 0 to
     65535; each becomes the thrust of Bitcraze's 2015 PWM-to-thrust table (per motor, 0 to 0.157 N), then the
     model's motor speed of that thrust (``k w^2``, clipped to its range). No battery sag. Models that need
-    more than 0.157 N per motor to hover are refused.
+    more than 0.157 N per motor to hover are refused. A model with a ``pwm_curve`` (``cf21``) flies its thrust
+    stand's curve instead: PWM and the constant ``battery_voltage_v`` (default 3.7 V) give the rotor speed.
 
     ``action="ctbr"`` (:mod:`quadcopter_env.actuators.ctbr`): collective thrust and body rates through the
     firmware's rate controller (its PIDs at 500 Hz inside the RK4 steps, which must then be 2 ms: 5 substeps
@@ -260,8 +261,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     | Keyword                 | Default              | Meaning                                               |
     |-------------------------|----------------------|-------------------------------------------------------|
-    | model                   | ``"crazyflie"``      | preset (``"crazyflie"``, ``"seed"``, ``"cf2x"``), YAML |
-    |                         |                      | path, or QuadParams                                   |
+    | model                   | ``"crazyflie"``      | preset (``"crazyflie"``, ``"seed"``, ``"cf2x"``,      |
+    |                         |                      | ``"cf21"``), YAML path, or QuadParams                 |
     | control_hz              | 100.0                | control rate (Hz)                                     |
     | substeps                | None (4 at 100 Hz)   | RK4 steps per control period; None: the fewest within |
     |                         |                      | MAX_RK4_STEP_S; more may be given, fewer are refused  |
@@ -291,8 +292,10 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | _radius_m               |                      | while the observed error is within r (no windup far away) |
     | observation_noise       | None                 | None, ``"l2f"`` or a mapping of Gaussian sigmas per component |
     | observation_delay_steps | 0                    | the policy sees the measurement of k control steps ago |
-    | randomize               | None                 | None, ``"cf2x"``, mapping name -> (low, high) |
+    | randomize               | None                 | None, ``"cf2x"``, ``"cf21"``, mapping name -> (low, high) |
     | imu                     | ±2000 dps, ±8 g      | ``SensorConfig`` of the ``"imu"`` observation          |
+    | battery_voltage_v       | None                 | None (3.7 V) or V > 0: the battery of ``action="pwm"`` |
+    |                         |                      | on a stand PWM curve (``cf21``)                        |
 
     The realism keywords (docs/model.md section 11, :mod:`quadcopter_env.sim.realism`) are off by default. With
     ``model="cf2x"`` (X layout) the actions are the Bitcraze motors M1 front-right, M2 back-right, M3
@@ -338,6 +341,9 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     - v0, later: the realism option ``position_error_integral_radius_m`` (conditional integration: the
       position error integral holds while the observed error is farther than r from the target), off by
       default: the default trajectories and every existing option's observations are bit for bit unchanged.
+    - v0, later: the ``cf21`` preset (the Crazyflie 2.1 identified from real flights, configs/cf21.yaml), its
+      ``randomize="cf21"`` range, and ``action="pwm"`` on its 2021 thrust-stand curve with the realism keyword
+      ``battery_voltage_v``; every other model's ``pwm`` and the default trajectories are bit for bit unchanged.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
