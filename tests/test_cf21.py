@@ -1,4 +1,4 @@
-"""The ``cf21`` preset (configs/cf21.yaml), its ``randomize="cf21"`` range and the ``pwm`` actuator on its stand curve."""
+"""The ``cf21`` preset (configs/cf21.yaml), its ``randomize="cf21"`` range and ``action="pwm"`` on its stand curve."""
 
 from __future__ import annotations
 
@@ -40,11 +40,11 @@ def test_the_cf21_preset_is_configs_cf21_yaml_field_by_field():
     for field in dataclasses.fields(CF21):
         if field.name != "source":
             assert getattr(CF21, field.name) == getattr(loaded, field.name), field.name
-    assert CF21 == loaded and CF21.pwm_curve is not None and CF21.inertia is not None
+    assert loaded == CF21 and CF21.pwm_curve is not None and CF21.inertia is not None
 
 
 def test_the_cf21_uncertainties_are_the_yamls():
-    assert CF21_UNCERTAINTY == yaml_uncertainties()
+    assert yaml_uncertainties() == CF21_UNCERTAINTY
 
 
 def test_the_identified_data_commit_is_cited_in_the_yaml_and_the_docs():
