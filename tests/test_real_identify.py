@@ -144,6 +144,7 @@ def test_yaml_round_trip(tmp_path):
     path.write_text(result.yaml_text())
     params = load_params(path)
     assert params.k_force == 2.0e-8 and params.layout == "x" and params.inertia == (2e-5, 2.1e-5, 3.5e-5)
+    np.testing.assert_allclose(params.pwm_curve, CURVE, rtol=1e-6)  # the YAML's 7 significant digits
     assert path.read_text().startswith("# Crazyflie 2.1") and "# source: synthetic" in path.read_text()
 
 
