@@ -23,4 +23,4 @@ motor_tau_up_s: 6.013995e-02  # +- 0.0249
 motor_tau_down_s: 1.101811e-01  # +- 0.0583
 layout: x
 inertia: [2.338986e-05, 2.510613e-05, 4.130086e-05]
-pwm_curve: [4.199430e+02, 5.531770e+02, 4.360100e+01]  # w_rad_s = c0 + c1 V_m + c2 V_m^2, V_m = pwm/65535*vbat_V
+pwm_curve: [4.199425e+02, 5.531770e+02, 4.360102e+01]  # w_rad_s = c0 + c1 V_m + c2 V_m^2, V_m = pwm/65535*vbat_V

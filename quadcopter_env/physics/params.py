@@ -307,7 +307,7 @@ _CF21 = {
     "motor_tau_down_s": 1.101811e-01,  # the same, falling
     "layout": "x",  # Bitcraze motor numbering M1..M4
     "inertia": (2.338986e-05, 2.510613e-05, 4.130086e-05),  # I_xx, I_yy from the flights; I_zz: cf2x's I_zz/I_xx
-    "pwm_curve": (4.199430e02, 5.531770e02, 4.360100e01),  # stand system-id/data/cf21_bitcraze2021/cf2.1-stock-prop.csv
+    "pwm_curve": (4.199425e02, 5.531770e02, 4.360102e01),  # stand system-id/data/cf21_bitcraze2021/cf2.1-stock-prop.csv
 }
 #: The cf21 preset's identification uncertainties (configs/cf21.yaml's ``+-``, same units as the fields): the
 #: standard deviation across flights (or stand bootstrap resamples) of each identified field.
