@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from quadcopter_env.physics.params import QuadParams
+from quadcopter_env.physics.rotations import quat_multiply
 
 _RPM = 2.0 * math.pi / 60.0
 ROLL = np.array([-1.0, -1.0, 1.0, 1.0])
@@ -130,20 +131,6 @@ DRONE_MODELS_CF2X_L250 = RigidModel(
     drag_B_N_s_m=(0.01471782, 0.01471782, 0.01277641),  # its drag_matrix is -these, F_B = D v_B
     rotor_inertia_kg_m2=34.52e-9,  # its prop_inertia (the yaw reaction term of first_principles/model.py)
 )
-
-
-def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    pw, px, py, pz = np.moveaxis(p, -1, 0)
-    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-        ],
-        axis=-1,
-    )
 
 
 def attitude_error_rad(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:

@@ -22,8 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+from quadcopter_env.physics.rotations import quat_multiply
 from quadcopter_env.real.flight import FLIGHTS_DIR, STAND_CSV, quat_to_rot
-from quadcopter_env.real.rigid import RigidModel, _derivative, quat_multiply
+from quadcopter_env.real.rigid import RigidModel, _derivative
 from quadcopter_env.real.usd_log import write_usd_log
 
 DT_S = 0.002
