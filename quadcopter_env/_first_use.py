@@ -19,7 +19,10 @@ from typing import Any
 
 from numba.core import event
 
-NOTICE = "compiling Quadcopter-v0 kernels: once per install or update, later runs load them from Numba's cache"
+NOTICE = (
+    "compiling Quadcopter-v0 kernels: once per install or update for each task and action used, later runs load them "
+    "from Numba's cache"
+)
 #: One notice for a burst of compilations: none if the last of the package's kernels finished compiling this
 #: recently (s).
 QUIET_SECONDS = 5.0
