@@ -24,7 +24,8 @@ def register_task(name: str, module: types.ModuleType) -> None:
     ``SETTINGS`` must be a class of the module's own (a subclass of another task's settings is fine): the
     settings an env holds name their task by their class, so two tasks cannot share one.
     """
-    settings = getattr(module, "SETTINGS", None)
+    _check_interface("task", _TASK_INTERFACE, module)
+    settings = module.SETTINGS
     if isinstance(settings, type) and settings.__module__ != module.__name__:
         raise ValueError(
             f"task module {module.__name__}: SETTINGS is {settings.__module__}.{settings.__qualname__}, another "
@@ -36,7 +37,7 @@ def register_task(name: str, module: types.ModuleType) -> None:
         raise ValueError(
             f"task module {module.__name__}: {', '.join(not_callable)} must be a function (docs/extending.md)"
         )
-    _register(TASKS, "task", _TASK_INTERFACE, name, module)
+    TASKS[name] = module
     TASK_OF_SETTINGS[settings] = module
 
 
@@ -84,10 +85,15 @@ def _register(
     registry: dict[str, types.ModuleType], kind: str, interface: tuple[str, ...], name: str, module: types.ModuleType
 ) -> None:
     """Add ``module`` to ``registry`` under ``name``, once it has every name of ``interface``."""
+    _check_interface(kind, interface, module)
+    registry[name] = module
+
+
+def _check_interface(kind: str, interface: tuple[str, ...], module: types.ModuleType) -> None:
+    """Refuse ``module`` in one line, naming what it lacks, unless it has every name of ``interface``."""
     missing = [attr for attr in interface if not hasattr(module, attr)]
     if missing:
         raise ValueError(f"{kind} module {module.__name__} lacks {', '.join(missing)} (see docs/extending.md)")
-    registry[name] = module
 
 
 #: The optional hooks of an actuator: ``row(params, realism) -> (ROW_SIZE,)``, its env-wide row of the nominal model
