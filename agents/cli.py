@@ -40,6 +40,10 @@ class OneLineParser(argparse.ArgumentParser):
         line = " ".join(str(message).split())  # a message is one line, however it was built
         self.exit(USAGE_ERROR, f"{self.prog}: error: {line}\n")
 
+    def add_import_option(self, help_text: str) -> None:
+        """``--import MODULE`` (repeatable, into ``args.imports``): a module that registers a task, or is one."""
+        self.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE", help=help_text)
+
 
 def import_task_modules(names: Iterable[str], where: str = "--import") -> list[types.ModuleType]:
     """Import each module of ``names``, so the tasks it registers are ``task=<name>``.

@@ -892,13 +892,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     )
     parser.add_argument("--seed", type=int, help=f"first episode seed (default: the suite's; nominal {EVAL_SEED})")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="env keyword override")
-    parser.add_argument(
-        "--import",
-        dest="imports",
-        action="append",
-        default=[],
-        metavar="MODULE",
-        help="import a module that registers a task (or is one), for --set task=NAME (a run imports its own)",
+    parser.add_import_option(
+        "import a module that registers a task (or is one), for --set task=NAME (a run imports its own)"
     )
     parser.add_argument(
         "--output",

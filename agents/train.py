@@ -324,14 +324,9 @@ def build_parser() -> OneLineParser:
     parser.add_argument("--config", type=Path, help=f"training config (YAML; default {DEFAULT_CONFIG.name})")
     parser.add_argument("--seed", type=int, help="training seed (overrides the config's)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
-    parser.add_argument(
-        "--import",
-        dest="imports",
-        action="append",
-        default=[],
-        metavar="MODULE",
-        help="import a module that registers a task (or is one) before the env is built, for --set env.task=NAME; "
-        "kept in config.yaml's imports (docs/extending.md)",
+    parser.add_import_option(
+        "import a module that registers a task (or is one) before the env is built, for --set env.task=NAME; "
+        "kept in config.yaml's imports (docs/extending.md)"
     )
     parser.add_argument("--output-dir", type=Path, help="parent of the run folder (default runs/)")
     parser.add_argument("--run-name", help="name of the run folder (default: config-seed-time)")
