@@ -174,6 +174,11 @@ class Suite:
         """The task the suite flies (``env["task"]``, default ``"hover"``)."""
         return str(self.env.get("task", "hover"))
 
+    @property
+    def line(self) -> str:
+        """The suite's line as the tables print it, from its own keywords (:func:`describe_suite`)."""
+        return describe_suite(self, self.env, {})
+
 
 #: The suites (module docstring). ``nominal`` is the controller's own env (its run's ``config.yaml``, or
 #: the default env for a baseline) without randomisation, disturbance or noise.

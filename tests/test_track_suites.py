@@ -244,4 +244,5 @@ def test_an_overridden_suite_says_what_it_flew_and_is_stored_under_its_override(
     assert ev.suite_label(SUITES["robust"], {"randomize": None}) == "robust[randomize=null]"
     assert ev.suite_label(SUITES["nominal"], {"model": "cf2x"}) == "nominal"  # the run's own env, as --set makes it
     figure8 = ev.describe_suite(TRACK, TRACK.env, {})
+    assert TRACK.line == figure8 and "{" not in ev.SUITES["track_robust"].line
     assert f"peak {track.TrackTask().peak_speed_m_s():.2f} m/s" in figure8 and "--set" not in figure8
