@@ -1,7 +1,9 @@
-"""The cf21 hover recipe (configs/ppo_hover_cf21.yaml), without training it: what it changes from the fast cf2x
-recipe, that its env flies the identified vehicle and its spread, and that the commands of its header run.
+"""The cf21 hover recipes (configs/ppo_hover_cf21.yaml, configs/ppo_hover_cf21_ctbr.yaml), without training them:
+what each changes from the cf2x recipe it derives from, that its env flies the identified vehicle and its spread,
+and that the commands of its header run.
 
-Its training and the figures of its header are the README's ("The recipes on the identified Crazyflie 2.1").
+Their trainings and the figures of their headers are the README's ("The hover recipes on the identified
+Crazyflie 2.1").
 """
 
 from __future__ import annotations
@@ -18,39 +20,52 @@ from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 from quadcopter_env.physics.params import PRESETS
 from quadcopter_env.sim.realism import RANDOMIZE_PROFILES
 
-NAME = "ppo_hover_cf21"
-PATH = CONFIG_DIR / f"{NAME}.yaml"
+#: Each recipe: the cf2x recipe it derives from, the env keywords and the other keys it changes.
+RECIPES = {
+    "ppo_hover_cf21": ("ppo_hover_cf2x_fast", {"model", "randomize"}, {"n_timesteps"}),
+    "ppo_hover_cf21_ctbr": (
+        "ppo_hover_cf2x_ctbr",
+        {"model", "randomize", "position_error_integral_radius_m"},
+        {"n_timesteps"},
+    ),
+}
 
 
-def _header_commands(module: str) -> list[list[str]]:
+def _header_commands(name: str, module: str) -> list[list[str]]:
     """The arguments of each ``python -m <module>`` line of the recipe's header comment."""
     commands = []
-    for line in PATH.read_text().splitlines():
+    for line in (CONFIG_DIR / f"{name}.yaml").read_text().splitlines():
         if not line.startswith("#"):
             break
-        words = shlex.split(line.lstrip("# ").split("(")[0])
-        if words[:3] == ["python", "-m", module]:
-            commands.append(words[3:])
+        command = line.lstrip("# ").split("(")[0]  # a parenthesis starts the line's comment
+        if command.startswith(f"python -m {module} "):
+            commands.append(shlex.split(command)[3:])
     return commands
 
 
-def test_the_cf21_recipe_is_the_fast_recipe_on_the_identified_vehicle_and_its_spread():
-    recipe, fast = load_config(PATH), load_config(CONFIG_DIR / "ppo_hover_cf2x_fast.yaml")
+def _drawn(kwargs, n: int = 16):
+    """The parameters of ``n`` episodes of the env ``kwargs`` builds (seeds 0 to n - 1), and its observations."""
+    env = QuadcopterVectorEnv(n, **kwargs)
+    obs, _ = env.reset(seed=list(range(n)))
+    drawn = env.episode_params
+    env.close()
+    return drawn, obs
+
+
+@pytest.mark.parametrize("name", RECIPES)
+def test_a_cf21_recipe_is_its_cf2x_recipe_on_the_identified_vehicle_and_its_spread(name):
+    base, env_keys, keys = RECIPES[name]
+    recipe, cf2x = load_config(CONFIG_DIR / f"{name}.yaml"), load_config(CONFIG_DIR / f"{base}.yaml")
     assert recipe["env"]["model"] == "cf21" and recipe["env"]["randomize"] == "cf21"
-    changed_env = {k for k in {*recipe["env"], *fast["env"]} if recipe["env"].get(k) != fast["env"].get(k)}
-    assert changed_env == {"model", "randomize"}
-    changed = {k for k in {*recipe, *fast} if k != "env" and recipe.get(k) != fast.get(k)}
-    assert changed == {"n_timesteps"}
+    assert {k for k in {*recipe["env"], *cf2x["env"]} if recipe["env"].get(k) != cf2x["env"].get(k)} == env_keys
+    assert {k for k in {*recipe, *cf2x} if k != "env" and recipe.get(k) != cf2x.get(k)} == keys
     rollout = recipe["n_envs"] * recipe["n_steps"]
     assert recipe["n_timesteps"] % rollout == 0 and recipe["eval_freq"] % rollout == 0
 
 
-def test_the_cf21_recipes_env_draws_cf21_vehicles_within_the_identified_range():
-    env_kwargs = load_config(PATH)["env"]
-    env = QuadcopterVectorEnv(16, **env_kwargs)
-    obs, _ = env.reset(seed=list(range(16)))
-    drawn = env.episode_params
-    env.close()
+@pytest.mark.parametrize("name", RECIPES)
+def test_a_cf21_recipes_env_draws_cf21_vehicles_within_the_identified_range(name):
+    drawn, obs = _drawn(load_config(CONFIG_DIR / f"{name}.yaml")["env"])
     assert obs.shape == (16, 53)  # 18 + 8 x 4 actions + 3 of the position error integral
     np.testing.assert_allclose(drawn.mass, PRESETS["cf21"].mass, rtol=0, atol=1e-12)  # the mass is not drawn
     low, high = RANDOMIZE_PROFILES["cf21"]["motor_tau_down_s"]
@@ -58,24 +73,26 @@ def test_the_cf21_recipes_env_draws_cf21_vehicles_within_the_identified_range():
     assert np.all((tau >= low) & (tau <= high)) and np.ptp(tau) > 0.1 * (high - low)
 
 
-def test_the_headers_training_command_parses_and_names_this_recipe():
-    (argv,) = _header_commands("agents.train")
+@pytest.mark.parametrize("name", RECIPES)
+def test_a_cf21_recipes_header_trains_it_and_evaluates_and_exports_it(name):
+    (argv,) = _header_commands(name, "agents.train")
     args = train_cli.build_parser().parse_args(["0" if word == "N" else word for word in argv])  # N: the seed
-    assert args.config == PATH.relative_to(CONFIG_DIR.parent) and args.seed == 0
-    assert len(_header_commands("agents.evaluate")) == 3 and len(_header_commands("agents.export")) == 1
+    assert args.config == (CONFIG_DIR / f"{name}.yaml").relative_to(CONFIG_DIR.parent) and args.seed == 0
+    assert len(_header_commands(name, "agents.evaluate")) == 3 and len(_header_commands(name, "agents.export")) == 1
 
 
-@pytest.mark.parametrize("argv", _header_commands("agents.evaluate"), ids=lambda a: " ".join(a[1:]))
-def test_the_headers_evaluation_commands_fly_cf21(argv):
+@pytest.mark.parametrize(
+    ("name", "argv"),
+    [(name, argv) for name in RECIPES for argv in _header_commands(name, "agents.evaluate")],
+    ids=lambda value: value if isinstance(value, str) else " ".join(value[1:]),
+)
+def test_a_cf21_recipes_header_evaluations_fly_cf21(name, argv):
     """Each evaluation of the header flies model="cf21", randomised when it says so, under its own label."""
     suites = argv[argv.index("--suite") + 1].split(",") if "--suite" in argv else ["nominal"]
     (suite,), _ = parse_suites(suites)
     overrides = parse_env_overrides([argv[i + 1] for i, word in enumerate(argv) if word == "--set"])
-    kwargs = {**suite_env_kwargs(suite, load_config(PATH)["env"]), **overrides}
-    env = QuadcopterVectorEnv(8, **kwargs)
-    env.reset(seed=list(range(8)))
-    drawn = env.episode_params
-    env.close()
+    kwargs = {**suite_env_kwargs(suite, load_config(CONFIG_DIR / f"{name}.yaml")["env"]), **overrides}
+    drawn, _ = _drawn(kwargs, 8)
     np.testing.assert_allclose(drawn.mass, PRESETS["cf21"].mass, rtol=0, atol=1e-12)
     k_force = np.broadcast_to(drawn.k_force, (8,))
     if kwargs.get("randomize") == "cf21":
