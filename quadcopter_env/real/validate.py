@@ -8,6 +8,13 @@
 | ``aa_corr_lp`` | the same in 0-15 Hz (slow torque drifts the rotor speeds do not explain included) |
 | ``pos_0.1``, ``pos_0.5`` | mean position error (m) after rolling the model out 0.1 s / 0.5 s from the logged state |
 | ``att_0.1``, ``att_0.5`` | the same for the attitude (rad, angle of the relative rotation) |
+| ``rpm_rmse`` | ``pwm`` rows: RMS of the modelled minus the logged rotor speed (rpm), valid readings only |
+
+Each model is scored twice. ``drive="rotors"``: the logged rotor speeds drive it. ``drive="pwm"``: its own motor
+model (:class:`MotorModel`, :func:`default_motors`) turns the logged PWM commands into rotor speeds, at the
+flight's battery voltage (estimated from M2-M4's speeds where the log holds a constant), free-running over
+the whole flight for the one-step metrics and ``rpm_rmse``, and started from the logged rotor speeds at each
+rollout start for the drift.
 
 Models: ``cf2x`` (the project's preset), ``cf21`` (identified, with drag, trims and delay), ``cf21-yaml`` (only
 what the written ``QuadParams`` holds), ``cf2x_L250`` (learnsyslab/drone-models). Each flies with its own
@@ -21,16 +28,19 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
+import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from quadcopter_env.physics.params import PRESETS, load_params
+from quadcopter_env.actuators import crazyflie_firmware as fw
+from quadcopter_env.physics.params import PRESETS, QuadParams, load_params
 from quadcopter_env.real.flight import HELD_OUT_FLIGHTS, STAND_CSV, Flight, load_flights, no_gap_mask
 from quadcopter_env.real.identify import (
     RPM_TO_RAD_S,
     Identification,
+    estimate_vbat,
     identify,
     impute_rotors,
     pwm_curve_rad_s,
@@ -68,20 +78,214 @@ class FlightScore:
     pos_err_m: tuple[float, ...]
     att_err_rad: tuple[float, ...]
     imputed: tuple[int, ...]
+    drive: str = "rotors"
+    rotor_rmse_rpm: float = math.nan
+    vbat_note: str = ""
 
 
-def model_inputs(model: RigidModel, f: Flight) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The logged rotor speeds as ``model`` sees them: ``(rotors, rotors for yaw, their rate of change)``,
-    each delayed by the model's delays."""
-    rotors = shifted(f.rotor_rad_s, round(model.delay_s / f.dt_s))
-    rotors_yaw = shifted(f.rotor_rad_s, round(model.delay_yaw_s / f.dt_s))
-    return rotors, rotors_yaw, rotor_acc_rad_s2(f, rotors_yaw)
+_RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
 
 
-def one_step(model: RigidModel, f: Flight) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-    """``(sf_rmse, aa_rmse (3,), aa_corr (2,), aa_corr_lp (2,))`` of ``model`` on flight ``f``: the angular
-    acceleration in the 1-15 Hz band, and the roll/pitch correlation also in 0-15 Hz."""
-    rotors, rotors_yaw, rotor_acc = model_inputs(model, f)
+@dataclasses.dataclass(frozen=True)
+class MotorModel:
+    """A parameter set's motors driven by PWM: each command's steady speed, and the rotor dynamics towards it.
+
+    | field | unit | meaning |
+    |---|---|---|
+    | ``name`` | | the :class:`RigidModel` it drives |
+    | ``curve`` | rad/s, /V, /V^2 | steady ``c0 + c1 V_m + c2 V_m^2`` (``V_m = pwm/65535*vbat``); None: the 2015 table |
+    | ``k_force`` | N/(rad/s)^2 | with ``curve`` None: the steady speed ``sqrt(F / k)`` of the table's thrust ``F`` |
+    | ``omega_range_rad_s`` | rad/s | steady speeds clipped to it (the model's motor range, as the ``pwm`` actuator) |
+    | ``trims`` | | per-motor factors M1..M4 on the steady speed |
+    | ``rise``, ``fall`` | 1/s, 1/(rad/s s) | ``(a, b)`` of ``dw/dt = a (c - w) + b (c^2 - w^2)`` for ``c > w`` / else |
+    | ``delay_s`` | s | the motors answer a command this late |
+    | ``source`` | | where the map and the dynamics come from |
+
+    A command of 0 stops the motor (as the actuator and the firmware). A time constant ``tau`` is ``(1 / tau, 0)``;
+    ``a = inf`` is an instant motor.
+    """
+
+    name: str
+    curve: tuple[float, float, float] | None
+    k_force: float
+    omega_range_rad_s: tuple[float, float]
+    rise: tuple[float, float]
+    fall: tuple[float, float]
+    trims: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    delay_s: float = 0.0
+    source: str = ""
+
+    def steady_rad_s(self, pwm: np.ndarray, vbat_V: np.ndarray) -> np.ndarray:
+        """(n, 4) steady rotor speeds of the (n, 4) commands (counts) at the (n,) battery voltages (V)."""
+        pwm = np.asarray(pwm, dtype=float)
+        if self.curve is None:
+            thrust_N = np.vectorize(fw.pwm_thrust_s, otypes=[float])(pwm)  # the actuator's own table function
+            speed = np.sqrt(np.maximum(thrust_N, 0.0) / self.k_force)
+        else:
+            speed = pwm_curve_rad_s(self.curve, pwm, np.asarray(vbat_V, dtype=float)[:, None])
+        speed = np.clip(speed * np.asarray(self.trims), *self.omega_range_rad_s)
+        return np.where(pwm == 0.0, 0.0, speed)
+
+    def _coefs(self, c: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        up = c > w
+        return np.where(up, self.rise[0], self.fall[0]), np.where(up, self.rise[1], self.fall[1])
+
+    def rate_rad_s2(self, c: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """``dw/dt`` (rad/s^2) of speeds ``w`` towards the steady speeds ``c`` (0 for instant motors)."""
+        a, b = self._coefs(c, w)
+        with np.errstate(invalid="ignore"):
+            return np.where(np.isinf(a), 0.0, a * (c - w) + b * (c * c - w * w))
+
+    def step(self, w: np.ndarray, c: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
+        """Speeds after ``dt_s`` under the held steady speeds ``c``: the exact solution of the ODE (Bernoulli in
+        ``e = c - w``: ``e(t) = e0 / (exp(alpha t) - b e0 (exp(alpha t) - 1) / alpha)``, ``alpha = a + 2 b c``),
+        the branch (rise or fall) fixed at the step's start as in the env's motor lag."""
+        a, b = self._coefs(c, w)
+        dt = np.asarray(dt_s)[..., None] if np.ndim(dt_s) == np.ndim(w) - 1 else np.asarray(dt_s)
+        e0 = c - w
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            alpha = a + 2.0 * b * c
+            grow = np.exp(alpha * dt)
+            phi = np.where(np.abs(alpha * dt) < 1e-12, dt, np.expm1(alpha * dt) / alpha)
+            e = e0 / (grow - b * e0 * phi)
+        return c - np.where(np.isinf(a) | ~np.isfinite(e), 0.0, e)
+
+    def simulate(self, c: np.ndarray, dt_s: np.ndarray, w0: np.ndarray) -> np.ndarray:
+        """(h + 1, ...) speeds from ``w0`` (..., 4) under ``c`` (h, ..., 4), each held over its ``dt_s`` (h, ...)."""
+        out = np.empty((c.shape[0] + 1, *np.shape(w0)))
+        out[0] = w0
+        for k in range(c.shape[0]):
+            out[k + 1] = self.step(out[k], c[k], dt_s[k])
+        return out
+
+
+def _lag(tau_s: float) -> tuple[float, float]:
+    return (math.inf if tau_s <= 0 else 1.0 / tau_s, 0.0)
+
+
+def motor_from_params(params: QuadParams, name: str) -> MotorModel:
+    """The motors of ``params`` as ``action="pwm"`` drives them: its ``pwm_curve`` (or the 2015 table), its
+    motor range, its time constants, no trims, no delay."""
+    if params.pwm_curve is None:
+        source = "2015 PWM-to-thrust table (crazyflie_firmware.PWM_TABLE) at k_force w^2"
+    else:
+        source = "pwm_curve (stand) at the flight's battery voltage"
+    up, down = float(params.motor_tau_up_s), float(params.motor_tau_down_s)
+    return MotorModel(
+        name=name,
+        curve=None if params.pwm_curve is None else tuple(float(v) for v in params.pwm_curve),
+        k_force=float(params.k_force),
+        omega_range_rad_s=(float(params.omega_min), float(params.omega_max)),
+        rise=_lag(up),
+        fall=_lag(down),
+        source=f"{source}; motor_tau_up_s {up:g} s, motor_tau_down_s {down:g} s",
+    )
+
+
+def identified_motors(ident: Identification, motor_model: dict, name: str = "cf21") -> MotorModel:
+    """The identified motor model (stand PWM curve, per-motor trims, time constants up and down, delay), the
+    one that replaces a failed rpm sensor's readings; not clipped."""
+    lag = motor_model["lag"]
+    return MotorModel(
+        name=name,
+        curve=tuple(motor_model["curve"]),
+        k_force=ident["k_force"],
+        omega_range_rad_s=(0.0, math.inf),
+        rise=_lag(lag["tau_up"]),
+        fall=_lag(lag["tau_down"]),
+        trims=tuple(lag["trims"]),
+        delay_s=float(lag["delay_s"]),
+        source="identified stand PWM curve with trims, tau up/down and delay",
+    )
+
+
+#: learnsyslab/drone-models ``[cf2x_L250]`` at :data:`DRONE_MODELS_COMMIT`: ``vmotor2rpm`` (rpm = 2968.18 +
+#: 6647.95 V_motor, V_motor = pwm / 65535 * vbat as the firmware's motorsCompensateBatteryVoltage defines the motor
+#: voltage, src/drivers/src/motors.c) and ``rotor_dyn_coef`` (rpm/s = 7.3556 (c - w) rising,
+#: 2.4444e-4 (c^2 - w^2) falling, in rpm; its ``pwm_min = 7000`` is below every flown command).
+DRONE_MODELS_CF2X_L250_MOTORS = MotorModel(
+    name="cf2x_L250",
+    curve=(2968.1791506049194 * _RPM, 6647.948592402306 * _RPM, 0.0),
+    k_force=DRONE_MODELS_CF2X_L250.thrust_coef[2],
+    omega_range_rad_s=(0.0, math.inf),
+    rise=(7.355623702172756, 0.0),
+    fall=(0.0, 0.00024443862952110715 / _RPM),
+    source=f"learnsyslab/drone-models {DRONE_MODELS_COMMIT[:7]} params.toml [cf2x_L250] vmotor2rpm, rotor_dyn_coef",
+)
+
+
+def default_motors(
+    ident: Identification, motor_model: dict, extra_yaml: str | Path | None = None
+) -> dict[str, MotorModel]:
+    """The motor model of each of :func:`default_models`, by model name."""
+    motors = {
+        "cf2x": motor_from_params(PRESETS["cf2x"], "cf2x"),
+        "cf21": identified_motors(ident, motor_model),
+        "cf21-yaml": motor_from_params(ident.params(), "cf21-yaml"),
+        "cf2x_L250": DRONE_MODELS_CF2X_L250_MOTORS,
+    }
+    if extra_yaml is not None:
+        motors[Path(extra_yaml).stem] = motor_from_params(load_params(extra_yaml), Path(extra_yaml).stem)
+    return motors
+
+
+@dataclasses.dataclass(frozen=True)
+class PwmDrive:
+    """One motor model on one flight: the steady speeds of the logged PWM and the free-running speeds.
+
+    | field | shape | meaning |
+    |---|---|---|
+    | ``motor`` | | the :class:`MotorModel` |
+    | ``steady_rad_s`` | (n, 4) | steady speed of each sample's command, delayed by the motor delay |
+    | ``speeds_rad_s`` | (n, 4) | the motor model run from the first logged speed over the whole flight |
+    | ``vbat_V`` | (n,) | the battery voltage used |
+    | ``vbat_note`` | | how the voltage was obtained when the log does not hold it |
+    """
+
+    motor: MotorModel
+    steady_rad_s: np.ndarray
+    speeds_rad_s: np.ndarray
+    vbat_V: np.ndarray
+    vbat_note: str = ""
+
+
+def pwm_drive(motor: MotorModel, f: Flight, vbat_V: np.ndarray, vbat_note: str = "") -> PwmDrive:
+    """Run ``motor`` on the logged PWM of ``f`` at ``vbat_V`` (n,)."""
+    steady = shifted(motor.steady_rad_s(f.pwm, vbat_V), round(motor.delay_s / f.dt_s))
+    dt = np.diff(f.time_s)[:, None]
+    speeds = motor.simulate(steady[:-1, None], dt, f.rotor_rad_s[:1])[:, 0]
+    return PwmDrive(motor, steady, speeds, np.asarray(vbat_V), vbat_note)
+
+
+def flight_vbat(f: Flight, motor_model: dict) -> tuple[np.ndarray, str]:
+    """The logged battery voltage, or (a constant log) the one :func:`estimate_vbat` finds from the valid
+    motors' speeds with the identified motor model; and a note saying which."""
+    if f.vbat_logged:
+        return f.vbat_V, ""
+    v = estimate_vbat(f, motor_model["curve"], motor_model["lag"])
+    return np.full(f.n, v), f"vbat est. {v:.3f} V"
+
+
+def model_inputs(
+    model: RigidModel, f: Flight, drive: PwmDrive | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rotor speeds as ``model`` sees them: ``(rotors, rotors for yaw, their rate of change)``, each delayed
+    by the model's delays; the logged speeds, or with ``drive`` the motor model's (its rate from its own ODE)."""
+    n, n_yaw = round(model.delay_s / f.dt_s), round(model.delay_yaw_s / f.dt_s)
+    if drive is None:
+        rotors_yaw = shifted(f.rotor_rad_s, n_yaw)
+        return shifted(f.rotor_rad_s, n), rotors_yaw, rotor_acc_rad_s2(f, rotors_yaw)
+    rate = drive.motor.rate_rad_s2(drive.steady_rad_s, drive.speeds_rad_s)
+    return shifted(drive.speeds_rad_s, n), shifted(drive.speeds_rad_s, n_yaw), shifted(rate, n_yaw)
+
+
+def one_step(
+    model: RigidModel, f: Flight, drive: PwmDrive | None = None
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """``(sf_rmse, aa_rmse (3,), aa_corr (2,), aa_corr_lp (2,))`` of ``model`` on flight ``f`` (driven as
+    :func:`model_inputs`): the angular acceleration in the 1-15 Hz band, and the roll/pitch correlation also in
+    0-15 Hz."""
+    rotors, rotors_yaw, rotor_acc = model_inputs(model, f, drive)
     mask = f.smooth
     sf = model.specific_force_B_m_s2(rotors, f.vel_B_m_s)
     sf_rmse = float(np.sqrt(np.mean(np.sum((sf - f.acc_B_m_s2)[mask] ** 2, axis=1))))
@@ -95,28 +299,50 @@ def one_step(model: RigidModel, f: Flight) -> tuple[float, np.ndarray, np.ndarra
     return sf_rmse, aa_rmse, corr, corr_lp
 
 
-def drift(model: RigidModel, f: Flight, horizon_s: float) -> tuple[float, float]:
-    """Mean position (m) and attitude (rad) error after ``horizon_s`` of open-loop rollout."""
-    h = round(horizon_s / f.dt_s)
-    rotors, rotors_yaw, rotor_acc = model_inputs(model, f)
-    ok = no_gap_mask(f.time_s, 1)  # a gap inside a window would hold the rotor speeds across it
+def rollout_starts(f: Flight, h: int, lead: int = 0) -> np.ndarray:
+    """Rollout start samples every :data:`START_EVERY_S` whose ``lead`` samples before and ``h + 1`` after hold
+    no gap (a gap inside a window would hold the inputs across it)."""
+    ok = no_gap_mask(f.time_s, 1)
     bad_before = np.concatenate([[0], np.cumsum(~ok)])
     starts = np.arange(1, f.n - h - 1, max(1, round(START_EVERY_S / f.dt_s)))
-    starts = starts[bad_before[starts + h + 1] - bad_before[starts] == 0]
+    starts = starts[starts >= lead]
+    return starts[bad_before[starts + h + 1] - bad_before[starts - lead] == 0]
+
+
+def _window_speeds(drive: PwmDrive, f: Flight, starts: np.ndarray, h: int, lag: int) -> tuple[np.ndarray, np.ndarray]:
+    """(h, b, 4) motor-model speeds and rates acting at steps ``starts + j`` through a delay of ``lag`` samples:
+    the motor model started from the logged speed at ``starts - lag`` and run on the PWM from there."""
+    idx = (starts - lag)[None, :] + np.arange(h)[:, None]
+    c = drive.steady_rad_s[idx]
+    w = drive.motor.simulate(c, f.time_s[idx + 1] - f.time_s[idx], f.rotor_rad_s[starts - lag])[:h]
+    return w, drive.motor.rate_rad_s2(c, w)
+
+
+def drift(model: RigidModel, f: Flight, horizon_s: float, drive: PwmDrive | None = None) -> tuple[float, float]:
+    """Mean position (m) and attitude (rad) error after ``horizon_s`` of open-loop rollout from the logged state,
+    driven by the logged rotor speeds or, with ``drive``, by its motor model from the logged speeds and PWM."""
+    h = round(horizon_s / f.dt_s)
+    n, n_yaw = round(model.delay_s / f.dt_s), round(model.delay_yaw_s / f.dt_s)
+    starts = rollout_starts(f, h, 0 if drive is None else max(n, n_yaw))
     if starts.size == 0:
         return float("nan"), float("nan")
     steps = starts[None, :] + np.arange(h)[:, None]  # (h, b)
     dt = f.time_s[steps + 1] - f.time_s[steps]
+    if drive is None:
+        rotors, rotors_yaw, rotor_acc = (a[steps] for a in model_inputs(model, f))
+    else:
+        rotors = _window_speeds(drive, f, starts, h, n)[0]
+        rotors_yaw, rotor_acc = _window_speeds(drive, f, starts, h, n_yaw)
     p, q = rollout(
         model,
         f.pos_W_m[starts],
         f.vel_W_m_s[starts],
         f.quat_WB[starts],
         f.gyro_B_rad_s[starts],
-        rotors[steps],
+        rotors,
         dt,
-        rotor_acc[steps],
-        rotors_yaw[steps],
+        rotor_acc,
+        rotors_yaw,
     )
     end = starts + h
     pos = float(np.mean(np.linalg.norm(p - f.pos_W_m[end], axis=1)))
@@ -124,9 +350,16 @@ def drift(model: RigidModel, f: Flight, horizon_s: float) -> tuple[float, float]
     return pos, att
 
 
-def score(model: RigidModel, f: Flight) -> FlightScore:
-    sf, aa, corr, corr_lp = one_step(model, f)
-    drifts = [drift(model, f, h) for h in HORIZONS_S]
+def rotor_rmse_rpm(drive: PwmDrive, f: Flight) -> float:
+    """RMS (rpm) of the free-running motor-model speed minus the logged one, over valid readings where smooth."""
+    valid = f.rotor_valid & f.smooth[:, None]
+    return float(np.sqrt(np.mean((drive.speeds_rad_s - f.rotor_rad_s)[valid] ** 2)) / RPM_TO_RAD_S)
+
+
+def score(model: RigidModel, f: Flight, drive: PwmDrive | None = None) -> FlightScore:
+    """``model`` on ``f``, driven by the logged rotor speeds or (``drive``) by its motor model from the PWM."""
+    sf, aa, corr, corr_lp = one_step(model, f, drive)
+    drifts = [drift(model, f, h, drive) for h in HORIZONS_S]
     return FlightScore(
         flight=f.name,
         model=model.name,
@@ -137,6 +370,9 @@ def score(model: RigidModel, f: Flight) -> FlightScore:
         pos_err_m=tuple(d[0] for d in drifts),
         att_err_rad=tuple(d[1] for d in drifts),
         imputed=f.imputed_M,
+        drive="rotors" if drive is None else "pwm",
+        rotor_rmse_rpm=math.nan if drive is None else rotor_rmse_rpm(drive, f),
+        vbat_note="" if drive is None else drive.vbat_note,
     )
 
 
@@ -211,9 +447,11 @@ class Validation:
 
     scores: list[FlightScore]
     stand: dict[str, float]
+    motors: dict[str, MotorModel] = dataclasses.field(default_factory=dict)
 
-    def by(self, model: str) -> dict[str, FlightScore]:
-        return {s.flight: s for s in self.scores if s.model == model}
+    def by(self, model: str, drive: str = "rotors") -> dict[str, FlightScore]:
+        """``model``'s scores by flight, driven by the logged rotor speeds or (``drive="pwm"``) by the PWM."""
+        return {s.flight: s for s in self.scores if s.model == model and s.drive == drive}
 
     def targets(self) -> list[tuple[str, str, bool]]:
         """``(target, measured, met)`` for each of the issue's targets."""
@@ -258,25 +496,30 @@ class Validation:
 
     def table(self) -> str:
         head = (
-            f"{'flight':<7} {'model':<10} {'sf_rmse':>8} {'aa_rmse x,y,z rad/s^2':>23} {'corr x,y':>12} "
+            f"{'flight':<7} {'model':<10} {'drive':<6} {'sf_rmse':>8} {'aa_rmse x,y,z rad/s^2':>23} {'corr x,y':>12} "
             f"{'0-15Hz x,y':>12} "
-            f"{'pos@0.1':>8} {'pos@0.5':>8} {'att@0.1':>8} {'att@0.5':>8}  note"
+            f"{'pos@0.1':>8} {'pos@0.5':>8} {'att@0.1':>8} {'att@0.5':>8} {'rpm_rmse':>8}  note"
         )
         lines = [head]
         for s in self.scores:
             aa = ",".join(f"{v:.2f}" for v in s.aa_rmse)
             corr = ",".join(f"{v:.2f}" for v in s.aa_corr)
             corr_lp = ",".join(f"{v:.2f}" for v in s.aa_corr_lp)
-            note = f"M{','.join(map(str, s.imputed))} speed from PWM" if s.imputed else ""
+            notes = [f"M{','.join(map(str, s.imputed))} speed from PWM"] if s.imputed else []
+            notes += [s.vbat_note] if s.vbat_note else []
+            rpm = "-" if math.isnan(s.rotor_rmse_rpm) else f"{s.rotor_rmse_rpm:.0f}"
             lines.append(
-                f"{s.flight:<7} {s.model:<10} {s.sf_rmse:>8.3f} {aa:>23} {corr:>12} {corr_lp:>12} "
+                f"{s.flight:<7} {s.model:<10} {s.drive:<6} {s.sf_rmse:>8.3f} {aa:>23} {corr:>12} {corr_lp:>12} "
                 f"{s.pos_err_m[0]:>8.3f} "
-                f"{s.pos_err_m[1]:>8.3f} {s.att_err_rad[0]:>8.4f} {s.att_err_rad[1]:>8.4f}  {note}"
+                f"{s.pos_err_m[1]:>8.3f} {s.att_err_rad[0]:>8.4f} {s.att_err_rad[1]:>8.4f} {rpm:>8}  {'; '.join(notes)}"
             )
         lines.append(
-            "units: sf_rmse m/s^2, pos m, att rad; aa_rmse and corr x,y in 1-15 Hz; drone-models cf2x_L250 at "
-            "commit " + DRONE_MODELS_COMMIT
+            "units: sf_rmse m/s^2, pos m, att rad, rpm_rmse rpm; aa_rmse and corr x,y in 1-15 Hz; drive rotors: the "
+            "logged rotor speeds, pwm: the model's motors on the logged PWM; drone-models cf2x_L250 at commit "
+            + DRONE_MODELS_COMMIT
         )
+        for name, motor in self.motors.items():
+            lines.append(f"pwm drive of {name}: {motor.source}")
         lines.append("targets:")
         for name, measured, met in self.targets():
             lines.append(f"  [{'met' if met else 'NOT met'}] {name}: {measured}")
@@ -301,16 +544,24 @@ def validate(
     motor_model: dict | None = None,
     held_out: tuple[str, ...] = HELD_OUT_FLIGHTS,
     models: list[RigidModel] | None = None,
+    motors: dict[str, MotorModel] | None = None,
 ) -> Validation:
-    """Score the models on the held-out flights present in ``data_dir`` (identifying first if not given)."""
+    """Score the models on the held-out flights present in ``data_dir`` (identifying first if not given), each
+    driven by the logged rotor speeds and, where ``motors`` (default :func:`default_motors`) has its motor
+    model, by the logged PWM."""
     if ident is None or motor_model is None:
         ident, motor_model = identify(data_dir)
     flights = load_flights(data_dir, held_out)
     impute_rotors(flights, motor_model["curve"], motor_model["lag"])
     models = models or default_models(ident)
-    scores = [score(m, f) for f in flights for m in models]
+    motors = default_motors(ident, motor_model) if motors is None else motors
+    scores = []
+    for f in flights:
+        scores += [score(m, f) for m in models]
+        vbat, note = flight_vbat(f, motor_model)
+        scores += [score(m, f, pwm_drive(motors[m.name], f, vbat, note)) for m in models if m.name in motors]
     stand = stand_checks(ident, read_thrust_stand(Path(data_dir) / STAND_CSV))
-    return Validation(scores, stand)
+    return Validation(scores, stand, {m.name: motors[m.name] for m in models if m.name in motors})
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -321,7 +572,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         ident, motor_model = identify(args.data, commit=args.data_commit)
-        result = validate(args.data, ident, motor_model, models=default_models(ident, args.params))
+        result = validate(
+            args.data,
+            ident,
+            motor_model,
+            models=default_models(ident, args.params),
+            motors=default_motors(ident, motor_model, args.params),
+        )
     except (UsdLogError, ThrustStandError, ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
