@@ -47,3 +47,19 @@ def test_targets(result, capsys):
         for other in ("cf2x", "cf2x_L250"):
             o = validation.by(other)[flight]
             assert s.sf_rmse < o.sf_rmse and s.pos_err_m[1] < o.pos_err_m[1], (flight, other)
+
+
+def test_pwm_rows(result):
+    """Driven by the logged PWM, cf21's identified motor model (stand curve and trims) tracks the logged rotor
+    speeds better than the untrimmed preset, cf2x's 2015 table or drone-models' map, and its specific force
+    stays the best of the sets on every held-out flight."""
+    _, validation = result
+    cf21 = validation.by("cf21", "pwm")
+    assert set(cf21) == set(validation.by("cf21"))
+    for flight, s in cf21.items():
+        for other in ("cf21-yaml", "cf2x", "cf2x_L250"):
+            o = validation.by(other, "pwm")[flight]
+            assert s.rotor_rmse_rpm < o.rotor_rmse_rpm and s.sf_rmse < o.sf_rmse, (flight, other)
+        # Measured 241-403 rpm and at most 0.078 m/s^2 above the rotor-speed row at commit 4d777a5.
+        assert s.rotor_rmse_rpm < 500.0, flight
+        assert s.sf_rmse < validation.by("cf21")[flight].sf_rmse + 0.15, flight

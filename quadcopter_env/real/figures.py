@@ -118,8 +118,8 @@ def make_figures(data_dir: str | Path, out_dir: str | Path, flight_names: tuple[
     plt.close(fig)
 
     # RMSE per held-out flight and model.
-    result = validate(data_dir, ident, motor, HELD_OUT_FLIGHTS, list(models.values()))
-    names = [s.flight for s in result.scores if s.model == "cf21"]
+    result = validate(data_dir, ident, motor, HELD_OUT_FLIGHTS, list(models.values()), motors={})  # rotor rows only
+    names = list(result.by("cf21"))
     fig, ax = plt.subplots(figsize=(11, 4))
     width = 0.8 / len(models)
     for i, name in enumerate(models):
