@@ -14,7 +14,7 @@ from quadcopter_env.actuators import pwm as pwm_actuator
 from quadcopter_env.physics.params import PRESETS
 from quadcopter_env.real import synthetic as syn
 from quadcopter_env.real import validate as val
-from quadcopter_env.real.flight import FLIGHTS_DIR, load_flight
+from quadcopter_env.real.flight import FLIGHTS_DIR, Flight, load_flight
 from quadcopter_env.real.identify import RPM_TO_RAD_S
 
 TRUTH_MOTORS = val.MotorModel(
@@ -132,3 +132,30 @@ def test_cli_table_has_a_pwm_row_per_model(tmp_path, capsys):
     rpm = {model: float(rows[(model, "pwm")][11]) for model in ("cf21", "cf21-yaml", "cf2x")}
     assert rpm["cf21"] < 60.0 and rpm["cf21-yaml"] > 300.0 and rpm["cf2x"] > 300.0
     assert any(ln.startswith("pwm drive of cf2x_L250: learnsyslab/drone-models") for ln in lines)
+
+
+def test_rotor_error_parts_split_offset_slow_and_fast():
+    n, dt = 10000, 0.002
+    t = np.arange(n) * dt
+    logged = np.full((n, 4), 2000.0)
+    f = Flight(
+        "parts",
+        t,
+        np.zeros((n, 3)),
+        np.zeros((n, 3)),
+        np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+        np.zeros((n, 3)),
+        np.zeros((n, 3)),
+        logged,
+        np.full((n, 4), 40000.0),
+        np.full(n, 3.7),
+    )
+    offset_rpm = np.array([-40.0, 0.0, 25.0, 100.0])
+    err_rpm = offset_rpm + 30.0 * np.sin(2 * np.pi * 0.25 * t)[:, None] + 10.0 * np.sin(2 * np.pi * 20.0 * t)[:, None]
+    drive = val.PwmDrive(TRUTH_MOTORS, logged, logged + err_rpm * RPM_TO_RAD_S, f.vbat_V)
+    mean, slow, fast = val.rotor_error_parts_rpm(drive, f)
+    np.testing.assert_allclose(mean, offset_rpm, atol=0.5)  # the sine's mean over 19.9 s of whole-ish periods
+    assert slow == pytest.approx(30.0 / math.sqrt(2.0), rel=0.02)
+    assert fast == pytest.approx(10.0 / math.sqrt(2.0), rel=0.02)
+    f.rotor_valid[:, 0] = False  # a failed sensor: no mean for it
+    assert math.isnan(val.rotor_error_parts_rpm(drive, f)[0][0])

@@ -9,6 +9,7 @@
 | ``pos_0.1``, ``pos_0.5`` | mean position error (m) after rolling the model out 0.1 s / 0.5 s from the logged state |
 | ``att_0.1``, ``att_0.5`` | the same for the attitude (rad, angle of the relative rotation) |
 | ``rpm_rmse`` | ``pwm`` rows: RMS of the modelled minus the logged rotor speed (rpm), valid readings only |
+| error parts | ``pwm`` rows, below the table: that error's mean per motor; the RMS of the rest below / above 1 Hz |
 
 Each model is scored twice. ``drive="rotors"``: the logged rotor speeds drive it. ``drive="pwm"``: its own motor
 model (:class:`MotorModel`, :func:`default_motors`) turns the logged PWM commands into rotor speeds, at the
@@ -33,6 +34,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from scipy.signal import butter, filtfilt
 
 from quadcopter_env.actuators import crazyflie_firmware as fw
 from quadcopter_env.physics.params import PRESETS, QuadParams, load_params
@@ -80,6 +82,7 @@ class FlightScore:
     imputed: tuple[int, ...]
     drive: str = "rotors"
     rotor_rmse_rpm: float = math.nan
+    rotor_parts_rpm: tuple[tuple[float, ...], float, float] | None = None
     vbat_note: str = ""
 
 
@@ -356,6 +359,23 @@ def rotor_rmse_rpm(drive: PwmDrive, f: Flight) -> float:
     return float(np.sqrt(np.mean((drive.speeds_rad_s - f.rotor_rad_s)[valid] ** 2)) / RPM_TO_RAD_S)
 
 
+ROTOR_SLOW_HZ = 1.0  # the rotor-speed error's split: slow (battery, trim drift) and fast (the motor dynamics)
+
+
+def rotor_error_parts_rpm(drive: PwmDrive, f: Flight) -> tuple[tuple[float, ...], float, float]:
+    """Where :func:`rotor_rmse_rpm` comes from: ``(per-motor mean error M1..M4 (nan for a motor never validly
+    read), RMS below ROTOR_SLOW_HZ, RMS above it)``, the two RMS of the error less its per-motor mean (rpm)."""
+    valid = f.rotor_valid & f.smooth[:, None]
+    err = (drive.speeds_rad_s - f.rotor_rad_s) / RPM_TO_RAD_S
+    with np.errstate(invalid="ignore"):
+        mean = np.array([err[valid[:, j], j].mean() if valid[:, j].any() else np.nan for j in range(4)])
+    rest = err - np.nan_to_num(mean)
+    b, a = butter(2, ROTOR_SLOW_HZ / (0.5 / f.dt_s))
+    slow = filtfilt(b, a, rest, axis=0)
+    rms = [float(np.sqrt(np.mean(x[valid] ** 2))) for x in (slow, rest - slow)]
+    return tuple(float(v) for v in mean), rms[0], rms[1]
+
+
 def score(model: RigidModel, f: Flight, drive: PwmDrive | None = None) -> FlightScore:
     """``model`` on ``f``, driven by the logged rotor speeds or (``drive``) by its motor model from the PWM."""
     sf, aa, corr, corr_lp = one_step(model, f, drive)
@@ -372,6 +392,7 @@ def score(model: RigidModel, f: Flight, drive: PwmDrive | None = None) -> Flight
         imputed=f.imputed_M,
         drive="rotors" if drive is None else "pwm",
         rotor_rmse_rpm=math.nan if drive is None else rotor_rmse_rpm(drive, f),
+        rotor_parts_rpm=None if drive is None else rotor_error_parts_rpm(drive, f),
         vbat_note="" if drive is None else drive.vbat_note,
     )
 
@@ -520,6 +541,19 @@ class Validation:
         )
         for name, motor in self.motors.items():
             lines.append(f"pwm drive of {name}: {motor.source}")
+        parts = [s for s in self.scores if s.rotor_parts_rpm is not None]
+        if parts:
+            lines.append(
+                f"pwm rows' rotor-speed error (rpm, modelled - logged): the mean per motor, then the RMS of the "
+                f"rest below and above {ROTOR_SLOW_HZ:g} Hz"
+            )
+            for s in parts:
+                mean, slow, fast = s.rotor_parts_rpm
+                means = " ".join("-" if math.isnan(v) else f"{v:+.0f}" for v in mean)
+                lines.append(
+                    f"  {s.flight:<7} {s.model:<10} mean M1..M4 {means:<24} <{ROTOR_SLOW_HZ:g} Hz {slow:>4.0f}  "
+                    f">{ROTOR_SLOW_HZ:g} Hz {fast:>4.0f}"
+                )
         lines.append("targets:")
         for name, measured, met in self.targets():
             lines.append(f"  [{'met' if met else 'NOT met'}] {name}: {measured}")
