@@ -11,6 +11,7 @@
 #   imu_delay_s: 0.005916 s (+- 0.00222)
 #   imu_delay_yaw_s: 0 s (+- 0.00656)
 #   rotor_inertia: 5.9825e-08 kg m^2 (+- 1.99e-08)
+#   battery_resistance_stand_ohm: 0.217012 Ohm (+- 0.000792; the stand's own)
 #   motor trims M1..M4: 0.94724, 0.96874, 0.94888, 0.98287
 mass: 3.470000e-02
 arm_length: 4.600000e-02
@@ -24,3 +25,11 @@ motor_tau_down_s: 1.101811e-01  # +- 0.0583
 layout: x
 inertia: [2.338986e-05, 2.510613e-05, 4.130086e-05]
 pwm_curve: [4.199425e+02, 5.531770e+02, 4.360102e+01]  # w_rad_s = c0 + c1 V_m + c2 V_m^2, V_m = pwm/65535*vbat_V
+battery:  # battery_voltage_v='sag' of action='pwm': unit +- spread (fit RMS)
+  open_circuit_v: 3.875712e+00  # V +- 0.0713 (0.00696 V)
+  resistance_ohm: 1.638924e-01  # Ohm +- 0.00677 (0.00239 V >0.5Hz)
+  lag_s: 2.000000e-02  # s +- 0.00548 (0.00239 V >0.5Hz)
+  charge_per_volt_c: 2.162284e+03  # A s/V +- 897 (0.00696 V)
+  idle_current_a: 2.653808e-01  # A +- 0.00368 (0.0531 A)
+  motor_current_a: 1.934090e-01  # A +- 0.0044 (0.0531 A)
+  motor_current2_a: 7.978151e-01  # A +- 0.00431 (0.0531 A)

@@ -20,7 +20,8 @@ attribute                             holds
 ``next_double``, ``rng_states``       their C interface, as the kernels take it (:mod:`quadcopter_env.sim.draws`)
 ``step_entries``                      the step kernel's machine code by the actions' dtype
                                       (:func:`~quadcopter_env.engine.simulator.compiled_entry`)
-``info_columns``                      the vehicle-row columns the realism options report in the infos
+``info_columns``                      the vehicle-row columns the realism options (and the actuator's, such as
+                                      the battery's voltage) report in the infos
 ====================================  ==========================================================================
 
 The rows are updated in place and never replaced, so an env binds those its step passes to attributes of its
@@ -79,7 +80,7 @@ class SimulationCore:
         self.rng_states = np.zeros(n, dtype=np.uintp)
         self.next_double: int | None = None  # one draw function for all: the vector env's generators are all PCG64
         self.step_entries: dict[np.dtype, Any] = {}
-        self.info_columns = realism_info_columns(s.realism)
+        self.info_columns = realism_info_columns(s.realism) + actuator_info_columns(s)
 
     @property
     def task_states(self) -> np.ndarray:
@@ -175,12 +176,29 @@ def realism_info_columns(realism: RealismSettings) -> tuple[tuple[str, slice], .
     return tuple(columns)
 
 
+def actuator_info_columns(settings: EnvSettings) -> tuple[tuple[str, slice], ...]:
+    """The info keys of the actuator's state blocks that its options report (its ``info_blocks(realism)``, each
+    a block of its ``STATE`` named as the key), with their columns of the vehicle row."""
+    actuator = settings.actuator_component
+    blocks = getattr(actuator, "info_blocks", None)
+    if blocks is None:
+        return ()
+    start = V_TASK + settings.task_component.STATE_SIZE
+    state = actuator.STATE
+    return tuple((b, slice(start + state[b].start, start + state[b].stop)) for b in blocks(settings.realism))
+
+
 def params_from_row(row: np.ndarray, nominal: QuadParams) -> QuadParams:
-    """The :class:`QuadParams` of one packed row (``COLUMNS``), layout and PWM curve from ``nominal``."""
+    """The :class:`QuadParams` of one packed row (``COLUMNS``), layout, PWM curve and battery from ``nominal``."""
     fields = {name: float(row[j]) for j, name in enumerate(FIELDS)}
     inertia = None if row[P_IXX] == 0.0 else (float(row[P_IXX]), float(row[P_IYY]), float(row[P_IZZ]))
     return QuadParams(
-        **fields, layout=nominal.layout, inertia=inertia, pwm_curve=nominal.pwm_curve, source=nominal.source
+        **fields,
+        layout=nominal.layout,
+        inertia=inertia,
+        pwm_curve=nominal.pwm_curve,
+        battery=nominal.battery,
+        source=nominal.source,
     )
 
 

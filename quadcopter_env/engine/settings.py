@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import inspect
 import math
 import pkgutil
 import types
@@ -90,7 +91,7 @@ class EnvSettings:
         actuator = ACTUATORS[self.actuator]
         actuator.check_model(self.params)
         if hasattr(actuator, "row"):
-            actuator.row(self.params, self.realism)  # refuses, in one line, what its row cannot hold
+            actuator_row(actuator, self.params, self.realism, 1.0 / control_hz)  # refuses what it cannot hold
         elif self.realism.battery_voltage_v is not None:
             raise ValueError(
                 f"battery_voltage_v sets the battery of action='pwm' on a stand PWM curve (model='cf21'); "
@@ -209,7 +210,7 @@ class EnvSettings:
         row[C_TASK : C_TASK + task.ROW_SIZE] = task.row(self.task, self.reward_weights)
         actuator = self.actuator_component
         if hasattr(actuator, "row"):
-            row[C_TASK + task.ROW_SIZE :] = actuator.row(self.params, self.realism)
+            row[C_TASK + task.ROW_SIZE :] = actuator_row(actuator, self.params, self.realism, self.dt)
         return row
 
     @property
@@ -298,6 +299,14 @@ class EnvSettings:
             return str(termination_reason(x, self.task))
         code = task.terminal_s(task.row(self.task, self.reward_weights), state, x, tilt_s(x))
         return task.TERMINATION_REASONS[code]
+
+
+def actuator_row(actuator: types.ModuleType, params: QuadParams, realism: RealismSettings, dt: float) -> np.ndarray:
+    """The actuator's ``row(params, realism)``, with ``control_dt_s=dt`` (the control period, s) if its hook takes
+    that keyword (the pwm actuator's battery discharges per control step)."""
+    if "control_dt_s" in inspect.signature(actuator.row).parameters:
+        return actuator.row(params, realism, control_dt_s=dt)
+    return actuator.row(params, realism)
 
 
 def substeps_for(control_hz: float) -> int:

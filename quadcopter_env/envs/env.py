@@ -91,7 +91,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     65535; each becomes the thrust of Bitcraze's 2015 PWM-to-thrust table (per motor, 0 to 0.157 N), then the
     model's motor speed of that thrust (``k w^2``, clipped to its range). No battery sag. Models that need
     more than 0.157 N per motor to hover are refused. A model with a ``pwm_curve`` (``cf21``) flies its thrust
-    stand's curve instead: PWM and the constant ``battery_voltage_v`` (default 3.7 V) give the rotor speed.
+    stand's curve instead: PWM and the constant ``battery_voltage_v`` (default 3.7 V) give the rotor speed, or
+    with ``battery_voltage_v="sag"`` PWM and the model's battery under load (``info["battery_voltage_v"]``).
 
     ``action="ctbr"`` (:mod:`quadcopter_env.actuators.ctbr`): collective thrust and body rates through the
     firmware's rate controller (its PIDs at 500 Hz inside the RK4 steps, which must then be 2 ms: 5 substeps
@@ -294,7 +295,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | observation_delay_steps | 0                    | the policy sees the measurement of k control steps ago |
     | randomize               | None                 | None, ``"cf2x"``, ``"cf21"``, mapping name -> (low, high) |
     | imu                     | ±2000 dps, ±8 g      | ``SensorConfig`` of the ``"imu"`` observation          |
-    | battery_voltage_v       | None                 | None (3.7 V) or V > 0: the battery of ``action="pwm"`` |
+    | battery_voltage_v       | None                 | None (3.7 V), V > 0 or "sag": ``action="pwm"``'s battery |
     |                         |                      | on a stand PWM curve (``cf21``)                        |
 
     The realism keywords (docs/model.md section 11, :mod:`quadcopter_env.sim.realism`) are off by default. With
@@ -344,6 +345,10 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     - v0, later: the ``cf21`` preset (the Crazyflie 2.1 identified from real flights, configs/cf21.yaml), its
       ``randomize="cf21"`` range, and ``action="pwm"`` on its 2021 thrust-stand curve with the realism keyword
       ``battery_voltage_v``; every other model's ``pwm`` and the default trajectories are bit for bit unchanged.
+    - v0, later: ``battery_voltage_v="sag"``: ``action="pwm"`` on a stand curve with the model's battery under
+      load (``QuadParams.battery``, identified for ``cf21``: sag, lag, discharge), its loaded voltage in
+      ``info["battery_voltage_v"]``; off by default, the default and every constant-voltage trajectory bit for
+      bit unchanged.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 100}

@@ -12,7 +12,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -56,6 +56,68 @@ AUTHOR_KEYS: dict[str, str] = {
     "kTorque": "k_torque",
 }
 
+
+class Battery(NamedTuple):
+    """A battery under load for ``action="pwm"`` with ``battery_voltage_v="sag"`` (model.md section 11.1.1).
+
+    ====================  ====================================================================================
+    field                 meaning
+    ====================  ====================================================================================
+    ``open_circuit_v``    V: the open-circuit voltage at the start of each episode (the state's initial value)
+    ``resistance_ohm``    Ohm: the drop under load, ``V = V_oc - R I_f``
+    ``lag_s``             s: the first-order time constant of ``I_f`` behind the current ``I`` (0: none)
+    ``charge_per_volt_c`` A s per V: the discharge, ``dV_oc/dt = -I / C``
+    ``idle_current_a``    A: the current with the motors off (``I = I_0 + sum_j (a1 d_j + a2 d_j^2)``)
+    ``motor_current_a``   A: ``a1``, per motor and unit duty ``d_j = pwm_j / 65535``
+    ``motor_current2_a``  A: ``a2``, per motor and unit duty squared
+    ====================  ====================================================================================
+    """
+
+    open_circuit_v: float
+    resistance_ohm: float
+    lag_s: float
+    charge_per_volt_c: float
+    idle_current_a: float
+    motor_current_a: float
+    motor_current2_a: float
+
+    def current_a(self, duty: Any) -> Any:
+        """The current (A) drawn at the duties ``(..., 4)`` (``pwm / 65535``)."""
+        d = np.asarray(duty, dtype=np.float64)
+        return self.idle_current_a + np.sum(self.motor_current_a * d + self.motor_current2_a * d * d, axis=-1)
+
+
+def battery_from(value: Any, where: str = "") -> Battery | None:
+    """A :class:`Battery` of None, a mapping of its fields or 7 numbers in its order; ``ValueError`` in one line."""
+    if value is None:
+        return None
+    names = Battery._fields
+    try:
+        numbers = [value[n] for n in names] if isinstance(value, Mapping) else list(value)
+        extra = sorted(set(value) - set(names)) if isinstance(value, Mapping) else []
+        array = np.asarray(numbers, dtype=np.float64)
+    except (KeyError, TypeError, ValueError):
+        array, extra = np.full(1, np.nan), []
+    ok = array.shape == (len(names),) and not extra and np.all(np.isfinite(array)) and not _is_bool(numbers)
+    if ok:
+        battery = Battery(*(float(v) for v in array))
+        ok = battery.open_circuit_v > 0 and battery.resistance_ohm >= 0 and battery.lag_s >= 0
+        ok = ok and battery.charge_per_volt_c > 0
+    if not ok:
+        raise ValueError(
+            f"QuadParams.battery{where} must be None or a mapping of {', '.join(names)} (finite; open_circuit_v and "
+            f"charge_per_volt_c > 0, resistance_ohm and lag_s >= 0), got {value!r}"
+        )
+    return battery
+
+
+def _is_bool(values: Any) -> bool:
+    try:
+        return any(isinstance(v, bool) for v in values)
+    except TypeError:
+        return False
+
+
 # Fields that must be strictly positive, with their units; the others must be >= 0.
 _POSITIVE = {"mass": "kg", "arm_length": "m", "k_force": "N/(rad/s)^2"}
 
@@ -85,6 +147,8 @@ class QuadParams:
             speed of a PWM command identified on a thrust stand, ``(c0, c1, c2)`` of
             ``w = c0 + c1 V_m + c2 V_m^2`` (rad/s, rad/s/V, rad/s/V^2), ``V_m = pwm / 65535 * V_battery``
             (:mod:`quadcopter_env.actuators.pwm`).
+        battery: None, or the :class:`Battery` under load that ``battery_voltage_v="sag"`` simulates with a
+            stand PWM curve (a mapping of its fields or 7 numbers in their order).
     """
 
     mass: float
@@ -99,6 +163,7 @@ class QuadParams:
     layout: str = "plus"
     inertia: Any = None
     pwm_curve: Any = None
+    battery: Any = None
     source: str = dataclasses.field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -154,6 +219,7 @@ class QuadParams:
                     f"with c1 > 0 (rad/s, rad/s/V, rad/s/V^2), got {self.pwm_curve!r}"
                 )
             object.__setattr__(self, "pwm_curve", tuple(float(v) for v in curve))
+        object.__setattr__(self, "battery", battery_from(self.battery, where))
 
     def check_can_lift(self) -> QuadParams:
         """``self`` if full throttle lifts the vehicle (``omega_max`` above the hover speed), else ``ValueError``.
@@ -238,6 +304,8 @@ class QuadParams:
             out["inertia"] = list(self.inertia)
         if self.pwm_curve is not None:
             out["pwm_curve"] = list(self.pwm_curve)
+        if self.battery is not None:
+            out["battery"] = self.battery._asdict()
         return out
 
     def __eq__(self, other: object) -> bool:
@@ -245,12 +313,16 @@ class QuadParams:
             return NotImplemented
         same = all(np.array_equal(getattr(self, n), getattr(other, n)) for n in FIELDS)
         return (
-            same and self.layout == other.layout and self.inertia == other.inertia and self.pwm_curve == other.pwm_curve
+            same
+            and self.layout == other.layout
+            and self.inertia == other.inertia
+            and self.pwm_curve == other.pwm_curve
+            and self.battery == other.battery
         )
 
     def __hash__(self) -> int:
         fields = (np.asarray(getattr(self, n)).tobytes() for n in FIELDS)
-        return hash((*fields, self.layout, self.inertia, self.pwm_curve))
+        return hash((*fields, self.layout, self.inertia, self.pwm_curve, self.battery))
 
 
 # Preset values and their sources: model.md section 6.
@@ -308,6 +380,16 @@ _CF21 = {
     "layout": "x",  # Bitcraze motor numbering M1..M4
     "inertia": (2.338986e-05, 2.510613e-05, 4.130086e-05),  # I_xx, I_yy from the flights; I_zz: cf2x's I_zz/I_xx
     "pwm_curve": (4.199425e02, 5.531770e02, 4.360102e01),  # stand system-id/data/cf21_bitcraze2021/cf2.1-stock-prop.csv
+    # battery_voltage_v="sag" (quadcopter_env.real.battery): the stand's current, the flights' pm.vbatMV
+    "battery": Battery(
+        open_circuit_v=3.875712e00,  # mean start of jana00-04 (jana05, 06: PWM not driving rotors; jana20 on: no vbat)
+        resistance_ohm=1.638924e-01,  # the flights' sag above 0.5 Hz
+        lag_s=2.000000e-02,  # the voltage's lag behind the current (lowers the sag's RMS by 21 %)
+        charge_per_volt_c=2.162284e03,  # the flights' drift against the charge drawn
+        idle_current_a=2.653808e-01,  # the stand's i[A] against its PWM
+        motor_current_a=1.934090e-01,
+        motor_current2_a=7.978151e-01,
+    ),
 }
 #: The cf21 preset's identification uncertainties (configs/cf21.yaml's ``+-``, same units as the fields): the
 #: standard deviation across flights (or stand bootstrap resamples) of each identified field.
@@ -329,7 +411,7 @@ PRESETS: dict[str, QuadParams] = {
 
 
 # Keys that are not one number: QuadParams checks them and names the source.
-_NON_NUMERIC = ("layout", "inertia", "pwm_curve")
+_NON_NUMERIC = ("layout", "inertia", "pwm_curve", "battery")
 
 
 def params_from_mapping(values: Mapping[str, Any], source: str = "mapping") -> QuadParams:

@@ -10,6 +10,7 @@
 | drag | flights | ``m acc_xy = -d_xy v_xy`` (body frame) | ``drag_xy`` |
 | rotation | flights | ``alpha = I^-1 (torque - w x I w) + bias``, gains in 1-15 Hz | ``I_xx, I_yy, k_tau/I_zz``, bias |
 | yaw | flights | yaw torque ``k_tau sum +-w_i^2 + J_r sum +-dw_i/dt`` | ``k_tau/I_zz``, ``J_r/I_zz`` |
+| battery | stand current, flight vbat | ``V = V_oc - R I_f(PWM)``, ``dV_oc/dt = -I / C`` | ``battery`` |
 
 Only the yaw ratios ``k_torque / I_zz`` and ``J_r / I_zz`` are identifiable from flight; ``I_zz`` takes the
 cf2x preset's ``I_zz / I_xx`` ratio (Foerster 2015) times the identified ``I_xx``. Uncertainties: the spread
@@ -34,11 +35,13 @@ from scipy.optimize import minimize, minimize_scalar
 from scipy.signal import savgol_filter
 
 from quadcopter_env.actuators.crazyflie_firmware import BATTERY_NOMINAL_V
-from quadcopter_env.physics.params import PRESETS, QuadParams, params_from_mapping
+from quadcopter_env.physics.params import PRESETS, Battery, QuadParams, params_from_mapping
+from quadcopter_env.real.battery import fit_battery
 from quadcopter_env.real.flight import (
     ANG_ACC_BAND_HZ,
     ANG_ACC_HIGHPASS_HZ,
     FIT_FLIGHTS,
+    FLIGHTS_DIR,
     SAVGOL_ORDER,
     SAVGOL_WINDOW,
     STAND_CSV,
@@ -59,6 +62,7 @@ DELAYS_S = np.arange(0.0, 0.0301, 0.002)  # motor-lag delay grid
 IMU_SHIFTS = range(0, 11)  # rotor-to-IMU delay grid, samples
 BOOTSTRAP = 200
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+BATTERY_HELD_OUT = ("jana10", "jana11")  # the held-out flights that judge the battery's sag
 BAND = f"rad/s^2 {ANG_ACC_HIGHPASS_HZ:g}-{ANG_ACC_BAND_HZ:g}Hz"  # angular accelerations are fitted in this band
 
 
@@ -94,6 +98,7 @@ class Identification:
     stand_linear: tuple[float, float] | None
     sources: list[str]
     notes: list[str]
+    battery: Battery | None = None  #: the battery under load (None: the stand has no current readings)
 
     def __getitem__(self, name: str) -> float:
         return self.estimates[name].value
@@ -116,6 +121,7 @@ class Identification:
             "layout": "x",
             "inertia": [self["I_xx"], self["I_yy"], self["I_zz"]],
             "pwm_curve": list(self.pwm_curve),
+            **({} if self.battery is None else {"battery": self.battery._asdict()}),
         }
 
     def model(self, name: str = "cf21", full: bool = True) -> RigidModel:
@@ -161,9 +167,22 @@ class Identification:
         for key in ("k_stand", "drag_xy", "drag_z", "motor_delay_s", "imu_delay_s", "imu_delay_yaw_s", "rotor_inertia"):
             e = self.estimates[key]
             lines.append(f"#   {key}: {e.value:.6g} {e.unit} (+- {e.uncertainty:.3g})")
+        if "battery_resistance_stand_ohm" in self.estimates:
+            e = self.estimates["battery_resistance_stand_ohm"]
+            lines.append(
+                f"#   battery_resistance_stand_ohm: {e.value:.6g} {e.unit} (+- {e.uncertainty:.3g}; the stand's own)"
+            )
         lines.append("#   motor trims M1..M4: " + ", ".join(f"{s:.5f}" for s in self.motor_trims))
         mapping = self.yaml_mapping()
         for key, value in mapping.items():
+            if isinstance(value, dict):
+                lines.append(f"{key}:  # battery_voltage_v='sag' of action='pwm': unit +- spread (fit RMS)")
+                for field, number in value.items():
+                    e = self.estimates.get(f"battery_{field}")
+                    unc = f"+- {e.uncertainty:.3g}" if e is not None and np.isfinite(e.uncertainty) else "+- -"
+                    fit = f" ({e.residual:.3g} {e.residual_unit})" if e is not None else ""
+                    lines.append(f"  {field}: {number:.6e}  # {e.unit if e else ''} {unc}{fit}")
+                continue
             if isinstance(value, list):
                 text = "[" + ", ".join(f"{v:.6e}" for v in value) + "]"
             elif isinstance(value, str):
@@ -485,6 +504,13 @@ def identify(
     data_dir = Path(data_dir)
     stand = read_thrust_stand(data_dir / STAND_CSV)
     logs = load_flights(data_dir, flights)
+    battery_rows, battery_notes, battery = (), [], None
+    present = tuple(n for n in BATTERY_HELD_OUT if (data_dir / FLIGHTS_DIR / n).is_file())
+    try:
+        fitted = fit_battery(stand, logs, load_flights(data_dir, present) if present else [])
+        battery_rows, battery_notes, battery = fitted.rows, list(fitted.notes), fitted.battery
+    except ValueError as err:  # no current readings or no usable flight: the rest stands without a battery
+        battery_notes.append(f"battery: not identified ({err})")
     k_stand, linear, thrust_note = fit_stand_thrust(stand)
     curve, pwm_est, stand_ratios = fit_stand_pwm(stand)
     lag = fit_motor_lag(logs, curve)
@@ -581,7 +607,9 @@ def identify(
     for a, axis in enumerate("xyz"):
         b = rot["bias"][a]
         est[f"alpha_bias_{axis}"] = E(f"alpha_bias_{axis}", b[0], "rad/s^2", b[1], BAND, b[2], names_meas)
-    notes = [thrust_note]
+    for row in battery_rows:
+        est[row[0]] = E(*row)
+    notes = [thrust_note, *battery_notes]
     notes.append(
         "stand per-motor speed / curve: "
         + ", ".join(f"{r:.4f}" for r in stand_ratios)
@@ -599,7 +627,7 @@ def identify(
         "  I_zz/I_xx: quadcopter_env cf2x preset (Foerster 2015); arm_length: Bitcraze firmware ARM_LENGTH",
     ]
     motor_model = {"curve": curve, "lag": lag}
-    return Identification(est, curve, lag["trims"], linear, sources, notes), motor_model
+    return Identification(est, curve, lag["trims"], linear, sources, notes, battery), motor_model
 
 
 def main(argv: list[str] | None = None) -> int:

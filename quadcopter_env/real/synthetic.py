@@ -13,6 +13,11 @@ whose motors follow the PWM curve :data:`PWM_CURVE` through the first-order lag 
 | :data:`PWM_CURVE` | ``w = c0 + c1 V_m + c2 V_m^2`` (rad/s, ``V_m = pwm / 65535 * vbat``) |
 | :data:`LAG` | motor time constants up / down (s), delay (samples), per-motor trims |
 | :data:`DT_S` | log period (s) |
+| :data:`BATTERY` | a battery under load (:class:`~quadcopter_env.physics.params.Battery`), used when asked |
+
+By default the battery voltage falls linearly over each flight (4.0 to 3.6 V) and the stand's current column
+is 0; with ``battery=`` a :class:`~quadcopter_env.physics.params.Battery` the voltage is that battery's under
+the commands (:mod:`quadcopter_env.actuators.pwm`'s model, stepped every sample) and the stand logs its current.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from quadcopter_env.physics.params import Battery
 from quadcopter_env.physics.rotations import quat_multiply
 from quadcopter_env.real.flight import FLIGHTS_DIR, STAND_CSV, quat_to_rot
 from quadcopter_env.real.rigid import RigidModel, _derivative
@@ -40,6 +46,11 @@ TRUTH = RigidModel(
 K_STAND = 1.05 * TRUTH.thrust_coef[2]
 PWM_CURVE = (420.0, 550.0, 44.0)
 LAG = {"tau_up_s": 0.06, "tau_down_s": 0.11, "delay_n": 0, "trims": (0.95, 0.97, 0.95, 0.98)}
+BATTERY = Battery(
+    open_circuit_v=4.05, resistance_ohm=0.18, lag_s=0.03, charge_per_volt_c=400.0, idle_current_a=0.25,
+    motor_current_a=0.2, motor_current2_a=0.8,
+)  # fmt: skip
+STAND_ROW_S = 0.1  # the synthetic stand's row period: its battery discharges by the current times it
 FIT_NAMES = ("jana00", "jana01", "jana02")
 HELD_OUT_NAMES = ("jana10",)
 FF_VARIABLES = (
@@ -81,10 +92,11 @@ def _quat_from_z(z_W: np.ndarray) -> np.ndarray:
     return np.concatenate([[math.cos(half)], math.sin(half) * axis / s])
 
 
-def simulate_flight(seconds: float, seed: int) -> dict[str, np.ndarray]:
+def simulate_flight(seconds: float, seed: int, battery: Battery | None = None) -> dict[str, np.ndarray]:
     """One closed-loop flight of :data:`TRUTH` at :data:`DT_S`: arrays named as the fields of
     :class:`~quadcopter_env.real.flight.Flight` (``time_s``, ``pos_W_m``, ``vel_W_m_s``, ``quat_WB``,
-    ``gyro_B_rad_s``, ``acc_B_m_s2``, ``rotor_rad_s``, ``pwm``, ``vbat_V``), with gyro and accelerometer noise."""
+    ``gyro_B_rad_s``, ``acc_B_m_s2``, ``rotor_rad_s``, ``pwm``, ``vbat_V``), with gyro and accelerometer noise;
+    the voltage is ``battery``'s under load if given (the controller computes its PWM with the last sample's)."""
     rng = np.random.default_rng(seed)
     n = round(seconds / DT_S)
     m, g, k = TRUTH.mass_kg, TRUTH.g_m_s2, TRUTH.thrust_coef[2]
@@ -99,6 +111,9 @@ def simulate_flight(seconds: float, seed: int) -> dict[str, np.ndarray]:
     out = {key: np.empty((n, 3)) for key in ("pos_W_m", "vel_W_m_s", "gyro_B_rad_s", "acc_B_m_s2")}
     out |= {"quat_WB": np.empty((n, 4)), "rotor_rad_s": np.empty((n, 4)), "pwm": np.empty((n, 4))}
     vbat = np.linspace(4.0, 3.6, n)
+    if battery is not None:
+        open_circuit, lagged, measured = battery.open_circuit_v, None, battery.open_circuit_v
+        decay = math.exp(-DT_S / battery.lag_s) if battery.lag_s > 0 else 0.0
     for s in range(n):
         if s % round(1.0 / DT_S) == 0:  # a new waypoint each second
             target = np.array([*rng.uniform(-0.4, 0.4, 2), rng.uniform(0.8, 1.2)])
@@ -116,7 +131,14 @@ def simulate_flight(seconds: float, seed: int) -> dict[str, np.ndarray]:
         thrust = m * float(acc_des @ R[:, 2])
         forces = np.linalg.solve(MIX, np.array([thrust, torque[0], torque[1], torque[2] / (TRUTH.yaw_coef[2] / k)]))
         w_cmd = np.sqrt(np.clip(forces, 1e-4, None) / k) * dither
-        pwm = pwm_for_speed(w_cmd / trims, vbat[s])
+        if battery is None:
+            pwm = pwm_for_speed(w_cmd / trims, vbat[s])
+        else:
+            pwm = np.round(pwm_for_speed(w_cmd / trims, measured))  # the log's whole counts drive the motors
+            current = float(battery.current_a(pwm / 65535.0))
+            lagged = current if lagged is None else current + decay * (lagged - current)
+            vbat[s] = measured = open_circuit - battery.resistance_ohm * lagged
+            open_circuit -= current * DT_S / battery.charge_per_volt_c
         steady = trims * (
             PWM_CURVE[0] + PWM_CURVE[1] * (pwm / 65535.0 * vbat[s]) + PWM_CURVE[2] * (pwm / 65535.0 * vbat[s]) ** 2
         )
@@ -184,13 +206,20 @@ def write_flight_log(path: str | Path, flight: dict[str, np.ndarray]) -> Path:
     return write_usd_log(path, events, records, version=2)
 
 
-def write_stand_csv(path: str | Path, seed: int = 0) -> Path:
+def write_stand_csv(path: str | Path, seed: int = 0, battery: Battery | None = None) -> Path:
     """The stand's rising and falling PWM sweep (20 rows a step) of :data:`K_STAND` and :data:`PWM_CURVE`,
-    with scale, tachometer and voltage noise, in the Bitcraze 2021 stand's columns."""
+    with scale, tachometer and voltage noise, in the Bitcraze 2021 stand's columns; with ``battery`` its voltage
+    and current (a row every :data:`STAND_ROW_S`, steady at each row's command) in ``vbat[V]`` and ``i[A]``."""
     rng = np.random.default_rng(seed)
     levels = np.arange(8000.0, 65001.0, 3000.0)
     pwm = np.concatenate([np.zeros(20), np.repeat(levels, 20), np.repeat(levels[::-1], 20), np.zeros(20)])
     vbat = 4.0 - 0.3 * pwm / 65535.0 - np.linspace(0.0, 0.2, pwm.size)
+    current = np.zeros(pwm.size)
+    if battery is not None:
+        current = battery.current_a(np.repeat(pwm[:, None] / 65535.0, 4, axis=1))
+        drawn = np.concatenate([[0.0], np.cumsum(current[:-1]) * STAND_ROW_S])
+        vbat = battery.open_circuit_v - drawn / battery.charge_per_volt_c - battery.resistance_ohm * current
+        current = current + rng.normal(0.0, 0.01, pwm.size)
     w = PWM_CURVE[0] + PWM_CURVE[1] * pwm / 65535.0 * vbat + PWM_CURVE[2] * (pwm / 65535.0 * vbat) ** 2
     w = np.where(pwm > 0, w, 0.0)[:, None] * np.array([1.01, 0.99, 1.0, 1.0]) + rng.normal(0.0, 5.0, (pwm.size, 4))
     w = np.where(pwm[:, None] > 0, w, 0.0)
@@ -199,7 +228,9 @@ def write_stand_csv(path: str | Path, seed: int = 0) -> Path:
     for row in range(pwm.size):
         rpm = w[row] * 60.0 / (2.0 * math.pi)
         lines.append(
-            f"{weight_g[row]:.5f},{pwm[row]:.0f},{vbat[row]:.3f}," + ",".join(f"{r:.0f}" for r in rpm) + ",0,0,0"
+            f"{weight_g[row]:.5f},{pwm[row]:.0f},{vbat[row]:.3f},"
+            + ",".join(f"{r:.0f}" for r in rpm)
+            + (f",0,{current[row]:.4f},0" if battery is not None else ",0,0,0")
         )
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -208,14 +239,17 @@ def write_stand_csv(path: str | Path, seed: int = 0) -> Path:
 
 
 def write_synthetic_data(
-    folder: str | Path, seconds: float = 6.0, names: tuple[str, ...] = FIT_NAMES + HELD_OUT_NAMES
+    folder: str | Path,
+    seconds: float = 6.0,
+    names: tuple[str, ...] = FIT_NAMES + HELD_OUT_NAMES,
+    battery: Battery | None = None,
 ) -> Path:
     """Write the stand CSV and one flight of ``seconds`` per name of ``names`` (each its own seed) into ``folder``,
-    laid out as the data clone; returns ``folder``."""
+    laid out as the data clone, with ``battery``'s voltage under load if given; returns ``folder``."""
     folder = Path(folder)
-    write_stand_csv(folder / STAND_CSV)
+    write_stand_csv(folder / STAND_CSV, battery=battery)
     flights = folder / FLIGHTS_DIR
     flights.mkdir(parents=True, exist_ok=True)
     for seed, name in enumerate(names):
-        write_flight_log(flights / name, simulate_flight(seconds, seed))
+        write_flight_log(flights / name, simulate_flight(seconds, seed, battery))
     return folder

@@ -8,6 +8,7 @@ The CSV header names the columns; these are read (any others are ignored):
 | ``pwm`` | counts of 65535 | ``pwm`` |
 | ``vbat[V]`` | V | ``vbat_V`` |
 | ``rpm1`` .. ``rpm4`` | rpm | ``rotor_speed_rad_s`` (n, 4) |
+| ``i[A]`` (optional) | A, the supply's current | ``current_A`` (None without the column) |
 
 The tare is the mean reading of the rows with PWM 0 (the scale reads a small offset with the motors off);
 ``thrust_total_N = (weight - tare) * 1e-3 * 9.81``.
@@ -24,6 +25,7 @@ import numpy as np
 G_M_S2 = 9.81  # standard gravity to turn the scale's grams into newtons
 RPM_TO_RAD_S = 2.0 * np.pi / 60.0
 REQUIRED = ("weight[g]", "pwm", "vbat[V]", "rpm1", "rpm2", "rpm3", "rpm4")
+CURRENT = "i[A]"  # optional: the battery model's current (quadcopter_env.real.battery)
 
 
 class ThrustStandError(ValueError):
@@ -42,6 +44,7 @@ class ThrustStand:
     | ``vbat_V`` | (n,) | V, battery voltage under load |
     | ``rotor_speed_rad_s`` | (n, 4) | rad/s, motors 1..4 |
     | ``tare_N`` | | N, the reading subtracted |
+    | ``current_A`` | (n,) or None | A, the current drawn (the optional ``i[A]`` column) |
     """
 
     path: str
@@ -50,6 +53,7 @@ class ThrustStand:
     vbat_V: np.ndarray
     rotor_speed_rad_s: np.ndarray
     tare_N: float
+    current_A: np.ndarray | None = None
 
     @property
     def thrust_per_motor_N(self) -> np.ndarray:
@@ -80,7 +84,7 @@ def read_thrust_stand(path: str | Path) -> ThrustStand:
     missing = [c for c in REQUIRED if c not in header]
     if missing:
         raise ThrustStandError(f"{path}: missing column(s) {', '.join(missing)} (header is {','.join(header)})")
-    cols = [header.index(c) for c in REQUIRED]
+    cols = [header.index(c) for c in (*REQUIRED, *([CURRENT] if CURRENT in header else []))]
     values = []
     for line_no, row in enumerate(rows[1:], start=2):
         if not row:
@@ -103,4 +107,5 @@ def read_thrust_stand(path: str | Path) -> ThrustStand:
         vbat_V=vbat_V,
         rotor_speed_rad_s=table[:, 3:7] * RPM_TO_RAD_S,
         tare_N=tare_g * 1e-3 * G_M_S2,
+        current_A=table[:, 7] if table.shape[1] > 7 else None,
     )

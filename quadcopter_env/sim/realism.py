@@ -27,8 +27,8 @@ radius_m``                    position error is within r of the target (conditio
                               (:data:`RANDOMIZE_PROFILES`)
 ``imu``                       :class:`~quadcopter_env.sim.sensors.SensorConfig` of the ``"imu"`` observation
 ``battery_voltage_v``         None, or V > 0: the constant battery voltage of ``action="pwm"`` on a model with
-                              a stand PWM curve (``cf21``); None: 3.7 V
-                              (:mod:`quadcopter_env.actuators.pwm`)
+                              a stand PWM curve (``cf21``); None: 3.7 V; ``"sag"``: the model's battery
+                              under load (:mod:`quadcopter_env.actuators.pwm`)
 ============================  ===========================================================================
 """
 
@@ -288,7 +288,7 @@ class RealismSettings:
     observation_delay_steps: int = 0
     randomize: dict[str, tuple[float, float]] | None = None
     imu: SensorConfig = DEFAULT_IMU
-    battery_voltage_v: float | None = None
+    battery_voltage_v: float | str | None = None  #: None, volts, or "sag"
 
     @classmethod
     def from_kwargs(
@@ -329,12 +329,12 @@ class RealismSettings:
             observation_delay_steps=_count(observation_delay_steps, "observation_delay_steps", "control steps"),
             randomize=_randomize(randomize),
             imu=imu,
-            battery_voltage_v=None
-            if battery_voltage_v is None
+            battery_voltage_v=battery_voltage_v
+            if battery_voltage_v is None or (isinstance(battery_voltage_v, str) and battery_voltage_v == "sag")
             else _number(
                 battery_voltage_v,
                 "battery_voltage_v",
-                f"the battery voltage, V; None: {BATTERY_NOMINAL_V:g} V",
+                f"the battery voltage, V; None: {BATTERY_NOMINAL_V:g} V; or 'sag': the model's battery under load",
                 strict=True,
             ),
         )
