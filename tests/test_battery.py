@@ -168,17 +168,28 @@ def test_single_native_vector_and_sync_vector_envs_agree_bit_for_bit_with_the_sa
     assert ends >= n  # through autoresets
 
 
-def test_the_sb3_vec_env_runs_with_the_sag():
+def test_the_sb3_vec_env_equals_dummy_vec_env_over_single_envs_with_the_sag():
     pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
     from quadcopter_env.envs.sb3 import make_sb3_vec_env
 
-    env = make_sb3_vec_env(num_envs=2, seed=0, **SAG)
-    env.reset()
-    hover = np.tile(actuator_pwm.hover_action(CF21), (2, 1))
-    for _ in range(3):
-        _, _, _, infos = env.step(hover)
-    assert all(3.0 < info["battery_voltage_v"][0] < CF21.battery.open_circuit_v for info in infos)
-    env.close()
+    kwargs = {**SAG, "episode_seconds": 0.1}
+    adapter = make_sb3_vec_env(2, seed=5, **kwargs)
+    dummy = DummyVecEnv([lambda: gym.make("Quadcopter-v0", **kwargs) for _ in range(2)])
+    dummy.seed(5)
+    np.testing.assert_array_equal(adapter.reset(), dummy.reset())
+    rng = np.random.default_rng(2)
+    hover = actuator_pwm.hover_action(CF21)
+    for _ in range(25):  # through an autoreset
+        actions = np.clip(hover + rng.uniform(-0.2, 0.2, (2, 4)), -1, 1).astype(np.float32)
+        obs, rewards, dones, _ = adapter.step(actions)
+        d_obs, d_rewards, d_dones, d_infos = dummy.step(actions)
+        np.testing.assert_array_equal(obs, d_obs)
+        np.testing.assert_array_equal(rewards, d_rewards)
+        np.testing.assert_array_equal(dones, d_dones)
+    assert all(3.0 < info["battery_voltage_v"][0] < CF21.battery.open_circuit_v for info in d_infos)
+    adapter.close()
 
 
 def test_the_default_pwm_battery_is_unchanged_by_the_sag_code():
