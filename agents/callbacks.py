@@ -10,7 +10,7 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
 
-from agents.evaluate import VALIDATION_SEED, Evaluation, TrackingEvaluation, criterion_for, evaluate_controller
+from agents.evaluate import VALIDATION_SEED, Evaluation, criterion_for, evaluate_controller
 from agents.run_folder import RunFolder, TrainingSummary
 from agents.training_setup import live_controller, stop_successes
 
@@ -129,10 +129,9 @@ class TrainingMonitor(BaseCallback):
             "crash_rate": result.crash_rate,
             "ss_error_mean_m": result.to_dict()["ss_error_mean_m"],
         }
-        # The tracking criterion judges the RMS distance to the moving reference.
-        error_key, label = (
-            ("ss_error_rms_mean_m", "track") if isinstance(result, TrackingEvaluation) else ("ss_error_mean_m", "hover")
-        )
+        # Each criterion names the figure it is decided on (the tracking criterion's: the RMS distance).
+        criterion = criterion_for(self.env_kwargs)
+        error_key, label = criterion.HEADLINE, criterion.LABEL
         entry[error_key] = result.to_dict()[error_key]
         self.summary.evaluations.append(entry)
         for key in ("successes", "crash_rate", error_key):
@@ -142,7 +141,7 @@ class TrainingMonitor(BaseCallback):
         print(
             f"{self.num_timesteps:>10,} steps {self.summary.train_seconds:7.1f} s  {label} "
             f"{result.successes:>3}/{result.episodes}  crash {result.crash_rate:4.0%}  "
-            f"ss {'rms ' if label == 'track' else ''}error {error}",
+            f"{criterion.HEADLINE_TEXT} {error}",
             flush=True,
         )
 

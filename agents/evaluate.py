@@ -17,7 +17,7 @@ seeded start distribution, the deterministic policy. An episode succeeds if it i
 its last 5 s, the distance to the target stays under 0.10 m with a mean under 0.05 m and the tilt stays under
 10 degrees. A controller passes with at least 95 successes of 100 episodes.
 
-**The tracking criterion** (:class:`TrackingCriterion`, the ``track`` suites; :mod:`quadcopter_env.tasks.track`). An
+**The tracking criterion** (``TrackingCriterion``, the ``track`` suites; :mod:`quadcopter_env.tasks.track`). An
 episode succeeds if it is not terminated and the RMS distance ``|p_N - p*|`` to the moving reference (the task
 state's ``reference_N`` after each step) over its last 5 s is under 0.1 m; 95 of 100 episodes must succeed.
 
@@ -57,9 +57,11 @@ observation mode, and of a task's observation the hover blocks: they regulate to
 velocity; ``geometric`` reads the tracking task's velocity error block). ``--suite`` takes several names (``nominal
 robust`` or ``nominal,robust``); ``all`` flies every suite, skipping with a one-line note each suite a controller
 cannot fly, and ends with a table of successes per suite. Without ``--suite`` the suites follow the first run
-folder's task (:data:`DEFAULT_SUITES`: ``nominal`` for hover, ``track`` for tracking; ``nominal`` for baselines
-alone). A run refused for its task is told which shipped training config trains the suite's task
-(``--config configs/ppo_track_cf2x.yaml``): ``--set env.task`` alone would keep the other task's reward weights.
+folder's task (its ``DEFAULT_SUITES``, :func:`task_default_suites`: ``nominal`` for hover, ``track`` for
+tracking; ``nominal`` for baselines alone). A run refused for its task is told which shipped training config
+trains the suite's task (``--config configs/ppo_track_cf2x.yaml``): ``--set env.task`` alone would keep the
+other task's reward weights. The suites and criteria are the tasks' own (:mod:`quadcopter_env.tasks.criteria`):
+a registered task's ``SUITES`` are ``--suite`` names here.
 
 **Overridden suites.** ``--set`` goes on top of every suite's keywords. A ``--set`` that changes what defines a
 suite (one of its own keywords, its task's keywords or a perturbation: :func:`suite_overrides`) makes another
@@ -86,7 +88,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -109,21 +110,17 @@ from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 from quadcopter_env.physics.dynamics import P_N, Q_NC
 from quadcopter_env.physics.params import MOTOR_ORDER
 from quadcopter_env.physics.rotations import euler_from_quat, tilt_angle
-from quadcopter_env.tasks import track
-
-#: First episode seed of the final evaluation (``seed, seed + 1, ...``); no training run uses this range.
-EVAL_SEED = 1_000_000
-#: First episode seed of the periodic evaluation during training (used to stop at the criterion).
-VALIDATION_SEED = 2_000_000
-#: First episode seeds of the ``robust`` and ``thrown`` suites: held out from every training run.
-ROBUST_SEED = 3_000_000
-THROWN_SEED = 4_000_000
-#: First episode seeds of the ``track`` and ``track_robust`` suites: held out from every training run.
-TRACK_SEED = 5_000_000
-TRACK_ROBUST_SEED = 6_000_000
-#: Episodes a suite can fly (``--episodes``, in every suite); training keeps its seeds clear of this many from
-#: each suite seed.
-MAX_SUITE_EPISODES = 1000
+from quadcopter_env.registration import DEFAULT_TASK, TASKS, registered_suites, task_criterion
+from quadcopter_env.tasks.criteria import (  # noqa: F401 (EVAL_SEED and the rest are this module's public names)
+    EVAL_SEED,
+    MAX_SUITE_EPISODES,
+    VALIDATION_SEED,
+    Criterion,
+    Evaluation,
+    Rollout,
+    Suite,
+    format_columns,
+)
 
 #: Env keywords that belong to the controller (how it observes and how often it acts): a suite takes them
 #: from the run's ``config.yaml``; a suite that fixes one of them refuses a controller that differs.
@@ -148,103 +145,33 @@ class SuiteMismatchError(ValueError):
     """A controller the suite cannot fly (its task, observation or airframe differs); ``--suite all`` skips it."""
 
 
-@dataclasses.dataclass(frozen=True)
-class Suite:
-    """A fixed set of env keywords and held-out episode seeds that a controller is judged on.
-
-    Attributes:
-        name: the ``--suite`` name.
-        seed: first episode seed (``seed, seed + 1, ...``).
-        env: the suite's env keywords; they replace the controller's own, except :data:`CONTROLLER_KEYWORDS`
-            that the suite does not fix.
-        description: one line for the table; ``{reference}`` in it stands for the flown reference path
-            (:func:`describe_suite`).
-        criterion: what an episode must do: ``"hover"`` (:class:`HoverCriterion`) or ``"tracking"``
-            (:class:`TrackingCriterion`), a key of :data:`CRITERIA`.
-    """
-
-    name: str
-    seed: int
-    env: Mapping[str, Any]
-    description: str
-    criterion: str = "hover"
-
-    @property
-    def task(self) -> str:
-        """The task the suite flies (``env["task"]``, default ``"hover"``)."""
-        return str(self.env.get("task", "hover"))
-
-    @property
-    def line(self) -> str:
-        """The suite's line as the tables print it, from its own keywords (:func:`describe_suite`)."""
-        return describe_suite(self, self.env, {})
+def all_suites() -> dict[str, Suite]:
+    """Every registered task's suites by name (:mod:`quadcopter_env.tasks.criteria`), the default task's first:
+    the names ``--suite`` takes, including a task's registered by ``--import``."""
+    by_task = registered_suites()
+    ordered = [DEFAULT_TASK, *(task for task in by_task if task != DEFAULT_TASK)]
+    return {suite.name: suite for task in ordered for suite in by_task.get(task, ())}
 
 
-#: The suites (module docstring). ``nominal`` is the controller's own env (its run's ``config.yaml``, or
-#: the default env for a baseline) without randomisation, disturbance or noise.
-SUITES: dict[str, Suite] = {
-    "nominal": Suite("nominal", EVAL_SEED, {}, "the run's own env, nominal vehicle (no randomize/disturbance/noise)"),
-    "robust": Suite(
-        "robust",
-        ROBUST_SEED,
-        {"model": "cf2x", "randomize": "cf2x", "disturbance": "l2f", "observation_noise": "l2f"},
-        "cf2x with motor lag, a randomised vehicle, a constant force and torque, and noise every episode",
-    ),
-    "thrown": Suite(
-        "thrown",
-        THROWN_SEED,
-        {
-            "model": "cf2x",
-            "observation": "rotation_matrix",
-            "max_tilt_rad": math.pi,
-            "target_N": (0.0, 0.0, 1.5),
-            "start_euler_rad": (math.pi / 2, math.pi / 2, math.pi),
-            "start_velocity_m_s": 1.0,
-            "start_body_rate_rad_s": 4.0,
-        },
-        "cf2x nominal, thrown: tilt to 90 deg, any yaw, 4 rad/s, 1 m/s; no tilt termination",
-    ),
-    "track": Suite(
-        "track",
-        TRACK_SEED,
-        {"model": "cf2x", "task": "track", "reference": "figure8"},
-        "cf2x nominal, tracking {reference}",
-        criterion="tracking",
-    ),
-    "track_robust": Suite(
-        "track_robust",
-        TRACK_ROBUST_SEED,
-        {
-            "model": "cf2x",
-            "task": "track",
-            "reference": "figure8",
-            "randomize": "cf2x",
-            "disturbance": "l2f",
-            "observation_noise": "l2f",
-        },
-        "{reference}, as the track suite, with the robust suite's vehicle, force and torque, and noise",
-        criterion="tracking",
-    ),
-}
+#: The suites of the shipped tasks at import (module docstring); :func:`all_suites` has later registrations too.
+SUITES: dict[str, Suite] = all_suites()
 SUITE_NAMES: tuple[str, ...] = tuple(SUITES)
-#: The suites a run of each task flies when ``--suite`` is not given: its task's nominal suite (another task's
-#: run, or baselines alone: ``nominal``).
-DEFAULT_SUITES: dict[str, tuple[str, ...]] = {"hover": ("nominal",), "track": ("track",)}
+
+
+def task_default_suites() -> dict[str, tuple[str, ...]]:
+    """The suites a run of each task flies when ``--suite`` is not given (its task's ``DEFAULT_SUITES``)."""
+    return {name: tuple(getattr(module, "DEFAULT_SUITES", ())) for name, module in TASKS.items()}
 
 
 def default_suites(sources: Sequence[str]) -> list[str]:
-    """The suites of a command without ``--suite``: :data:`DEFAULT_SUITES` of the first run folder's task."""
+    """The suites of a command without ``--suite``: the ``DEFAULT_SUITES`` of the first run folder's task."""
     from agents.policies import read_run_config
 
     runs = [s for s in sources if Path(s).is_dir() and (Path(s) / "config.yaml").is_file()]
     if not runs:
         return ["nominal"]
-    task = str((read_run_config(runs[0]).get("env") or {}).get("task", "hover"))
-    return list(DEFAULT_SUITES.get(task, ("nominal",)))
-
-
-#: The tracking task's references as the suite lines name them.
-REFERENCE_NAMES = {"circle": "circle", "figure8": "figure eight", "lissajous": "Lissajous curve"}
+    task = str((read_run_config(runs[0]).get("env") or {}).get("task", DEFAULT_TASK))
+    return list(task_default_suites().get(task) or ("nominal",))
 
 
 def suite_overrides(suite: Suite, overrides: Mapping[str, Any]) -> dict[str, Any]:
@@ -286,28 +213,13 @@ def _value_text(value: Any) -> str:
 
 
 def describe_suite(suite: Suite, env_kwargs: Mapping[str, Any], overrides: Mapping[str, Any]) -> str:
-    """The suite's line, from the keywords flown: the reference path the env builds from them (shape, size,
-    period and peak speed of the task's settings) and the keywords ``--set`` changed."""
-    description = suite.description
-    if "{reference}" in description:
-        from quadcopter_env.envs.env import EnvSettings
-
-        description = description.format(reference=describe_reference(EnvSettings.from_kwargs(**env_kwargs).task))
+    """The suite's line, from the keywords flown: the task's settings in words (:meth:`Suite.describe`) and the
+    keywords ``--set`` changed."""
+    description = suite.describe(env_kwargs)
     changed = suite_overrides(suite, overrides)
     if changed:
         description += f"; --set {' '.join(f'{k}={_value_text(v)}' for k, v in changed.items())}"
     return description
-
-
-def describe_reference(task: Any) -> str:
-    """The tracking task's reference in words and figures, from its settings (:class:`~quadcopter_env.tasks.
-    track.TrackTask`): ``the figure eight (1 m, 10 s period, peak 1.40 m/s)``."""
-    if task.reference == "waypoints":
-        return f"a loop of {task.num_waypoints} waypoints at {task.speed_m_s:g} m/s"
-    s_x, s_y = (float(v) for v in task.size_m)
-    size = f"{s_x:g} m" if s_x == s_y else f"{s_x:g} x {s_y:g} m"
-    name = REFERENCE_NAMES.get(task.reference, task.reference)
-    return f"the {name} ({size}, {task.period_s:g} s period, peak {task.peak_speed_m_s():.2f} m/s)"
 
 
 def suite_env_kwargs(
@@ -320,7 +232,7 @@ def suite_env_kwargs(
     controller ``adapts`` (a baseline, built for the suite's env).
     """
     own = dict(own)
-    own_task = str(own.get("task", "hover"))
+    own_task = str(own.get("task", DEFAULT_TASK))
     if not adapts and own_task != suite.task:
         raise SuiteMismatchError(_task_mismatch(who, own_task, suite, own))
     if suite.name == "nominal":
@@ -390,7 +302,7 @@ def _config_task(path: Path) -> str | None:
     from agents.common import load_config
 
     try:
-        return str(load_config(path).get("env", {}).get("task", "hover"))
+        return str(load_config(path).get("env", {}).get("task", DEFAULT_TASK))
     except (ValueError, TypeError, FileNotFoundError):
         return None
 
@@ -403,99 +315,14 @@ def _shown_path(path: Path) -> str:
         return str(path)
 
 
-@dataclasses.dataclass(frozen=True)
-class HoverCriterion:
-    """When an episode hovers, and how many must (the project's definition; see the module docstring).
-
-    Attributes:
-        name: the criterion's name in ``metrics.json``.
-        window_s: the final part of the episode that is judged (s).
-        max_error_m: the distance to the target must stay under this over the window (m).
-        mean_error_m: the mean distance over the window must stay under this (m).
-        max_tilt_deg: the tilt must stay under this over the window (degrees).
-        success_fraction: the share of episodes that must succeed (95 of 100).
-    """
-
-    name: str = "hover"
-    window_s: float = 5.0
-    max_error_m: float = 0.10
-    mean_error_m: float = 0.05
-    max_tilt_deg: float = 10.0
-    success_fraction: float = 0.95
-
-    def required_successes(self, episodes: int) -> int:
-        """Successes needed to pass with ``episodes`` episodes (95 of 100)."""
-        return math.ceil(self.success_fraction * episodes - 1e-9)
+def criterion_for(env_kwargs: Mapping[str, Any]) -> Criterion:
+    """The criterion of the task ``env_kwargs`` fly (its ``CRITERION``; the default task's if it declares none)."""
+    return task_criterion(str(env_kwargs.get("task", DEFAULT_TASK)))
 
 
-@dataclasses.dataclass(frozen=True)
-class TrackingCriterion:
-    """When an episode tracks its moving reference, and how many must: the tracking task's criterion
-    (:mod:`quadcopter_env.tasks.track`: :data:`~quadcopter_env.tasks.track.CRITERION_RMS_M`,
-    :data:`~quadcopter_env.tasks.track.CRITERION_WINDOW_S`, :func:`~quadcopter_env.tasks.track.tracking_rms_m`).
-
-    ================  =======================================================================  =====  ========
-    attribute         meaning                                                                  unit   default
-    ================  =======================================================================  =====  ========
-    name              the criterion's name in ``metrics.json``                                 -      tracking
-    window_s          the final part of the episode that is judged                             s      5.0
-    rms_m             the RMS of the distance ``|p_N - p*|`` to the reference over the window  m      0.1
-                      must stay under this (and the episode must not be terminated)
-    success_fraction  the share of episodes that must succeed (95 of 100)                      -      0.95
-    ================  =======================================================================  =====  ========
-    """
-
-    name: str = "tracking"
-    window_s: float = track.CRITERION_WINDOW_S
-    rms_m: float = track.CRITERION_RMS_M
-    success_fraction: float = 0.95
-
-    def required_successes(self, episodes: int) -> int:
-        """Successes needed to pass with ``episodes`` episodes (95 of 100)."""
-        return math.ceil(self.success_fraction * episodes - 1e-9)
-
-
-#: The criteria a :class:`Suite` names.
-CRITERIA: dict[str, HoverCriterion | TrackingCriterion] = {"hover": HoverCriterion(), "tracking": TrackingCriterion()}
-
-
-def criterion_for(env_kwargs: Mapping[str, Any]) -> HoverCriterion | TrackingCriterion:
-    """The criterion of the task ``env_kwargs`` fly: tracking for ``task="track"``, else hover."""
-    return CRITERIA["tracking" if env_kwargs.get("task", "hover") == track.NAME else "hover"]
-
-
-@dataclasses.dataclass(frozen=True)
-class Rollout:
-    """What ``n`` lockstep episodes of ``T`` control steps recorded (time-major arrays, SI units).
-
-    ``error_m`` is the distance to the reference position (the task state's ``reference_N`` after each step:
-    the moving reference of the tracking task, the target of hover), ``tilt_rad`` the angle of c_z from n_z,
-    ``euler_rad`` the paper's roll, pitch, yaw of the true state (in every observation mode), ``omega_rad_s``
-    the applied motor speeds, ``reward`` the per-step reward. Rows after an episode's end (``steps_flown``)
-    belong to no episode and are zero. ``layout`` is the airframe's (:data:`~quadcopter_env.physics.params.MOTOR_ORDER`
-    names the motors of ``omega_rad_s``).
-    """
-
-    dt: float
-    omega_hover: float
-    error_m: np.ndarray  #: (T, n)
-    tilt_rad: np.ndarray  #: (T, n)
-    euler_rad: np.ndarray  #: (T, n, 3)
-    omega_rad_s: np.ndarray  #: (T, n, 4)
-    reward: np.ndarray  #: (T, n)
-    steps_flown: np.ndarray  #: (n,) int, the episode's length in control steps
-    terminated: np.ndarray  #: (n,) bool
-    termination: np.ndarray  #: (n,) str, the reason ("" when not terminated)
-    layout: str = "plus"
-
-    @property
-    def num_steps(self) -> int:
-        return self.error_m.shape[0]
-
-    @property
-    def time_s(self) -> np.ndarray:
-        """Time (s) at the end of each control step."""
-        return self.dt * np.arange(1, self.num_steps + 1)
+def criteria() -> dict[str, Criterion]:
+    """The registered tasks' criteria by name (a :class:`Suite`'s ``criterion``)."""
+    return {c.name: c for c in (task_criterion(task) for task in TASKS)}
 
 
 def rollout(
@@ -546,129 +373,9 @@ def rollout(
     )
 
 
-@dataclasses.dataclass(frozen=True)
-class Evaluation:
-    """The hover criterion applied to a :class:`Rollout`, per episode and in summary.
-
-    Steady-state figures are over the criterion's final window of the episodes that were not terminated
-    (NaN if none was). Motor effort is the mean over the steps flown, motors and episodes of
-    ``|omega - omega_hover| / omega_hover``: 0 for a vehicle that holds the hover speed.
-    """
-
-    name: str
-    episodes: int
-    seed: int
-    successes: int
-    required: int
-    passed: bool
-    crash_rate: float
-    ss_error_mean_m: float  #: mean over surviving episodes of their mean distance in the window
-    ss_error_max_m: float  #: largest distance in the window over surviving episodes
-    ss_tilt_max_deg: float  #: largest tilt in the window over surviving episodes
-    motor_effort: float
-    mean_return: float
-    terminations: dict[str, int]
-    success: np.ndarray = dataclasses.field(repr=False)  #: (n,) bool, per episode
-    episode_error_mean_m: np.ndarray = dataclasses.field(repr=False)  #: (n,) mean distance in the window
-
-    def to_dict(self) -> dict[str, Any]:
-        """The summary as plain JSON-ready values (per-episode arrays left out)."""
-        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.repr}
-        return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in out.items()}
-
-
-@dataclasses.dataclass(frozen=True)
-class TrackingEvaluation(Evaluation):
-    """The tracking criterion applied to a :class:`Rollout`: the hover evaluation's figures (distances to the
-    moving reference) and the RMS distance over the window that decides each episode."""
-
-    ss_error_rms_mean_m: float = math.nan  #: mean over surviving episodes of their RMS distance in the window
-    ss_error_rms_max_m: float = math.nan  #: largest RMS distance in the window over surviving episodes
-    #: (n,) RMS distance in the window (NaN: terminated)
-    episode_error_rms_m: np.ndarray = dataclasses.field(default=None, repr=False)  # type: ignore[assignment]
-
-
-def judge(
-    run: Rollout,
-    name: str = "",
-    seed: int = EVAL_SEED,
-    criterion: HoverCriterion | TrackingCriterion | None = None,
-) -> Evaluation:
-    """Apply the hover criterion (default) or the tracking criterion (a :class:`TrackingEvaluation`) to every
-    episode of ``run``."""
-    if isinstance(criterion, TrackingCriterion):
-        return _judge_tracking(run, name, seed, criterion)
-    criterion = criterion or HoverCriterion()
-    window = round(criterion.window_s / run.dt)
-    if window < 1 or window > run.num_steps:
-        raise ValueError(
-            f"the criterion judges the last {criterion.window_s} s, but the episodes last "
-            f"{run.num_steps * run.dt:g} s: set episode_seconds to at least {criterion.window_s}"
-        )
-    last = slice(run.num_steps - window, run.num_steps)
-    survived = ~run.terminated
-    err_max = run.error_m[last].max(axis=0)
-    err_mean = run.error_m[last].mean(axis=0)
-    tilt_max_deg = np.degrees(run.tilt_rad[last].max(axis=0))
-    success = (
-        survived
-        & (err_max < criterion.max_error_m)
-        & (err_mean < criterion.mean_error_m)
-        & (tilt_max_deg < criterion.max_tilt_deg)
-    )
-    episodes = run.error_m.shape[1]
-    flown = np.arange(run.num_steps)[:, None] < run.steps_flown[None, :]
-    deviation = np.abs(run.omega_rad_s / run.omega_hover - 1.0).mean(axis=2)
-    effort = float(deviation[flown].mean())
-    reasons, counts = np.unique(run.termination[run.terminated], return_counts=True)
-    required = criterion.required_successes(episodes)
-
-    def over_survivors(values: np.ndarray, reduce: Any) -> float:
-        return float(reduce(values[survived])) if survived.any() else math.nan
-
-    return Evaluation(
-        name=name,
-        episodes=episodes,
-        seed=seed,
-        successes=int(success.sum()),
-        required=required,
-        passed=bool(success.sum() >= required),
-        crash_rate=float(run.terminated.mean()),
-        ss_error_mean_m=over_survivors(err_mean, np.mean),
-        ss_error_max_m=over_survivors(err_max, np.max),
-        ss_tilt_max_deg=over_survivors(tilt_max_deg, np.max),
-        motor_effort=effort,
-        mean_return=float(run.reward.sum(axis=0).mean()),
-        terminations={str(r): int(c) for r, c in zip(reasons, counts, strict=True)},
-        success=success,
-        episode_error_mean_m=np.where(survived, err_mean, np.nan),
-    )
-
-
-def _judge_tracking(run: Rollout, name: str, seed: int, criterion: TrackingCriterion) -> TrackingEvaluation:
-    """The tracking criterion on every episode of ``run``: not terminated, and the RMS distance to the
-    reference over the last ``window_s`` (:func:`quadcopter_env.tasks.track.tracking_rms_m`) under ``rms_m``."""
-    hover = judge(run, name, seed, HoverCriterion(window_s=criterion.window_s))  # the window's figures
-    survived = ~run.terminated
-    control_hz = 1.0 / run.dt
-    rms = np.array(
-        [
-            track.tracking_rms_m(run.error_m[: run.steps_flown[i], i], control_hz, criterion.window_s)
-            for i in range(run.error_m.shape[1])
-        ]
-    )
-    success = survived & (rms < criterion.rms_m)
-    required = criterion.required_successes(success.size)
-    fields = {f.name: getattr(hover, f.name) for f in dataclasses.fields(Evaluation)}
-    fields.update(
-        successes=int(success.sum()), required=required, passed=bool(success.sum() >= required), success=success
-    )
-    return TrackingEvaluation(
-        **fields,
-        ss_error_rms_mean_m=float(rms[survived].mean()) if survived.any() else math.nan,
-        ss_error_rms_max_m=float(rms[survived].max()) if survived.any() else math.nan,
-        episode_error_rms_m=np.where(survived, rms, np.nan),
-    )
+def judge(run: Rollout, name: str = "", seed: int = EVAL_SEED, criterion: Criterion | None = None) -> Evaluation:
+    """Apply ``criterion`` (default: the default task's) to every episode of ``run``."""
+    return (criterion or task_criterion(DEFAULT_TASK)).judge(run, name, seed)
 
 
 def evaluate_controller(
@@ -678,9 +385,10 @@ def evaluate_controller(
     name: str = "",
     episodes: int = 100,
     seed: int = EVAL_SEED,
-    criterion: HoverCriterion | TrackingCriterion | None = None,
+    criterion: Criterion | None = None,
 ) -> Evaluation:
-    """Roll out ``episodes`` episodes under ``controller`` and judge them on ``criterion`` (default hover)."""
+    """Roll out ``episodes`` episodes under ``controller`` and judge them on ``criterion`` (default: the default
+    task's)."""
     return judge(rollout(controller, env_kwargs, episodes, seed), name=name, seed=seed, criterion=criterion)
 
 
@@ -688,114 +396,31 @@ def evaluate_controller(
 # Reporting
 
 
-def format_columns(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
-    """Lines of a plain-text table: the header, a rule under each column, the rows; two spaces between columns.
-
-    The first column is aligned left (names), the others right (figures).
-    """
-    widths = [max(len(h), *(len(row[k]) for row in rows)) for k, h in enumerate(headers)]
-
-    def line(cells: Sequence[str]) -> str:
-        first, *rest = cells
-        return "  ".join([f"{first:<{widths[0]}}", *(f"{c:>{w}}" for c, w in zip(rest, widths[1:], strict=True))])
-
-    return [line(headers), "  ".join("-" * w for w in widths), *(line(row) for row in rows)]
+def format_table(results: Sequence[Evaluation], criterion: Criterion | None = None) -> str:
+    """A plain-text table of evaluations on one criterion, one row each, and what its columns mean: the table of
+    ``criterion``, by default of the registered criterion whose ``EVALUATION_TYPE`` the results are."""
+    return (criterion or _criterion_of(results)).format_table(results)
 
 
-#: Columns of :func:`format_table`, units in brackets.
-TABLE_HEADERS: tuple[str, ...] = (
-    "controller",
-    "hover",
-    "pass",
-    "crash",
-    "ss error mean (m)",
-    "ss error max (m)",
-    "ss tilt max (deg)",
-    "motor effort",
-)
-
-
-#: Columns of :func:`format_table` for evaluations on the tracking criterion.
-TRACKING_TABLE_HEADERS: tuple[str, ...] = (
-    "controller",
-    "track",
-    "pass",
-    "crash",
-    "ss rms mean (m)",
-    "ss rms max (m)",
-    "ss error max (m)",
-    "motor effort",
-)
-
-
-def _figure(v: float) -> str:
-    return "-" if math.isnan(v) else f"{v:.3g}"
-
-
-def format_table(results: Sequence[Evaluation]) -> str:
-    """A plain-text table of evaluations, one row each (:data:`TABLE_HEADERS`, or :data:`TRACKING_TABLE_HEADERS`
-    for evaluations on the tracking criterion), and what its columns mean."""
-    if results and all(isinstance(r, TrackingEvaluation) for r in results):
-        return _format_tracking_table(results)  # type: ignore[arg-type]
-    figure = _figure
-
-    rows = [
-        (
-            r.name,
-            f"{r.successes}/{r.episodes}",
-            "yes" if r.passed else "no",
-            f"{r.crash_rate:.0%}",
-            figure(r.ss_error_mean_m),
-            figure(r.ss_error_max_m),
-            figure(r.ss_tilt_max_deg),
-            f"{r.motor_effort:.3g}",
-        )
-        for r in results
-    ]
-    criterion = HoverCriterion()
-    legend = (
-        f"hover: not terminated, and over the last {criterion.window_s:g} s within {criterion.max_error_m} m of "
-        f"the target (mean {criterion.mean_error_m} m) and {criterion.max_tilt_deg:g} deg of level; pass: "
-        f"{criterion.success_fraction:.0%} of episodes. ss: over that window, episodes not terminated. "
-        "motor effort: mean |omega - omega_hover| / omega_hover."
+def _criterion_of(results: Sequence[Evaluation]) -> Criterion:
+    """The registered criterion whose ``judge`` gives the type of every one of ``results`` (else the default
+    task's)."""
+    kinds = {type(r) for r in results}
+    return next(
+        (c for c in criteria().values() if kinds == {c.EVALUATION_TYPE}),
+        task_criterion(DEFAULT_TASK),
     )
-    return "\n".join([*format_columns(TABLE_HEADERS, rows), legend])
-
-
-def _format_tracking_table(results: Sequence[TrackingEvaluation]) -> str:
-    """:func:`format_table` for evaluations on the tracking criterion."""
-    rows = [
-        (
-            r.name,
-            f"{r.successes}/{r.episodes}",
-            "yes" if r.passed else "no",
-            f"{r.crash_rate:.0%}",
-            _figure(r.ss_error_rms_mean_m),
-            _figure(r.ss_error_rms_max_m),
-            _figure(r.ss_error_max_m),
-            f"{r.motor_effort:.3g}",
-        )
-        for r in results
-    ]
-    criterion = TrackingCriterion()
-    legend = (
-        f"track (the tracking criterion): not terminated, and over the last {criterion.window_s:g} s the RMS "
-        f"distance to the moving reference under {criterion.rms_m} m; pass: {criterion.success_fraction:.0%} of "
-        "episodes. ss: over that window, episodes not terminated. motor effort: mean |omega - omega_hover| / "
-        "omega_hover."
-    )
-    return "\n".join([*format_columns(TRACKING_TABLE_HEADERS, rows), legend])
 
 
 def metrics_document(
     results: Sequence[Evaluation],
     env_kwargs: Mapping[str, Any],
-    criterion: HoverCriterion | TrackingCriterion | None = None,
+    criterion: Criterion | None = None,
 ) -> dict[str, Any]:
-    """The ``evaluation`` section of ``metrics.json``: criterion (default hover; the tracking criterion names
+    """The ``evaluation`` section of ``metrics.json``: criterion (default: the default task's; each names
     itself), env keywords, seeds, one entry per controller."""
     return {
-        "criterion": dataclasses.asdict(criterion or HoverCriterion()),
+        "criterion": dataclasses.asdict(criterion or task_criterion(DEFAULT_TASK)),
         "env": dict(env_kwargs),
         "results": {r.name: r.to_dict() for r in results},
     }
@@ -850,7 +475,7 @@ def plot_rollouts(rollouts: Mapping[str, Rollout], path: str | Path, episodes: i
             for j, style in enumerate(("-", "--", ":", "-.")):
                 axes[2, col].plot(t[flown], run.omega_rad_s[flown, i, j], style, color=color, lw=0.8)
         axes[0, col].set_title(name)
-        axes[0, col].axhline(HoverCriterion().max_error_m, color="k", lw=0.6, ls="--")
+        axes[0, col].axhline(task_criterion(DEFAULT_TASK).max_error_m, color="k", lw=0.6, ls="--")
         axes[2, col].axhline(run.omega_hover, color="k", lw=0.6, ls="--")
         axes[2, col].set_xlabel("time (s)")
     axes[0, 0].set_ylabel("distance to target (m)")
@@ -885,7 +510,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
         metavar="SUITE",
         help=f"one or more of {', '.join(SUITE_NAMES)} (space- or comma-separated), or all: every suite, each "
         "controller skipped with a note where it cannot fly (default: the first run folder's task's, "
-        + ", ".join(f"{task}: {' '.join(names)}" for task, names in DEFAULT_SUITES.items())
+        + ", ".join(f"{task}: {' '.join(names)}" for task, names in task_default_suites().items() if names)
         + "; nominal without a run folder)",
     )
     parser.add_argument(
@@ -931,12 +556,13 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
         print(f"skipped {name} in suite {suite_name}: {reason}")
 
     labels = {suite.name: suite_label(suite, overrides) for suite in suites}
+    judges = criteria()
     results: dict[str, list[Evaluation]] = {}
     rollouts, env_used = {}, {}
     for suite, name, controller, env_kwargs in plan:
         seed = suite.seed if args.seed is None else args.seed
         run = rollout(controller, env_kwargs, args.episodes, seed)
-        results.setdefault(suite.name, []).append(judge(run, name=name, seed=seed, criterion=CRITERIA[suite.criterion]))
+        results.setdefault(suite.name, []).append(judge(run, name=name, seed=seed, criterion=judges[suite.criterion]))
         rollouts[name if len(suites) == 1 else f"{labels[suite.name]}/{name}"] = run
         env_used.setdefault(suite.name, env_kwargs)
     flown = [suite for suite in suites if suite.name in results]
@@ -951,7 +577,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     if output is not None:
         documents = {}
         for suite in flown:
-            criterion = CRITERIA[suite.criterion]
+            criterion = judges[suite.criterion]
             label = labels[suite.name]
             documents[label] = metrics_document(results[suite.name], env_used[suite.name], criterion)
             documents[label]["skipped"] = {n: why for (s, n), why in skipped.items() if s == suite.name}
@@ -983,20 +609,21 @@ def parse_suites(items: Sequence[str]) -> tuple[list[Suite], set[str]]:
 
     A suite named explicitly refuses a controller that cannot fly it; one that only ``all`` brings in skips it.
     """
+    known = all_suites()
     names = [name.strip() for item in items for name in item.split(",") if name.strip()]
     for name in names:
-        if name != "all" and name not in SUITES:
+        if name != "all" and name not in known:
             try:
                 check_source(name)
                 hint = ": give the run folders and baselines before --suite"
             except (ValueError, FileNotFoundError):
                 hint = ""
-            raise ValueError(f"--suite must be one of {', '.join(SUITE_NAMES)} or all, got {name!r}{hint}")
+            raise ValueError(f"--suite must be one of {', '.join(known)} or all, got {name!r}{hint}")
     if not names:
-        raise ValueError(f"--suite needs a name: {', '.join(SUITE_NAMES)} or all")
+        raise ValueError(f"--suite needs a name: {', '.join(known)} or all")
     strict = {name for name in names if name != "all"}
-    chosen = set(SUITE_NAMES) if "all" in names else strict
-    return [SUITES[name] for name in SUITE_NAMES if name in chosen], strict
+    chosen = set(known) if "all" in names else strict
+    return [suite for name, suite in known.items() if name in chosen], strict
 
 
 def check_episodes(episodes: int) -> None:
@@ -1098,6 +725,22 @@ def _check_outputs(args: argparse.Namespace) -> Path | None:
     if output is not None:
         read_json_document(output)  # a damaged metrics file is reported now, not after the episodes
     return output
+
+
+#: Names that lived in this module before the tasks owned their criteria and suites (each task module's now).
+_TASK_NAMES = frozenset(
+    {"HoverCriterion", "TrackingCriterion", "TrackingEvaluation", "ROBUST_SEED", "THROWN_SEED", "TRACK_SEED"}
+    | {"TRACK_ROBUST_SEED", "REFERENCE_NAMES"}
+)
+
+
+def __getattr__(name: str) -> Any:
+    """The criteria, evaluations and seeds a task module defines, found by name among the registered tasks."""
+    if name in _TASK_NAMES:
+        for module in TASKS.values():
+            if hasattr(module, name):
+                return getattr(module, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ import numpy as np
 import yaml
 
 from agents.common import atomic_write_text, load_config, read_json_document
-from agents.evaluate import HoverCriterion
+from agents.evaluate import criterion_for
 from agents.sweep_plan import Plan, trial_seeds
 from agents.sweep_trial import UNMET_S, objective_note
 
@@ -116,7 +116,7 @@ def distribution(values: Sequence[float | None]) -> dict[str, Any]:
 
 
 def study_summary(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    required = HoverCriterion().required_successes(100)
+    required = criterion_for({}).required_successes(100)
     return {
         "seeds": len(rows),
         "criterion_met": sum(r["criterion_seconds"] is not None for r in rows),

@@ -116,7 +116,6 @@ __all__ = [
     "BASELINES",
     "DEFAULT_EVAL_FREQ",
     "PPO_KEYS",
-    "TASK_BASELINES",
     "EvaluationCallback",
     "RolloutProgressBar",
     "RunFolder",
@@ -141,9 +140,8 @@ __all__ = [
     "train",
 ]
 
-#: Baselines flown beside the trained policy in the final table, by task (another task's: hover's).
+#: Baselines flown beside the trained policy in the final table for a task that names none (its ``BASELINES``).
 BASELINES = ("lqr", "balanced")
-TASK_BASELINES = {"hover": BASELINES, "track": ("geometric",)}
 
 
 def check_options(*, tensorboard: bool = False, replay: bool = False) -> None:
@@ -297,8 +295,10 @@ def _load_for_resume(run: RunFolder, config: Mapping[str, Any], env_seed: int) -
 
 
 def final_baselines(env_kwargs: Mapping[str, Any]) -> tuple[str, ...]:
-    """The baselines of the final table for the run's task (:data:`TASK_BASELINES`)."""
-    return TASK_BASELINES.get(str(env_kwargs.get("task", "hover")), BASELINES)
+    """The baselines of the final table for the run's task (its ``BASELINES``; :data:`BASELINES` without)."""
+    from quadcopter_env.registration import DEFAULT_TASK, TASKS
+
+    return tuple(getattr(TASKS.get(str(env_kwargs.get("task", DEFAULT_TASK))), "BASELINES", BASELINES))
 
 
 def final_evaluation(run_dir: Path, env_kwargs: Mapping[str, Any], seed: int = EVAL_SEED) -> list[Evaluation]:

@@ -12,16 +12,7 @@ from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from agents.cli import import_task_modules, unknown_task_hint
 from agents.common import LearningRateSchedule, policy_arguments
-from agents.evaluate import (
-    EVAL_SEED,
-    MAX_SUITE_EPISODES,
-    ROBUST_SEED,
-    THROWN_SEED,
-    TRACK_ROBUST_SEED,
-    TRACK_SEED,
-    VALIDATION_SEED,
-    HoverCriterion,
-)
+from agents.evaluate import EVAL_SEED, MAX_SUITE_EPISODES, VALIDATION_SEED, all_suites, criterion_for
 from agents.mixed_starts import check_mixed_starts, make_training_vec_env, part_env_kwargs
 from agents.policies import Controller
 from quadcopter_env.envs.env import EnvSettings
@@ -32,14 +23,12 @@ PPO_KEYS = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_ra
 
 
 def check_seed(seed: int, n_envs: int, eval_episodes: int) -> None:
-    """Training envs are seeded ``seed .. seed + n_envs - 1``: keep them clear of the evaluation seeds."""
+    """Training envs are seeded ``seed .. seed + n_envs - 1``: keep them clear of the evaluation seeds (the
+    periodic evaluation's and every registered suite's)."""
     ranges = {
         "EVAL_SEED": (EVAL_SEED, EVAL_SEED + MAX_SUITE_EPISODES),
         "VALIDATION_SEED": (VALIDATION_SEED, VALIDATION_SEED + max(100, eval_episodes)),
-        "ROBUST_SEED": (ROBUST_SEED, ROBUST_SEED + MAX_SUITE_EPISODES),
-        "THROWN_SEED": (THROWN_SEED, THROWN_SEED + MAX_SUITE_EPISODES),
-        "TRACK_SEED": (TRACK_SEED, TRACK_SEED + MAX_SUITE_EPISODES),
-        "TRACK_ROBUST_SEED": (TRACK_ROBUST_SEED, TRACK_ROBUST_SEED + MAX_SUITE_EPISODES),
+        **{f"{name} suite": (s.seed, s.seed + MAX_SUITE_EPISODES) for name, s in all_suites().items()},
     }
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
@@ -86,7 +75,7 @@ def stop_successes(config: Mapping[str, Any]) -> int:
     was partly lucky in its 100 start states, and the stopped policy must hover on fresh ones too.
     """
     episodes = int(config.get("eval_episodes", 100))
-    required = HoverCriterion().required_successes(episodes)
+    required = criterion_for(config.get("env", {})).required_successes(episodes)
     value = int(config.get("stop_successes", required))
     if not required <= value <= episodes:
         raise ValueError(

@@ -4,10 +4,13 @@ tasks the ``task`` keyword names and the actuators the ``action`` keyword names.
 from __future__ import annotations
 
 import types
+from typing import Any
 
 import gymnasium as gym
 
 ENV_IDS: tuple[str, ...] = ("Quadcopter-v0",)
+#: The task an env flies without ``task=`` (and whose criterion judges a task that declares none).
+DEFAULT_TASK = "hover"
 
 #: The tasks by the name the env's ``task`` keyword takes: modules with the compiled task interface
 #: (:mod:`quadcopter_env.tasks.hover`; docs/extending.md).
@@ -37,8 +40,53 @@ def register_task(name: str, module: types.ModuleType) -> None:
         raise ValueError(
             f"task module {module.__name__}: {', '.join(not_callable)} must be a function (docs/extending.md)"
         )
+    _check_evaluation(name, module)
     TASKS[name] = module
     TASK_OF_SETTINGS[settings] = module
+
+
+def _check_evaluation(name: str, module: types.ModuleType) -> None:
+    """Refuse in one line a task's evaluation hooks (:mod:`quadcopter_env.tasks.criteria`) of the wrong kind, a
+    suite named as another task's, or one whose seed range overlaps another suite's."""
+    from quadcopter_env.tasks.criteria import MAX_SUITE_EPISODES, Criterion, Suite
+
+    where = f"task module {module.__name__}"
+    criterion = getattr(module, "CRITERION", None)
+    if criterion is not None and not isinstance(criterion, Criterion):
+        raise ValueError(f"{where}: CRITERION must be a quadcopter_env.tasks.criteria.Criterion (docs/extending.md)")
+    own = tuple(getattr(module, "SUITES", ()))
+    if not all(isinstance(suite, Suite) for suite in own):
+        raise ValueError(f"{where}: SUITES must be a tuple of quadcopter_env.tasks.criteria.Suite")
+    for suite in own:
+        if suite.task != name:
+            raise ValueError(f"{where}: suite {suite.name!r} flies task={suite.task!r}; give it task={name!r}")
+        for other_task, other in registered_suites().items():
+            if other_task == name:
+                continue
+            for taken in other:
+                if taken.name == suite.name:
+                    raise ValueError(f"{where}: suite name {suite.name!r} is task {other_task!r}'s; rename it")
+                if abs(taken.seed - suite.seed) < MAX_SUITE_EPISODES:
+                    raise ValueError(
+                        f"{where}: suite {suite.name!r} seeds from {suite.seed}, within {MAX_SUITE_EPISODES} of "
+                        f"{other_task!r}'s suite {taken.name!r} ({taken.seed}): give it a seed range of its own"
+                    )
+    names = {suite.name for suite in own}
+    unknown = [s for s in getattr(module, "DEFAULT_SUITES", ()) if s not in names]
+    if unknown:
+        raise ValueError(f"{where}: DEFAULT_SUITES names {', '.join(unknown)}, not among its SUITES")
+
+
+def registered_suites() -> dict[str, tuple]:
+    """Every registered task's ``SUITES``, by task name (:mod:`quadcopter_env.tasks.criteria`)."""
+    return {name: tuple(getattr(module, "SUITES", ())) for name, module in TASKS.items()}
+
+
+def task_criterion(task: str) -> Any:
+    """The criterion of the registered task ``task`` (the default task's for a task that declares none)."""
+    module = TASKS.get(task)
+    criterion = getattr(module, "CRITERION", None) if module is not None else None
+    return criterion if criterion is not None else TASKS[DEFAULT_TASK].CRITERION
 
 
 def task_component(task_settings: object) -> types.ModuleType:
@@ -60,8 +108,10 @@ _TASK_INTERFACE = (
 
 #: The optional hooks of a task: ``reference_path(settings, task_state, times_s) -> (T, 3)``, the reference
 #: position (m, frame N) at episode times ``times_s`` from the task state at the reset, for a task whose reference
-#: moves with episode time (the replay draws it; :func:`quadcopter_env.viz.trajectory.has_moving_reference`).
-_TASK_OPTIONAL = ("reference_path",)
+#: moves with episode time (the replay draws it; :func:`quadcopter_env.viz.trajectory.has_moving_reference`);
+#: ``describe(settings) -> str``, the settings in words for a suite's line. The evaluation's names (``CRITERION``,
+#: ``SUITES``, ``DEFAULT_SUITES``, ``BASELINES``) are checked by :func:`_check_evaluation`.
+_TASK_OPTIONAL = ("reference_path", "describe")
 
 
 #: The actuators by the name the env's ``action`` keyword takes (``EnvSettings.actuator``): modules with the

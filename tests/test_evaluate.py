@@ -205,11 +205,13 @@ def test_the_table_separates_its_columns_and_names_their_units():
     survivors = judge(synthetic(error), name="a_long_controller_name")
     crashed = judge(synthetic(error, terminated=np.ones(3, dtype=bool)), name="x")
     header, rule, *rows, legend = ev.format_table([survivors, crashed]).splitlines()
-    assert re.split(r" {2,}", header) == list(ev.TABLE_HEADERS)
+    assert re.split(r" {2,}", header) == list(ev.HoverCriterion.TABLE_HEADERS)
     assert "ss error mean (m)" in header and "ss tilt max (deg)" in header
     # Each column has its own rule, two spaces apart, and every cell lies within its column's rule.
     spans = [m.span() for m in re.finditer(r"-+", rule)]
-    assert len(spans) == len(ev.TABLE_HEADERS) and all(b[0] - a[1] == 2 for a, b in itertools.pairwise(spans))
+    assert len(spans) == len(ev.HoverCriterion.TABLE_HEADERS) and all(
+        b[0] - a[1] == 2 for a, b in itertools.pairwise(spans)
+    )
     for line in (header, *rows):
         assert all(line[a[1] : b[0]] == "  " for a, b in itertools.pairwise(spans)), line
         assert len(line) == spans[-1][1]

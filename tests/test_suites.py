@@ -29,7 +29,7 @@ def test_suite_seeds_are_disjoint_and_training_refuses_them():
     assert all(b - a >= ev.MAX_SUITE_EPISODES for a, b in itertools.pairwise(firsts))
     for seed in (ev.ROBUST_SEED - 10, ev.ROBUST_SEED + 999, ev.THROWN_SEED + 500, ev.EVAL_SEED + 900,
                  ev.TRACK_SEED + 1, ev.TRACK_ROBUST_SEED + 999):  # fmt: skip
-        with pytest.raises(ValueError, match=r"overlaps the .*_SEED episodes"):
+        with pytest.raises(ValueError, match=r"overlaps the (EVAL_SEED|\w+ suite) episodes"):
             check_seed(seed, 128, 100)
     check_seed(0, 128, 100)
 

@@ -170,7 +170,7 @@ def test_geometric_passes_track_robust_where_lqr_lag_trails():
     for name in ("geometric", "lqr_lag"):
         controller, kwargs = load_controller(name, suite_env_kwargs(suite, {}, adapts=True))
         results[name] = ev.evaluate_controller(
-            controller, kwargs, name=name, seed=suite.seed, criterion=ev.CRITERIA[suite.criterion]
+            controller, kwargs, name=name, seed=suite.seed, criterion=ev.criteria()[suite.criterion]
         )
     assert results["geometric"].successes >= 97 and results["geometric"].ss_error_rms_mean_m < 0.06, results
     assert results["lqr_lag"].successes == 0 and results["lqr_lag"].ss_error_rms_mean_m > 0.3, results

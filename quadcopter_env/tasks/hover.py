@@ -33,7 +33,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -55,6 +55,7 @@ from quadcopter_env.physics.rotations import (
 )
 from quadcopter_env.registration import register_task
 from quadcopter_env.sim.draws import next_double_s
+from quadcopter_env.tasks import criteria
 
 OBS_SIZE = EULER_SIZE
 #: Observation layout (index -> name, unit, frame): :data:`quadcopter_env.layout.MEASUREMENTS` ``["euler"]``.
@@ -452,6 +453,124 @@ def reward_terms_s(
 ) -> float:
     """:func:`reward_s` against the reference, with the row's weights."""
     return reward_s(x, action, action_hover, state, terminated, row[_WEIGHTS : _WEIGHTS + NUM_TERMS], terms, yaw, tilt)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Evaluation: the hover criterion and the suites that fly it (quadcopter_env.tasks.criteria).
+
+#: First episode seeds of the ``robust`` and ``thrown`` suites: held out from every training run.
+ROBUST_SEED = 3_000_000
+THROWN_SEED = 4_000_000
+
+
+@dataclasses.dataclass(frozen=True)
+class HoverCriterion(criteria.Criterion):
+    """When an episode hovers, and how many must (the project's definition).
+
+    ====================  ==================================================================  =======  =======
+    attribute             meaning                                                             unit     default
+    ====================  ==================================================================  =======  =======
+    ``name``              the criterion's name in ``metrics.json``                            -        hover
+    ``window_s``          the final part of the episode that is judged                        s        5.0
+    ``max_error_m``       the distance to the target must stay under this over the window     m        0.10
+    ``mean_error_m``      the mean distance over the window must stay under this              m        0.05
+    ``max_tilt_deg``      the tilt must stay under this over the window                       degrees  10.0
+    ``success_fraction``  the share of episodes that must succeed                             -        0.95
+    ====================  ==================================================================  =======  =======
+    """
+
+    name: str = "hover"
+    window_s: float = 5.0
+    max_error_m: float = 0.10
+    mean_error_m: float = 0.05
+    max_tilt_deg: float = 10.0
+    success_fraction: float = 0.95
+
+    #: Columns of :meth:`format_table`, units in brackets.
+    TABLE_HEADERS: ClassVar[tuple[str, ...]] = (
+        "controller",
+        criteria.Criterion.LABEL,
+        "pass",
+        "crash",
+        "ss error mean (m)",
+        "ss error max (m)",
+        "ss tilt max (deg)",
+        "motor effort",
+    )
+
+    def judge(self, run: criteria.Rollout, name: str = "", seed: int = criteria.EVAL_SEED) -> criteria.Evaluation:
+        """Not terminated, and over the last ``window_s`` within ``max_error_m`` of the target (mean under
+        ``mean_error_m``) and ``max_tilt_deg`` of level, for every episode of ``run``."""
+        window = criteria.window_figures(run, self.window_s)
+        success = (
+            ~run.terminated
+            & (window["error_max_m"] < self.max_error_m)
+            & (window["error_mean_m"] < self.mean_error_m)
+            & (window["tilt_max_deg"] < self.max_tilt_deg)
+        )
+        return criteria.evaluation(run, name, seed, success, self.required_successes(success.size), window)
+
+    def format_table(self, results: Sequence[criteria.Evaluation]) -> str:
+        """A plain-text table of evaluations, one row each (:data:`TABLE_HEADERS`), and what its columns mean."""
+        rows = [
+            (
+                r.name,
+                *criteria.outcome_cells(r),
+                criteria.figure(r.ss_error_mean_m),
+                criteria.figure(r.ss_error_max_m),
+                criteria.figure(r.ss_tilt_max_deg),
+                f"{r.motor_effort:.3g}",
+            )
+            for r in results
+        ]
+        legend = (
+            f"hover: not terminated, and over the last {self.window_s:g} s within {self.max_error_m} m of "
+            f"the target (mean {self.mean_error_m} m) and {self.max_tilt_deg:g} deg of level; pass: "
+            f"{self.success_fraction:.0%} of episodes. ss: over that window, episodes not terminated. "
+            "motor effort: mean |omega - omega_hover| / omega_hover."
+        )
+        return "\n".join([*criteria.format_columns(self.TABLE_HEADERS, rows), legend])
+
+
+CRITERION = HoverCriterion()
+
+#: The hover suites (``agents.evaluate --suite``). ``nominal`` is the controller's own env (its run's
+#: ``config.yaml``, or the default env for a baseline) without randomisation, disturbance or noise.
+SUITES: tuple[criteria.Suite, ...] = (
+    criteria.Suite(
+        "nominal",
+        criteria.EVAL_SEED,
+        {},
+        "the run's own env, nominal vehicle (no randomize/disturbance/noise)",
+        CRITERION.name,
+    ),
+    criteria.Suite(
+        "robust",
+        ROBUST_SEED,
+        {"model": "cf2x", "randomize": "cf2x", "disturbance": "l2f", "observation_noise": "l2f"},
+        "cf2x with motor lag, a randomised vehicle, a constant force and torque, and noise every episode",
+        CRITERION.name,
+    ),
+    criteria.Suite(
+        "thrown",
+        THROWN_SEED,
+        {
+            "model": "cf2x",
+            "observation": "rotation_matrix",
+            "max_tilt_rad": math.pi,
+            "target_N": (0.0, 0.0, 1.5),
+            "start_euler_rad": (math.pi / 2, math.pi / 2, math.pi),
+            "start_velocity_m_s": 1.0,
+            "start_body_rate_rad_s": 4.0,
+        },
+        "cf2x nominal, thrown: tilt to 90 deg, any yaw, 4 rad/s, 1 m/s; no tilt termination",
+        CRITERION.name,
+    ),
+)
+#: A hover run without ``--suite`` flies its nominal suite.
+DEFAULT_SUITES = ("nominal",)
+#: The baselines ``agents.train``'s final table flies beside a hover policy.
+BASELINES = ("lqr", "balanced")
 
 
 register_task(NAME, sys.modules[__name__])

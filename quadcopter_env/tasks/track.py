@@ -41,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -51,7 +52,7 @@ from quadcopter_env.layout import Layout
 from quadcopter_env.physics.rotations import quat_from_euler_s
 from quadcopter_env.registration import register_task
 from quadcopter_env.sim.draws import next_double_s
-from quadcopter_env.tasks import hover
+from quadcopter_env.tasks import criteria, hover
 
 NAME = "track"
 REFERENCES = ("circle", "figure8", "lissajous", "waypoints")
@@ -575,6 +576,150 @@ def meets_tracking_criterion(position_error_m: np.ndarray, terminated: bool, con
     """The tracking criterion (module docstring): not terminated and :func:`tracking_rms_m` under
     :data:`CRITERION_RMS_M` over the last :data:`CRITERION_WINDOW_S` seconds."""
     return not terminated and tracking_rms_m(position_error_m, control_hz) < CRITERION_RMS_M
+
+
+# ----------------------------------------------------------------------------------------------------
+# Evaluation: the tracking criterion and the suites that fly it (quadcopter_env.tasks.criteria).
+
+#: First episode seeds of the ``track`` and ``track_robust`` suites: held out from every training run.
+TRACK_SEED = 5_000_000
+TRACK_ROBUST_SEED = 6_000_000
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackingEvaluation(criteria.Evaluation):
+    """The tracking criterion applied to a rollout: the hover evaluation's figures (distances to the moving
+    reference) and the RMS distance over the window that decides each episode."""
+
+    ss_error_rms_mean_m: float = math.nan  #: mean over surviving episodes of their RMS distance in the window
+    ss_error_rms_max_m: float = math.nan  #: largest RMS distance in the window over surviving episodes
+    #: (n,) RMS distance in the window (NaN: terminated)
+    episode_error_rms_m: np.ndarray = dataclasses.field(default=None, repr=False)  # type: ignore[assignment]
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackingCriterion(criteria.Criterion):
+    """When an episode tracks its moving reference, and how many must (module docstring; :func:`tracking_rms_m`).
+
+    ====================  =======================================================================  =====  ========
+    attribute             meaning                                                                  unit   default
+    ====================  =======================================================================  =====  ========
+    ``name``              the criterion's name in ``metrics.json``                                 -      tracking
+    ``window_s``          the final part of the episode that is judged                             s      5.0
+    ``rms_m``             the RMS of the distance ``|p_N - p*|`` to the reference over the window  m      0.1
+                          must stay under this (and the episode must not be terminated)
+    ``success_fraction``  the share of episodes that must succeed (95 of 100)                      -      0.95
+    ====================  =======================================================================  =====  ========
+    """
+
+    name: str = "tracking"
+    window_s: float = CRITERION_WINDOW_S
+    rms_m: float = CRITERION_RMS_M
+    success_fraction: float = 0.95
+    HEADLINE: ClassVar[str] = "ss_error_rms_mean_m"
+    HEADLINE_TEXT: ClassVar[str] = "ss rms error"
+    LABEL: ClassVar[str] = "track"
+    EVALUATION_TYPE: ClassVar[type[criteria.Evaluation]] = TrackingEvaluation
+
+    #: Columns of :meth:`format_table`, units in brackets.
+    TABLE_HEADERS: ClassVar[tuple[str, ...]] = (
+        "controller",
+        LABEL,
+        "pass",
+        "crash",
+        "ss rms mean (m)",
+        "ss rms max (m)",
+        "ss error max (m)",
+        "motor effort",
+    )
+
+    def judge(self, run: criteria.Rollout, name: str = "", seed: int = criteria.EVAL_SEED) -> TrackingEvaluation:
+        """Not terminated, and the RMS distance to the reference over the last ``window_s``
+        (:func:`tracking_rms_m`) under ``rms_m``, for every episode of ``run``."""
+        window = criteria.window_figures(run, self.window_s)
+        survived = ~run.terminated
+        control_hz = 1.0 / run.dt
+        rms = np.array(
+            [
+                tracking_rms_m(run.error_m[: run.steps_flown[i], i], control_hz, self.window_s)
+                for i in range(run.error_m.shape[1])
+            ]
+        )
+        success = survived & (rms < self.rms_m)
+        base = criteria.evaluation(run, name, seed, success, self.required_successes(success.size), window)
+        return TrackingEvaluation(
+            **{f.name: getattr(base, f.name) for f in dataclasses.fields(criteria.Evaluation)},
+            ss_error_rms_mean_m=float(rms[survived].mean()) if survived.any() else math.nan,
+            ss_error_rms_max_m=float(rms[survived].max()) if survived.any() else math.nan,
+            episode_error_rms_m=np.where(survived, rms, np.nan),
+        )
+
+    def format_table(self, results: Sequence[criteria.Evaluation]) -> str:
+        """A plain-text table of tracking evaluations, one row each (:data:`TABLE_HEADERS`), and a legend."""
+        rows = [
+            (
+                r.name,
+                *criteria.outcome_cells(r),
+                criteria.figure(getattr(r, "ss_error_rms_mean_m", math.nan)),
+                criteria.figure(getattr(r, "ss_error_rms_max_m", math.nan)),
+                criteria.figure(r.ss_error_max_m),
+                f"{r.motor_effort:.3g}",
+            )
+            for r in results
+        ]
+        legend = (
+            f"track (the tracking criterion): not terminated, and over the last {self.window_s:g} s the RMS "
+            f"distance to the moving reference under {self.rms_m} m; pass: {self.success_fraction:.0%} of "
+            "episodes. ss: over that window, episodes not terminated. motor effort: mean |omega - omega_hover| / "
+            "omega_hover."
+        )
+        return "\n".join([*criteria.format_columns(self.TABLE_HEADERS, rows), legend])
+
+
+CRITERION = TrackingCriterion()
+
+#: The tracking suites (``agents.evaluate --suite``): the default figure eight on the nominal cf2x, and the
+#: same with the ``robust`` suite's perturbations.
+SUITES: tuple[criteria.Suite, ...] = (
+    criteria.Suite(
+        "track",
+        TRACK_SEED,
+        {"model": "cf2x", "task": NAME, "reference": "figure8"},
+        "cf2x nominal, tracking {task}",
+        CRITERION.name,
+    ),
+    criteria.Suite(
+        "track_robust",
+        TRACK_ROBUST_SEED,
+        {
+            "model": "cf2x",
+            "task": NAME,
+            "reference": "figure8",
+            "randomize": "cf2x",
+            "disturbance": "l2f",
+            "observation_noise": "l2f",
+        },
+        "{task}, as the track suite, with the robust suite's vehicle, force and torque, and noise",
+        CRITERION.name,
+    ),
+)
+#: A tracking run without ``--suite`` flies the ``track`` suite.
+DEFAULT_SUITES = ("track",)
+#: The baselines ``agents.train``'s final table flies beside a tracking policy.
+BASELINES = ("geometric",)
+#: The references as the suite lines name them.
+REFERENCE_NAMES = {"circle": "circle", "figure8": "figure eight", "lissajous": "Lissajous curve"}
+
+
+def describe(task: TrackTask) -> str:
+    """The reference in words and figures, from the task's settings: ``the figure eight (1 m, 10 s period,
+    peak 1.40 m/s)``."""
+    if task.reference == "waypoints":
+        return f"a loop of {task.num_waypoints} waypoints at {task.speed_m_s:g} m/s"
+    s_x, s_y = (float(v) for v in task.size_m)
+    size = f"{s_x:g} m" if s_x == s_y else f"{s_x:g} x {s_y:g} m"
+    name = REFERENCE_NAMES.get(task.reference, task.reference)
+    return f"the {name} ({size}, {task.period_s:g} s period, peak {task.peak_speed_m_s():.2f} m/s)"
 
 
 register_task(NAME, sys.modules[__name__])
