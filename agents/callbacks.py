@@ -137,7 +137,7 @@ class TrainingMonitor(BaseCallback):
         for key in ("successes", "crash_rate", error_key):
             if entry[key] is not None:
                 self.logger.record(f"eval/{key}", entry[key])
-        error = "-" if entry[error_key] is None else f"{entry[error_key]:.4f} m"
+        error = "-" if entry[error_key] is None else f"{entry[error_key]:.4f} {criterion.HEADLINE_UNIT}"
         print(
             f"{self.num_timesteps:>10,} steps {self.summary.train_seconds:7.1f} s  {label} "
             f"{result.successes:>3}/{result.episodes}  crash {result.crash_rate:4.0%}  "

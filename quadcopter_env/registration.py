@@ -106,11 +106,12 @@ _TASK_INTERFACE = (
 )  # fmt: skip
 
 
-#: The optional hooks of a task: ``reference_path(settings, task_state, times_s) -> (T, 3)``, the reference
-#: position (m, frame N) at episode times ``times_s`` from the task state at the reset, for a task whose reference
-#: moves with episode time (the replay draws it; :func:`quadcopter_env.viz.trajectory.has_moving_reference`);
-#: ``describe(settings) -> str``, the settings in words for a suite's line. The evaluation's names (``CRITERION``,
-#: ``SUITES``, ``DEFAULT_SUITES``, ``BASELINES``) are checked by :func:`_check_evaluation`.
+#: The optional hooks of a task: ``reference_path(settings, task_state, times_s) -> (T, 9)``, the reference
+#: position (m), velocity (m/s) and acceleration (m/s^2), frame N, at episode times ``times_s`` from the task
+#: state at the reset, for a task whose reference moves with episode time (the replay draws it;
+#: :func:`quadcopter_env.viz.trajectory.has_moving_reference`); ``describe(settings) -> str``, the settings in
+#: words for a suite's line. The evaluation's names (``CRITERION``, ``SUITES``, ``DEFAULT_SUITES``,
+#: ``BASELINES``) are checked by :func:`_check_evaluation`.
 _TASK_OPTIONAL = ("reference_path", "describe")
 
 

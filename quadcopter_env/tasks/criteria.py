@@ -161,7 +161,7 @@ class Criterion:
     ``window_s``          the final part of an episode that is judged (s)
     ``success_fraction``  the share of episodes that must succeed (95 of 100)
     ``HEADLINE``          the :class:`Evaluation` field training logs and prints beside the successes
-                          (``HEADLINE_TEXT``: its words there)
+                          (``HEADLINE_TEXT``, ``HEADLINE_UNIT``: its words and unit there)
     ``LABEL``             its word in tables and training lines (``hover 97/100``)
     ``EVALUATION_TYPE``   the :class:`Evaluation` class ``judge`` returns
     ``judge``             ``(run, name, seed) -> Evaluation`` of every episode of a :class:`Rollout`
@@ -175,6 +175,7 @@ class Criterion:
     #: The :class:`Evaluation` field training logs and prints beside the successes, and its words there.
     HEADLINE: ClassVar[str] = "ss_error_mean_m"
     HEADLINE_TEXT: ClassVar[str] = "ss error"
+    HEADLINE_UNIT: ClassVar[str] = "m"
     #: The criterion's word in tables and training lines (``hover 97/100``).
     LABEL: ClassVar[str] = "hover"
     #: The :class:`Evaluation` class ``judge`` returns (its table is this criterion's).
