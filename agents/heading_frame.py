@@ -11,8 +11,8 @@ quantity                    in frame H
 ``psi``                     the twist of ``R_NC`` about ``n_z``: ``atan2(R10 - R01, R00 + R11)``, defined at
                             every attitude but upside down (there ``cos psi, sin psi = 1, 0``)
 ``R_HC``                    ``Rz(-psi) R_NC``: rows 0 and 1 of ``R_NC`` turned, row 2 kept
-frame-N vectors             ``Rz(-psi) x``: :data:`FRAME_N_VECTORS` of the observation, wherever the layout
-                            has them
+frame-N vectors             ``Rz(-psi) x``: the observation's 3-vectors of frame N, as its layout declares
+                            them (``Layout.frames``: the measurement's, the task's, the integral)
 the rest                    as observed (frame C rates, the action history)
 ==========================  ===========================================================================
 
@@ -30,15 +30,6 @@ import numpy as np
 
 from quadcopter_env.layout import Layout
 
-#: The observation blocks that are 3-vectors of frame N (the measurement's and the tasks'); the rest are
-#: of frame C or have no frame.
-FRAME_N_VECTORS: tuple[str, ...] = (
-    "position_error_m",
-    "velocity_m_s",
-    "position_error_integral_m_s",
-    "velocity_error_m_s",
-    "reference_acceleration_m_s2",
-)
 #: Entries the heading frame appends to the observation: ``cos psi, sin psi``.
 HEADING_SIZE = 2
 #: Below this norm of ``(R00 + R11, R10 - R01)`` (upside down) the heading is taken as 0.
@@ -61,7 +52,7 @@ class HeadingBlocks:
                 "policy_kwargs.heading_frame turns the observation's rotation matrix: set env.observation: "
                 "rotation_matrix"
             )
-        return cls(layout.offset("R_NC"), tuple(layout.offset(b) for b in FRAME_N_VECTORS if b in names))
+        return cls(layout.offset("R_NC"), tuple(layout.offset(b) for b in layout.vectors_of("N")))
 
     def pairs(self) -> list[tuple[int, int]]:
         """The ``(x, y)`` columns each turn mixes: the rotation matrix's rows 0 and 1, column by column, and each

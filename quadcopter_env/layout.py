@@ -39,13 +39,15 @@ class Layout:
 
     ``layout["name"]`` is the block's slice, :meth:`offset` its first column; :meth:`names` names every
     column (a block of width 1 by its name, a wider one ``name_0``, ``name_1``, ... unless ``entry_names``
-    gives them).
+    gives them). ``frames`` gives the frame (``"N"``, ``"C"``) of the blocks that are vectors of one, for
+    readers that turn them (the heading frame, :meth:`vectors_of`).
     """
 
     name: str
     blocks: tuple[tuple[str, int], ...]
     start: int = 0
     entry_names: Mapping[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
+    frames: Mapping[str, str] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         offsets, column = {}, self.start
@@ -85,6 +87,10 @@ class Layout:
 
     def __contains__(self, block: object) -> bool:
         return block in self._offsets
+
+    def vectors_of(self, frame: str) -> tuple[str, ...]:
+        """The blocks, in order, that are 3-vectors of ``frame`` (``frames``; empty blocks left out)."""
+        return tuple(b for b, width in self.blocks if width == 3 and self.frames.get(b) == frame)
 
     def then(self, name: str, blocks: Sequence[tuple[str, int]], **entry_names: tuple[str, ...]) -> Layout:
         """A layout that continues this row after its last block."""
@@ -256,6 +262,7 @@ MEASUREMENTS: dict[str, Layout] = {
     "euler": Layout(
         "euler",
         (("euler_rad", 3), ("euler_rates_rad_s", 3), ("position_error_m", 3), ("velocity_m_s", 3)),
+        frames={"position_error_m": "N", "velocity_m_s": "N"},
         entry_names={
             "euler_rad": ("roll_a_rad", "pitch_b_rad", "yaw_c_rad"),
             "euler_rates_rad_s": ("roll_rate_a_dot_rad_s", "pitch_rate_b_dot_rad_s", "yaw_rate_c_dot_rad_s"),
@@ -264,6 +271,7 @@ MEASUREMENTS: dict[str, Layout] = {
     "rotation_matrix": Layout(
         "rotation_matrix",
         (("R_NC", 9), ("w_C_rad_s", 3), ("position_error_m", 3), ("velocity_m_s", 3)),
+        frames={"w_C_rad_s": "C", "position_error_m": "N", "velocity_m_s": "N"},
         entry_names={
             "R_NC": tuple(f"R_NC_{r}{c}" for r in range(3) for c in range(3)),
             "w_C_rad_s": ("wx_C_rad_s", "wy_C_rad_s", "wz_C_rad_s"),
@@ -272,6 +280,7 @@ MEASUREMENTS: dict[str, Layout] = {
     "imu": Layout(
         "imu",
         (("accel_C_m_s2", 3), ("gyro_C_rad_s", 3), ("position_error_m", 3), ("velocity_m_s", 3)),
+        frames={"accel_C_m_s2": "C", "gyro_C_rad_s": "C", "position_error_m": "N", "velocity_m_s": "N"},
         entry_names={
             "accel_C_m_s2": ("accel_x_C_m_s2", "accel_y_C_m_s2", "accel_z_C_m_s2"),
             "gyro_C_rad_s": ("gyro_x_C_rad_s", "gyro_y_C_rad_s", "gyro_z_C_rad_s"),
@@ -325,6 +334,7 @@ def observation_layout(
             else (),
             "action_history": history_names,
         },
+        frames={**measurement.frames, **task.frames, "position_error_integral_m_s": "N"},
     )
 
 

@@ -12,7 +12,7 @@ from agents.common import apply_overrides, load_config, policy_arguments
 from agents.heading_frame import HEADING_SIZE, HeadingBlocks, heading_extractor_class, to_heading_frame
 from quadcopter_env.envs.env import EnvSettings, QuadcopterEnv
 from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
-from quadcopter_env.layout import observation_layout
+from quadcopter_env.layout import Layout, observation_layout
 from quadcopter_env.physics.rotations import euler_from_rotmat, rotmat_from_euler
 from quadcopter_env.tasks.track import OBSERVATION as TRACK_OBSERVATION
 
@@ -75,14 +75,19 @@ def test_upside_down_the_heading_is_taken_as_zero():
     assert np.array_equal(turned[0, :18], obs[0]) and np.array_equal(turned[0, 18:], [1.0, 0.0])
 
 
-def test_the_frame_n_blocks_are_found_by_name_in_every_task():
+def test_the_frame_n_blocks_are_the_ones_each_layout_declares_in_frame_n():
     hover = HeadingBlocks.of(observation_layout("rotation_matrix", integral=True, action_history=8))
     track = observation_layout("rotation_matrix", integral=True, task=TRACK_OBSERVATION)
     assert hover.vectors == (12, 15, 18)
     assert HeadingBlocks.of(track).vectors == tuple(track.offset(b) for b in (
-        "position_error_m", "velocity_m_s", "position_error_integral_m_s", "velocity_error_m_s",
-        "reference_acceleration_m_s2",
+        "position_error_m", "velocity_m_s", "velocity_error_m_s", "reference_acceleration_m_s2",
+        "position_error_integral_m_s",
     ))  # fmt: skip
+    # A task's block of frame N is turned because its layout says so; a frame-C or frameless block is not.
+    task = Layout("scratch_observation", (("wind_N_m_s", 3), ("spin_C_rad_s", 3), ("gain", 3)),
+                  frames={"wind_N_m_s": "N", "spin_C_rad_s": "C"})  # fmt: skip
+    scratch = observation_layout("rotation_matrix", task=task)
+    assert HeadingBlocks.of(scratch).vectors == (12, 15, scratch.offset("wind_N_m_s"))
 
 
 def test_the_extractor_computes_the_numpy_reference():

@@ -325,6 +325,7 @@ STATE_SIZE = STATE.size
 OBSERVATION = Layout(
     "track_observation",
     (("velocity_error_m_s", 3), ("reference_acceleration_m_s2", 3)),
+    frames={"velocity_error_m_s": "N", "reference_acceleration_m_s2": "N"},
     entry_names={
         "velocity_error_m_s": ("vx_error_m_s", "vy_error_m_s", "vz_error_m_s"),
         "reference_acceleration_m_s2": ("ax_reference_m_s2", "ay_reference_m_s2", "az_reference_m_s2"),
