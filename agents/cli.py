@@ -82,9 +82,9 @@ def import_task_modules(names: Iterable[str], where: str = "--import") -> list[t
 def unknown_task_hint(env_kwargs: object) -> str:
     """The fix to add to the env's "task must be one of ..." error when ``env_kwargs`` name a task that is not
     registered: name its module (``""`` when the task is registered, or none is named)."""
-    from quadcopter_env.registration import TASKS
+    from quadcopter_env.registration import DEFAULT_TASK, TASKS
 
-    task = env_kwargs.get("task", "hover") if isinstance(env_kwargs, dict) else "hover"
+    task = env_kwargs.get("task", DEFAULT_TASK) if isinstance(env_kwargs, dict) else DEFAULT_TASK
     if not isinstance(task, str) or task in TASKS:
         return ""
     return (

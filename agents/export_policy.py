@@ -25,6 +25,7 @@ from agents.policies import Controller
 from quadcopter_env.actuators import crazyflie_firmware as fw
 from quadcopter_env.layout import Layout
 from quadcopter_env.physics.params import MOTOR_ORDER
+from quadcopter_env.registration import DEFAULT_TASK
 
 #: Activation modules the exports understand, by SB3/torch class name.
 ACTIVATIONS = ("Tanh", "ReLU", "ELU")
@@ -219,7 +220,7 @@ class ExportedPolicy:
     #: the observation's blocks the first layer reads in the heading frame (:mod:`agents.heading_frame`), or None
     heading: HeadingBlocks | None = None
     #: the run's task (its env's ``task`` keyword) and the task keywords its config gives (the rest: defaults)
-    task: str = "hover"
+    task: str = DEFAULT_TASK
     task_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
     #: the observation's blocks (the run's ``EnvSettings.observation_layout``); None: the default Euler hover one
     observation: Layout | None = None
@@ -365,7 +366,7 @@ def load_policy(run_dir: str | Path) -> ExportedPolicy:
         layout=str(settings.params.layout),
         actuator=settings.actuator,
         heading=_heading_blocks(model.policy),
-        task=str(env_kwargs.get("task", "hover")),
+        task=str(env_kwargs.get("task", DEFAULT_TASK)),
         task_kwargs={k: env_kwargs[k] for k in sorted(env_kwargs) if k in _task_fields(settings)},
         observation=observation,
         hover_action=settings.hover_action,

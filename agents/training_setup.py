@@ -56,9 +56,9 @@ def reward_weights_hint(env: Mapping[str, Any]) -> str:
     """The fix to add when the env's ``reward_weights`` name terms its task lacks (a config of another task with
     ``--set env.task``): the task's default weights, or a shipped config of the task (``""``: they are its own)."""
     from agents.evaluate import task_training_hint
-    from quadcopter_env.registration import TASKS
+    from quadcopter_env.registration import DEFAULT_TASK, TASKS
 
-    weights, task = env.get("reward_weights"), env.get("task", "hover")
+    weights, task = env.get("reward_weights"), env.get("task", DEFAULT_TASK)
     component = TASKS.get(task) if isinstance(task, str) else None
     if not isinstance(weights, Mapping) or component is None or set(weights) <= set(component.REWARD_TERMS):
         return ""
