@@ -33,8 +33,9 @@ from quadcopter_env.physics.rotations import (
 from quadcopter_env.registration import ACTUATORS, TASKS, task_component
 from quadcopter_env.sim.realism import KEYWORDS as REALISM_KEYWORDS
 from quadcopter_env.sim.realism import V_MOTOR, V_OMEGA_HOVER, RealismSettings
+from quadcopter_env.sim.sensing import tilt_s
 from quadcopter_env.tasks import hover as hover_task
-from quadcopter_env.tasks.hover import HoverTask, RewardWeights, termination_reason, tilt_s
+from quadcopter_env.tasks.hover import HoverTask, RewardWeights, termination_reason
 
 
 def _import_shipped_components() -> None:

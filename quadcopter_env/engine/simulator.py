@@ -81,8 +81,7 @@ from quadcopter_env.physics.dynamics import (
 from quadcopter_env.physics.rotations import euler_from_quat_s
 from quadcopter_env.sim.draws import next_double_address  # noqa: F401 (re-exported: the envs bind with it)
 from quadcopter_env.sim.episode import draw_disturbance_s, draw_model_s, gust_step_s
-from quadcopter_env.sim.sensing import integrate_error_s, observe_delayed_s, push_history_s
-from quadcopter_env.tasks.hover import observe_s, tilt_s
+from quadcopter_env.sim.sensing import integrate_error_s, observe_delayed_s, observe_s, push_history_s, tilt_s
 
 _NUM_COLUMNS = PARAMS.size
 _NUM_TERMS = task.NUM_TERMS  # a plain global: Numba takes it as a literal, as a tuple's length must be

@@ -44,8 +44,8 @@ from quadcopter_env.layout import (
     V_MOTOR,
     V_RING_POS,
 )
+from quadcopter_env.physics.rotations import euler_from_quat_s, euler_rates_from_body_rates_s
 from quadcopter_env.sim.draws import gauss_pair_s
-from quadcopter_env.tasks.hover import observe_s
 
 _DEG_PER_RAD = 180.0 / math.pi  # as quadcopter_env.sim.sensors
 # Where each mode's measurement puts the position error (then the velocity).
@@ -61,6 +61,26 @@ def _quantized_s(value: float, lsb: float) -> float:
     t = math.trunc(scaled)
     counts = t + math.copysign(1.0, scaled) if abs(scaled - t) == 0.5 else np.rint(scaled)
     return min(32767.0, max(-32768.0, counts)) / lsb
+
+
+@njit(cache=True, inline="always")
+def observe_s(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> float:
+    """Write the 12-value Euler measurement of state ``x`` relative to the reference ``target`` into ``obs``
+    (:data:`~quadcopter_env.layout.MEASUREMENTS` ``["euler"]``); return the yaw ``c`` (rad) in float64, for the
+    reward."""
+    a, b, c = euler_from_quat_s(x[6], x[7], x[8], x[9])
+    da, db, dc = euler_rates_from_body_rates_s(a, b, c, x[10], x[11], x[12])
+    obs[0], obs[1], obs[2] = a, b, c
+    obs[3], obs[4], obs[5] = da, db, dc
+    obs[6], obs[7], obs[8] = x[0] - target[0], x[1] - target[1], x[2] - target[2]
+    obs[9], obs[10], obs[11] = x[3], x[4], x[5]
+    return c
+
+
+@njit(cache=True, inline="always")
+def tilt_s(x: np.ndarray) -> float:
+    """Angle (rad) between c_z and n_z: ``acos(R22)``."""
+    return math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8]))))
 
 
 @njit(cache=True, inline="always")

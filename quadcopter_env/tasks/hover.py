@@ -49,12 +49,11 @@ from quadcopter_env.actuators.motor_speeds import (  # noqa: F401 (re-exported: 
 from quadcopter_env.layout import EULER_SIZE, MEASUREMENTS, Layout
 from quadcopter_env.physics._batch import apply_rows
 from quadcopter_env.physics.rotations import (
-    euler_from_quat_s,
-    euler_rates_from_body_rates_s,
     quat_from_euler_s,
 )
 from quadcopter_env.registration import register_task
 from quadcopter_env.sim.draws import next_double_s
+from quadcopter_env.sim.sensing import observe_s, tilt_s
 from quadcopter_env.tasks import criteria
 
 OBS_SIZE = EULER_SIZE
@@ -256,19 +255,6 @@ class HoverTask:
 
 
 @njit(cache=True, inline="always")
-def observe_s(x: np.ndarray, target: np.ndarray, obs: np.ndarray) -> float:
-    """Write the 12-value observation of state ``x`` relative to ``target`` into ``obs``; return the yaw
-    ``c`` (rad) in float64, for the reward."""
-    a, b, c = euler_from_quat_s(x[6], x[7], x[8], x[9])
-    da, db, dc = euler_rates_from_body_rates_s(a, b, c, x[10], x[11], x[12])
-    obs[0], obs[1], obs[2] = a, b, c
-    obs[3], obs[4], obs[5] = da, db, dc
-    obs[6], obs[7], obs[8] = x[0] - target[0], x[1] - target[1], x[2] - target[2]
-    obs[9], obs[10], obs[11] = x[3], x[4], x[5]
-    return c
-
-
-@njit(cache=True, inline="always")
 def start_state_s(u: np.ndarray, target: np.ndarray, ranges: np.ndarray, x: np.ndarray) -> None:
     """Write the start state of 12 uniform numbers ``u`` in [-1, 1) into ``x``: the start distribution.
 
@@ -281,12 +267,6 @@ def start_state_s(u: np.ndarray, target: np.ndarray, ranges: np.ndarray, x: np.n
         x[3 + j] = u[6 + j] * ranges[2, j]
         x[10 + j] = u[9 + j] * ranges[3, j]
     x[6], x[7], x[8], x[9] = quat_from_euler_s(u[3] * ranges[1, 0], u[4] * ranges[1, 1], u[5] * ranges[1, 2])
-
-
-@njit(cache=True, inline="always")
-def tilt_s(x: np.ndarray) -> float:
-    """Angle (rad) between c_z and n_z: ``acos(R22)``."""
-    return math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8]))))
 
 
 #: Why an episode terminated, indexed by the code of :func:`termination_code_s` (0: it did not).
