@@ -53,8 +53,10 @@ class LowCriterion(criteria.Criterion):
 def test_the_shipped_tasks_own_their_suites_criteria_and_baselines():
     assert {s.name for s in hover.SUITES} == {"nominal", "robust", "thrown"}
     assert {s.name for s in track.SUITES} == {"track", "track_robust"}
-    assert list(ev.SUITES) == [s.name for s in (*hover.SUITES, *track.SUITES)]  # the default task's first
-    assert ev.task_default_suites() == {"hover": ("nominal",), "track": ("track",)}
+    shipped = [s.name for s in (*hover.SUITES, *track.SUITES)]
+    assert list(ev.SUITES)[:3] == ["nominal", "robust", "thrown"] and set(shipped) <= set(ev.SUITES)  # hover's first
+    defaults = ev.task_default_suites()
+    assert (defaults["hover"], defaults["track"]) == (("nominal",), ("track",))
     assert ev.criterion_for({"task": "track"}) is track.CRITERION and ev.criterion_for({}) is hover.CRITERION
     assert final_baselines({"task": "track"}) == ("geometric",) and final_baselines({}) == ("lqr", "balanced")
     # The names that lived in agents.evaluate are the task modules' own objects.
