@@ -41,7 +41,8 @@ def test_the_reference_descends_then_flares_and_its_velocity_and_acceleration_ar
     # The velocity is the position's derivative, the acceleration the velocity's (central differences).
     dt = times[1] - times[0]
     np.testing.assert_allclose(np.gradient(z, dt)[1:-1], vz[1:-1], atol=2e-3)
-    np.testing.assert_allclose(np.gradient(vz, dt)[2:-2][~before[2:-2]], az[2:-2][~before[2:-2]], atol=2e-3)
+    away = np.abs(times - t_flare) > 2 * dt  # the acceleration jumps where the flare begins
+    np.testing.assert_allclose(np.gradient(vz, dt)[1:-1][away[1:-1]], az[1:-1][away[1:-1]], atol=2e-3)
     # Integrating the velocity from the start gives the height (the two closed forms agree).
     for t in (1.0, t_flare + 0.5, 9.0):
         i = round(t / dt)
