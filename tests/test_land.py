@@ -21,7 +21,7 @@ from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 from quadcopter_env.tasks import land
 
 ROOT = Path(__file__).resolve().parent.parent
-LEVEL = {"velocity": (0.0, 0.0, 0.0), "euler": (0.0, 0.0, 0.0), "body_rate": (0.0, 0.0, 0.0)}
+LEVEL = {"velocity": (0.0, 0.0, 0.0), "euler": (0.0, 0.0, 0.0), "body_rates": (0.0, 0.0, 0.0)}
 
 
 def test_the_reference_descends_then_flares_and_its_velocity_and_acceleration_are_its_derivatives():
@@ -89,7 +89,7 @@ def test_a_bad_landing_keyword_gives_one_line():
     for kwargs, message in (
         ({"pad_radius_m": 0.0}, "pad_radius_m must be positive"),
         ({"pad_z_m": -1.0}, "pad_z_m (-1.0 m) must not lie below ground_z_m"),
-        ({"target_N": (0.0, 0.0, 0.3)}, "the start box reaches the pad"),
+        ({"target_N": (0.0, 0.0, 0.31)}, "the start box reaches the pad"),
     ):
         with pytest.raises(ValueError) as err:
             gym.make("Quadcopter-v0", task="land", **kwargs)
