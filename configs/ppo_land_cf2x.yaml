@@ -7,6 +7,9 @@
 #   python -m agents.evaluate runs/<run> lqr_lag     (the land suite, 100 held-out episodes from seed 7,000,000)
 # 100, 100, 100/100 landed (mean landing time 4.13, 4.74, 4.14 s); lqr_lag 100/100 (4.18 s).
 #   python -m agents.export runs/<run> --format c    (matches SB3's predict to 1.2e-7, 8.9e-8, 1.2e-7)
+# The task's weights matter (seed 0, same command): --set 'env.reward_weights={crash: 10}' (hover's crash) and
+# --set 'env.reward_weights={position: 1.0}' (hover's position) never meet the criterion in 2,015,232 env steps
+# (best periodic evaluation 71/100 and 85/100 landed).
 env_id: Quadcopter-v0
 env:
   model: cf2x
