@@ -19,6 +19,9 @@ mixing + cap, thrust in whole counts       exact (the ``ctbr`` actuator's thrust
 mixing + cap, fractional thrust            one count, and only where the float32 sum rounds across an integer
 cap alone, against the Python reference    exact
 control.thrust                             exact (the setpoint's, held between rate updates)
+lpf2pInit coefficients (the gyro filter)   three float32 ulps
+lpf2pReset + lpf2pApply outputs            :data:`LPF_RELATIVE_TOLERANCE` of the sequence's largest input;
+                                           the NaN guard's NaN outputs at the same samples
 =========================================  =================================================================
 
 The firmware's yaw differs from the project's model: in rate mode controllerPid integrates the yaw rate setpoint
@@ -136,7 +139,7 @@ def test_the_vectors_are_of_the_transcribed_commit():
     assert isinstance(META["seed"], int)
     assert set(META["functions"]) == {
         "controllerPidInit", "controllerPid (rate mode)", "powerDistribution (controlModeLegacy)",
-        "powerDistributionCap",
+        "powerDistributionCap", "lpf2pInit", "lpf2pReset", "lpf2pApply (through ctypes)",
     }  # fmt: skip
     assert META["idle_thrust"] == 0  # powerDistributionCap raises every motor to it: the project's 0
 
@@ -255,3 +258,35 @@ def test_the_firmware_yaw_rate_setpoint_is_not_the_commanded_rate():
     firmware = GOLDEN["pid_yaw_rate_desired_dps"][executed]
     assert np.all(np.isfinite(firmware))
     assert np.median(np.abs(firmware - commanded)) > 1.0
+
+
+#: Largest difference of the filter's float64 transcription from the firmware's float32 outputs, relative to the
+#: largest input of a sequence: float32 rounds each of its ~10 operations by 2^-24 of values up to ~2 x the input.
+LPF_RELATIVE_TOLERANCE = 2e-6
+
+
+def test_lpf2p_coefficients_are_the_firmware_lpf2pinit_ones():
+    """lpf2pSetCutoffFreq at 1000 Hz and each cut-off: the transcription's float64 coefficients round to the
+    firmware's float32 ones (one float32 ulp: the firmware's tanf, cosf and divisions round each)."""
+    for cutoff, golden in zip(GOLDEN["lpf_cutoff_hz"], GOLDEN["lpf_coefficients"], strict=True):
+        ours = np.array(fw.lpf2p_coefficients(META["lpf_sample_hz"], float(cutoff)))
+        np.testing.assert_allclose(ours, golden, rtol=3 * 2.0**-23, atol=0.0)
+    assert GOLDEN["lpf_cutoff_hz"][0] == fw.GYRO_LPF_CUTOFF_HZ and META["lpf_sample_hz"] == fw.GYRO_LPF_SAMPLE_HZ
+
+
+def test_lpf2p_apply_follows_the_firmware_filter():
+    """lpf2pReset then lpf2pApply over steps, a 5-455 Hz chirp, noise and a NaN: the Numba transcription gives the
+    firmware's outputs to float32 rounding, and its NaN guard the same NaN outputs (the NaN sample and the two
+    after it, while it is in the delay line)."""
+    for cutoff, x, golden in zip(GOLDEN["lpf_cutoff_hz"], GOLDEN["lpf_input"], GOLDEN["lpf_output"], strict=True):
+        coefficients = np.array(fw.lpf2p_coefficients(fw.GYRO_LPF_SAMPLE_HZ, float(cutoff)))
+        delay = np.zeros(2)
+        ours = [fw.lpf2p_reset_s(coefficients, delay, float(x[0]))]
+        ours += [fw.lpf2p_apply_s(coefficients, delay, float(v)) for v in x[1:]]
+        ours = np.array(ours)
+        assert np.array_equal(np.isnan(ours), np.isnan(golden)) and np.sum(np.isnan(golden)) == 3
+        finite = ~np.isnan(golden)
+        scale = float(np.nanmax(np.abs(x)))
+        error = np.max(np.abs(ours[finite] - golden[finite]))
+        assert error <= LPF_RELATIVE_TOLERANCE * scale, (cutoff, error / scale)
+        assert ours[0] == pytest.approx(float(x[0]), rel=1e-12)  # lpf2pReset: at rest at the sample

@@ -6,6 +6,7 @@ inputs drawn from a fixed seed and writes what they return to ``tests/data/firmw
 tests/test_firmware_golden.py compares the project's transcription with. It imports nothing of the project,
 so the vectors are the firmware's alone::
 
+    tools/build_firmware_bindings.sh            # prints <firmware>/build
     PYTHONPATH=<firmware>/build python tools/firmware_golden_vectors.py
 
 ============================  =============================================================================
@@ -25,6 +26,11 @@ vectors (npz key or prefix)   what they hold
 ``mix_``                      ``powerDistribution`` (controlModeLegacy) of random controls, then
                               ``powerDistributionCap``: uncapped int32 motors, capped PWM, the cap flag
 ``cap_``                      ``powerDistributionCap`` alone, of random uncapped int32 motors
+``lpf_``                      the sensor drivers' gyro filter (filter.c): ``lpf2pInit`` at 1000 Hz and each
+                              cut-off of ``lpf_cutoff_hz`` (its coefficients a1, a2, b0, b1, b2), then one
+                              sequence of samples per cut-off through ``lpf2pApply`` (the first through
+                              ``lpf2pReset``; steps, a chirp, noise and one NaN). The bindings compile filter.c
+                              into the module but do not wrap it, so it is called through ctypes
 ``meta``                      JSON: the firmware commit, the functions, the seed, every input the script sets
 ============================  =============================================================================
 
@@ -37,6 +43,7 @@ sequence starts from a known state whatever ran before. The gains are the compil
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import sys
 from pathlib import Path
@@ -280,6 +287,47 @@ def _run_cap(rng: np.random.Generator, count: int) -> dict[str, np.ndarray]:
     return {"uncapped": uncapped, "motors": np.array(pwm, dtype=np.uint16), "capped": np.array(capped)}
 
 
+#: The cut-offs (Hz) of the filter vectors: the gyro's (GYRO_LPF_CUTOFF_FREQ of the sensor drivers) first.
+LPF_CUTOFFS_HZ = (80.0, 30.0, 200.0, 400.0)
+LPF_SAMPLE_HZ = 1000.0
+LPF_SAMPLES = 1500
+
+
+class _Lpf2pData(ctypes.Structure):
+    """filter.h lpf2pData."""
+
+    _fields_ = [(name, ctypes.c_float) for name in ("a1", "a2", "b0", "b1", "b2", "delay_element_1", "delay_element_2")]
+
+
+def _run_lpf(rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """lpf2pInit, lpf2pReset and lpf2pApply of the compiled module, through ctypes (not wrapped by SWIG)."""
+    lib = ctypes.CDLL(cffirmware._cffirmware.__file__)
+    lib.lpf2pInit.argtypes = [ctypes.POINTER(_Lpf2pData), ctypes.c_float, ctypes.c_float]
+    lib.lpf2pApply.argtypes = lib.lpf2pReset.argtypes = [ctypes.POINTER(_Lpf2pData), ctypes.c_float]
+    lib.lpf2pApply.restype = lib.lpf2pReset.restype = ctypes.c_float
+    t = np.arange(LPF_SAMPLES) / LPF_SAMPLE_HZ
+    inputs, outputs, coefficients = [], [], []
+    for _ in LPF_CUTOFFS_HZ:
+        steps = _segments(rng, LPF_SAMPLES, (20, 200), lambda r: r.uniform(-500.0, 500.0, 1))[:, 0]
+        chirp = 200.0 * np.sin(2.0 * np.pi * (5.0 + 150.0 * t) * t)  # 5 Hz to 455 Hz over 1.5 s
+        x = (steps + chirp + rng.normal(0.0, 20.0, LPF_SAMPLES)).astype(np.float32)
+        x[int(rng.integers(100, LPF_SAMPLES - 100))] = np.nan  # the filter's guard against non-finite values
+        inputs.append(x)
+    for cutoff, x in zip(LPF_CUTOFFS_HZ, inputs, strict=True):
+        data = _Lpf2pData()
+        lib.lpf2pInit(ctypes.byref(data), LPF_SAMPLE_HZ, cutoff)
+        coefficients.append([data.a1, data.a2, data.b0, data.b1, data.b2])
+        y = [lib.lpf2pReset(ctypes.byref(data), float(x[0]))]
+        y += [lib.lpf2pApply(ctypes.byref(data), float(v)) for v in x[1:]]
+        outputs.append(y)
+    return {
+        "cutoff_hz": np.array(LPF_CUTOFFS_HZ, dtype=np.float32),
+        "coefficients": np.array(coefficients, dtype=np.float32),
+        "input": np.array(inputs, dtype=np.float32),
+        "output": np.array(outputs, dtype=np.float32),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=OUT_PATH, help="the npz to write")
@@ -292,13 +340,15 @@ def main() -> None:
     sequences = [_sequence(rng, kind, 800 if kind == "windup" else 600) for kind in kinds]
     pid = _run_controller(sequences)
     mix, cap = _run_mix(rng, 2000), _run_cap(rng, 1000)
+    lpf = _run_lpf(rng)
     meta = {
         "firmware_commit": args.firmware_commit,
         "seed": SEED,
         "functions": [
             "controllerPidInit", "controllerPid (rate mode)", "powerDistribution (controlModeLegacy)",
-            "powerDistributionCap",
+            "powerDistributionCap", "lpf2pInit", "lpf2pReset", "lpf2pApply (through ctypes)",
         ],
+        "lpf_sample_hz": LPF_SAMPLE_HZ,
         "platform": "CF2 (make cf2_defconfig): gains of platform_defaults_cf2.h, compiled in",
         "sequence_kinds": kinds,
         "setpoint": "mode.roll/pitch/yaw = modeVelocity, mode.x/y/z/quat = modeDisable, attitude 0, thrust counts",
@@ -315,12 +365,14 @@ def main() -> None:
     data.update({f"pid_{k}": v for k, v in pid.items()})
     data.update({f"mix_{k}": v for k, v in mix.items()})
     data.update({f"cap_{k}": v for k, v in cap.items()})
+    data.update({f"lpf_{k}": v for k, v in lpf.items()})
     args.out.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(args.out, **data)
     calls, executed = len(data["pid_tick"]), int(np.sum(data["pid_tick"] % TICKS_PER_RATE_UPDATE == 0))
     print(
         f"{args.out}: {len(sequences)} sequences, {calls} controllerPid calls ({executed} rate updates), "
-        f"{len(mix['thrust'])} mixes, {len(cap['uncapped'])} caps, {args.out.stat().st_size / 1024:.0f} KiB"
+        f"{len(mix['thrust'])} mixes, {len(cap['uncapped'])} caps, {lpf['input'].size} filter samples, "
+        f"{args.out.stat().st_size / 1024:.0f} KiB"
     )
 
 
