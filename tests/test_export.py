@@ -317,7 +317,7 @@ def env_command(action_name, actions):
             out[k] = [fw.command_counts_s(min(1.0, max(-1.0, x))) for x in a]
         else:
             state, cmd = np.zeros(actuator_ctbr.STATE_SIZE), np.zeros(4)
-            actuator_ctbr.command_s(np.zeros(0), state, np.zeros(0), a.copy(), cmd)
+            actuator_ctbr.command_s(actuator_ctbr.row(PRESETS["cf2x"]), state, np.zeros(0), a.copy(), cmd)
             thrust = state[actuator_ctbr.STATE["thrust_counts"]]
             roll, pitch, yaw = state[actuator_ctbr.STATE["rate_setpoint_dps"]]
             out[k] = [thrust[0], roll, -pitch, yaw]

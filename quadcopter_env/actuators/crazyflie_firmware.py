@@ -18,6 +18,15 @@ no output limit, no D filter       ``pid.h`` ``DEFAULT_PID_OUTPUT_LIMIT 0.0``; `
 :data:`MAX_RATE_DPS`               ``crtp_commander_generic.c`` ``s_CppmEmu{Roll,Pitch,Yaw}MaxRateDps``
 :data:`PWM_TABLE`                  ``pwm-to-thrust.md``, "Old measurements (2015)": thrust of the whole
                                    Crazyflie 2.0 against PWM, 16 steps
+:data:`GYRO_LPF_CUTOFF_HZ`,        ``sensors_bmi088_bmp3xx.c`` (Crazyflie 2.1) lines 140 and 546 and
+:data:`GYRO_LPF_SAMPLE_HZ`         ``sensors_mpu9250_lps25h.c`` (2.0) lines 132 and 399: ``GYRO_LPF_CUTOFF_FREQ 80``,
+                                   ``lpf2pInit(&gyroLpf[i], 1000, ...)``; every gyro sample of the 1000 Hz
+                                   sensor task goes through it (lines 330, 338) before the controller reads it
+:func:`lpf2p_coefficients`,        ``utils/src/filter.c`` ``lpf2pSetCutoffFreq``, ``lpf2pApply``, ``lpf2pReset``:
+:func:`lpf2p_apply_s`              a second-order Butterworth low-pass (bilinear, cut-off pre-warped)
+:data:`RPYT_MIN_THRUST`,           ``crtp_commander_rpyt.c`` lines 38-39 and 135-139 (the legacy setpoint packet,
+:data:`RPYT_MAX_THRUST`            cflib's ``send_setpoint``): a thrust below ``MIN_THRUST`` is 0, above it
+                                   ``fminf(thrust, MAX_THRUST)``; the generic commander's packets do not limit it
 =================================  ======================================================================
 
 The rate gains and limits are those of every release since 2018.01 at least (in ``pid.h`` until 2022.09);
@@ -54,6 +63,14 @@ THRUST_MAX_N = 0.12
 THRUST_MIN_N = 0.012817578393224994
 #: The firmware's largest rate setpoints of its rate mode (deg/s): roll, pitch, yaw.
 MAX_RATE_DPS = (720.0, 720.0, 400.0)
+#: The gyro's low-pass filter in the sensor drivers: its cut-off (Hz) and the rate of the samples it filters (Hz).
+GYRO_LPF_CUTOFF_HZ = 80.0
+GYRO_LPF_SAMPLE_HZ = 1000.0
+#: Gyro samples the filter takes per tick of the rate loop (1000 Hz / 500 Hz).
+GYRO_SAMPLES_PER_TICK = 2
+#: The legacy RPYT setpoint's thrust: below MIN_THRUST the motors stop, above MAX_THRUST it is cut (counts).
+RPYT_MIN_THRUST = 1000.0
+RPYT_MAX_THRUST = 60000.0
 #: Standard gravity (m/s^2): the table's grams of thrust to newtons.
 GRAM_FORCE_N = 9.80665e-3
 
@@ -121,6 +138,40 @@ def pwm_of_thrust_s(thrust_N: float) -> float:
     u0, u1 = PWM_NODES[k - 1], PWM_NODES[k]
     f0, f1 = THRUST_NODES_N[k - 1], THRUST_NODES_N[k]
     return min(UINT16_MAX, u0 + (thrust_N - f0) * (u1 - u0) / (f1 - f0))
+
+
+def lpf2p_coefficients(sample_hz: float, cutoff_hz: float) -> tuple[float, float, float, float, float]:
+    """lpf2pSetCutoffFreq: the filter's ``(a1, a2, b0, b1, b2)`` of ``y = b0 d0 + b1 d1 + b2 d2``,
+    ``d0 = x - a1 d1 - a2 d2`` (float64 of the firmware's float32 formula)."""
+    ohm = math.tan(math.pi / (sample_hz / cutoff_hz))
+    c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
+    b0 = ohm * ohm / c
+    a1 = 2.0 * (ohm * ohm - 1.0) / c
+    a2 = (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c
+    return a1, a2, b0, 2.0 * b0, b0
+
+
+@njit(cache=True, inline="always")
+def lpf2p_apply_s(coefficients: np.ndarray, delay: np.ndarray, sample: float) -> float:
+    """lpf2pApply: one sample through the filter of ``coefficients`` (a1, a2, b0, b1, b2); ``delay`` (its two
+    delay elements) is updated. A non-finite internal value restarts from the sample, as the firmware's."""
+    a1, a2, b0, b1, b2 = coefficients[0], coefficients[1], coefficients[2], coefficients[3], coefficients[4]
+    d0 = sample - delay[0] * a1 - delay[1] * a2
+    if not math.isfinite(d0):
+        d0 = sample
+    output = d0 * b0 + delay[0] * b1 + delay[1] * b2
+    delay[1] = delay[0]
+    delay[0] = d0
+    return output
+
+
+@njit(cache=True, inline="always")
+def lpf2p_reset_s(coefficients: np.ndarray, delay: np.ndarray, sample: float) -> float:
+    """lpf2pReset: the filter at rest at ``sample`` (its steady state), then :func:`lpf2p_apply_s` of it."""
+    value = sample / (coefficients[2] + coefficients[3] + coefficients[4])
+    delay[0] = value
+    delay[1] = value
+    return lpf2p_apply_s(coefficients, delay, sample)
 
 
 @njit(cache=True, inline="always")

@@ -31,8 +31,8 @@ from quadcopter_env.physics.rotations import (
     quat_from_euler_s,
 )
 from quadcopter_env.registration import ACTUATORS, TASKS, task_component
+from quadcopter_env.sim.realism import CTBR_KEYWORDS, V_MOTOR, V_OMEGA_HOVER, RealismSettings
 from quadcopter_env.sim.realism import KEYWORDS as REALISM_KEYWORDS
-from quadcopter_env.sim.realism import V_MOTOR, V_OMEGA_HOVER, RealismSettings
 from quadcopter_env.tasks import hover as hover_task
 from quadcopter_env.tasks.hover import HoverTask, RewardWeights, termination_reason, tilt_s
 
@@ -96,6 +96,12 @@ class EnvSettings:
                 f"battery_voltage_v sets the battery of action='pwm' on a stand PWM curve (model='cf21'); "
                 f"action={self.actuator!r} has no battery: leave battery_voltage_v out"
             )
+        for name in CTBR_KEYWORDS:  # options of an actuator's inner loop, which it names in REALISM_KEYWORDS
+            if getattr(self.realism, name) is not None and name not in getattr(actuator, "REALISM_KEYWORDS", ()):
+                raise ValueError(
+                    f"{name} sets the firmware's rate loop of action='ctbr'; action={self.actuator!r} has none: "
+                    f"leave {name} out or pass action='ctbr'"
+                )
         if actuator.LOOP_HZ:
             substeps = loop_substeps(self.actuator, actuator.LOOP_HZ, control_hz, self.substeps)
         else:
@@ -167,7 +173,7 @@ class EnvSettings:
             task=component.SETTINGS(**task_kwargs),
             reward_weights=component.WEIGHTS.from_any(reward_weights),
             allow_coarse_rk4=allow_coarse_rk4,
-            realism=RealismSettings.from_kwargs(**realism),
+            realism=RealismSettings.from_kwargs(**realism, control_hz=control_hz),
             actuator=action,
         )
 

@@ -291,11 +291,16 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | position_error_integral | None                 | None, or r > 0 (m): the integral adds the error only  |
     | _radius_m               |                      | while the observed error is within r (no windup far away) |
     | observation_noise       | None                 | None, ``"l2f"`` or a mapping of Gaussian sigmas per component |
-    | observation_delay_steps | 0                    | the policy sees the measurement of k control steps ago |
+    | observation_delay_steps | 0                    | the policy sees the measurement of k control steps ago; |
+    |                         |                      | ``"radio"``: 20 ms of PC radio link (2 steps at 100 Hz) |
     | randomize               | None                 | None, ``"cf2x"``, ``"cf21"``, mapping name -> (low, high) |
     | imu                     | ±2000 dps, ±8 g      | ``SensorConfig`` of the ``"imu"`` observation          |
     | battery_voltage_v       | None                 | None (3.7 V) or V > 0: the battery of ``action="pwm"`` |
     |                         |                      | on a stand PWM curve (``cf21``)                        |
+    | gyro_lpf_hz             | None                 | None, ``"firmware"`` (80 Hz) or a cut-off in (0, 500) Hz: |
+    |                         |                      | ``action="ctbr"``'s loop reads the filtered gyro       |
+    | setpoint_thrust_cap     | None                 | None, ``"rpyt"`` (0 below 1000, cut at 60000 counts) or |
+    |                         |                      | a cap (counts): ``action="ctbr"``'s thrust command     |
 
     The realism keywords (docs/model.md section 11, :mod:`quadcopter_env.sim.realism`) are off by default. With
     ``model="cf2x"`` (X layout) the actions are the Bitcraze motors M1 front-right, M2 back-right, M3
@@ -344,6 +349,10 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     - v0, later: the ``cf21`` preset (the Crazyflie 2.1 identified from real flights, configs/cf21.yaml), its
       ``randomize="cf21"`` range, and ``action="pwm"`` on its 2021 thrust-stand curve with the realism keyword
       ``battery_voltage_v``; every other model's ``pwm`` and the default trajectories are bit for bit unchanged.
+    - v0, later: the realism options ``gyro_lpf_hz`` and ``setpoint_thrust_cap`` of ``action="ctbr"`` (the
+      firmware's gyro filter in its rate loop, the commander's thrust limits) and ``observation_delay_steps=
+      "radio"``, all off by default: the default trajectories and ``ctbr``'s without them are bit for bit
+      unchanged.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 100}

@@ -22,13 +22,20 @@ keyword                       meaning
 radius_m``                    position error is within r of the target (conditional integration: no
                               windup while far away, as after a throw); None: always
 ``observation_noise``         None, ``"l2f"`` or a mapping of :class:`ObservationNoise` fields
-``observation_delay_steps``   k >= 0: the policy sees the measurement of k control steps ago
+``observation_delay_steps``   k >= 0: the policy sees the measurement of k control steps ago; ``"radio"``:
+                              the k of a policy flown from a PC over the radio (:func:`radio_delay_steps`)
 ``randomize``                 None, ``"cf2x"``, ``"cf21"`` or a mapping of parameter name to ``(low, high)``
                               (:data:`RANDOMIZE_PROFILES`)
 ``imu``                       :class:`~quadcopter_env.sim.sensors.SensorConfig` of the ``"imu"`` observation
 ``battery_voltage_v``         None, or V > 0: the constant battery voltage of ``action="pwm"`` on a model with
                               a stand PWM curve (``cf21``); None: 3.7 V
                               (:mod:`quadcopter_env.actuators.pwm`)
+``gyro_lpf_hz``               None, ``"firmware"`` (80 Hz) or a cut-off in (0, 500) Hz: ``action="ctbr"``'s
+                              rate loop reads the firmware's low-pass-filtered gyro, not the true rates
+                              (:mod:`quadcopter_env.actuators.ctbr`)
+``setpoint_thrust_cap``       None, ``"rpyt"`` (0 below 1000, at most 60000 counts: the legacy setpoint
+                              packet's) or a cap in (0, 65535] counts: ``action="ctbr"``'s thrust command
+                              limited as the firmware's commander limits it
 ============================  ===========================================================================
 """
 
@@ -41,7 +48,14 @@ from typing import Any
 
 import numpy as np
 
-from quadcopter_env.actuators.crazyflie_firmware import BATTERY_NOMINAL_V
+from quadcopter_env.actuators.crazyflie_firmware import (
+    BATTERY_NOMINAL_V,
+    GYRO_LPF_CUTOFF_HZ,
+    GYRO_LPF_SAMPLE_HZ,
+    RPYT_MAX_THRUST,
+    RPYT_MIN_THRUST,
+    UINT16_MAX,
+)
 from quadcopter_env.layout import (  # noqa: F401 (V_* re-exported: the vehicle columns the envs read here)
     MEASUREMENT_SIZES,
     MEASUREMENTS,
@@ -100,6 +114,60 @@ def _count(value: Any, name: str, what: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
         raise ValueError(f"{name} must be an integer >= 0 ({what}), got {value!r}")
     return int(value)
+
+
+#: A cflib log block at 100 Hz (``LogConfig(period_in_ms=10)``): the firmware sends the block at each period
+#: (log.c, its timer), so a policy on its own clock reads a sample up to one period old (s).
+RADIO_LOG_PERIOD_S = 0.010
+#: The radio's round trip, the log packet down and the setpoint up (s): the bound the firmware's maintainers
+#: expect of the echo test (bitcraze/crazyflie-firmware issue #435, "less than 10 ms", with outliers to 80-90 ms).
+RADIO_ROUND_TRIP_S = 0.010
+#: What ``observation_delay_steps="radio"`` assumes from the measurement to the setpoint's effect (s).
+RADIO_LATENCY_S = RADIO_LOG_PERIOD_S + RADIO_ROUND_TRIP_S
+
+
+def radio_delay_steps(control_hz: float) -> int:
+    """``observation_delay_steps="radio"``: :data:`RADIO_LATENCY_S` in control steps at ``control_hz``, rounded
+    (half up), at least 1 (2 at 100 Hz)."""
+    return max(1, math.floor(RADIO_LATENCY_S * control_hz + 0.5))
+
+
+def _delay_steps(value: Any, control_hz: Any) -> int:
+    if isinstance(value, str):
+        if value != "radio":
+            raise ValueError(f"observation_delay_steps must be an integer >= 0 or 'radio', got {value!r}")
+        hz = _number(control_hz, "control_hz", "the control rate that 'radio' delays are counted in, Hz", strict=True)
+        return radio_delay_steps(hz)
+    return _count(value, "observation_delay_steps", "control steps, or 'radio'")
+
+
+def _gyro_lpf_hz(value: Any) -> float | None:
+    if value is None:
+        return None
+    if value == "firmware":
+        return GYRO_LPF_CUTOFF_HZ
+    nyquist = GYRO_LPF_SAMPLE_HZ / 2.0
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if not ok or not (0.0 < float(value) < nyquist):
+        raise ValueError(
+            f"gyro_lpf_hz must be None, 'firmware' ({GYRO_LPF_CUTOFF_HZ:g} Hz) or a cut-off in (0, {nyquist:g}) Hz "
+            f"(the filter samples at {GYRO_LPF_SAMPLE_HZ:g} Hz), got {value!r}"
+        )
+    return float(value)
+
+
+def _thrust_cap(value: Any) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    if value == "rpyt":
+        return RPYT_MIN_THRUST, RPYT_MAX_THRUST
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if not ok or not (0.0 < float(value) <= UINT16_MAX):
+        raise ValueError(
+            f"setpoint_thrust_cap must be None, 'rpyt' (the legacy setpoint packet: 0 below "
+            f"{RPYT_MIN_THRUST:.0f}, at most {RPYT_MAX_THRUST:.0f} counts) or a cap in (0, 65535] counts, got {value!r}"
+        )
+    return 0.0, float(value)
 
 
 def _fields_from(cls: type, value: Any, name: str, profiles: Mapping[str, Any]) -> Any:
@@ -272,7 +340,11 @@ KEYWORDS: tuple[str, ...] = (
     "randomize",
     "imu",
     "battery_voltage_v",
+    "gyro_lpf_hz",
+    "setpoint_thrust_cap",
 )
+#: The realism keywords only ``action="ctbr"`` reads (its rate loop and its setpoint).
+CTBR_KEYWORDS: tuple[str, ...] = ("gyro_lpf_hz", "setpoint_thrust_cap")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -289,6 +361,8 @@ class RealismSettings:
     randomize: dict[str, tuple[float, float]] | None = None
     imu: SensorConfig = DEFAULT_IMU
     battery_voltage_v: float | None = None
+    gyro_lpf_hz: float | None = None
+    setpoint_thrust_cap: tuple[float, float] | None = None  #: the thrust limits (counts): below the first 0
 
     @classmethod
     def from_kwargs(
@@ -303,7 +377,12 @@ class RealismSettings:
         randomize: Any = None,
         imu: Any = DEFAULT_IMU,
         battery_voltage_v: Any = None,
+        gyro_lpf_hz: Any = None,
+        setpoint_thrust_cap: Any = None,
+        control_hz: Any = None,
     ) -> RealismSettings:
+        """The validated settings of the realism keywords; ``control_hz`` (the env's, not a realism keyword)
+        counts the ``observation_delay_steps="radio"`` delay."""
         if observation not in OBSERVATION_MODES:
             raise ValueError(
                 f"observation must be one of {', '.join(map(repr, OBSERVATION_MODES))}, got {observation!r}"
@@ -326,7 +405,7 @@ class RealismSettings:
                 position_error_integral_radius_m, position_error_integral
             ),
             observation_noise=_fields_from(ObservationNoise, observation_noise, "observation_noise", NOISE_PROFILES),
-            observation_delay_steps=_count(observation_delay_steps, "observation_delay_steps", "control steps"),
+            observation_delay_steps=_delay_steps(observation_delay_steps, control_hz),
             randomize=_randomize(randomize),
             imu=imu,
             battery_voltage_v=None
@@ -337,6 +416,8 @@ class RealismSettings:
                 f"the battery voltage, V; None: {BATTERY_NOMINAL_V:g} V",
                 strict=True,
             ),
+            gyro_lpf_hz=_gyro_lpf_hz(gyro_lpf_hz),
+            setpoint_thrust_cap=_thrust_cap(setpoint_thrust_cap),
         )
 
     @property
