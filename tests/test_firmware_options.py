@@ -92,6 +92,27 @@ def test_the_rate_loop_reads_the_filtered_gyro_of_two_samples_per_tick():
     assert np.max(np.abs(measured - rates)) > 0.05  # the filter lags the rates
 
 
+@pytest.mark.parametrize(("frequency_hz", "bound"), [(5.0, 3e-4), (20.0, 5e-3), (50.0, 0.025)])
+def test_two_samples_per_tick_filter_a_rate_as_the_1000_hz_sensor_does(frequency_hz, bound):
+    """The midpoint sample stands for the 1 ms sample the env does not have: against the filter of the exact
+    1000 Hz samples of a sine rate, the rate loop's gyro is off by at most ``bound`` of the sine's amplitude
+    (measured: 0.0002, 0.0039, 0.0229; the rate loop's bandwidth is well below 50 Hz)."""
+    row, v = _actuator_row(gyro_lpf_hz="firmware")
+    state, cmd, x = np.zeros(actuator_ctbr.STATE_SIZE), np.zeros(4), np.zeros(13)
+    actuator_ctbr.begin_s(row, state, v)
+    t_ms = np.arange(4000)
+    exact = np.sin(2.0 * math.pi * frequency_hz * t_ms / 1000.0)
+    measured = []
+    for w in exact[0::2]:  # the ticks at every 2 ms
+        x[10] = w
+        actuator_ctbr.substep_s(row, state, v, x, cmd)
+        measured.append(state[actuator_ctbr.STATE["pid_previous_dps"]][0] / (180.0 / math.pi))
+    a1, a2, b0, b1, b2 = fw.lpf2p_coefficients(fw.GYRO_LPF_SAMPLE_HZ, fw.GYRO_LPF_CUTOFF_HZ)
+    sensor = signal.lfilter([b0, b1, b2], [1.0, a1, a2], exact)[0::2]
+    error = np.max(np.abs(np.array(measured) - sensor)[500:])  # after 1 s: the start's transient has gone
+    assert error <= bound
+
+
 def test_the_filtered_loop_still_holds_a_hover_and_changes_the_flight():
     kwargs = {"action": "ctbr", "model": "cf2x", "episode_seconds": 2.0}
     true_rates = gym.make("Quadcopter-v0", **kwargs)
@@ -137,15 +158,18 @@ def test_the_setpoint_thrust_cap_limits_the_thrust_command(cap, action, counts):
     assert state[actuator_ctbr.STATE["thrust_counts"]][0] == counts
 
 
-def test_the_rpyt_cap_lowers_the_motors_of_a_full_thrust_command():
+def test_the_rpyt_cap_flies_a_full_thrust_command_as_a_60000_count_one():
     kwargs = {"action": "ctbr", "model": "cf2x", "episode_seconds": 1.0}
     full = np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32)
+    at_cap = full.copy()
+    at_cap[0] = 2.0 * 60000.0 / 65535.0 - 1.0  # float32: its counts round to 60000
     free, capped = gym.make("Quadcopter-v0", **kwargs), gym.make("Quadcopter-v0", setpoint_thrust_cap="rpyt", **kwargs)
-    free.reset(seed=0, options=AT_REST), capped.reset(seed=0, options=AT_REST)
+    reference = gym.make("Quadcopter-v0", **kwargs)
+    for env in (free, capped, reference):
+        env.reset(seed=0, options=AT_REST)
     for _ in range(20):
-        ia, ib = free.step(full)[4], capped.step(full)[4]
-    expected = math.sqrt(60000.0 / 65535.0 * fw.THRUST_MAX_N / CF2X.k_force)
-    np.testing.assert_allclose(ib["motor_speeds_rad_s"], expected, rtol=1e-3)  # the motor lag has settled
+        ia, ib, ic = free.step(full)[4], capped.step(full)[4], reference.step(at_cap)[4]
+        np.testing.assert_array_equal(ib["state"], ic["state"])
     assert np.all(ia["motor_speeds_rad_s"] > ib["motor_speeds_rad_s"])
 
 

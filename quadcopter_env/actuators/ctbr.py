@@ -39,15 +39,17 @@ keyword                    what the rate loop then does
                            of the true rates: ``"firmware"`` is its 80 Hz cut-off, a number another (Hz, below
                            500). The filter runs at the sensor's 1000 Hz, two samples per 2 ms tick: the tick's true
                            rate and, before it, the mean of it and the previous tick's (the env has no state in
-                           between). It starts each episode at rest at the first tick's rate (``lpf2pReset``): the
-                           filter of a vehicle that has turned steadily so far.
+                           between; against exact 1000 Hz samples of a sine rate its gyro is off by 0.4 % of the
+                           amplitude at 20 Hz, 2.3 % at 50 Hz: tests/test_firmware_options.py). It starts each
+                           episode at rest at the first tick's rate (``lpf2pReset``): the filter of a vehicle that
+                           has turned steadily so far.
 ``setpoint_thrust_cap``    limits the setpoint's thrust as the firmware's commander does: ``"rpyt"`` as the legacy
                            setpoint packet of cflib's ``send_setpoint`` (below 1000 counts 0, above 60000 cut to
                            60000; ``crtp_commander_rpyt.c``), a number c as ``min(thrust, c)`` counts
 =========================  ==========================================================================================
 
-The actuator's env-wide row (:data:`ROW`, packed by :func:`row`) holds them. The legacy packet's thrust lock (no
-thrust after the commander's timeout until a thrust of 0 arrives) is not modelled.
+The actuator's env-wide row (:data:`ROW`, packed by :func:`row`) holds them. The legacy packet's thrust lock (the
+thrust held at 0 from boot until a packet of thrust 0 arrives) is not modelled.
 
 The mixer is the Crazyflie's X layout (M1 front-right, M2 back-right, M3 back-left, M4 front-left), so the
 actuator refuses the ``plus`` layout (the ``crazyflie`` preset): use ``model="cf2x"``. The gains and thrust are
@@ -136,8 +138,8 @@ def row(params: QuadParams, realism: Any = None) -> np.ndarray:
 @njit(cache=True, inline="always")
 def command_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, action: np.ndarray, cmd: np.ndarray) -> None:
     """Clip the action to [-1, 1] in place and hold its setpoint (the thrust within the row's limits) for the
-    rate loop; ``cmd`` gets the motor state
-    (the loop's first tick, before the first substep, rewrites it; the motor lag starts from it before that)."""
+    rate loop; ``cmd`` gets the motor state (the loop's first tick, before the first substep, rewrites it; the
+    motor lag starts from it before that)."""
     for j in range(ACTION_SIZE):
         action[j] = min(1.0, max(-1.0, action[j]))
         cmd[j] = v[V_MOTOR + j]  # never what the caller's buffer held
