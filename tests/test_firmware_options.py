@@ -100,6 +100,7 @@ def test_two_samples_per_tick_filter_a_rate_as_the_1000_hz_sensor_does(frequency
     row, v = _actuator_row(gyro_lpf_hz="firmware")
     state, cmd, x = np.zeros(actuator_ctbr.STATE_SIZE), np.zeros(4), np.zeros(13)
     actuator_ctbr.begin_s(row, state, v)
+    state[actuator_ctbr.STATE["thrust_counts"]] = 30000.0  # a thrust: the PIDs run and record their measurement
     t_ms = np.arange(4000)
     exact = np.sin(2.0 * math.pi * frequency_hz * t_ms / 1000.0)
     measured = []
@@ -110,7 +111,7 @@ def test_two_samples_per_tick_filter_a_rate_as_the_1000_hz_sensor_does(frequency
     a1, a2, b0, b1, b2 = fw.lpf2p_coefficients(fw.GYRO_LPF_SAMPLE_HZ, fw.GYRO_LPF_CUTOFF_HZ)
     sensor = signal.lfilter([b0, b1, b2], [1.0, a1, a2], exact)[0::2]
     error = np.max(np.abs(np.array(measured) - sensor)[500:])  # after 1 s: the start's transient has gone
-    assert error <= bound
+    assert error <= bound, error
 
 
 def test_the_filtered_loop_still_holds_a_hover_and_changes_the_flight():
