@@ -292,11 +292,16 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | position_error_integral | None                 | None, or r > 0 (m): the integral adds the error only  |
     | _radius_m               |                      | while the observed error is within r (no windup far away) |
     | observation_noise       | None                 | None, ``"l2f"`` or a mapping of Gaussian sigmas per component |
-    | observation_delay_steps | 0                    | the policy sees the measurement of k control steps ago |
+    | observation_delay_steps | 0                    | the policy sees the measurement of k control steps ago; |
+    |                         |                      | ``"radio"``: 20 ms of PC radio link (2 steps at 100 Hz) |
     | randomize               | None                 | None, ``"cf2x"``, ``"cf21"``, mapping name -> (low, high) |
     | imu                     | ±2000 dps, ±8 g      | ``SensorConfig`` of the ``"imu"`` observation          |
     | battery_voltage_v       | None                 | None (3.7 V), V > 0 or "sag": ``action="pwm"``'s battery |
     |                         |                      | on a stand PWM curve (``cf21``)                        |
+    | gyro_lpf_hz             | None                 | None, ``"firmware"`` (80 Hz) or a cut-off in (0, 500) Hz: |
+    |                         |                      | ``action="ctbr"``'s loop reads the filtered gyro       |
+    | setpoint_thrust_cap     | None                 | None, ``"rpyt"`` (0 below 1000, cut at 60000 counts) or |
+    |                         |                      | a cap (counts): ``action="ctbr"``'s thrust command     |
 
     The realism keywords (docs/model.md section 11, :mod:`quadcopter_env.sim.realism`) are off by default. With
     ``model="cf2x"`` (X layout) the actions are the Bitcraze motors M1 front-right, M2 back-right, M3
@@ -349,6 +354,10 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
       load (``QuadParams.battery``, identified for ``cf21``: sag, lag, discharge), its loaded voltage in
       ``info["battery_voltage_v"]``; off by default, the default and every constant-voltage trajectory bit for
       bit unchanged.
+    - v0, later: the realism options ``gyro_lpf_hz`` and ``setpoint_thrust_cap`` of ``action="ctbr"`` (the
+      firmware's gyro filter in its rate loop, the commander's thrust limits) and ``observation_delay_steps=
+      "radio"``, all off by default: the default trajectories and ``ctbr``'s without them are bit for bit
+      unchanged.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
