@@ -93,7 +93,8 @@ def checked(argv):
 def test_train_names_a_task_module_with_import(unregistered, capsys, tmp_path):
     argv = ["--set", "env.task=hover_yaw", "--set", "env.yaw_command_rad=0.3", "--output-dir", str(tmp_path)]
     line = error_line(capsys, train.main, argv)
-    assert line.startswith("python -m agents.train: error: task must be one of 'hover', 'track', got 'hover_yaw'")
+    assert line.startswith("python -m agents.train: error: task must be one of 'hover', ")  # the shipped tasks
+    assert "'track', got 'hover_yaw'" in line
     assert line.endswith(
         ": a task registered from Python needs its module imported, --import MODULE (a module that calls "
         "register_task('hover_yaw', ...) or defines the task; docs/extending.md)"

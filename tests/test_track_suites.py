@@ -46,7 +46,8 @@ def test_the_track_suites_fly_the_tracking_task_on_their_own_seeds():
     assert SUITES["track_robust"].env == {**TRACK.env, **{k: SUITES["robust"].env[k] for k in ev.PERTURBATION_KEYWORDS}}
     assert (TRACK.seed, SUITES["track_robust"].seed) == (ev.TRACK_SEED, ev.TRACK_ROBUST_SEED)
     assert {s.name: s.criterion for s in SUITES.values()} == {
-        "nominal": "hover", "robust": "hover", "thrown": "hover", "track": "tracking", "track_robust": "tracking",
+        "nominal": "hover", "robust": "hover", "thrown": "hover", "land": "landing", "track": "tracking",
+        "track_robust": "tracking",
     }  # fmt: skip
     criterion = TrackingCriterion()
     assert (criterion.window_s, criterion.rms_m) == (track.CRITERION_WINDOW_S, track.CRITERION_RMS_M)

@@ -87,6 +87,8 @@ STATE = Layout("pwm_state", (("open_circuit_v", 1), ("lagged_current_a", 1), ("b
 STATE_SIZE = STATE.size
 #: No inner loop: the commands hold over the control period.
 LOOP_HZ = 0.0
+#: The realism option this actuator applies (the settings refuse it for the others).
+REALISM_KEYWORDS = ("battery_voltage_v",)
 _STAND, _VBAT = ROW.offset("stand_curve"), ROW.offset("battery_voltage_v")
 _C0, _C1, _C2 = ROW.offset("c0_rad_s"), ROW.offset("c1_rad_s_per_v"), ROW.offset("c2_rad_s_per_v2")
 _SAG, _VOC0, _R = ROW.offset("sag"), ROW.offset("open_circuit_v"), ROW.offset("resistance_ohm")

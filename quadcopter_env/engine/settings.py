@@ -93,7 +93,9 @@ class EnvSettings:
         actuator.check_model(self.params)
         if hasattr(actuator, "row"):
             actuator_row(actuator, self.params, self.realism, 1.0 / control_hz)  # refuses what it cannot hold
-        elif self.realism.battery_voltage_v is not None:
+        if self.realism.battery_voltage_v is not None and "battery_voltage_v" not in getattr(
+            actuator, "REALISM_KEYWORDS", ()
+        ):
             raise ValueError(
                 f"battery_voltage_v sets the battery of action='pwm' on a stand PWM curve (model='cf21'); "
                 f"action={self.actuator!r} has no battery: leave battery_voltage_v out"
