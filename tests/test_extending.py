@@ -10,6 +10,7 @@ import gymnasium as gym
 import hover_yaw_task
 import numpy as np
 import pytest
+from vector_helpers import SingleEnvs
 
 import quadcopter_env
 from quadcopter_env.actuators import motor_speeds as actuators
@@ -62,22 +63,11 @@ def test_without_a_command_it_flies_the_hover_task_bit_for_bit():
 
 def test_its_vector_env_equals_its_single_envs_through_autoresets():
     n, kwargs = 3, {"task": "hover_yaw", "yaw_command_rad": -1.0, "episode_seconds": 0.15}
-    vector = QuadcopterVectorEnv(n, **kwargs)
-    singles = [gym.make("Quadcopter-v0", **kwargs) for _ in range(n)]
+    vector, singles = QuadcopterVectorEnv(n, **kwargs), SingleEnvs(n, **kwargs)
     obs, _ = vector.reset(seed=10)
-    np.testing.assert_array_equal(obs, np.stack([e.reset(seed=10 + i)[0] for i, e in enumerate(singles)]))
-    pending = [False] * n
+    np.testing.assert_array_equal(obs, singles.reset(seed=10))
     for actions in _actions(40, n):
-        obs, reward, terminated, truncated, _ = vector.step(actions)
-        for i, env in enumerate(singles):
-            if pending[i]:  # next-step autoreset: this step only resets
-                expected, pending[i] = env.reset()[0], False
-                np.testing.assert_array_equal(obs[i], expected)
-                continue
-            o, r, te, tr, _ = env.step(actions[i])
-            np.testing.assert_array_equal(obs[i], o)
-            assert (reward[i], terminated[i], truncated[i]) == (r, te, tr)
-            pending[i] = te or tr
+        singles.check(actions, *vector.step(actions))
     assert vector.episode_steps.max() < 15
 
 

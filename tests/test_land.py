@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import yaml
 from scipy.integrate import quad
+from vector_helpers import SingleEnvs
 
 import agents.evaluate as ev
 from quadcopter_env.actuators.motor_speeds import hover_action
@@ -98,28 +99,15 @@ def test_a_bad_landing_keyword_gives_one_line():
 
 def test_its_vector_env_equals_its_single_envs_through_autoresets():
     n, kwargs = 3, {"task": "land", "episode_seconds": 0.3, "target_N": (0.0, 0.0, 0.4), "start_position_m": 0.1}
-    vector = QuadcopterVectorEnv(n, **kwargs)
-    singles = [gym.make("Quadcopter-v0", **kwargs) for _ in range(n)]
+    vector, singles = QuadcopterVectorEnv(n, **kwargs), SingleEnvs(n, **kwargs)
     obs, _ = vector.reset(seed=10)
-    np.testing.assert_array_equal(obs, np.stack([e.reset(seed=10 + i)[0] for i, e in enumerate(singles)]))
+    np.testing.assert_array_equal(obs, singles.reset(seed=10))
     rng = np.random.default_rng(3)
     fall = np.full((n, 4), -0.6, dtype=np.float32)  # motors low: some episodes reach the pad in the window
-    pending, reasons = [False] * n, set()
+    reasons = set()
     for _ in range(60):
         actions = (fall + 0.2 * rng.uniform(-1, 1, (n, 4))).astype(np.float32)
-        obs, reward, terminated, truncated, info = vector.step(actions)
-        for i, env in enumerate(singles):
-            if pending[i]:  # next-step autoreset: this step only resets
-                expected, pending[i] = env.reset()[0], False
-                np.testing.assert_array_equal(obs[i], expected)
-                continue
-            o, r, te, tr, single_info = env.step(actions[i])
-            np.testing.assert_array_equal(obs[i], o)
-            assert (reward[i], terminated[i], truncated[i]) == (r, te, tr)
-            if te:
-                assert info["termination"][i] == single_info["termination"]
-                reasons.add(single_info["termination"])
-            pending[i] = te or tr
+        reasons.update(singles.check(actions, *vector.step(actions)))
     assert reasons & {"landed", "hard_touchdown", "off_pad"}
 
 
