@@ -9,7 +9,7 @@
 #   python -m agents.export runs/<run> --format c    (matches SB3's predict to 1.2e-7, 8.9e-8, 1.2e-7)
 # The task's weights matter (seed 0, same command): --set 'env.reward_weights={crash: 10}' (hover's crash) and
 # --set 'env.reward_weights={position: 1.0}' (hover's position) never meet the criterion in 2,015,232 env steps
-# (best periodic evaluation 71/100 and 85/100 landed).
+# (best periodic evaluation 71/100 and 85/100 landed; their final tables 31/100 and 0/100).
 env_id: Quadcopter-v0
 env:
   model: cf2x
