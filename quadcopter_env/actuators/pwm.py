@@ -170,11 +170,12 @@ def current_s(row: np.ndarray, duty_sum: float, duty2_sum: float) -> float:
 
 @njit(cache=True, inline="always")
 def sag_step_s(row: np.ndarray, state: np.ndarray, action: np.ndarray) -> float:
-    """One control step of the battery under the commands of ``action`` (clipped to [-1, 1]): the loaded voltage
-    (V) of the step; the state advances (lagged current, loaded voltage, then the discharged open-circuit voltage)."""
+    """One control step of the battery under the commands of ``action``, already clipped to [-1, 1]: the loaded
+    voltage (V) of the step; the state advances (lagged current, loaded voltage, then the discharged open-circuit
+    voltage)."""
     duty_sum, duty2_sum = 0.0, 0.0
     for j in range(ACTION_SIZE):
-        d = fw.command_counts_s(min(1.0, max(-1.0, action[j]))) / fw.UINT16_MAX
+        d = fw.command_counts_s(action[j]) / fw.UINT16_MAX
         duty_sum += d
         duty2_sum += d * d
     current = current_s(row, duty_sum, duty2_sum)
@@ -189,11 +190,10 @@ def sag_step_s(row: np.ndarray, state: np.ndarray, action: np.ndarray) -> float:
 @njit(cache=True, inline="always")
 def command_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, action: np.ndarray, cmd: np.ndarray) -> None:
     """Clip the action to [-1, 1] in place and write the motor speeds (rad/s) of its PWM commands into ``cmd``."""
-    voltage = row[_VBAT]
-    if row[_SAG] != 0.0:
-        voltage = sag_step_s(row, state, action)
     for j in range(ACTION_SIZE):
         action[j] = min(1.0, max(-1.0, action[j]))
+    voltage = sag_step_s(row, state, action) if row[_SAG] != 0.0 else row[_VBAT]
+    for j in range(ACTION_SIZE):
         counts = fw.command_counts_s(action[j])
         if row[_STAND] == 0.0:
             thrust = fw.pwm_thrust_s(counts)
