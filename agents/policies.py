@@ -5,7 +5,7 @@ A run folder (written by ``python -m agents.train``) holds:
 ====================  ==============================================================================
 file                  content
 ====================  ==============================================================================
-``model.zip``         the SB3 PPO model (``PPO.save``); its policy class, ``agents.common.HoverPolicy``,
+``model.zip``         the SB3 PPO model (``PPO.save``); its policy class, ``agents.hover_policy.HoverPolicy``,
                       is imported on load
 ``vecnormalize.pkl``  ``VecNormalize`` statistics (``VecNormalize.save``); observations are normalised
                       with them only if training normalised them

@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.cli import OneLineParser
-from agents.common import parse_env_overrides
+from agents.config import parse_env_overrides
 from agents.policies import TRUST_NOTICE, Controller, baseline_names, check_source, load_controller
 from agents.rollout import Flight
 from quadcopter_env.viz.replay import Trajectory, TrajectoryBuilder, chain_episodes, write_recording

@@ -3,7 +3,7 @@
 The LQR is designed from the nominal ``cf2x`` parameters (X layout, measured inertia; instant motors,
 no disturbance, no noise) and flown on ``cf2x`` with and without its motor lag, with each realism option
 and with all of them together,
-under the project's hover criterion (agents/evaluate.py: 100 seeded 10 s episodes; success = not
+under the project's hover criterion (agents/evaluate/: 100 seeded 10 s episodes; success = not
 terminated and, over the last 5 s, distance < 0.10 m, mean < 0.05 m, tilt < 10 degrees). Prints a table
 and a JSON summary.
 

@@ -24,7 +24,7 @@ import tempfile
 import numpy as np
 import ray
 
-from agents.common import DEFAULT_CONFIG
+from agents.config import DEFAULT_CONFIG
 from agents.sweep import LOCAL_OBJECT_STORE_BYTES
 from agents.sweep import main as sweep_main
 

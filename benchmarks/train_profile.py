@@ -52,7 +52,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import load_average, machine
 from throughput import machine_info, median, random_actions, timed
 
-from agents.common import CONFIG_DIR, apply_overrides, load_config
+from agents.config import CONFIG_DIR, apply_overrides, load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_RECIPE = CONFIG_DIR / "ppo_hover_cf2x.yaml"
@@ -185,9 +185,9 @@ def instrumented(profile: Profile, captured: dict[str, Any]) -> Iterator[None]:
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
     from torch.optim.optimizer import register_optimizer_step_post_hook, register_optimizer_step_pre_hook
 
-    import agents.callbacks
-    import agents.train
-    from agents.common import hover_policy_class
+    import agents.train.callbacks
+    import agents.train.run
+    from agents.hover_policy import hover_policy_class
     from quadcopter_env.envs.sb3 import QuadcopterSB3VecEnv
     from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 
@@ -217,8 +217,8 @@ def instrumented(profile: Profile, captured: dict[str, Any]) -> Iterator[None]:
         (PPO, "_update_info_buffer", "info_buffer", {}),
         (PPO, "dump_logs", "logging", {}),
         (PPO, "train", "update_loss", {}),
-        (agents.callbacks, "evaluate_controller", "evaluation", {"opaque": True}),
-        (agents.train.TrainingMonitor, "checkpoint", "checkpoint", {"opaque": True}),
+        (agents.train.callbacks, "evaluate_controller", "evaluation", {"opaque": True}),
+        (agents.train.callbacks.TrainingMonitor, "checkpoint", "checkpoint", {"opaque": True}),
         (torch.Tensor, "backward", "backward", {}),
         (torch.nn.utils, "clip_grad_norm_", "grad_clip", {}),
         (torch.optim.Optimizer, "zero_grad", "grad_clip", {}),

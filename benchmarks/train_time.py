@@ -33,7 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import load_average, machine  # beside this script
 
-from agents.common import DEFAULT_CONFIG, apply_overrides, load_config
+from agents.config import DEFAULT_CONFIG, apply_overrides, load_config
 from agents.evaluate import EVAL_SEED, SUITE_NAMES, SUITES, evaluate_controller, suite_env_kwargs
 from agents.policies import load_controller
 from agents.train import train

@@ -1,7 +1,7 @@
 # A Ray Tune sweep over the PPO hover recipe (python -m agents.sweep --config configs/sweep_ppo_hover.yaml).
 # Every trial is one agents.train run of `config` with `set` and its sampled values; it ends when a periodic
 # evaluation first meets the hover criterion (the objective: its training clock then), when the scheduler
-# stops it, or at its budget. The keys are documented in agents/sweep.py.
+# stops it, or at its budget. The keys are documented in agents/sweep/cli.py.
 config: ppo_hover.yaml         # the training config every trial starts from (relative to this file)
 set: []                        # KEY=VALUE overrides for every trial, as agents.train --set
 search:                        # dotted config keys and their distributions

@@ -129,15 +129,22 @@ def register_actuator(name: str, module: types.ModuleType) -> None:
         raise ValueError(
             f"actuator module {module.__name__}: {', '.join(not_callable)} must be a function (docs/extending.md)"
         )
-    _register(ACTUATORS, "actuator", _ACTUATOR_INTERFACE, name, module)
+    _check_interface("actuator", _ACTUATOR_INTERFACE, module)
+    if hasattr(module, "COMMAND"):
+        from quadcopter_env.actuators.command import check_command_table
+
+        check_command_table(module.__name__, module.COMMAND, module.ACTION_SIZE)
+        if module.COMMAND.actuator != name:
+            raise ValueError(
+                f"actuator module {module.__name__}: COMMAND is for actuator={module.COMMAND.actuator!r}; give it "
+                f"actuator={name!r}"
+            )
+    ACTUATORS[name] = module
 
 
-def _register(
-    registry: dict[str, types.ModuleType], kind: str, interface: tuple[str, ...], name: str, module: types.ModuleType
-) -> None:
-    """Add ``module`` to ``registry`` under ``name``, once it has every name of ``interface``."""
-    _check_interface(kind, interface, module)
-    registry[name] = module
+def command_table(name: str) -> Any:
+    """The registered actuator ``name``'s command table (its ``COMMAND``), None if it declares none."""
+    return getattr(ACTUATORS[name], "COMMAND", None)
 
 
 def _check_interface(kind: str, interface: tuple[str, ...], module: types.ModuleType) -> None:
@@ -148,7 +155,10 @@ def _check_interface(kind: str, interface: tuple[str, ...], module: types.Module
 
 
 #: The optional hooks of an actuator: ``row(params, realism) -> (ROW_SIZE,)``, its env-wide row of the nominal model
-#: and the realism settings (``ValueError`` for what it cannot fly); without it the row is zeros.
+#: and the realism settings (``ValueError`` for what it cannot fly); without it the row is zeros. Its optional
+#: ``COMMAND`` (a :class:`~quadcopter_env.actuators.command.CommandTable` of ``ACTION_SIZE`` entries, checked at
+#: :func:`register_actuator`) is what the exports compute from the action; ``agents.export`` refuses an actuator
+#: without one.
 _ACTUATOR_OPTIONAL = ("row",)
 
 _ACTUATOR_INTERFACE = (

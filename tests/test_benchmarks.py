@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from agents.common import CONFIG_DIR, apply_overrides, load_config
+from agents.config import CONFIG_DIR, apply_overrides, load_config
 from benchmarks.train_profile import PARTS, flop_per_env_step, format_report, profile_training
 from benchmarks.train_time import main as train_time_main
 from benchmarks.train_time import ratios

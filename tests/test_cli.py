@@ -9,10 +9,11 @@ import hover_yaw_task
 import pytest
 import yaml
 
+import agents.train.run as train_run
 from agents import evaluate, export, replay, sweep, train
 from agents.cli import OneLineParser, import_task_modules
 from agents.policies import read_run_config
-from agents.training_setup import check_config
+from agents.train.setup import check_config
 from quadcopter_env.registration import TASKS
 
 #: Each command, and the arguments it requires before an option.
@@ -87,7 +88,7 @@ def unregistered(monkeypatch):
 
 def checked(argv):
     parser = train.build_parser()
-    return train._checked_config(parser, parser.parse_args(argv))
+    return train_run._checked_config(parser, parser.parse_args(argv))
 
 
 def test_train_names_a_task_module_with_import(unregistered, capsys, tmp_path):

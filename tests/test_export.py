@@ -16,7 +16,7 @@ import torch
 import yaml
 from run_helpers import untrained_run
 
-from agents.common import CONFIG_DIR, apply_overrides, load_config
+from agents.config import CONFIG_DIR, apply_overrides, load_config
 from agents.export import (
     C_FLAGS,
     COMMANDS,
@@ -372,7 +372,7 @@ def test_the_header_of_a_pwm_or_ctbr_run_gives_predicts_action_and_its_command(a
         assert "(deg/s) of frame C (x forward, y left, z up" in comment
         assert "cf.commander.send_setpoint(setpoint[1], setpoint[2], -setpoint[3], int(setpoint[0]))" in comment
         assert "flightmode.stabModeRoll = 0 and flightmode.stabModePitch = 0" in comment
-        assert "actions are collective thrust, roll, pitch and yaw rate" in out
+        assert "actions are thrust command, roll rate w_x, pitch rate w_y, yaw rate w_z" in out
     assert f'#define QUAD_POLICY_ACTUATOR "{action}"' in text and "quad_policy_motor_speeds" not in text
     body = "void fly(const float *obs, float *command) { quad_policy_step(obs, command); }"
     obj = compile_object(header, tmp_path, body)
@@ -634,7 +634,7 @@ def test_a_tracking_policys_header_names_its_task_and_every_block_of_its_observa
 def test_a_block_of_another_task_is_described_from_its_name():
     import hover_yaw_task
 
-    from agents.export_policy import observation_blocks
+    from agents.export.policy import observation_blocks
 
     layout = observation_layout("euler", task=hover_yaw_task.OBSERVATION)
     block = observation_blocks(layout)[-1]

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from agents.common import apply_overrides, load_config, policy_arguments
+from agents.config import apply_overrides, load_config
 from agents.heading_frame import HEADING_SIZE, HeadingBlocks, heading_extractor_class, to_heading_frame
+from agents.hover_policy import policy_arguments
 from quadcopter_env.envs.env import EnvSettings, QuadcopterEnv
 from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 from quadcopter_env.layout import Layout, observation_layout

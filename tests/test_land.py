@@ -17,6 +17,7 @@ from scipy.integrate import quad
 from vector_helpers import SingleEnvs
 
 import agents.evaluate as ev
+from agents.policies import load_controller
 from quadcopter_env.actuators.motor_speeds import hover_action
 from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 from quadcopter_env.tasks import land
@@ -115,7 +116,7 @@ def test_the_land_suite_is_the_tasks_and_the_lqr_with_lag_passes_it():
     suite = ev.SUITES["land"]
     assert suite.env["task"] == "land" and ev.criterion_for(suite.env) is land.CRITERION
     assert suite.line == "cf2x nominal, landing from 1 m at 0.25 m/s on a 0.2 m pad, touchdown under 0.3 m/s"
-    controller, kwargs = ev.load_controller("lqr_lag", dict(suite.env))
+    controller, kwargs = load_controller("lqr_lag", dict(suite.env))
     result = ev.evaluate_controller(controller, kwargs, name="lqr_lag", episodes=20, seed=suite.seed,
                                     criterion=land.CRITERION)  # fmt: skip
     assert result.passed and result.successes >= 19 and result.crash_rate <= 0.05, ev.format_table([result])

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from agents.common import apply_overrides, load_config
-from agents.mixed_starts import ConcatVecEnv, check_mixed_starts, make_training_vec_env, part_sizes
+from agents.config import apply_overrides, load_config
 from agents.policies import load_controller
 from agents.train import train
+from agents.train.mixed_starts import ConcatVecEnv, check_mixed_starts, make_training_vec_env, part_sizes
 from quadcopter_env.envs.sb3 import make_sb3_vec_env
 from quadcopter_env.physics.rotations import tilt_angle
 

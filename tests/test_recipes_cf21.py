@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import agents.train as train_cli
-from agents.common import CONFIG_DIR, load_config, parse_env_overrides
+from agents.config import CONFIG_DIR, load_config, parse_env_overrides
 from agents.evaluate import SUITES, parse_suites, suite_env_kwargs, suite_label
 from quadcopter_env.envs.vector_env import QuadcopterVectorEnv
 from quadcopter_env.physics.params import PRESETS

@@ -16,7 +16,7 @@ import pytest
 import torch
 
 import agents.train as train_cli
-from agents.common import CONFIG_DIR, apply_overrides, load_config
+from agents.config import CONFIG_DIR, apply_overrides, load_config
 from agents.evaluate import EVAL_SEED, ROBUST_SEED, SUITES, evaluate_controller, judge, rollout, suite_env_kwargs
 from agents.export import CPolicyController, OnnxPolicyController, main, record_observations
 from agents.policies import load_controller

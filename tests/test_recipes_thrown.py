@@ -9,7 +9,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from agents.common import CONFIG_DIR, load_config
+from agents.config import CONFIG_DIR, load_config
 from agents.evaluate import SUITES, evaluate_controller, judge, rollout, suite_env_kwargs
 from agents.export import CPolicyController, OnnxPolicyController, main
 from agents.policies import load_controller

@@ -11,7 +11,7 @@ import json
 import pytest
 import torch
 
-from agents.common import CONFIG_DIR, load_config
+from agents.config import CONFIG_DIR, load_config
 from agents.evaluate import SUITES, TrackingCriterion, TrackingEvaluation, evaluate_controller, suite_env_kwargs
 from agents.policies import load_controller
 from agents.train import final_evaluation, train

@@ -20,12 +20,13 @@ import pytest
 import yaml
 from test_training import TINY  # the tiny training budget, one definition
 
-import agents.callbacks as callbacks_module
-import agents.train as train_module
+import agents.train.callbacks as callbacks_module
+import agents.train.run as train_module
 from agents import evaluate as evaluate_cli
 from agents import replay as replay_cli
-from agents.common import LearningRateSchedule, apply_overrides, load_config
+from agents.config import apply_overrides, load_config
 from agents.policies import baseline_names, load_controller
+from agents.schedule import LearningRateSchedule
 from agents.train import SignalGuard, main
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -237,10 +238,11 @@ def test_a_signal_saves_the_run_and_marks_it_interrupted_and_a_second_one_is_har
 
 
 #: ``python -c`` script: the command ``agents.train ARGS...`` that sends itself signal SIGNUM when it calls
-#: ``agents.train.POINT`` (a function, or ``Class.method``): a signal at an exact moment of the start on any machine.
+#: ``agents.train.run.POINT`` (a function, or ``Class.method``): a signal at an exact moment of the start on any
+#: machine.
 SIGNAL_AT = """
 import os, sys
-import agents.train as train
+import agents.train.run as train
 point, signum, *args = sys.argv[1:]
 owner_name, _, name = point.rpartition(".")
 owner = getattr(train, owner_name) if owner_name else train

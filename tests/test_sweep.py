@@ -22,8 +22,8 @@ import pytest
 import ray
 import yaml
 
-import agents.sweep as sweep_module
-from agents.common import DEFAULT_CONFIG, load_config
+import agents.sweep.cli as sweep_module
+from agents.config import DEFAULT_CONFIG, load_config
 from agents.sweep import (
     LOCAL_OBJECT_STORE_BYTES,
     UNMET_S,

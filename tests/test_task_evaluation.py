@@ -11,7 +11,7 @@ import pytest
 
 import agents.evaluate as ev
 from agents.train import final_baselines
-from agents.training_setup import check_seed
+from agents.train.setup import check_seed
 from quadcopter_env.registration import TASKS, register_task, task_criterion
 from quadcopter_env.tasks import criteria, hover, track
 from quadcopter_env.tasks.criteria import MAX_SUITE_EPISODES, Suite

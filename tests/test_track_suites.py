@@ -13,10 +13,11 @@ import pytest
 from run_helpers import untrained_run
 
 import agents.evaluate as ev
-from agents.common import apply_overrides, load_config
+from agents.config import apply_overrides, load_config
 from agents.evaluate import SUITES, Rollout, TrackingCriterion, TrackingEvaluation, judge, rollout, suite_env_kwargs
+from agents.evaluate.cli import _plan
 from agents.policies import load_controller
-from agents.training_setup import check_config
+from agents.train.setup import check_config
 from quadcopter_env.physics.dynamics import P_N
 from quadcopter_env.tasks import track
 
@@ -157,7 +158,7 @@ def test_a_hover_run_is_refused_by_the_track_suites_in_one_line_and_skipped_by_a
             )
         )
     # Brought in by all (not named), the track suites skip it (a one-line note each) and fly the baseline.
-    plan, skipped = ev._plan([str(hover_run), "geometric"], [TRACK, SUITES["track_robust"]], {}, strict=set())
+    plan, skipped = _plan([str(hover_run), "geometric"], [TRACK, SUITES["track_robust"]], {}, strict=set())
     assert [(suite.name, name) for suite, name, _, _ in plan] == [("track", "geometric"), ("track_robust", "geometric")]
     assert set(skipped) == {("track", "hover_run"), ("track_robust", "hover_run")}
     assert skipped["track", "hover_run"].startswith(f"{hover_run} was made for task='hover'")

@@ -13,18 +13,13 @@ import pytest
 import torch
 import yaml
 
-import agents.callbacks as callbacks_module
-import agents.train as train_module
-from agents.common import (
-    DEFAULT_CONFIG,
-    LearningRateSchedule,
-    apply_overrides,
-    atomic_write_text,
-    load_config,
-    validate_config,
-)
+import agents.train.callbacks as callbacks_module
+import agents.train.run as train_module
+from agents.config import DEFAULT_CONFIG, apply_overrides, load_config, validate_config
 from agents.evaluate import EVAL_SEED, VALIDATION_SEED
+from agents.files import atomic_write_text
 from agents.policies import load_controller
+from agents.schedule import LearningRateSchedule
 from agents.train import build_model, check_seed, main, make_training_env, stop_successes, train
 from quadcopter_env.physics.params import CONFIG_DIR, PRESETS
 from quadcopter_env.tasks.hover import RewardWeights, hover_action
@@ -353,7 +348,7 @@ def test_ctrl_c_in_the_final_evaluation_says_how_to_evaluate_the_trained_run(tmp
 
 
 def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
-    from agents.common import atomic_write
+    from agents.files import atomic_write
 
     path = atomic_write_text(tmp_path / "config.yaml", "old\n")
 

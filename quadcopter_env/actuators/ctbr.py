@@ -68,6 +68,7 @@ import numpy as np
 from numba import njit
 
 from quadcopter_env.actuators import crazyflie_firmware as fw
+from quadcopter_env.actuators.command import CommandEntry, CommandTable
 from quadcopter_env.layout import ACTION_SIZE, P_K, P_WMAX, P_WMIN, V_MOTOR, Layout
 from quadcopter_env.physics.params import QuadParams
 from quadcopter_env.registration import register_actuator
@@ -108,6 +109,34 @@ _KI0, _KI1, _KI2 = fw.RATE_KI
 _KD0, _KD1, _KD2 = fw.RATE_KD
 _IL0, _IL1, _IL2 = fw.RATE_INTEGRATION_LIMIT
 _MAX0, _MAX1, _MAX2 = fw.MAX_RATE_DPS
+#: The command: the setpoint's thrust (counts, rounded half up) and the three rates (deg/s, frame C), each the
+#: firmware's rate-mode maximum at the action +1 and its negative at -1.
+COMMAND = CommandTable(
+    actuator=NAME,
+    name="ctbr_setpoint",
+    c_argument="setpoint",
+    c_function="quad_policy_ctbr_setpoint",
+    summary="thrust (counts 0..65535) and roll, pitch, yaw rate setpoints (deg/s, frame C)",
+    entries=(
+        CommandEntry("thrust command", "counts", 0.0, fw.UINT16_MAX, True, "COUNTS_MAX"),
+        CommandEntry("roll rate w_x", "deg/s", -_MAX0, _MAX0, macro="MAX_ROLL_RATE_DPS"),
+        CommandEntry("pitch rate w_y", "deg/s", -_MAX1, _MAX1, macro="MAX_PITCH_RATE_DPS"),
+        CommandEntry("yaw rate w_z", "deg/s", -_MAX2, _MAX2, macro="MAX_YAW_RATE_DPS"),
+    ),
+    per_motor=False,
+    usage=(
+        '{function}(action, {arg}): the env\'s action map (action="ctbr") to the rate-mode',
+        "  setpoint, a clipped to [-1, 1]: {arg}[0] the thrust command floor((a_0 + 1) / 2 * 65535 + 0.5),",
+        "  whole counts 0..65535 held in a float; {arg}[1], [2], [3] the roll, pitch, yaw rates w_x = 720 a_1,",
+        "  w_y = 720 a_2, w_z = 400 a_3 (deg/s) of frame C (x forward, y left, z up: +w_y lowers the nose).",
+        "  With cflib (docs/export.md): params flightmode.stabModeRoll = 0 and flightmode.stabModePitch = 0",
+        "  (rate mode; yaw is in rate mode by default); cf.commander.send_setpoint(0, 0, 0, 0) once (thrust 0",
+        "  unlocks the thrust), then each control period",
+        "  cf.commander.send_setpoint({arg}[1], {arg}[2], -{arg}[3], int({arg}[0])).",
+        "  The firmware sends a thrust below 1000 as 0 and caps it at 60000; its yaw rate moves a yaw",
+        "  setpoint that the attitude PID tracks (the env feeds the yaw rate to the rate PID).",
+    ),
+)
 
 
 def check_model(params: QuadParams) -> None:

@@ -22,6 +22,8 @@ name                     meaning
                          controller's integrators)
 ``hover_action_s``       ``(row, v, omega_hover, out)``: write the ``(4,)`` action that holds the hover speed of
                          every motor into ``out`` (the effort penalty's reference, the action history's start)
+``COMMAND``              (optional) its :class:`~quadcopter_env.actuators.command.CommandTable`: the command's
+                         entries, units, ranges and map, from which ``agents.export`` writes the C and ONNX maps
 =======================  =========================================================================================
 """
 
@@ -32,6 +34,7 @@ import sys
 import numpy as np
 from numba import njit
 
+from quadcopter_env.actuators.command import CommandEntry, CommandTable
 from quadcopter_env.layout import ACTION_SIZE, P_WMAX, P_WMIN, Layout
 from quadcopter_env.physics.params import QuadParams
 from quadcopter_env.registration import register_actuator
@@ -43,6 +46,17 @@ STATE = Layout("motor_speeds_state", ())
 STATE_SIZE = STATE.size
 #: No inner loop: the commands hold over the control period, any RK4 step will do.
 LOOP_HZ = 0.0
+#: The command: each motor's speed, ``omega_min`` at the action -1 to ``omega_max`` at +1 (the model's limits).
+COMMAND = CommandTable(
+    actuator=NAME,
+    name="motor_speeds_rad_s",
+    c_argument="omega_rad_s",
+    c_function="quad_policy_motor_speeds",
+    summary="motor speeds (rad/s)",
+    entries=(CommandEntry("speed of motor {motor}", "rad/s", "omega_min", "omega_max"),) * ACTION_SIZE,
+    per_motor=True,
+    usage=("{function}(action, {arg}): the env's action map to motor speeds (rad/s).",),
+)
 
 
 def check_model(params: QuadParams) -> None:

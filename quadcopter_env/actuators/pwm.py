@@ -65,12 +65,31 @@ import numpy as np
 from numba import njit
 
 from quadcopter_env.actuators import crazyflie_firmware as fw
+from quadcopter_env.actuators.command import CommandEntry, CommandTable
 from quadcopter_env.actuators.motor_speeds import substep_s  # noqa: F401 (the commands hold over the control period)
 from quadcopter_env.layout import ACTION_SIZE, P_K, P_WMAX, P_WMIN, V_OMEGA_HOVER, Layout
 from quadcopter_env.physics.params import QuadParams
 from quadcopter_env.registration import register_actuator
 
 NAME = "pwm"
+#: The command: each motor's 16-bit command, 0 at the action -1 to 65535 at +1, rounded half up.
+COMMAND = CommandTable(
+    actuator=NAME,
+    name="pwm_counts",
+    c_argument="pwm_counts",
+    c_function="quad_policy_pwm_counts",
+    summary="16-bit motor commands (counts 0..65535)",
+    entries=(CommandEntry("command of motor {motor}", "counts", 0.0, fw.UINT16_MAX, True, "COUNTS_MAX"),) * ACTION_SIZE,
+    per_motor=True,
+    usage=(
+        "{function}(action, {arg}): the env's action map (action=\"pwm\") to the firmware's 16-bit",
+        "  motor commands: {arg}[j] = floor((a_j + 1) / 2 * 65535 + 0.5), a clipped to [-1, 1], whole counts",
+        "  0..65535 held in a float (exact; cast to uint16_t for the firmware), motors in the action's order.",
+        "  With cflib (docs/export.md): params motorPowerSet.enable = 1, then each control period",
+        "  motorPowerSet.m1..m4 = (int){arg}[0..3] ({order});",
+        "  this bypasses the firmware's controller.",
+    ),
+)
 #: The curve: ``stand_curve`` 0 for the 2015 table (the rest unused), 1 for the stand curve's coefficients
 #: ``c0, c1, c2`` at the battery voltage; ``sag`` 1 for the battery under load (the blocks after it; else unused):
 #: ``lag_decay`` is ``exp(-dt / lag_s)``, ``discharge_v_per_a`` is ``dt / C``.

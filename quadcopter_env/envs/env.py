@@ -71,7 +71,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Action Space
 
-    ``Box(-1, 1, (4,), float32)``, in every mode of the ``action`` keyword; values outside [-1, 1] are clipped.
+    ``Box(-1, 1, (ACTION_SIZE,), float32)`` (the actuator's ``ACTION_SIZE``: 4 for every shipped one), in every
+    mode of the ``action`` keyword; values outside [-1, 1] are clipped.
     By default (``action="motor_speeds"``): motor speed commands mapped affinely to ``[omega_min, omega_max]``
     of the model (rad/s). A NaN/inf, a wrongly shaped action, or one of
     booleans, complex numbers or text raises ``ValueError``. For the default ``crazyflie`` model the hover
@@ -373,7 +374,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             from quadcopter_env.viz.render import HumanWindow
 
             self._window = HumanWindow(self.settings.control_hz)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
+        self._action_shape = (self.settings.actuator_component.ACTION_SIZE,)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=self._action_shape, dtype=np.float32)
         self.observation_space = observation_space(self.settings.realism, self.settings.task_component.OBSERVATION)
 
         s = self.settings
@@ -514,20 +516,19 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
             self._window.show(self._frame())
         return obs, reward, code != 0, truncated, info
 
-    @staticmethod
-    def _refuse(given: Any) -> None:
-        check_action_shape(given, (4,))  # raises if the length is wrong
+    def _refuse(self, given: Any) -> None:
+        check_action_shape(given, self._action_shape)  # raises if the length is wrong
         raise ValueError(f"action must be finite, got {given!r}")
 
     def _step_kernel_for(self, action: Any) -> tuple[np.ndarray, Any]:
-        """The action as the kernel takes it (a float32 or float64 ``(4,)`` array, else a new float64 one, or
+        """The action as the kernel takes it (a float32 or float64 ``(ACTION_SIZE,)`` array, else a new float64 one, or
         a ``ValueError`` saying why not) and the step kernel compiled for its dtype; before the first step
         after a reset or unpickling, refuse if never reset, else bind the generator."""
         if self._next_double is None:
             if not self._was_reset:
                 raise RuntimeError("call reset() before step(): the env has no state yet")
             self._bind_rng()
-        action = kernel_action(action, (4,))
+        action = kernel_action(action, self._action_shape)
         kernel = self._step_kernels.get(action.dtype)
         if kernel is None:
             outputs = (np.empty(self._obs_size, dtype=np.float32), np.empty(13), np.empty(4))

@@ -70,9 +70,9 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
     ## Spaces
 
     ``single_observation_space`` is ``Box(float32, (12,))`` (other sizes with the realism observation keywords),
-    ``single_action_space`` ``Box(-1, 1, (4,), float32)``; ``observation_space`` and ``action_space`` batch
-    them to ``(N, 12)`` and ``(N, 4)``.
-    ``step`` takes actions of shape ``(N, 4)``; a wrong shape or a NaN/inf raises ``ValueError`` (naming the
+    ``single_action_space`` ``Box(-1, 1, (ACTION_SIZE,), float32)`` (the actuator's ``ACTION_SIZE``, 4 for every
+    shipped one); ``observation_space`` and ``action_space`` batch them to ``(N, 12)`` and ``(N, ACTION_SIZE)``.
+    ``step`` takes actions of shape ``(N, ACTION_SIZE)``; a wrong shape or a NaN/inf raises ``ValueError`` (naming the
     sub-env) before any vehicle moves.
 
     ## Autoreset
@@ -180,13 +180,14 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self.metadata = {**self.metadata, "render_fps": s.control_hz, "autoreset_mode": self.autoreset_mode}
 
         self.single_observation_space = observation_space(s.realism, s.task_component.OBSERVATION)
-        self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
+        action_size = s.actuator_component.ACTION_SIZE
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(action_size,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
 
         self._bind_core()
-        self._action = np.zeros((n, 4))
-        self._action_shape = (n, 4)
+        self._action = np.zeros((n, action_size))
+        self._action_shape = (n, action_size)
         self._obs_size = s.obs_size
         self._bind_task()
         self._final = _final_buffers(n, s.obs_size, self._num_terms)  # written by the kernel only for episodes that end
@@ -431,7 +432,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         return self._kernel_inputs
 
     def _serial_kernel_for(self, actions: Any, out: VectorStepOut) -> tuple[np.ndarray, Any]:
-        """The actions as the serial kernel reads them (a float32 or float64 ``(N, 4)`` array, else a new
+        """The actions as the serial kernel reads them (a float32 or float64 ``(N, ACTION_SIZE)`` array, else a new
         float64 one, or a ``ValueError`` saying why not) and the kernel's machine code for their dtype and
         this env's other argument types (:func:`compiled_entry`), resolved once."""
         actions = kernel_action(actions, self._action_shape)

@@ -13,10 +13,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.common import atomic_write_text, load_config, read_json_document
-from agents.evaluate import criterion_for
-from agents.sweep_plan import Plan, trial_seeds
-from agents.sweep_trial import UNMET_S, objective_note
+from agents.config import load_config
+from agents.evaluate.suites import criterion_for
+from agents.files import atomic_write_text, read_json_document
+from agents.sweep.plan import Plan, trial_seeds
+from agents.sweep.trial import UNMET_S, objective_note
 
 #: A sweep table's per-seed columns (with ``seeds_per_trial`` above 1).
 SEED_COLUMNS = ("seeds", "seed_criterion_seconds", "seed_criterion_timesteps", "seed_best_successes", "seed_status")

@@ -7,8 +7,8 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from agents.sweep_plan import Plan, SweepConfigError, plain_value
-from agents.sweep_trial import run_trial
+from agents.sweep.plan import Plan, SweepConfigError, plain_value
+from agents.sweep.trial import run_trial
 
 #: Object store of a Ray started by this command: trials pass only small results, so keep shared memory small.
 LOCAL_OBJECT_STORE_BYTES = 256 * 1024**2

@@ -72,9 +72,9 @@ file                 content
 A killed sweep continues with ``--resume``: finished trials are kept, unfinished ones continue from their run
 folder (``agents.train``'s resume: the saved model, the next block of env seeds), and the search goes on.
 
-The parts, one module each: :mod:`agents.sweep_plan` (the plan, checked before Ray starts),
-:mod:`agents.sweep_trial` (one trial and its objective), :mod:`agents.sweep_tune` (running on Ray Tune),
-:mod:`agents.sweep_tables` (the tables and ``best.yaml``); this module is the command.
+The parts, one module each: :mod:`agents.sweep.plan` (the plan, checked before Ray starts),
+:mod:`agents.sweep.trial` (one trial and its objective), :mod:`agents.sweep.tune` (running on Ray Tune),
+:mod:`agents.sweep.tables` (the tables and ``best.yaml``); this module is the command.
 """
 
 from __future__ import annotations
@@ -88,11 +88,12 @@ from pathlib import Path
 from typing import Any
 
 from agents.cli import OneLineParser
-from agents.common import DEFAULT_CONFIG, atomic_write_text, check_parent_folder
-from agents.sweep_plan import DEFAULT_SWEEP, Plan, SweepConfigError, parse_seeds, plan_study, plan_sweep
-from agents.sweep_tables import distribution, report_study, report_sweep
-from agents.sweep_trial import UNMET_S, failure_penalty, median_objective, objective, objective_note
-from agents.sweep_tune import LOCAL_OBJECT_STORE_BYTES, require_ray, run_tune, start_ray
+from agents.config import DEFAULT_CONFIG
+from agents.files import atomic_write_text, check_parent_folder
+from agents.sweep.plan import DEFAULT_SWEEP, Plan, SweepConfigError, parse_seeds, plan_study, plan_sweep
+from agents.sweep.tables import distribution, report_study, report_sweep
+from agents.sweep.trial import UNMET_S, failure_penalty, median_objective, objective, objective_note
+from agents.sweep.tune import LOCAL_OBJECT_STORE_BYTES, require_ray, run_tune, start_ray
 
 __all__ = [
     "DEFAULT_SWEEP",
@@ -214,7 +215,3 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     out = {"rows": report_sweep(plan, trials, extra)} if plan.kind == "sweep" else report_study(plan, trials, extra)
     print(f"sweep folder: {folder}")
     return {**out, "folder": folder}
-
-
-if __name__ == "__main__":
-    main()

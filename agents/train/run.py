@@ -20,7 +20,7 @@ budget rounded up to a whole number of rollouts (the start line and the progress
 
 Two config options change what PPO trains on and reads: ``mixed_starts`` moves a share of the training
 vehicles to other env keywords, such as the ``thrown`` suite's starts, while the run's own env (its evaluations,
-its ``nominal`` suite) stays ``env`` (:mod:`agents.mixed_starts`); ``policy_kwargs.heading_frame`` has the policy
+its ``nominal`` suite) stays ``env`` (:mod:`agents.train.mixed_starts`); ``policy_kwargs.heading_frame`` has the policy
 read its observation turned to the vehicle's heading, one problem for every yaw (:mod:`agents.heading_frame`).
 
 Ctrl-C and SIGTERM save the latest model and mark the run ``interrupted`` (a second signal waits for the
@@ -56,9 +56,9 @@ The training clock counts ``model.learn`` without the periodic evaluations and c
 splits it into ``rollout_seconds`` (stepping the envs and the policy, and the advantages) and the rest, the PPO
 updates.
 
-The parts, one module each: :mod:`agents.training_setup` (the config's checks, the VecEnv, the PPO model),
-:mod:`agents.run_folder` (the summary, the files, the checks of a new or resumed folder),
-:mod:`agents.callbacks` (periodic evaluation, checkpoints and the clock; the progress bar),
+The parts, one module each: :mod:`agents.train.setup` (the config's checks, the VecEnv, the PPO model),
+:mod:`agents.train.run_folder` (the summary, the files, the checks of a new or resumed folder),
+:mod:`agents.train.callbacks` (periodic evaluation, checkpoints and the clock; the progress bar),
 :mod:`agents.signals` (:class:`~agents.signals.SignalGuard`); this module trains a run and is the command.
 """
 
@@ -75,42 +75,31 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-try:  # the libraries load for seconds: a Ctrl-C meanwhile ends the command in one line, not a traceback
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.utils import set_random_seed
-    from stable_baselines3.common.vec_env import VecNormalize
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.callbacks import DEFAULT_EVAL_FREQ, EvaluationCallback, RolloutProgressBar, TrainingMonitor
-    from agents.cli import OneLineParser
-    from agents.common import DEFAULT_CONFIG, apply_overrides, load_config, validate_config
-    from agents.evaluate import (
-        EVAL_SEED,
-        Evaluation,
-        criterion_for,
-        evaluate_controller,
-        format_table,
-        metrics_document,
-        write_metrics,
-    )
-    from agents.policies import load_controller
-    from agents.run_folder import RunFolder, TrainingSummary, check_resume, check_run_files, plan_run_dir
-    from agents.signals import SignalGuard
-    from agents.training_setup import (
-        PPO_KEYS,
-        build_model,
-        check_config,
-        check_seed,
-        learning_rate_schedule,
-        live_controller,
-        make_training_env,
-        stop_successes,
-    )
-except KeyboardInterrupt:
-    if __name__ != "__main__":
-        raise
-    print("stopped by SIGINT while the libraries loaded: nothing was written", file=sys.stderr)
-    raise SystemExit(128 + signal.SIGINT) from None
+from agents.cli import OneLineParser
+from agents.config import DEFAULT_CONFIG, apply_overrides, load_config, validate_config
+from agents.evaluate.report import format_table, metrics_document, write_metrics
+from agents.evaluate.rollouts import evaluate_controller
+from agents.evaluate.suites import criterion_for
+from agents.policies import load_controller
+from agents.signals import SignalGuard
+from agents.train.callbacks import DEFAULT_EVAL_FREQ, EvaluationCallback, RolloutProgressBar, TrainingMonitor
+from agents.train.run_folder import RunFolder, TrainingSummary, check_resume, check_run_files, plan_run_dir
+from agents.train.setup import (
+    PPO_KEYS,
+    build_model,
+    check_config,
+    check_seed,
+    learning_rate_schedule,
+    live_controller,
+    make_training_env,
+    stop_successes,
+)
+from quadcopter_env.tasks.criteria import EVAL_SEED, Evaluation
 
 __all__ = [
     "BASELINES",
@@ -176,7 +165,7 @@ def train(
 ) -> TrainingSummary:
     """Train (or, with ``resume``, continue) one run; returns its summary. Ctrl-C or SIGTERM saves and returns.
 
-    ``config`` is a validated training config (:func:`agents.common.load_config`); for a resumed run it is the
+    ``config`` is a validated training config (:func:`agents.config.load_config`); for a resumed run it is the
     run's own ``config.yaml``, with at most ``n_timesteps`` changed (:func:`check_resume`). Everything is
     checked before the run folder is made; a resumed run writes only into its own folder.
     ``on_evaluation(summary, evaluation)`` is called after each periodic evaluation, once the run folder holds
@@ -502,7 +491,3 @@ def _summary_line(summary: TrainingSummary, criterion: str = "hover") -> str:
             f"{summary.stop_timesteps:,} env steps, {summary.stop_seconds:.1f} s of training"
         )
     return "\n".join(lines)
-
-
-if __name__ == "__main__":
-    main()

@@ -1,12 +1,9 @@
-"""An SB3 PPO run's hover policy as plain float32 arrays: what the C and ONNX exports of ``agents.export`` write.
+"""An SB3 PPO run's policy as plain float32 arrays: what the C and ONNX exports of ``agents.export`` write.
 
 :func:`load_policy` reads a run folder into an :class:`ExportedPolicy` (normalisation, layers, action bounds,
 motor limits, actuator); :func:`reference_actions` is what the run's policy does in evaluation, and
-:func:`record_observations` the observations an export is checked on.
-
-:data:`COMMANDS` says, per actuator (the env's ``action`` keyword), what the exports compute from the action:
-the command that actuator takes. :func:`command_of_action` is its float64 reference, which the C header and the
-ONNX file follow in float32 (:func:`command_tolerance` is how far they may land from it).
+:func:`record_observations` the observations an export is checked on. What the exports compute from the action
+is the run's actuator's command table (:mod:`agents.export.command`; its names are re-exported here).
 """
 
 from __future__ import annotations
@@ -20,93 +17,24 @@ from typing import Any
 
 import numpy as np
 
+from agents.export.command import (  # noqa: F401 (the command's names, found here before they moved)
+    COMMANDS,
+    FLOAT32_RELATIVE_TOLERANCE,
+    TIE_WIDTH_COUNTS,
+    Command,
+    command_of_action,
+    command_table_of,
+    command_tolerance,
+)
+from agents.export.errors import ExportError
 from agents.heading_frame import HEADING_SIZE, HeadingBlocks, heading_extractor_class
 from agents.policies import Controller
-from quadcopter_env.actuators import crazyflie_firmware as fw
 from quadcopter_env.layout import Layout
 from quadcopter_env.physics.params import MOTOR_ORDER
 from quadcopter_env.registration import DEFAULT_TASK
 
 #: Activation modules the exports understand, by SB3/torch class name.
 ACTIVATIONS = ("Tanh", "ReLU", "ELU")
-
-
-class ExportError(ValueError):
-    """A run folder, file, option or policy that cannot be exported; the message is one line with the fix."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Command:
-    """What one actuator takes from the action: the second output of the exports.
-
-    ``meanings[j]`` and ``units[j]`` describe entry ``j`` of the command; a ``{motor}`` in a meaning is the
-    airframe's motor of that entry (:attr:`ExportedPolicy.motors`). An entry in ``"counts"`` is a whole number
-    0..65535 (a uint16 the firmware takes), held in a float.
-    """
-
-    actuator: str  #: the env's ``action`` keyword
-    name: str  #: the ONNX output, and the C header's argument of the command
-    c_function: str  #: the C header's map ``(action, command)``
-    summary: str  #: one line: what the command is
-    meanings: tuple[str, str, str, str]
-    units: tuple[str, str, str, str]
-    per_motor: bool  #: whether action entry j drives motor j of the airframe
-
-    def entries(self, motors: tuple[str, ...]) -> tuple[str, ...]:
-        """Each entry as ``"meaning (unit)"``, the motors of ``motors`` filled in."""
-        return tuple(
-            f"{meaning.format(motor=motor)} ({unit})"
-            for meaning, unit, motor in zip(self.meanings, self.units, motors, strict=True)
-        )
-
-    @property
-    def counts(self) -> np.ndarray:
-        """``(4,)`` bool: the entries that are whole counts."""
-        return np.array([unit == "counts" for unit in self.units])
-
-
-#: The command of each actuator. Entry ``j`` from the action ``a`` clipped to [-1, 1]:
-#:
-#: ================  =====================  ========================================================================
-#: actuator          output                 entry ``j``
-#: ================  =====================  ========================================================================
-#: ``motor_speeds``  ``motor_speeds_rad_s``  motor j's speed ``omega_min + (a_j + 1) / 2 (omega_max - omega_min)``
-#:                                          (rad/s), motors in the airframe's order
-#: ``pwm``           ``pwm_counts``         motor j's 16-bit command ``floor((a_j + 1) / 2 * 65535 + 0.5)`` (counts),
-#:                                          motors in the airframe's order (M1..M4 on the X layout)
-#: ``ctbr``          ``ctbr_setpoint``      0: thrust ``floor((a_0 + 1) / 2 * 65535 + 0.5)`` (counts); 1, 2, 3: roll,
-#:                                          pitch, yaw rate ``720 a_1``, ``720 a_2``, ``400 a_3`` (deg/s, frame C:
-#:                                          x forward, y left, z up)
-#: ================  =====================  ========================================================================
-COMMANDS = {
-    "motor_speeds": Command(
-        actuator="motor_speeds",
-        name="motor_speeds_rad_s",
-        c_function="quad_policy_motor_speeds",
-        summary="motor speeds (rad/s)",
-        meanings=("speed of motor {motor}",) * 4,
-        units=("rad/s",) * 4,
-        per_motor=True,
-    ),
-    "pwm": Command(
-        actuator="pwm",
-        name="pwm_counts",
-        c_function="quad_policy_pwm_counts",
-        summary="16-bit motor commands (counts 0..65535)",
-        meanings=("command of motor {motor}",) * 4,
-        units=("counts",) * 4,
-        per_motor=True,
-    ),
-    "ctbr": Command(
-        actuator="ctbr",
-        name="ctbr_setpoint",
-        c_function="quad_policy_ctbr_setpoint",
-        summary="thrust (counts 0..65535) and roll, pitch, yaw rate setpoints (deg/s, frame C)",
-        meanings=("thrust command", "roll rate w_x", "pitch rate w_y", "yaw rate w_z"),
-        units=("counts", "deg/s", "deg/s", "deg/s"),
-        per_motor=False,
-    ),
-}
 
 
 #: What each observation block holds, by its name in :func:`quadcopter_env.layout.observation_layout` (the
@@ -215,7 +143,7 @@ class ExportedPolicy:
     residual_history: int = 0
     #: the airframe layout of the run's model (``QuadParams.layout``): the motor each action entry drives
     layout: str = "plus"
-    #: the run's actuator (its env's ``action`` keyword): the :data:`COMMANDS` entry the exports compute
+    #: the run's actuator (its env's ``action`` keyword): its command table is what the exports compute
     actuator: str = "motor_speeds"
     #: the observation's blocks the first layer reads in the heading frame (:mod:`agents.heading_frame`), or None
     heading: HeadingBlocks | None = None
@@ -253,8 +181,8 @@ class ExportedPolicy:
 
     @property
     def command(self) -> Command:
-        """What the run's actuator takes from the action (:data:`COMMANDS`)."""
-        return COMMANDS[self.actuator]
+        """What the run's actuator takes from the action: its command table (:func:`command_table_of`)."""
+        return command_table_of(self.actuator)
 
     @property
     def widths(self) -> tuple[int, ...]:
@@ -324,10 +252,10 @@ def load_policy(run_dir: str | Path) -> ExportedPolicy:
         settings = EnvSettings.from_kwargs(**env_kwargs)
     except (TypeError, ValueError) as err:
         raise ExportError(f"the env keywords in {run_dir / 'config.yaml'} are not valid: {_first_line(err)}") from err
-    if settings.actuator not in COMMANDS:
-        raise ExportError(
-            f"{run_dir}: the run's actuator is action={settings.actuator!r}; export knows {', '.join(COMMANDS)}"
-        )
+    try:
+        command_table_of(settings.actuator)
+    except ExportError as err:
+        raise ExportError(f"{run_dir}: {err}") from None
     omega_min, omega_max = np.asarray(settings.params.omega_min), np.asarray(settings.params.omega_max)
     if omega_min.ndim or omega_max.ndim:
         raise ExportError(f"{run_dir}: the model has per-vehicle motor limits; export needs one omega_min/omega_max")
@@ -444,46 +372,6 @@ def _actor_layers(policy: Any, run_dir: Path) -> tuple[tuple[np.ndarray, ...], t
 def reference_actions(policy: ExportedPolicy, obs: np.ndarray) -> np.ndarray:
     """What the run's policy does in evaluation: SB3's deterministic ``predict`` on normalised observations."""
     return np.asarray(policy.controller(np.asarray(obs, dtype=np.float32)), dtype=np.float32)
-
-
-def command_of_action(policy: ExportedPolicy, action: np.ndarray) -> np.ndarray:
-    """The command ``(..., 4)`` float64 of actions ``(..., 4)`` for the run's actuator (:data:`COMMANDS`)."""
-    u = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-    if policy.actuator == "motor_speeds":
-        return policy.omega_min_rad_s + (u + 1.0) * 0.5 * (policy.omega_max_rad_s - policy.omega_min_rad_s)
-    counts = np.floor(0.5 * (u + 1.0) * fw.UINT16_MAX + 0.5)
-    if policy.actuator == "pwm":
-        return counts
-    if policy.actuator == "ctbr":
-        return np.concatenate([counts[..., :1], u[..., 1:] * np.asarray(fw.MAX_RATE_DPS)], axis=-1)
-    raise ExportError(f"no command for action={policy.actuator!r}; export knows {', '.join(COMMANDS)}")
-
-
-#: A float32 command entry may differ from :func:`command_of_action` by this many of its full scale (float32
-#: rounding of a few operations).
-FLOAT32_RELATIVE_TOLERANCE = 8 * float(np.finfo(np.float32).eps)
-#: How near a half count ``(a + 1) / 2 * 65535`` may lie for float32 and float64 to round it to different counts:
-#: 4 float32 spacings at 65535 (0.016 counts; the float32 map rounds three times, each by half a spacing at most).
-TIE_WIDTH_COUNTS = 4 * float(np.spacing(np.float32(fw.UINT16_MAX)))
-
-
-def command_tolerance(policy: ExportedPolicy, action: np.ndarray) -> np.ndarray:
-    """``(..., 4)``: how far an export's float32 command of ``action`` may be from :func:`command_of_action`.
-
-    A count is exact, except 1 count where ``(a + 1) / 2 * 65535`` lies within :data:`TIE_WIDTH_COUNTS` of a
-    half count, where float32 and float64 may round it to different sides; the other entries get
-    :data:`FLOAT32_RELATIVE_TOLERANCE` of their full scale (``omega_max``, or the largest rate).
-    """
-    u = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-    unrounded = 0.5 * (u + 1.0) * fw.UINT16_MAX
-    near_tie = np.abs(unrounded - np.floor(unrounded) - 0.5) <= TIE_WIDTH_COUNTS
-    scale = {
-        "motor_speeds": np.full(4, policy.omega_max_rad_s),
-        "pwm": np.zeros(4),
-        "ctbr": np.array([0.0, *fw.MAX_RATE_DPS]),
-    }[policy.actuator]
-    counts = policy.command.counts
-    return np.where(counts, near_tie.astype(np.float64), FLOAT32_RELATIVE_TOLERANCE * scale)
 
 
 def record_observations(

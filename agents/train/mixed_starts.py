@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from agents.evaluate import CONTROLLER_KEYWORDS
+from agents.evaluate.suites import CONTROLLER_KEYWORDS
 from quadcopter_env.envs.env import EnvSettings
 from quadcopter_env.envs.sb3 import QuadcopterSB3VecEnv, make_sb3_vec_env
 

@@ -7,7 +7,8 @@ Both exports compute what the run's policy does when it is evaluated: the observ
 run's ``VecNormalize`` statistics (if training normalised observations), the actor network, its mean action
 (the deterministic action; for a ``residual_history`` policy the network's output plus the mean of the
 observation's action history) clipped to the action space as SB3's ``predict`` clips it, and the action map to
-the command of the run's actuator (its env's ``action``; :data:`~agents.export_policy.COMMANDS`):
+the command of the run's actuator (its env's ``action``), generated from the command table the actuator module
+declares (``COMMAND``, :mod:`quadcopter_env.actuators.command`; an actuator without one is refused):
 
 ================  =====================  ======================================================================
 actuator          command                entries
@@ -27,7 +28,7 @@ names the run's task and every block of its observation layout (entries, meaning
 defines what the caller's state starts from: ``quad_policy_hover_action`` (the action the env fills the action
 history with at reset, the actuator's hover action of the nominal model), ``QUAD_POLICY_ACTION_HISTORY`` and the
 position error integral's ``QUAD_POLICY_INTEGRAL_BOUND_M_S`` / ``QUAD_POLICY_INTEGRAL_RADIUS_M`` when the run
-has them. The ONNX file carries the same in its metadata (:func:`~agents.export_onnx.onnx_metadata`).
+has them. The ONNX file carries the same in its metadata (:func:`~agents.export.onnx_export.onnx_metadata`).
 
 After writing, the command checks the export against SB3's ``predict`` on observations recorded from the
 policy's own flights and prints the largest action difference, and checks the export's command against
@@ -52,9 +53,10 @@ format           file
 :class:`CPolicyController` compiles a header with a small shim into a shared library and calls it through
 ctypes, so the exported C policy flies in the env like any controller (``agents.evaluate``).
 
-The parts, one module each: :mod:`agents.export_policy` (the run's policy as plain arrays, and the
-observations the check records), :mod:`agents.export_c` (the header and :class:`CPolicyController`),
-:mod:`agents.export_onnx` (the ONNX file and :class:`OnnxPolicyController`); this module is the command.
+The parts, one module each: :mod:`agents.export.policy` (the run's policy as plain arrays, and the
+observations the check records), :mod:`agents.export.command` (the command of the actuator's table, its float64
+reference and tolerance), :mod:`agents.export.c_export` (the header and :class:`CPolicyController`),
+:mod:`agents.export.onnx_export` (the ONNX file and :class:`OnnxPolicyController`); this module is the command.
 """
 
 from __future__ import annotations
@@ -67,18 +69,15 @@ from typing import Any
 import numpy as np
 
 from agents.cli import OneLineParser
-from agents.export_c import C_FLAGS, CPolicyController, c_compiler, c_header
-from agents.export_onnx import ONNX_OPSET, OnnxPolicyController, check_onnx_installed, onnx_module, write_onnx
-from agents.export_policy import (
+from agents.export.c_export import C_FLAGS, CPolicyController, c_compiler, c_header
+from agents.export.command import COMMANDS, Command, command_of_action, command_table_of, command_tolerance
+from agents.export.errors import ExportError
+from agents.export.onnx_export import ONNX_OPSET, OnnxPolicyController, check_onnx_installed, onnx_module, write_onnx
+from agents.export.policy import (
     ACTIVATIONS,
-    COMMANDS,
-    Command,
     ExportedPolicy,
-    ExportError,
     check_output_dir,
     check_run_folder,
-    command_of_action,
-    command_tolerance,
     load_policy,
     record_observations,
     reference_actions,
@@ -103,6 +102,7 @@ __all__ = [
     "check_output_dir",
     "check_run_folder",
     "command_of_action",
+    "command_table_of",
     "command_tolerance",
     "export",
     "load_policy",
@@ -132,7 +132,7 @@ def export(run_dir: str | Path, fmt: str, output_dir: str | Path | None = None, 
     policy = load_policy(run_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     path = output_dir / FILE_NAMES[fmt]
-    from agents.common import atomic_write, atomic_write_text
+    from agents.files import atomic_write, atomic_write_text
 
     if fmt == "c":
         atomic_write_text(path, c_header(policy))
@@ -150,7 +150,7 @@ def export(run_dir: str | Path, fmt: str, output_dir: str | Path | None = None, 
         "motors": list(policy.motors),
         "actuator": policy.actuator,
         "command": policy.command.name,
-        "command_entries": list(policy.command.entries(policy.motors)),
+        "command_entries": list(policy.command.entry_texts(policy.motors)),
         "task": policy.task,
         "observation": [block.as_dict() for block in policy.observation_blocks],
         "hover_action": [float(v) for v in policy.hover_action],
@@ -235,14 +235,10 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
 def _action_line(summary: dict[str, Any]) -> str:
     """What the actions drive and which command the export computes from them."""
-    command: Command = COMMANDS[summary["actuator"]]
+    command: Command = command_table_of(summary["actuator"])
     drives = (
         f"actions drive motors {', '.join(summary['motors'])}"
         if command.per_motor
-        else "actions are collective thrust, roll, pitch and yaw rate"
+        else f"actions are {', '.join(command.meanings)}"
     )
     return f"{drives}; command {command.name}: {command.summary}"
-
-
-if __name__ == "__main__":
-    main()

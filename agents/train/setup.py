@@ -11,12 +11,14 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from agents.cli import import_task_modules, unknown_task_hint
-from agents.common import LearningRateSchedule, policy_arguments
-from agents.evaluate import EVAL_SEED, MAX_SUITE_EPISODES, VALIDATION_SEED, all_suites, criterion_for
-from agents.mixed_starts import check_mixed_starts, make_training_vec_env, part_env_kwargs
+from agents.evaluate.suites import all_suites, criterion_for
+from agents.hover_policy import policy_arguments
 from agents.policies import Controller
+from agents.schedule import LearningRateSchedule
+from agents.train.mixed_starts import check_mixed_starts, make_training_vec_env, part_env_kwargs
 from quadcopter_env.envs.env import EnvSettings
 from quadcopter_env.envs.sb3 import make_sb3_vec_env
+from quadcopter_env.tasks.criteria import EVAL_SEED, MAX_SUITE_EPISODES, VALIDATION_SEED
 
 #: PPO keyword arguments taken from the config as they are.
 PPO_KEYS = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef")
@@ -55,7 +57,7 @@ def check_config(config: Mapping[str, Any]) -> None:
 def reward_weights_hint(env: Mapping[str, Any]) -> str:
     """The fix to add when the env's ``reward_weights`` name terms its task lacks (a config of another task with
     ``--set env.task``): the task's default weights, or a shipped config of the task (``""``: they are its own)."""
-    from agents.evaluate import task_training_hint
+    from agents.evaluate.suites import task_training_hint
     from quadcopter_env.registration import DEFAULT_TASK, TASKS
 
     weights, task = env.get("reward_weights"), env.get("task", DEFAULT_TASK)

@@ -1,5 +1,9 @@
-"""The C99 export: a dependency-free header ``policy.h`` of an :class:`~agents.export_policy.ExportedPolicy`, and
-:class:`CPolicyController`, which compiles a header with a small shim and flies it through ctypes."""
+"""The C99 export: a dependency-free header ``policy.h`` of an :class:`~agents.export.policy.ExportedPolicy`, and
+:class:`CPolicyController`, which compiles a header with a small shim and flies it through ctypes.
+
+The header's command map is generated from the run's actuator's command table
+(:mod:`quadcopter_env.actuators.command`): no actuator is named here. (Some 500 lines: the header's one template
+and the generators of its parts, which read each other.)"""
 
 from __future__ import annotations
 
@@ -13,10 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.export_policy import COMMANDS, ExportedPolicy
+from agents.export.command import COMMANDS, _Tables
+from agents.export.policy import ExportedPolicy
 from agents.heading_frame import DEGENERATE_NORM, HeadingBlocks
 from agents.policies import LAYOUT_NAMES
-from quadcopter_env.actuators import crazyflie_firmware as fw
+from quadcopter_env.actuators.command import MODEL_BOUNDS, CommandEntry, CommandTable
 from quadcopter_env.layout import ACTION_SIZE, action_history_slice
 
 #: Flags the C header is checked with (the tests and :class:`CPolicyController` compile with them).
@@ -60,7 +65,7 @@ def c_header(policy: ExportedPolicy) -> str:
     arch = " -> ".join(str(n) for n in (policy.input_size, *widths))
     norm = policy.obs_mean is not None
     activation = _C_ACTIVATION[policy.activation].format(alpha=_c_float(policy.elu_alpha))
-    command_arg = C_ARGUMENTS[policy.actuator]
+    command_arg = policy.command.c_argument
     residual_doc = (
         f"\n * Residual: the action is the network's output plus the mean of the {policy.residual_history} actions"
         f" of the\n * observation's action history (its last {ACTION_SIZE * policy.residual_history} entries): keep"
@@ -226,8 +231,8 @@ def _c_heading_frame(heading: HeadingBlocks, n_obs: int) -> str:
     }}"""
 
 
-#: The C argument of each actuator's command (today's ``omega_rad_s`` for motor speeds).
-C_ARGUMENTS = {"motor_speeds": "omega_rad_s", "pwm": "pwm_counts", "ctbr": "setpoint"}
+#: The C argument of each actuator's command (its table's ``c_argument``: ``omega_rad_s`` for motor speeds).
+C_ARGUMENTS = _Tables(lambda table: table.c_argument)
 
 
 def task_phrase(policy: ExportedPolicy) -> str:
@@ -289,8 +294,9 @@ def _state_defines(policy: ExportedPolicy) -> str:
 
 
 def _interface_doc(policy: ExportedPolicy) -> str:
-    """The header comment's lines on the functions: the action, the command (units, order) and how to send it."""
-    command, arg = policy.command, C_ARGUMENTS[policy.actuator]
+    """The header comment's lines on the functions: the action, the command (units, order) and how to send it,
+    the last from the command table's ``usage``."""
+    command = policy.command
     layout = LAYOUT_NAMES[policy.layout]
     lines = [
         "quad_policy_action(obs, action): the deterministic action of the trained SB3 PPO policy",
@@ -303,89 +309,82 @@ def _interface_doc(policy: ExportedPolicy) -> str:
         ]
     else:
         lines += [
-            "  action  float[QUAD_POLICY_ACTION_SIZE] in [-1, 1]: collective thrust, roll rate, pitch rate, yaw rate",
+            f"  action  float[QUAD_POLICY_ACTION_SIZE] in [-1, 1]: {', '.join(command.meanings)}",
             f"          (the policy was trained on the {layout}: {', '.join(policy.motors)}).",
         ]
-    if policy.actuator == "motor_speeds":
-        lines.append(f"{command.c_function}(action, {arg}): the env's action map to motor speeds (rad/s).")
-    elif policy.actuator == "pwm":
-        order = (
-            "M1..M4 are the action's order"
-            if policy.layout == "x"
-            else "the '+' motors to M1..M4 as docs/export.md's airframe paragraph says"
-        )
-        lines += [
-            f"{command.c_function}(action, {arg}): the env's action map (action=\"pwm\") to the firmware's 16-bit",
-            f"  motor commands: {arg}[j] = floor((a_j + 1) / 2 * 65535 + 0.5), a clipped to [-1, 1], whole counts",
-            "  0..65535 held in a float (exact; cast to uint16_t for the firmware), motors in the action's order.",
-            "  With cflib (docs/export.md): params motorPowerSet.enable = 1, then each control period",
-            f"  motorPowerSet.m1..m4 = (int){arg}[0..3] ({order});",
-            "  this bypasses the firmware's controller.",
-        ]
-    else:
-        lines += [
-            f'{command.c_function}(action, {arg}): the env\'s action map (action="ctbr") to the rate-mode',
-            f"  setpoint, a clipped to [-1, 1]: {arg}[0] the thrust command floor((a_0 + 1) / 2 * 65535 + 0.5),",
-            f"  whole counts 0..65535 held in a float; {arg}[1], [2], [3] the roll, pitch, yaw rates w_x = 720 a_1,",
-            "  w_y = 720 a_2, w_z = 400 a_3 (deg/s) of frame C (x forward, y left, z up: +w_y lowers the nose).",
-            "  With cflib (docs/export.md): params flightmode.stabModeRoll = 0 and flightmode.stabModePitch = 0",
-            "  (rate mode; yaw is in rate mode by default); cf.commander.send_setpoint(0, 0, 0, 0) once (thrust 0",
-            "  unlocks the thrust), then each control period",
-            f"  cf.commander.send_setpoint({arg}[1], {arg}[2], -{arg}[3], int({arg}[0])).",
-            "  The firmware sends a thrust below 1000 as 0 and caps it at 60000; its yaw rate moves a yaw",
-            "  setpoint that the attitude PID tracks (the env feeds the yaw rate to the rate PID).",
-        ]
-    lines.append(f"quad_policy_step(obs, {arg}): both.")
+    order = (
+        "M1..M4 are the action's order"
+        if policy.layout == "x"
+        else "the '+' motors to M1..M4 as docs/export.md's airframe paragraph says"
+    )
+    for line in command.usage:
+        lines.append(line.format(function=command.c_function, arg=command.c_argument, order=order))
+    for j, text in enumerate(command.entry_texts(policy.motors)):
+        lines.append(f"  {command.c_argument}[{j}]: {text}")
+    lines.append(f"quad_policy_step(obs, {command.c_argument}): both.")
     return "\n".join(f" * {line}".rstrip() for line in lines)
 
 
+def _numeric_macros(command: CommandTable) -> dict[str, float]:
+    """The table's ``#define QUAD_POLICY_<macro>`` of each entry's numeric ``high``, in entry order."""
+    macros: dict[str, float] = {}
+    for entry in command.entries:
+        if entry.macro is not None:
+            if entry.macro in macros and macros[entry.macro] != float(entry.high):
+                raise ValueError(f"command table of {command.actuator!r}: macro {entry.macro} has two values")
+            macros[entry.macro] = float(entry.high)
+    return macros
+
+
 def _command_defines(policy: ExportedPolicy) -> str:
-    """The actuator's macros (none for motor speeds, whose header is as it always was)."""
-    if policy.actuator == "motor_speeds":
-        return ""
-    lines = [f'#define QUAD_POLICY_ACTUATOR "{policy.actuator}"', "#define QUAD_POLICY_COUNTS_MAX 65535.0f"]
-    if policy.actuator == "ctbr":
-        for axis, rate in zip(("ROLL", "PITCH", "YAW"), fw.MAX_RATE_DPS, strict=True):
-            lines.append(f"#define QUAD_POLICY_MAX_{axis}_RATE_DPS {_c_float(rate)}")
+    """The actuator's macros: its name, and the bounds its command table names."""
+    lines = [f'#define QUAD_POLICY_ACTUATOR "{policy.actuator}"']
+    for macro, value in _numeric_macros(policy.command).items():
+        lines.append(f"#define QUAD_POLICY_{macro} {_c_float(value)}")
     return "\n".join(lines) + "\n"
 
 
-#: The counts of an action entry, ``floor(x + 0.5)`` of ``x`` in [0, 65535], without libm.
-_C_COUNTS = """/* The 16-bit command of an action entry, in a float: floor((a + 1) / 2 * 65535 + 0.5), a clipped to
- * [-1, 1]. The cast truncates, which is floor for the non-negative sum. */
-static inline float quad_policy_counts(float a)
-{
-    return (float)(long)((quad_policy_clip(a, -1.0f, 1.0f) + 1.0f) * 0.5f * QUAD_POLICY_COUNTS_MAX + 0.5f);
-}
+def _c_bound(entry: CommandEntry, bound: float | str) -> str:
+    """A bound in C: the model parameter's macro, the entry's macro (of ``high``) or a float literal."""
+    if isinstance(bound, str):
+        return MODEL_BOUNDS[bound][1]
+    if entry.macro is not None and bound == entry.high:
+        return f"QUAD_POLICY_{entry.macro}"
+    return _c_float(bound)
 
-"""
+
+def _c_entry(entry: CommandEntry, u: str) -> str:
+    """The C expression of one command entry of the clipped action ``u`` (:mod:`quadcopter_env.actuators.command`).
+
+    A count is ``floor(c + 0.5)`` by a cast, which truncates, so floor for the non-negative ``c``: no libm.
+    """
+    high = _c_bound(entry, entry.high)
+    if entry.symmetric:
+        value = f"{u} * {high}"
+    elif not isinstance(entry.low, str) and entry.low == 0:
+        value = f"({u} + 1.0f) * 0.5f * {high}"
+    else:
+        low = _c_bound(entry, entry.low)
+        value = f"{low} + ({u} + 1.0f) * 0.5f * ({high} - {low})"
+    return f"(float)(long)({value} + 0.5f)" if entry.counts else value
 
 
 def _command_function(policy: ExportedPolicy) -> str:
-    """The C map from the action to the actuator's command (:data:`~agents.export_policy.COMMANDS`)."""
-    command, arg = policy.command, C_ARGUMENTS[policy.actuator]
+    """The C map from the action to the actuator's command, entry by entry from its command table."""
+    command = policy.command
+    arg = command.c_argument
     signature = f"static inline void {command.c_function}(const float action[QUAD_POLICY_ACTION_SIZE],"
     signature += "\n" + " " * (len("static inline void ") + len(command.c_function) + 1)
     signature += f"float {arg}[QUAD_POLICY_ACTION_SIZE])"
-    if policy.actuator == "motor_speeds":
-        body = f"""    int i;
-    for (i = 0; i < QUAD_POLICY_ACTION_SIZE; i++) {{
-        float u = quad_policy_clip(action[i], -1.0f, 1.0f);
-        {arg}[i] = QUAD_POLICY_OMEGA_MIN_RAD_S
-                         + (u + 1.0f) * 0.5f * (QUAD_POLICY_OMEGA_MAX_RAD_S - QUAD_POLICY_OMEGA_MIN_RAD_S);
-    }}"""
-    elif policy.actuator == "pwm":
-        body = f"""    int i;
-    for (i = 0; i < QUAD_POLICY_ACTION_SIZE; i++) {{
-        {arg}[i] = quad_policy_counts(action[i]);
-    }}"""
-    else:
-        body = f"""    {arg}[0] = quad_policy_counts(action[0]);
-    {arg}[1] = quad_policy_clip(action[1], -1.0f, 1.0f) * QUAD_POLICY_MAX_ROLL_RATE_DPS;
-    {arg}[2] = quad_policy_clip(action[2], -1.0f, 1.0f) * QUAD_POLICY_MAX_PITCH_RATE_DPS;
-    {arg}[3] = quad_policy_clip(action[3], -1.0f, 1.0f) * QUAD_POLICY_MAX_YAW_RATE_DPS;"""
-    helper = "" if policy.actuator == "motor_speeds" else _C_COUNTS
-    return f"{helper}{signature}\n{{\n{body}\n}}"
+    body = ["    float u;"]
+    for j, entry in enumerate(command.entries):
+        body.append(f"    u = quad_policy_clip(action[{j}], -1.0f, 1.0f);")
+        body.append(f"    {arg}[{j}] = {_c_entry(entry, 'u')};")
+    doc = "/* The command of each action entry, a clipped to [-1, 1]: low + (a + 1) / 2 (high - low) (high a on a\n"
+    doc += (
+        " * symmetric range), counts rounded half up (the env's action map; quadcopter_env/actuators/command.py). */\n"
+    )
+    return f"{doc}{signature}\n{{\n" + "\n".join(body) + "\n}"
 
 
 _SHIM = """#include "policy.h"
@@ -423,7 +422,8 @@ _ACTUATOR_DEFINE = re.compile(r'^#define QUAD_POLICY_ACTUATOR "(\w+)"$', re.MULT
 
 
 def header_actuator(text: str) -> str:
-    """The actuator a header's command is for (:data:`~agents.export_policy.COMMANDS`), from its text."""
+    """The actuator a header's command is for (its command table: :data:`~agents.export.command.COMMANDS`), from
+    its text; a header without ``QUAD_POLICY_ACTUATOR`` (written before every header had it) is a motor-speed one."""
     match = _ACTUATOR_DEFINE.search(text)
     actuator = match.group(1) if match else "motor_speeds"
     if actuator not in COMMANDS:
@@ -445,7 +445,7 @@ class CPolicyController:
     The header is compiled with a small shim (:data:`C_FLAGS`, ``-O2``) into a shared library in a temporary
     folder, which is deleted once the library is loaded. Observations ``(..., obs_size)`` go in as float32,
     actions ``(..., 4)`` in [-1, 1] come out; :meth:`command` maps actions to the command of the header's
-    actuator (:attr:`actuator`, :data:`~agents.export_policy.COMMANDS`).
+    actuator (:attr:`actuator`, :data:`~agents.export.command.COMMANDS`).
     """
 
     def __init__(self, header: str | Path, cc: str | None = None) -> None:
@@ -492,7 +492,7 @@ class CPolicyController:
 
     def command(self, action: np.ndarray) -> np.ndarray:
         """The header's command (float32) of actions ``(..., 4)``: motor speeds (rad/s), PWM counts or the
-        ctbr setpoint, as :attr:`actuator` takes (:data:`~agents.export_policy.COMMANDS`)."""
+        ctbr setpoint, as :attr:`actuator` takes (:data:`~agents.export.command.COMMANDS`)."""
         action = np.ascontiguousarray(action, dtype=np.float32)
         if action.shape[-1:] != (self.action_size,):
             raise ValueError(f"actions must have shape (..., {self.action_size}) for {self.header}, got {action.shape}")

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.common import apply_overrides, load_config, set_dotted_key, validate_config
+from agents.config import apply_overrides, load_config, set_dotted_key, validate_config
 from quadcopter_env.physics.params import CONFIG_DIR, read_yaml_mapping
 
 #: The shipped sweep config.
@@ -97,7 +97,7 @@ def plain_value(value: Any) -> Any:
 
 def check_training_config(config: Mapping[str, Any], source: str) -> None:
     """What ``agents.train`` checks before training (env keywords, seeds, stop threshold), as a one-line error."""
-    from agents.train import check_config
+    from agents.train.setup import check_config
 
     try:
         check_config(config)

@@ -18,7 +18,8 @@ import yaml
 from stable_baselines3.common.logger import CSVOutputFormat, Logger, make_output_format
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.common import atomic_write, atomic_write_text, check_parent_folder, load_config, read_json_document
+from agents.config import load_config
+from agents.files import atomic_write, atomic_write_text, check_parent_folder, read_json_document
 
 
 @dataclasses.dataclass

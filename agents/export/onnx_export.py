@@ -1,5 +1,6 @@
-"""The ONNX export: ``policy.onnx`` of an :class:`~agents.export_policy.ExportedPolicy` by ``torch.onnx.export``,
-and :class:`OnnxPolicyController`, which runs it with onnxruntime."""
+"""The ONNX export: ``policy.onnx`` of an :class:`~agents.export.policy.ExportedPolicy` by ``torch.onnx.export``,
+and :class:`OnnxPolicyController`, which runs it with onnxruntime. The graph's command is generated from the run's
+actuator's command table (:mod:`quadcopter_env.actuators.command`): no actuator is named here."""
 
 from __future__ import annotations
 
@@ -11,8 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.export_policy import ExportedPolicy, ExportError
-from quadcopter_env.actuators import crazyflie_firmware as fw
+from agents.export.command import model_bounds
+from agents.export.errors import ExportError
+from agents.export.policy import ExportedPolicy
 from quadcopter_env.layout import ACTION_SIZE, action_history_slice
 
 #: ONNX opset of the export: the one the dynamo-based exporter builds in (torch 2.13), so no conversion runs.
@@ -35,8 +37,9 @@ def check_onnx_installed() -> None:
 def onnx_module(policy: ExportedPolicy) -> Any:
     """A ``torch.nn.Module`` ``obs -> (action, command)`` around copies of the SB3 actor's modules.
 
-    The command is the run's actuator's (:data:`~agents.export_policy.COMMANDS`), in float32 as the C header
-    computes it: motor speeds (rad/s), PWM counts, or the ctbr setpoint (thrust counts, rates in deg/s).
+    The command is the run's actuator's command table (:mod:`quadcopter_env.actuators.command`), in float32 as
+    the C header computes it, entry by entry: ``high u`` on a symmetric range, else ``low + (u + 1) / 2 (high -
+    low)``, counts rounded half up.
     """
     import torch
 
@@ -54,12 +57,14 @@ def onnx_module(policy: ExportedPolicy) -> Any:
                 self.clip_obs = float(policy.clip_obs)
             self.register_buffer("action_low", torch.as_tensor(policy.action_low))
             self.register_buffer("action_high", torch.as_tensor(policy.action_high))
-            self.omega_min = float(np.float32(policy.omega_min_rad_s))
-            self.omega_span = float(np.float32(policy.omega_max_rad_s) - np.float32(policy.omega_min_rad_s))
             self.residual_history = policy.residual_history
-            self.actuator = policy.actuator
-            self.counts_max = float(fw.UINT16_MAX)
-            self.register_buffer("max_rate_dps", torch.tensor(fw.MAX_RATE_DPS, dtype=torch.float32))
+            table = policy.command
+            low, high = (np.asarray(b, dtype=np.float32) for b in table.bounds(model_bounds(policy)))
+            self.register_buffer("command_low", torch.as_tensor(low))
+            self.register_buffer("command_high", torch.as_tensor(high))
+            self.register_buffer("command_span", torch.as_tensor(high - low))  # float32, as the C header's
+            self.register_buffer("symmetric", torch.tensor([e.symmetric for e in table.entries]))
+            self.register_buffer("counts", torch.tensor([e.counts for e in table.entries]))
 
         def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
             x = obs
@@ -72,12 +77,9 @@ def onnx_module(policy: ExportedPolicy) -> Any:
                 mean = mean + history.reshape(-1, k, ACTION_SIZE).mean(dim=1)
             action = torch.minimum(torch.maximum(mean, self.action_low), self.action_high)
             u = torch.clamp(action, -1.0, 1.0)
-            if self.actuator == "motor_speeds":
-                return action, self.omega_min + (u + 1.0) * 0.5 * self.omega_span
-            counts = torch.floor((u + 1.0) * 0.5 * self.counts_max + 0.5)
-            if self.actuator == "pwm":
-                return action, counts
-            return action, torch.cat([counts[:, :1], u[:, 1:] * self.max_rate_dps], dim=1)
+            affine = self.command_low + (u + 1.0) * 0.5 * self.command_span
+            command = torch.where(self.symmetric, u * self.command_high, affine)
+            return action, torch.where(self.counts, torch.floor(command + 0.5), command)
 
     return DeployedPolicy().eval()
 
@@ -154,7 +156,7 @@ def onnx_metadata(policy: ExportedPolicy) -> dict[str, str]:
 class OnnxPolicyController:
     """An exported ``policy.onnx`` run by onnxruntime, as a controller (observations to actions).
 
-    :attr:`command_name` is the file's second output (:data:`~agents.export_policy.COMMANDS`:
+    :attr:`command_name` is the file's second output (the command table's ``name``:
     ``motor_speeds_rad_s``, ``pwm_counts`` or ``ctbr_setpoint``).
     """
 

@@ -10,9 +10,11 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
 
-from agents.evaluate import VALIDATION_SEED, Evaluation, criterion_for, evaluate_controller
-from agents.run_folder import RunFolder, TrainingSummary
-from agents.training_setup import live_controller, stop_successes
+from agents.evaluate.rollouts import evaluate_controller
+from agents.evaluate.suites import criterion_for
+from agents.train.run_folder import RunFolder, TrainingSummary
+from agents.train.setup import live_controller, stop_successes
+from quadcopter_env.tasks.criteria import VALIDATION_SEED, Evaluation
 
 #: Env steps between periodic evaluations when the config does not say.
 DEFAULT_EVAL_FREQ = 32_768

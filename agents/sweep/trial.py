@@ -9,9 +9,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from agents.common import load_config
-from agents.evaluate import EVAL_SEED, evaluate_controller, metrics_document, write_metrics
-from agents.sweep_plan import Plan, plain_value, trial_seeds, with_values
+from agents.config import load_config
+from agents.evaluate.report import metrics_document, write_metrics
+from agents.evaluate.rollouts import evaluate_controller
+from agents.sweep.plan import Plan, plain_value, trial_seeds, with_values
+from quadcopter_env.tasks.criteria import EVAL_SEED
 
 #: Objective of a trial that has not met the criterion, before its penalty: above any trial's training clock.
 UNMET_S = 10_000.0
@@ -157,7 +159,8 @@ def run_trial(params: dict[str, Any], plan: dict[str, Any]) -> None:
 def train_run(plan: Plan, values: Mapping[str, Any], name: str, on_evaluation: Any) -> Any:
     """One ``agents.train`` run of the plan's config with ``values`` in ``runs/<name>``, continued if a killed
     sweep left it unfinished, taken as it is if it had ended; its summary."""
-    from agents.train import TrainingSummary, train
+    from agents.train.run import train
+    from agents.train.run_folder import TrainingSummary
 
     config = with_values(plan.base, values)
     runs = Path(plan.folder) / "runs"
