@@ -176,6 +176,7 @@ OPTIONS = Layout(
         ("integral_bound_m_s", 1),  # the position error integral's clip; 0: off
         ("integral_radius_m", 1),  # it adds the error only within this distance of the target; inf: always
         ("control_dt_s", 1),  # the control period the integral multiplies
+        ("task_observation_size", 1),  # entries of the task's block (its settings' observation layout)
     ),
 )  # fmt: skip
 O_FLAGS_ANY, O_DISTURB = OPTIONS.offset("any"), OPTIONS.offset("disturbance")
@@ -190,6 +191,7 @@ O_ACCEL_LSB, O_GYRO_LSB = OPTIONS.offset("accel_lsb_per_g"), OPTIONS.offset("gyr
 O_ACCEL_SIGMA, O_GYRO_SIGMA = OPTIONS.offset("accel_sigma_g"), OPTIONS.offset("gyro_sigma_dps")
 O_RANDOMIZE, O_RANGES = OPTIONS.offset("randomize"), OPTIONS.offset("randomize_ranges")
 O_INTEGRAL_BOUND, O_CONTROL_DT = OPTIONS.offset("integral_bound_m_s"), OPTIONS.offset("control_dt_s")
+O_TASK_OBSERVATION_SIZE = OPTIONS.offset("task_observation_size")
 O_INTEGRAL_RADIUS = OPTIONS.offset("integral_radius_m")
 OPTIONS_SIZE = OPTIONS.size
 

@@ -110,9 +110,11 @@ _TASK_INTERFACE = (
 #: position (m), velocity (m/s) and acceleration (m/s^2), frame N, at episode times ``times_s`` from the task
 #: state at the reset, for a task whose reference moves with episode time (the replay draws it;
 #: :func:`quadcopter_env.viz.trajectory.has_moving_reference`); ``describe(settings) -> str``, the settings in
-#: words for a suite's line. The evaluation's names (``CRITERION``, ``SUITES``, ``DEFAULT_SUITES``,
-#: ``BASELINES``) are checked by :func:`_check_evaluation`.
-_TASK_OPTIONAL = ("reference_path", "describe")
+#: words for a suite's line; ``observation_layout(settings) -> Layout``, the task's observation block for
+#: settings whose block grows with an option (else ``OBSERVATION``; ``observation_s`` writes that many
+#: entries, the kernels read the size from the options row). The evaluation's names (``CRITERION``,
+#: ``SUITES``, ``DEFAULT_SUITES``, ``BASELINES``) are checked by :func:`_check_evaluation`.
+_TASK_OPTIONAL = ("reference_path", "describe", "observation_layout")
 
 
 #: The actuators by the name the env's ``action`` keyword takes (``EnvSettings.actuator``): modules with the

@@ -231,6 +231,8 @@ def test_it_terminates_leaving_the_ball_around_the_reference():
     [
         {},
         {"reference": "waypoints", "observation_noise": "l2f", "action_history": 2, "disturbance": "l2f"},
+        {"reference": "lissajous", "lissajous_ratio": (3, 2), "reference_lookahead": 3},
+        {"reference": "waypoints", "reference_lookahead": 2, "observation_noise": "l2f", "action_history": 1},
     ],
 )
 def test_single_vector_and_sync_vector_envs_are_bit_for_bit_alike_through_autoresets(extra):
@@ -334,6 +336,13 @@ def test_the_tracking_criterion_takes_the_rms_over_the_last_five_seconds():
         ({"random_phase": 1}, r"^random_phase must be True or False, got 1$"),
         ({"centre_N": (0, 0)}, r"^centre_N must be 3 finite numbers \(m\), got \(0, 0\)$"),
         ({"centre_N": (0, 0, 0.1)}, r"^the path's start box reaches the ground"),
+        ({"reference_lookahead": 21}, r"^reference_lookahead must be a whole number of points in 0..20, got 21$"),
+        ({"reference_lookahead": 1.0}, r"^reference_lookahead must be a whole number of points in 0..20, got 1.0$"),
+        ({"reference_lookahead": True}, r"^reference_lookahead must be a whole number of points in 0..20, got True$"),
+        (
+            {"reference_lookahead_spacing_s": 0},
+            r"^reference_lookahead_spacing_s must be a positive number \(s\), got 0$",
+        ),
         ({"reward_weights": {"position": 1.0}}, r"^unknown reward term\(s\) \['position'\] of task 'track'"),
     ],
 )

@@ -24,7 +24,7 @@ from quadcopter_env import actuators as actuators_package
 from quadcopter_env import tasks as tasks_package
 from quadcopter_env._checks import positive_integer, real_number
 from quadcopter_env.actuators import motor_speeds as actuators
-from quadcopter_env.layout import C_TASK, CONSTANTS, Layout, vehicle_width
+from quadcopter_env.layout import C_OPTIONS, C_TASK, CONSTANTS, O_TASK_OBSERVATION_SIZE, Layout, vehicle_width
 from quadcopter_env.physics.params import COLUMNS, QuadParams, resolve_params
 from quadcopter_env.physics.rotations import (
     body_rates_from_euler_rates_s,
@@ -217,6 +217,7 @@ class EnvSettings:
             params=self.params.as_array()[0],
         )
         row[C_TASK : C_TASK + task.ROW_SIZE] = task.row(self.task, self.reward_weights)
+        row[C_OPTIONS + O_TASK_OBSERVATION_SIZE] = self.task_observation.size
         actuator = self.actuator_component
         if hasattr(actuator, "row"):
             row[C_TASK + task.ROW_SIZE :] = actuator_row(actuator, self.params, self.realism, self.dt)
@@ -247,9 +248,16 @@ class EnvSettings:
         return rows
 
     @property
+    def task_observation(self) -> Layout:
+        """The task's block of the observation for these settings: its ``observation_layout(settings)`` hook
+        (a block that grows with an option, e.g. the tracking look-ahead), else its ``OBSERVATION``."""
+        hook = getattr(self.task_component, "observation_layout", None)
+        return self.task_component.OBSERVATION if hook is None else hook(self.task)
+
+    @property
     def observation_layout(self) -> Layout:
         """The observation's blocks (:func:`quadcopter_env.layout.observation_layout`) with the task's."""
-        return self.realism.observation_layout_with(self.task_component.OBSERVATION)
+        return self.realism.observation_layout_with(self.task_observation)
 
     @property
     def obs_size(self) -> int:

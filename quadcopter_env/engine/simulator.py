@@ -49,6 +49,7 @@ from quadcopter_env.layout import (
     O_INTEGRAL_BOUND,
     O_MEASURE_SIZE,
     O_RANDOMIZE,
+    O_TASK_OBSERVATION_SIZE,
     OPTIONS_SIZE,
     P_IXX,
     P_IYY,
@@ -154,15 +155,16 @@ def _observe_s(
     options = constants[C_OPTIONS : C_OPTIONS + OPTIONS_SIZE]
     task_row = constants[C_TASK : C_TASK + task.ROW_SIZE]
     reference = v[V_TASK : V_TASK + task.STATE_SIZE]
+    size = int(options[O_TASK_OBSERVATION_SIZE])  # the task's block for its settings (its observation_layout)
     if options[O_FLAGS_ANY] == 0.0:
         yaw = observe_s(x, reference, obs)
-        task.observation_s(task_row, reference, x, obs[EULER_SIZE : EULER_SIZE + task.OBSERVATION_SIZE])
+        task.observation_s(task_row, reference, x, obs[EULER_SIZE : EULER_SIZE + size])
         return yaw
     ring = V_TASK + task.STATE_SIZE + actuator.STATE_SIZE
     observe_delayed_s(x, reference, v, options, rng[0], rng[1], obs, start, ring)
     at = int(options[O_MEASURE_SIZE])
-    task.observation_s(task_row, reference, x, obs[at : at + task.OBSERVATION_SIZE])
-    at += task.OBSERVATION_SIZE
+    task.observation_s(task_row, reference, x, obs[at : at + size])
+    at += size
     integrate_error_s(v, options, obs, start, at)
     at += 3 if options[O_INTEGRAL_BOUND] != 0.0 else 0
     push_history_s(v, options, obs, a, v[V_HOVER_ACTION:V_HOVER_ACTION_END], start, ring, at)

@@ -374,7 +374,7 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
 
             self._window = HumanWindow(self.settings.control_hz)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
-        self.observation_space = observation_space(self.settings.realism, self.settings.task_component.OBSERVATION)
+        self.observation_space = observation_space(self.settings.realism, self.settings.task_observation)
 
         s = self.settings
         self._core = SimulationCore(s, 1, s.max_steps)

@@ -179,7 +179,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         self._kernels = FasterKernel(kernels=pair) if _threads_pay(n, self.parallel) else None
         self.metadata = {**self.metadata, "render_fps": s.control_hz, "autoreset_mode": self.autoreset_mode}
 
-        self.single_observation_space = observation_space(s.realism, s.task_component.OBSERVATION)
+        self.single_observation_space = observation_space(s.realism, s.task_observation)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)

@@ -23,10 +23,13 @@ the periodic references: ``w sqrt(s_x^2 + (2 s_y)^2)`` for the figure eight (1.4
 
 The observation adds, after the measurement (whose position error is taken to the reference position), the
 velocity error ``v_N - v*`` (m/s, N), computed from the true state, and the reference's acceleration ``a*``
-(m/s^2, N), the feed-forward of a tracking controller. The start state is drawn around the
-reference at time 0 (position and velocity offsets from the reference's). An episode terminates when the
-state is not finite, the vehicle is at or below ``ground_z_m``, further than ``max_position_error_m`` from the
-reference position (the flight volume: a ball that moves along the path), or tilted beyond ``max_tilt_rad``.
+(m/s^2, N), the feed-forward of a tracking controller, and, with ``reference_lookahead=K``, the look-ahead:
+the reference positions ``K`` times ahead, ``p*(tau + k dt_la) - p_N`` for ``k = 1..K`` (m, N; ``dt_la =
+reference_lookahead_spacing_s``), so a policy sees where the path goes, not only where it is. The start state
+is drawn around the reference at time 0 (position and velocity offsets from the reference's). An episode
+terminates when the state is not finite, the vehicle is at or below ``ground_z_m``, further than
+``max_position_error_m`` from the reference position (the flight volume: a ball that moves along the path), or
+tilted beyond ``max_tilt_rad``.
 
 **Tracking criterion** (:func:`tracking_rms_m`, :func:`meets_tracking_criterion`): an episode passes when it
 was not terminated and the RMS of the position error ``|p_N - p*|`` over its last
@@ -58,6 +61,8 @@ NAME = "track"
 REFERENCES = ("circle", "figure8", "lissajous", "waypoints")
 #: The most waypoints a loop may have (the columns the task state keeps for them).
 MAX_WAYPOINTS = 8
+#: The most look-ahead points an observation may have.
+MAX_LOOKAHEAD = 20
 #: The tracking criterion: RMS position error (m) over the last CRITERION_WINDOW_S seconds of an episode.
 CRITERION_RMS_M = 0.1
 CRITERION_WINDOW_S = 5.0
@@ -153,6 +158,9 @@ class TrackTask:
         start_euler_rad: start roll, pitch, yaw, uniform in +- this per angle (rad).
         start_velocity_m_s: start velocity offset from the reference's, uniform in +- this per axis (m/s, N).
         start_body_rate_rad_s: start body rates, uniform in +- this per axis (rad/s, frame C).
+        reference_lookahead: ``K``, the future reference positions the observation adds (0 to
+            :data:`MAX_LOOKAHEAD`; 0: none, the default).
+        reference_lookahead_spacing_s: the time between two look-ahead points (s), the first one this far ahead.
     """
 
     reference: str = "figure8"
@@ -172,6 +180,8 @@ class TrackTask:
     start_euler_rad: Any = (0.2, 0.2, 0.3)
     start_velocity_m_s: Any = 0.2
     start_body_rate_rad_s: Any = 0.5
+    reference_lookahead: int = 0
+    reference_lookahead_spacing_s: float = 0.1
 
     def __post_init__(self) -> None:
         if not isinstance(self.reference, str) or self.reference not in REFERENCES:
@@ -223,6 +233,20 @@ class TrackTask:
             raise ValueError("start_euler_rad roll/pitch ranges must stay below max_tilt_rad")
         if float(np.linalg.norm(self.start_position_m)) >= self.max_position_error_m:
             raise ValueError("start_position_m must stay inside max_position_error_m (the start box's corner too)")
+        if (
+            isinstance(self.reference_lookahead, (bool, np.bool_))
+            or not isinstance(self.reference_lookahead, (int, np.integer))
+            or not 0 <= self.reference_lookahead <= MAX_LOOKAHEAD
+        ):
+            raise ValueError(
+                f"reference_lookahead must be a whole number of points in 0..{MAX_LOOKAHEAD}, got "
+                f"{self.reference_lookahead!r}"
+            )
+        object.__setattr__(self, "reference_lookahead", int(self.reference_lookahead))
+        spacing = real_number(
+            "reference_lookahead_spacing_s", self.reference_lookahead_spacing_s, unit="s", positive=True
+        )
+        object.__setattr__(self, "reference_lookahead_spacing_s", spacing)
         lowest = self.centre_N[2] - (self.waypoint_box_m[2] if self.reference == "waypoints" else 0.0)
         if lowest - self.start_position_m[2] <= self.ground_z_m:
             raise ValueError(
@@ -306,17 +330,18 @@ ROW = Layout(
         ("centre_N", 3), ("size_m", 2), ("omega_rad_s", 1), ("ratio", 2), ("phase_rad", 1), ("period_s", 1),
         ("waypoints", 1), ("num_waypoints", 1), ("waypoint_box_m", 3), ("speed_m_s", 1), ("random_phase", 1),
         ("max_tilt_rad", 1), ("max_position_error_m", 1), ("ground_z_m", 1), ("weights", NUM_TERMS),
-        ("start_ranges", 12),
+        ("start_ranges", 12), ("lookahead", 1), ("lookahead_spacing_s", 1),
     ),
 )  # fmt: skip
 ROW_SIZE = ROW.size
 #: Per vehicle: the reference at the current time (position first: the measurement's position error is
-#: taken to it), then the episode's draws: the time offset, the loop's duration and the waypoints.
+#: taken to it), then the episode's draws: the time offset, the loop's duration and the waypoints, then the
+#: shifted time ``tau`` of the reference (the look-ahead starts from it).
 STATE = Layout(
     "track_state",
     (
         ("reference_N", 3), ("reference_velocity_N_m_s", 3), ("reference_acceleration_N_m_s2", 3),
-        ("time_offset_s", 1), ("loop_s", 1), ("waypoints_N", 3 * MAX_WAYPOINTS),
+        ("time_offset_s", 1), ("loop_s", 1), ("waypoints_N", 3 * MAX_WAYPOINTS), ("reference_time_s", 1),
     ),
 )  # fmt: skip
 STATE_SIZE = STATE.size
@@ -332,6 +357,26 @@ OBSERVATION = Layout(
     },
 )
 OBSERVATION_SIZE = OBSERVATION.size
+
+
+def observation_layout(task: TrackTask) -> Layout:
+    """The task's observation block for ``task``: :data:`OBSERVATION`, then one block per look-ahead point,
+    ``lookahead_<k>_m`` (``p*(tau + k dt_la) - p_N``, m, frame N)."""
+    k_max = task.reference_lookahead
+    if k_max == 0:
+        return OBSERVATION
+    names = [f"lookahead_{k}_m" for k in range(1, k_max + 1)]
+    return Layout(
+        "track_observation",
+        (*OBSERVATION.blocks, *((name, 3) for name in names)),
+        frames={**OBSERVATION.frames, **dict.fromkeys(names, "N")},
+        entry_names={
+            **OBSERVATION.entry_names,
+            **{name: tuple(f"{a}_lookahead_{k}_m" for a in "xyz") for k, name in enumerate(names, 1)},
+        },
+    )
+
+
 SETTINGS = TrackTask
 WEIGHTS = TrackWeights
 
@@ -343,10 +388,12 @@ _IS_WAYPOINTS, _NUM_WP, _BOX, _SPEED, _RANDOM = (
 )
 _TILT, _MAX_ERROR, _GROUND = ROW.offset("max_tilt_rad"), ROW.offset("max_position_error_m"), ROW.offset("ground_z_m")
 _WEIGHTS, _RANGES = ROW.offset("weights"), ROW.offset("start_ranges")
+_LOOKAHEAD, _SPACING = ROW.offset("lookahead"), ROW.offset("lookahead_spacing_s")
 _REF, _REF_V, _REF_A = (
     STATE.offset(b) for b in ("reference_N", "reference_velocity_N_m_s", "reference_acceleration_N_m_s2")
 )
 _OFFSET, _LOOP, _WAYPOINTS = STATE.offset("time_offset_s"), STATE.offset("loop_s"), STATE.offset("waypoints_N")
+_TAU = STATE.offset("reference_time_s")
 
 
 def row(task: TrackTask, weights: TrackWeights) -> np.ndarray:
@@ -369,6 +416,8 @@ def row(task: TrackTask, weights: TrackWeights) -> np.ndarray:
         ground_z_m=task.ground_z_m,
         weights=weights.as_array(),
         start_ranges=task.start_ranges().ravel(),
+        lookahead=task.reference_lookahead,
+        lookahead_spacing_s=task.reference_lookahead_spacing_s,
     )
 
 
@@ -422,10 +471,34 @@ def _waypoint_reference_s(row: np.ndarray, tau_s: float, state: np.ndarray) -> N
 
 
 @njit(cache=True, inline="always")
+def _position_at_m(row: np.ndarray, tau_s: float, state: np.ndarray) -> tuple[float, float, float]:
+    """The reference position (m, N) at shifted time ``tau_s``: what :func:`reference_s` writes, operation for
+    operation, without writing the state (the look-ahead's points)."""
+    if row[_IS_WAYPOINTS] == 0.0:
+        ax, ay = row[_RATIO] * row[_OMEGA] * tau_s + row[_PHASE], row[_RATIO + 1] * row[_OMEGA] * tau_s
+        return (
+            row[_CENTRE] + row[_SIZE] * math.sin(ax), row[_CENTRE + 1] + row[_SIZE + 1] * math.sin(ay), row[_CENTRE + 2]
+        )  # fmt: skip
+    n, loop = int(row[_NUM_WP]), state[_LOOP]
+    if loop <= 0.0:
+        return state[_WAYPOINTS], state[_WAYPOINTS + 1], state[_WAYPOINTS + 2]
+    s_m = (tau_s % loop) * row[_SPEED]
+    for k in range(n):
+        dx, dy, dz, length = _segment_m(state, k, n)
+        if s_m <= length or k == n - 1:
+            f = min(s_m / length, 1.0) if length > 0.0 else 0.0
+            a = _WAYPOINTS + 3 * k
+            return state[a] + f * dx, state[a + 1] + f * dy, state[a + 2] + f * dz
+        s_m -= length
+    return state[_WAYPOINTS], state[_WAYPOINTS + 1], state[_WAYPOINTS + 2]
+
+
+@njit(cache=True, inline="always")
 def reference_s(row: np.ndarray, t_s: float, state: np.ndarray) -> None:
     """The reference at episode time ``t_s`` (shifted by the episode's time offset): position, velocity and
     acceleration, frame N (module docstring)."""
     tau = t_s + state[_OFFSET]
+    state[_TAU] = tau
     if row[_IS_WAYPOINTS] != 0.0:
         _waypoint_reference_s(row, tau, state)
         return
@@ -478,10 +551,15 @@ def initial_s(row: np.ndarray, next_double: Any, rng_state: Any, x: np.ndarray, 
 
 @njit(cache=True, inline="always")
 def observation_s(row: np.ndarray, state: np.ndarray, x: np.ndarray, obs: np.ndarray) -> None:
-    """The velocity error ``v_N - v*`` (m/s, N), then the reference acceleration ``a*`` (m/s^2, N)."""
+    """The velocity error ``v_N - v*`` (m/s, N), the reference acceleration ``a*`` (m/s^2, N), then the
+    look-ahead points ``p*(tau + k dt_la) - p_N`` (m, N), if any (:func:`observation_layout`)."""
     for j in range(3):
         obs[j] = x[3 + j] - state[_REF_V + j]
         obs[3 + j] = state[_REF_A + j]
+    for k in range(int(row[_LOOKAHEAD])):
+        px, py, pz = _position_at_m(row, state[_TAU] + (k + 1) * row[_SPACING], state)
+        at = OBSERVATION_SIZE + 3 * k
+        obs[at], obs[at + 1], obs[at + 2] = px - x[0], py - x[1], pz - x[2]
 
 
 @njit(cache=True, inline="always")
