@@ -136,6 +136,7 @@ CONTROLLER_KEYWORDS: tuple[str, ...] = (
     "substeps",
     "allow_coarse_rk4",
     "reward_weights",
+    *sorted({k for module in TASKS.values() for k in getattr(module, "CONTROLLER_KEYWORDS", ())}),
 )
 #: Env keywords the ``nominal`` suite leaves out of a run's config: it flies the nominal vehicle.
 PERTURBATION_KEYWORDS: tuple[str, ...] = ("randomize", "disturbance", "observation_noise")

@@ -113,8 +113,11 @@ _TASK_INTERFACE = (
 #: words for a suite's line; ``observation_layout(settings) -> Layout``, the task's observation block for
 #: settings whose block grows with an option (else ``OBSERVATION``; ``observation_s`` writes that many
 #: entries, the kernels read the size from the options row). The evaluation's names (``CRITERION``,
-#: ``SUITES``, ``DEFAULT_SUITES``, ``BASELINES``) are checked by :func:`_check_evaluation`.
-_TASK_OPTIONAL = ("reference_path", "describe", "observation_layout")
+#: ``SUITES``, ``DEFAULT_SUITES``, ``BASELINES``) are checked by :func:`_check_evaluation`;
+#: ``lookahead_path(settings, task_state, times_s) -> (T, K, 3)``, points ahead on the reference the policy
+#: observes (m, N), which the replay draws. ``CONTROLLER_KEYWORDS``, a tuple of the task's keywords that belong
+#: to the controller (what it observes), is kept from a run's config in every evaluation suite.
+_TASK_OPTIONAL = ("reference_path", "describe", "observation_layout", "lookahead_path")
 
 
 #: The actuators by the name the env's ``action`` keyword takes (``EnvSettings.actuator``): modules with the

@@ -246,3 +246,22 @@ def test_a_track_trajectory_without_the_episodes_draws_is_refused_in_one_line():
         dataclasses.replace(tr, reward_terms=np.zeros((0, 7)))
     with pytest.raises(ValueError, match="no plot group 'thrust'; known: euler_rad"):
         plot_series_names("thrust", "x")
+
+
+def test_a_recording_with_the_lookahead_draws_the_points_the_policy_observed(tmp_path):
+    path = tmp_path / "lookahead.rrd"
+    env = RecordReplay(gym.make("Quadcopter-v0", reference="waypoints", reference_lookahead=3, **TRACK), path)
+    layout = env.unwrapped.settings.observation_layout
+    hover = env.unwrapped.settings.hover_action
+    returns, _ = fly_track(env, lambda obs: np.repeat(hover[None], len(obs), axis=0), seed=2)
+    env.close()
+
+    data = read_recording(path)
+    assert set(data) == expected_track_entities(["vehicle_0"]) | {"/world/lookahead/vehicle_0"}
+    times, points = temporal(data, "/world/lookahead/vehicle_0", "Points3D:positions")
+    np.testing.assert_array_equal(times, ns(DT * np.arange(len(returns))))
+    observations = [returns[0][0]] + [step[0] for step in returns[1:]]
+    states = [returns[0][1]["state"]] + [step[4]["state"] for step in returns[1:]]
+    for drawn, obs, state in zip(points, observations, states, strict=True):
+        observed = np.stack([obs[layout[f"lookahead_{k}_m"]] for k in (1, 2, 3)]) + state[0:3]
+        np.testing.assert_allclose(np.array(drawn, dtype=np.float64), observed, rtol=0, atol=1e-5)

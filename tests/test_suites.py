@@ -133,7 +133,8 @@ def test_cli_flies_every_suite_and_refuses_a_bad_suite(tmp_path, capsys):
     with pytest.raises(SystemExit):
         ev.main(["lqr", "--suite", "windy"])
     assert (
-        "--suite must be one of nominal, robust, thrown, land, track, track_robust or all, got 'windy'"
+        "--suite must be one of nominal, robust, thrown, land, track, track_robust, track_fast, track_waypoints or "
+        "all, got 'windy'"
         in capsys.readouterr().err
     )
     for suite in ("robust", "nominal"):  # one rule for every suite
@@ -178,10 +179,10 @@ def test_all_skips_with_a_note_each_suite_a_run_cannot_fly_and_flies_the_rest(pl
     results = ev.main([str(plus_run), "lqr", "lqr_lag", "--suite", "all", "-n", "2", "--set", "episode_seconds=5.0"])
     out = capsys.readouterr().out
     notes = [line for line in out.splitlines() if line.startswith("skipped ")]
-    assert len(notes) == 5, notes
+    assert len(notes) == 7, notes
     assert notes[0].startswith(f"skipped plus_run in suite robust: {plus_run} was trained on the '+' layout")
     assert notes[1].startswith(f"skipped plus_run in suite thrown: {plus_run} was made for observation='euler'")
-    for note, suite in zip(notes[2:], ("land", "track", "track_robust"), strict=True):
+    for note, suite in zip(notes[2:], ("land", "track", "track_robust", "track_fast", "track_waypoints"), strict=True):
         assert note.startswith(f"skipped plus_run in suite {suite}: {plus_run} was made for task='hover'")
     assert set(results) == {"nominal/plus_run"} | {f"{s}/{c}" for s in SUITES for c in ("lqr", "lqr_lag")}
     suites = json.loads((plus_run / "metrics.json").read_text())["suites"]

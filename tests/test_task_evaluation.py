@@ -52,7 +52,7 @@ class LowCriterion(criteria.Criterion):
 
 def test_the_shipped_tasks_own_their_suites_criteria_and_baselines():
     assert {s.name for s in hover.SUITES} == {"nominal", "robust", "thrown"}
-    assert {s.name for s in track.SUITES} == {"track", "track_robust"}
+    assert {s.name for s in track.SUITES} == {"track", "track_robust", "track_fast", "track_waypoints"}
     shipped = [s.name for s in (*hover.SUITES, *track.SUITES)]
     assert list(ev.SUITES)[:3] == ["nominal", "robust", "thrown"] and set(shipped) <= set(ev.SUITES)  # hover's first
     defaults = ev.task_default_suites()

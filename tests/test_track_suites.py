@@ -47,8 +47,16 @@ def test_the_track_suites_fly_the_tracking_task_on_their_own_seeds():
     assert (TRACK.seed, SUITES["track_robust"].seed) == (ev.TRACK_SEED, ev.TRACK_ROBUST_SEED)
     assert {s.name: s.criterion for s in SUITES.values()} == {
         "nominal": "hover", "robust": "hover", "thrown": "hover", "land": "landing", "track": "tracking",
-        "track_robust": "tracking",
+        "track_robust": "tracking", "track_fast": "tracking", "track_waypoints": "tracking",
     }  # fmt: skip
+    # The fast figure eight: 3.0 m/s peak; the waypoint loops: drawn per episode; both under track_robust's
+    # perturbations.
+    fast, waypoints = SUITES["track_fast"], SUITES["track_waypoints"]
+    assert fast.env == {**SUITES["track_robust"].env, "period_s": track.FAST_PERIOD_S}
+    assert track.TrackTask(period_s=track.FAST_PERIOD_S).peak_speed_m_s() == pytest.approx(3.0, rel=1e-12)
+    assert waypoints.env == {**SUITES["track_robust"].env, "reference": "waypoints"}
+    seeds = [s.seed for s in SUITES.values()]
+    assert len(set(seeds)) == len(seeds)
     criterion = TrackingCriterion()
     assert (criterion.window_s, criterion.rms_m) == (track.CRITERION_WINDOW_S, track.CRITERION_RMS_M)
     assert criterion.required_successes(100) == 95

@@ -166,8 +166,13 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | M, M+1, M+2   | ``vx - vx*``, ``vy - vy*``, ``vz - vz*``   | m/s   | N     | -inf | inf |
     | M+3, M+4, M+5 | ``ax*``, ``ay*``, ``az*``                  | m/s^2 | N     | -inf | inf |
 
+    | M+6+3(k-1) .. M+8+3(k-1) | ``p*(t + k dt_la) - p_N``, k = 1..K         | m     | N     | -inf | inf |
+
     The velocity error to the reference velocity ``v*(t)`` is taken from the true state (no noise or
-    delay); ``a*(t)`` is the reference's acceleration, the feed-forward a tracking controller needs.
+    delay); ``a*(t)`` is the reference's acceleration, the feed-forward a tracking controller needs. With
+    ``reference_lookahead=K`` (0, none, by default) the block ends with the look-ahead: the reference K times
+    ahead, ``dt_la = reference_lookahead_spacing_s`` apart, relative to the true position (blocks
+    ``lookahead_<k>_m``).
 
     Each entry of the position error integral adds the position error the policy observes
     (after noise and delay, as in the measurement) times the control period at every step, clipped to
@@ -204,6 +209,8 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
     | start_euler_rad       | (0.2, 0.2, 0.3)      | start roll, pitch, yaw range (rad)                        |
     | start_velocity_m_s    | 0.2                  | start velocity range around the reference's (m/s), scalar or 3 |
     | start_body_rate_rad_s | 0.5                  | start body-rate range (rad/s), scalar or 3                |
+    | reference_lookahead   | 0                    | future reference positions observed, 0 to 20              |
+    | reference_lookahead_spacing_s | 0.1          | time between two look-ahead points (s)                    |
 
     ## Rewards
 
@@ -358,6 +365,9 @@ class QuadcopterEnv(gym.Env[np.ndarray, np.ndarray]):
       firmware's gyro filter in its rate loop, the commander's thrust limits) and ``observation_delay_steps=
       "radio"``, all off by default: the default trajectories and ``ctbr``'s without them are bit for bit
       unchanged.
+    - v0, later: the tracking task's look-ahead ``reference_lookahead=K`` (K future reference positions
+      relative to the vehicle, ``reference_lookahead_spacing_s`` apart, after the task's block), off by
+      default: the default trajectories and every tracking observation without it are bit for bit unchanged.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 100}

@@ -66,6 +66,8 @@ MAX_LOOKAHEAD = 20
 #: The tracking criterion: RMS position error (m) over the last CRITERION_WINDOW_S seconds of an episode.
 CRITERION_RMS_M = 0.1
 CRITERION_WINDOW_S = 5.0
+#: The stricter bound the tables report beside the criterion's: how close a controller tracks, not only whether.
+STRICT_RMS_M = 0.05
 
 #: Saturation of the penalty quantities (see :class:`TrackWeights`).
 POSITION_ERROR_CAP_M = 1.0
@@ -640,6 +642,16 @@ def reference_path(task: TrackTask, task_state: np.ndarray, times_s: np.ndarray)
     return out
 
 
+def lookahead_path(task: TrackTask, task_state: np.ndarray, times_s: np.ndarray) -> np.ndarray:
+    """The look-ahead points the policy sees at episode times ``times_s``: ``(T, K, 3)`` the reference
+    positions ``p*(t + k dt_la)``, ``k = 1..K`` (m, N; K = ``reference_lookahead``, 0 columns without it),
+    from the episode's draws ``task_state`` (:func:`reference_path`). The replay draws them."""
+    times = np.ascontiguousarray(times_s, dtype=np.float64).reshape(-1)
+    ahead_s = task.reference_lookahead_spacing_s * np.arange(1, task.reference_lookahead + 1)
+    points = reference_path(task, task_state, (times[:, None] + ahead_s[None, :]).reshape(-1))[:, :3]
+    return points.reshape(times.size, task.reference_lookahead, 3)
+
+
 def tracking_rms_m(position_error_m: np.ndarray, control_hz: float, window_s: float = CRITERION_WINDOW_S) -> float:
     """RMS (m) of the position error norms ``position_error_m`` (``(T,)``, one per step, or ``(T, 3)``
     vectors) over the last ``window_s`` seconds (all of them if the episode is shorter)."""
@@ -660,9 +672,15 @@ def meets_tracking_criterion(position_error_m: np.ndarray, terminated: bool, con
 # ----------------------------------------------------------------------------------------------------
 # Evaluation: the tracking criterion and the suites that fly it (quadcopter_env.tasks.criteria).
 
-#: First episode seeds of the ``track`` and ``track_robust`` suites: held out from every training run.
+#: First episode seeds of the tracking suites: held out from every training run.
 TRACK_SEED = 5_000_000
 TRACK_ROBUST_SEED = 6_000_000
+TRACK_FAST_SEED = 8_000_000
+TRACK_WAYPOINTS_SEED = 9_000_000
+#: The fast suite's figure eight: 1 m half extents, the period that gives a peak speed of 3.0 m/s
+#: (``w sqrt(1 + 4) = 3``).
+FAST_PEAK_M_S = 3.0
+FAST_PERIOD_S = 2.0 * math.pi * math.sqrt(5.0) / FAST_PEAK_M_S
 
 
 @dataclasses.dataclass(frozen=True)
@@ -672,6 +690,8 @@ class TrackingEvaluation(criteria.Evaluation):
 
     ss_error_rms_mean_m: float = math.nan  #: mean over surviving episodes of their RMS distance in the window
     ss_error_rms_max_m: float = math.nan  #: largest RMS distance in the window over surviving episodes
+    #: episodes not terminated whose RMS distance in the window is under the strict bound (``strict_rms_m``)
+    strict_successes: int = 0
     #: (n,) RMS distance in the window (NaN: terminated)
     episode_error_rms_m: np.ndarray = dataclasses.field(default=None, repr=False)  # type: ignore[assignment]
 
@@ -688,6 +708,7 @@ class TrackingCriterion(criteria.Criterion):
     ``rms_m``             the RMS of the distance ``|p_N - p*|`` to the reference over the window  m      0.1
                           must stay under this (and the episode must not be terminated)
     ``success_fraction``  the share of episodes that must succeed (95 of 100)                      -      0.95
+    ``strict_rms_m``      the stricter bound reported beside (``strict_successes``; not judged)    m      0.05
     ====================  =======================================================================  =====  ========
     """
 
@@ -695,6 +716,7 @@ class TrackingCriterion(criteria.Criterion):
     window_s: float = CRITERION_WINDOW_S
     rms_m: float = CRITERION_RMS_M
     success_fraction: float = 0.95
+    strict_rms_m: float = STRICT_RMS_M
     HEADLINE: ClassVar[str] = "ss_error_rms_mean_m"
     HEADLINE_TEXT: ClassVar[str] = "ss rms error"
     LABEL: ClassVar[str] = "track"
@@ -706,6 +728,7 @@ class TrackingCriterion(criteria.Criterion):
         LABEL,
         "pass",
         "crash",
+        f"rms < {STRICT_RMS_M:g} m",
         "ss rms mean (m)",
         "ss rms max (m)",
         "ss error max (m)",
@@ -731,6 +754,7 @@ class TrackingCriterion(criteria.Criterion):
             ss_error_rms_mean_m=float(rms[survived].mean()) if survived.any() else math.nan,
             ss_error_rms_max_m=float(rms[survived].max()) if survived.any() else math.nan,
             episode_error_rms_m=np.where(survived, rms, np.nan),
+            strict_successes=int(np.count_nonzero(survived & (rms < self.strict_rms_m))),
         )
 
     def format_table(self, results: Sequence[criteria.Evaluation]) -> str:
@@ -739,6 +763,7 @@ class TrackingCriterion(criteria.Criterion):
             (
                 r.name,
                 *criteria.outcome_cells(r),
+                f"{getattr(r, 'strict_successes', 0)}/{r.episodes}",
                 criteria.figure(getattr(r, "ss_error_rms_mean_m", math.nan)),
                 criteria.figure(getattr(r, "ss_error_rms_max_m", math.nan)),
                 criteria.figure(r.ss_error_max_m),
@@ -749,7 +774,8 @@ class TrackingCriterion(criteria.Criterion):
         legend = (
             f"track (the tracking criterion): not terminated, and over the last {self.window_s:g} s the RMS "
             f"distance to the moving reference under {self.rms_m} m; pass: {self.success_fraction:.0%} of "
-            "episodes. ss: over that window, episodes not terminated. motor effort: mean |omega - omega_hover| / "
+            f"episodes. rms < {self.strict_rms_m:g} m: the episodes that meet it with the stricter bound (reported, "
+            "not judged). ss: over that window, episodes not terminated. motor effort: mean |omega - omega_hover| / "
             "omega_hover."
         )
         return "\n".join([*criteria.format_columns(self.TABLE_HEADERS, rows), legend])
@@ -757,8 +783,12 @@ class TrackingCriterion(criteria.Criterion):
 
 CRITERION = TrackingCriterion()
 
-#: The tracking suites (``agents.evaluate --suite``): the default figure eight on the nominal cf2x, and the
-#: same with the ``robust`` suite's perturbations.
+#: The robust suite's perturbations: the randomised vehicle, the constant and gust force and torque, the noise.
+ROBUST_ENV = {"randomize": "cf2x", "disturbance": "l2f", "observation_noise": "l2f"}
+
+#: The tracking suites (``agents.evaluate --suite``): the default figure eight on the nominal cf2x; the same
+#: with the ``robust`` suite's perturbations; a figure eight at 3.0 m/s peak under them; random waypoint
+#: loops under them.
 SUITES: tuple[criteria.Suite, ...] = (
     criteria.Suite(
         "track",
@@ -770,15 +800,22 @@ SUITES: tuple[criteria.Suite, ...] = (
     criteria.Suite(
         "track_robust",
         TRACK_ROBUST_SEED,
-        {
-            "model": "cf2x",
-            "task": NAME,
-            "reference": "figure8",
-            "randomize": "cf2x",
-            "disturbance": "l2f",
-            "observation_noise": "l2f",
-        },
+        {"model": "cf2x", "task": NAME, "reference": "figure8", **ROBUST_ENV},
         "{task}, as the track suite, with the robust suite's vehicle, force and torque, and noise",
+        CRITERION.name,
+    ),
+    criteria.Suite(
+        "track_fast",
+        TRACK_FAST_SEED,
+        {"model": "cf2x", "task": NAME, "reference": "figure8", "period_s": FAST_PERIOD_S, **ROBUST_ENV},
+        "{task}, with the robust suite's vehicle, force and torque, and noise",
+        CRITERION.name,
+    ),
+    criteria.Suite(
+        "track_waypoints",
+        TRACK_WAYPOINTS_SEED,
+        {"model": "cf2x", "task": NAME, "reference": "waypoints", **ROBUST_ENV},
+        "{task}, random per episode, with the robust suite's vehicle, force and torque, and noise",
         CRITERION.name,
     ),
 )
@@ -786,6 +823,8 @@ SUITES: tuple[criteria.Suite, ...] = (
 DEFAULT_SUITES = ("track",)
 #: The baselines ``agents.train``'s final table flies beside a tracking policy.
 BASELINES = ("geometric",)
+#: The task's keywords that belong to the controller (what it observes): a suite keeps the run's own.
+CONTROLLER_KEYWORDS = ("reference_lookahead", "reference_lookahead_spacing_s")
 #: The references as the suite lines name them.
 REFERENCE_NAMES = {"circle": "circle", "figure8": "figure eight", "lissajous": "Lissajous curve"}
 

@@ -28,6 +28,8 @@ entity                                rows/ep    content
 ``/world/references/{vehicle}``       1          track: the episode's reference path ``p*`` at the state
                                                  rows, one line strip logged at ``t0`` (m, frame N)
 ``/world/reference_points/{v}``       T+1        track: the reference position ``p*(k dt)`` (m, frame N)
+``/world/lookahead/{v}``              T+1        track with ``reference_lookahead=K``: the K points ahead the
+                                                 policy observed, ``p*(k dt + j dt_la)`` (m, frame N)
 ``/world/{vehicle}``                  T+1        ``Transform3D``: ``p_N`` and ``q_NC`` as Rerun's ``x y z w``
 ``/world/{vehicle}/body``             static     the arms in the vehicle's layout (the front arms red), frame C
 ``/world/{vehicle}/rotors``           T          discs at the rotors (its ``MOTOR_ORDER``), coloured by speed
@@ -136,6 +138,7 @@ REFERENCE_PLOT_GROUPS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
 )
 #: Colours of the reference path and of the point moving along it.
 _REFERENCE_RGB, _REFERENCE_POINT_RGB = (20, 150, 60), (230, 60, 160)
+_LOOKAHEAD_RGB = (240, 170, 40)
 
 
 def import_rerun() -> Any:
@@ -376,6 +379,9 @@ class ReplayWriter:
             rec.log(f"world/references/{v}", path, static=True, strict=True)
             point = rr.Points3D.from_fields(colors=[_REFERENCE_POINT_RGB], radii=0.006 * hw)
             rec.log(f"world/reference_points/{v}", point, static=True, strict=True)
+            if tr.lookahead_N.shape[1]:
+                ahead = rr.Points3D.from_fields(colors=[_LOOKAHEAD_RGB], radii=0.003 * hw)
+                rec.log(f"world/lookahead/{v}", ahead, static=True, strict=True)
         else:
             target = rr.Points3D([tr.task.target_N], colors=[_REFERENCE_RGB], radii=0.01 * hw)
             rec.log(f"world/targets/{v}", target, static=True, strict=True)
@@ -421,6 +427,10 @@ def _log_trajectory_columns(rr: Any, rec: Any, tr: Trajectory) -> None:
         start_only = [rr.TimeColumn(TIMELINE, duration=t_state[:1])]
         send(f"world/references/{v}", start_only, rr.LineStrips3D.columns(strips=reference_N[None]))
         send(f"world/reference_points/{v}", states, rr.Points3D.columns(positions=reference_N))
+        ahead_N = tr.lookahead_N
+        if ahead_N.shape[1]:
+            points = rr.Points3D.columns(positions=ahead_N.reshape(-1, 3)).partition([ahead_N.shape[1]] * len(ahead_N))
+            send(f"world/lookahead/{v}", states, points)
         send(f"plots/tracking_error_m/{v}", states, rr.Scalars.columns(scalars=tr.tracking_error_m))
     start = f"{v} episode {tr.episode}: start at p_N = {np.array2string(tr.state[0, P_N], precision=3)} m"
     end = (

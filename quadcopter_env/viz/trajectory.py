@@ -177,6 +177,15 @@ class Trajectory:
         """``(T+1, 3)`` the reference position ``p*`` (m, frame N) at each state row (:attr:`reference_path`)."""
         return self.reference_path[:, 0:3]
 
+    @cached_property
+    def lookahead_N(self) -> np.ndarray:
+        """``(T+1, K, 3)`` the look-ahead points the policy observed at each state row (m, frame N): the task
+        module's ``lookahead_path`` (the tracking task's ``reference_lookahead``); ``(T+1, 0, 3)`` without it."""
+        hook = getattr(task_component(self.task), "lookahead_path", None)
+        if hook is None or self.task_state is None:
+            return np.zeros((self.num_steps + 1, 0, 3))
+        return np.asarray(hook(self.task, self.task_state, self.episode_times_s), dtype=np.float64)
+
     @property
     def tracking_error_m(self) -> np.ndarray:
         """``(T+1,)`` distance ``|p_N - p*|`` (m) from the reference position at each state row."""
