@@ -121,8 +121,6 @@ OBSERVATION_BLOCKS: dict[str, tuple[str, str, str]] = {
     "gyro_C_rad_s": ("gyroscope: body rates", "rad/s", "C"),
     "position_error_m": ("position error p_N - p* to the reference", "m", "N"),
     "velocity_m_s": ("velocity v_N", "m/s", "N"),
-    "velocity_error_m_s": ("velocity error v_N - v* to the moving reference", "m/s", "N"),
-    "reference_acceleration_m_s2": ("the reference's acceleration a* (feed-forward)", "m/s^2", "N"),
     "position_error_integral_m_s": ("integral of the position error, each axis clipped", "m s", "N"),
     "action_history": ("the last actions, oldest first, 4 entries each", "-", "-"),
 }
@@ -179,7 +177,11 @@ def observation_blocks(layout: Layout) -> tuple[ObservationBlock, ...]:
     out = []
     for name, width in layout.blocks:
         if width:
-            out.append(ObservationBlock(name, layout.offset(name), width, *describe_block(name)))
+            meaning, unit, frame = describe_block(name)
+            meaning = layout.descriptions.get(name, meaning)  # the layout's owner's words first
+            out.append(
+                ObservationBlock(name, layout.offset(name), width, meaning, unit, layout.frames.get(name, frame))
+            )
     return tuple(out)
 
 

@@ -7,7 +7,7 @@ env:
   position_error_integral: 0.5
   task: track
   reference: figure8
-  period_s: 6.0
+  period_s: 4.683209
   reference_lookahead: 10
   reference_lookahead_spacing_s: 0.05
   randomize: cf2x
@@ -20,7 +20,7 @@ mixed_starts:
   env: {reference: waypoints, speed_m_s: 1.5}
 seed: 0
 n_envs: 256
-n_timesteps: 2949120
+n_timesteps: 7864320
 policy: HoverPolicy
 policy_kwargs:
   net_arch: {pi: [64, 64], vf: [64, 64]}

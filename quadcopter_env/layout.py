@@ -40,7 +40,8 @@ class Layout:
     ``layout["name"]`` is the block's slice, :meth:`offset` its first column; :meth:`names` names every
     column (a block of width 1 by its name, a wider one ``name_0``, ``name_1``, ... unless ``entry_names``
     gives them). ``frames`` gives the frame (``"N"``, ``"C"``) of the blocks that are vectors of one, for
-    readers that turn them (the heading frame, :meth:`vectors_of`).
+    readers that turn them (the heading frame, :meth:`vectors_of`); ``descriptions`` says in words what a block
+    holds, for readers that document it (the exported policy's header).
     """
 
     name: str
@@ -48,6 +49,7 @@ class Layout:
     start: int = 0
     entry_names: Mapping[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
     frames: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    descriptions: Mapping[str, str] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         offsets, column = {}, self.start
@@ -337,6 +339,7 @@ def observation_layout(
             "action_history": history_names,
         },
         frames={**measurement.frames, **task.frames, "position_error_integral_m_s": "N"},
+        descriptions={**measurement.descriptions, **task.descriptions},
     )
 
 

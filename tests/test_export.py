@@ -642,3 +642,19 @@ def test_a_block_of_another_task_is_described_from_its_name():
     assert (block.unit, block.frame) == ("rad", "-")
     named = observation_blocks(Layout("x", (("wind_N_m_s", 3), ("spin_C_rad_s", 3), ("empty", 0))))
     assert [(b.unit, b.frame) for b in named] == [("m/s", "N"), ("rad/s", "C")]
+
+
+def test_a_lookahead_policys_exports_take_the_lookahead_points_and_act_as_predict(tmp_path, capsys):
+    env_kwargs = {"model": "cf2x", "task": "track", "reference": "waypoints", "reference_lookahead": 2,
+                  "reference_lookahead_spacing_s": 0.2, "episode_seconds": 5.0}  # fmt: skip
+    run = untrained_run(tmp_path / "lookahead_run", env_kwargs)
+    main([str(run), "--format", "c"])  # checks the header against predict on the run's own flights
+    layout = EnvSettings.from_kwargs(**env_kwargs).observation_layout
+    lines = [line.strip(" *") for line in header_comment(run / "policy.h").splitlines()]
+    for k in (1, 2):
+        span = layout[f"lookahead_{k}_m"]
+        (row,) = [line for line in lines if line.startswith(f"obs[{span.start}..{span.stop - 1}] ")]
+        assert f"lookahead_{k}_m (3): look-ahead point {k}: the reference position {0.2 * k:g} s ahead" in row, row
+        assert row.endswith("; m; frame N"), row
+    if importlib.util.find_spec("onnx") is not None and importlib.util.find_spec("onnxruntime") is not None:
+        main([str(run), "--format", "onnx"])  # checks the graph against predict as well

@@ -134,8 +134,7 @@ def test_cli_flies_every_suite_and_refuses_a_bad_suite(tmp_path, capsys):
         ev.main(["lqr", "--suite", "windy"])
     assert (
         "--suite must be one of nominal, robust, thrown, land, track, track_robust, track_fast, track_waypoints or "
-        "all, got 'windy'"
-        in capsys.readouterr().err
+        "all, got 'windy'" in capsys.readouterr().err
     )
     for suite in ("robust", "nominal"):  # one rule for every suite
         with pytest.raises(SystemExit):

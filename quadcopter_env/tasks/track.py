@@ -357,6 +357,10 @@ OBSERVATION = Layout(
         "velocity_error_m_s": ("vx_error_m_s", "vy_error_m_s", "vz_error_m_s"),
         "reference_acceleration_m_s2": ("ax_reference_m_s2", "ay_reference_m_s2", "az_reference_m_s2"),
     },
+    descriptions={
+        "velocity_error_m_s": "velocity error v_N - v* to the moving reference",
+        "reference_acceleration_m_s2": "the reference's acceleration a* (feed-forward)",
+    },
 )
 OBSERVATION_SIZE = OBSERVATION.size
 
@@ -375,6 +379,14 @@ def observation_layout(task: TrackTask) -> Layout:
         entry_names={
             **OBSERVATION.entry_names,
             **{name: tuple(f"{a}_lookahead_{k}_m" for a in "xyz") for k, name in enumerate(names, 1)},
+        },
+        descriptions={
+            **OBSERVATION.descriptions,
+            **{
+                name: f"look-ahead point {k}: the reference position {k * task.reference_lookahead_spacing_s:g} s "
+                "ahead minus the vehicle's, p*(t + k dt_la) - p_N"
+                for k, name in enumerate(names, 1)
+            },
         },
     )
 
