@@ -61,24 +61,23 @@ def test_a_track_runs_final_table_flies_the_geometric_baseline_on_the_tracking_c
 
 @pytest.fixture(scope="module")
 def robust_recipe(tmp_path_factory):
-    """The look-ahead recipe trained as its header runs it, stopped at its first 100/100 evaluation (the
-    3.0 m/s figure eight under the robust perturbations)."""
+    """The look-ahead recipe trained whole, as its header runs it (seed 0)."""
     torch.set_num_threads(1)
     name = "ppo_track_cf2x_robust"
     root = tmp_path_factory.mktemp(name)
-    return train(load_config(CONFIG_DIR / f"{name}.yaml"), output_dir=root, config_name=name, stop_at_criterion=True)
+    return train(load_config(CONFIG_DIR / f"{name}.yaml"), output_dir=root, config_name=name)
 
 
-@pytest.mark.parametrize(("suite_name", "successes"), [("track_robust", 45), ("track_fast", 40)])
-def test_the_lookahead_recipe_tracks_the_held_out_robust_and_fast_suites(robust_recipe, suite_name, successes):
-    """Stopped at its criterion, the policy passes held-out episodes of ``track_robust`` and ``track_fast``
-    (50 each; bounds below the headers' 100/100 and 98/100 leave room for other CPUs' floating point), where the
-    geometric baseline's tilt bound keeps it from the fast figure eight."""
-    assert robust_recipe.status == "stopped_at_criterion", robust_recipe.evaluations[-3:]
+@pytest.mark.parametrize(("suite_name", "successes", "rms_m"), [("track_robust", 45, 0.04), ("track_fast", 44, 0.07)])
+def test_the_lookahead_recipe_tracks_the_held_out_robust_and_fast_suites(robust_recipe, suite_name, successes, rms_m):
+    """The policy passes held-out episodes of ``track_robust`` (under the geometric baseline's 39.1 mm RMS) and
+    of ``track_fast``, which the geometric baseline does not survive: 50 each, bounds below the header's 100/100
+    and 98/100 at 28.7 and 48.5 mm for seed 0, with room for other CPUs' floating point."""
+    assert robust_recipe.status == "finished", robust_recipe.status
     policy, own = load_controller(robust_recipe.run_dir)
     assert own["reference_lookahead"] == 10
     suite = SUITES[suite_name]
     result = evaluate_controller(
         policy, suite_env_kwargs(suite, own), episodes=50, seed=suite.seed, criterion=TrackingCriterion()
     )
-    assert result.successes >= successes and result.ss_error_rms_mean_m < 0.07, result
+    assert result.successes >= successes and result.ss_error_rms_mean_m < rms_m, result
