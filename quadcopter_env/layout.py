@@ -40,7 +40,8 @@ class Layout:
     ``layout["name"]`` is the block's slice, :meth:`offset` its first column; :meth:`names` names every
     column (a block of width 1 by its name, a wider one ``name_0``, ``name_1``, ... unless ``entry_names``
     gives them). ``frames`` gives the frame (``"N"``, ``"C"``) of the blocks that are vectors of one, for
-    readers that turn them (the heading frame, :meth:`vectors_of`).
+    readers that turn them (the heading frame, :meth:`vectors_of`); ``descriptions`` says in words what a block
+    holds, for readers that document it (the exported policy's header).
     """
 
     name: str
@@ -48,6 +49,7 @@ class Layout:
     start: int = 0
     entry_names: Mapping[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
     frames: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    descriptions: Mapping[str, str] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         offsets, column = {}, self.start
@@ -176,6 +178,7 @@ OPTIONS = Layout(
         ("integral_bound_m_s", 1),  # the position error integral's clip; 0: off
         ("integral_radius_m", 1),  # it adds the error only within this distance of the target; inf: always
         ("control_dt_s", 1),  # the control period the integral multiplies
+        ("task_observation_size", 1),  # entries of the task's block (its settings' observation layout)
     ),
 )  # fmt: skip
 O_FLAGS_ANY, O_DISTURB = OPTIONS.offset("any"), OPTIONS.offset("disturbance")
@@ -190,6 +193,7 @@ O_ACCEL_LSB, O_GYRO_LSB = OPTIONS.offset("accel_lsb_per_g"), OPTIONS.offset("gyr
 O_ACCEL_SIGMA, O_GYRO_SIGMA = OPTIONS.offset("accel_sigma_g"), OPTIONS.offset("gyro_sigma_dps")
 O_RANDOMIZE, O_RANGES = OPTIONS.offset("randomize"), OPTIONS.offset("randomize_ranges")
 O_INTEGRAL_BOUND, O_CONTROL_DT = OPTIONS.offset("integral_bound_m_s"), OPTIONS.offset("control_dt_s")
+O_TASK_OBSERVATION_SIZE = OPTIONS.offset("task_observation_size")
 O_INTEGRAL_RADIUS = OPTIONS.offset("integral_radius_m")
 OPTIONS_SIZE = OPTIONS.size
 
@@ -335,6 +339,7 @@ def observation_layout(
             "action_history": history_names,
         },
         frames={**measurement.frames, **task.frames, "position_error_integral_m_s": "N"},
+        descriptions={**measurement.descriptions, **task.descriptions},
     )
 
 

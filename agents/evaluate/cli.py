@@ -23,28 +23,35 @@ state's ``reference_N`` after each step) over its last 5 s is under 0.1 m; 95 of
 
 **Suites** (``--suite``). Each is a fixed set of env keywords, a criterion and its own held-out first seed:
 
-================  =====================  ======================================================================
-suite             first seed             env keywords (criterion: hover, unless said)
-================  =====================  ======================================================================
-``nominal``       ``EVAL_SEED``          the controller's own env (a run's ``config.yaml``; for a baseline the
-                                         first run's vehicle, or the default env) without ``randomize``,
-                                         ``disturbance``, ``observation_noise``: the default, today's criterion
-``robust``        ``ROBUST_SEED``        ``model="cf2x"`` (motor lag on), ``randomize="cf2x"`` (a new vehicle
-                                         every episode), ``disturbance="l2f"`` (constant force, sigma 5 % of the
-                                         weight, and torque, sigma 2.65e-5 N m, per episode),
-                                         ``observation_noise="l2f"``
-``thrown``        ``THROWN_SEED``        ``model="cf2x"`` nominal, ``observation="rotation_matrix"``,
-                                         ``max_tilt_rad=pi`` (no tilt termination; ground and flight volume
-                                         still end it), ``target_N=(0, 0, 1.5)``, roll and pitch uniform in
-                                         +-90 deg (tilt up to 90 deg), yaw in +-180 deg, body rates +-4 rad/s
-                                         and velocity +-1 m/s per axis
-``track``         ``TRACK_SEED``         ``model="cf2x"`` nominal, ``task="track"``, ``reference="figure8"``
-                                         (the task's defaults: size, period and a random phase per episode;
-                                         the suite's line gives the peak speed); the tracking criterion
-``track_robust``  ``TRACK_ROBUST_SEED``  ``track``'s keywords and ``robust``'s perturbations:
-                                         ``randomize="cf2x"``, ``disturbance="l2f"``,
-                                         ``observation_noise="l2f"``; the tracking criterion
-================  =====================  ======================================================================
+=================== ========================  ======================================================================
+suite               first seed                env keywords (criterion: hover, unless said)
+=================== ========================  ======================================================================
+``nominal``         ``EVAL_SEED``             the controller's own env (a run's ``config.yaml``; for a baseline the
+                                              first run's vehicle, or the default env) without ``randomize``,
+                                              ``disturbance``, ``observation_noise``: the default, today's criterion
+``robust``          ``ROBUST_SEED``           ``model="cf2x"`` (motor lag on), ``randomize="cf2x"`` (a new vehicle
+                                              every episode), ``disturbance="l2f"`` (constant force, sigma 5 % of the
+                                              weight, and torque, sigma 2.65e-5 N m, per episode),
+                                              ``observation_noise="l2f"``
+``thrown``          ``THROWN_SEED``           ``model="cf2x"`` nominal, ``observation="rotation_matrix"``,
+                                              ``max_tilt_rad=pi`` (no tilt termination; ground and flight volume
+                                              still end it), ``target_N=(0, 0, 1.5)``, roll and pitch uniform in
+                                              +-90 deg (tilt up to 90 deg), yaw in +-180 deg, body rates +-4 rad/s
+                                              and velocity +-1 m/s per axis
+``track``           ``TRACK_SEED``            ``model="cf2x"`` nominal, ``task="track"``, ``reference="figure8"``
+                                              (the task's defaults: size, period and a random phase per episode;
+                                              the suite's line gives the peak speed); the tracking criterion
+``track_robust``    ``TRACK_ROBUST_SEED``     ``track``'s keywords and ``robust``'s perturbations:
+                                              ``randomize="cf2x"``, ``disturbance="l2f"``,
+                                              ``observation_noise="l2f"``; the tracking criterion
+``track_fast``      ``TRACK_FAST_SEED``       ``track_robust``'s, the figure eight at 3.0 m/s peak
+                                              (``period_s=FAST_PERIOD_S``, 4.68 s); the tracking criterion
+``track_waypoints`` ``TRACK_WAYPOINTS_SEED``  ``track_robust``'s with ``reference="waypoints"`` (a loop of 4
+                                              waypoints drawn per episode, 1 m/s); the tracking criterion
+=================== ========================  ======================================================================
+
+Each tracking table also counts the episodes that meet the criterion with a stricter 0.05 m RMS
+(``rms < 0.05 m``, reported beside, not judged).
 
 In every suite but ``nominal`` a run keeps its own controller keywords (:data:`CONTROLLER_KEYWORDS`: the action,
 observation mode, action history, position error integral, delay, control rate) unless the suite fixes one. A run
