@@ -137,9 +137,12 @@ def test_geometric_passes_the_track_suite_and_metrics_name_the_criterion(geometr
     assert geometric.passed and geometric.successes == 100 and geometric.ss_error_rms_max_m < 0.05, geometric
     assert not lqr_lag.passed, lqr_lag
     entry = metrics["suites"]["track"]
-    assert entry["criterion"] == {"name": "tracking", "window_s": 5.0, "rms_m": 0.1, "success_fraction": 0.95}
+    assert entry["criterion"] == {
+        "name": "tracking", "window_s": 5.0, "rms_m": 0.1, "success_fraction": 0.95, "strict_rms_m": 0.05
+    }  # fmt: skip
     assert entry["env"] == TRACK.env and entry["results"]["geometric"]["successes"] == geometric.successes
     assert entry["results"]["geometric"]["seed"] == ev.TRACK_SEED
+    assert entry["results"]["geometric"]["strict_successes"] == 100  # every RMS under 0.05 m (the max above)
 
 
 @pytest.fixture(scope="module")
