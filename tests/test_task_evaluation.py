@@ -67,7 +67,7 @@ def test_the_shipped_tasks_own_their_suites_criteria_and_baselines():
 
 
 def test_a_registered_tasks_suites_are_suite_names_and_its_criterion_judges_them():
-    suite = Suite("low_nominal", 9_000_000, {"task": "low_scratch"}, "low on {task}", "low")
+    suite = Suite("low_nominal", 12_000_000, {"task": "low_scratch"}, "low on {task}", "low")
     module = scratch_task("low_scratch", SUITES=(suite,), DEFAULT_SUITES=("low_nominal",), CRITERION=LowCriterion())
     register_task("low_scratch", module)
     try:
@@ -78,8 +78,8 @@ def test_a_registered_tasks_suites_are_suite_names_and_its_criterion_judges_them
         assert task_criterion("low_scratch").name == "low" and ev.criteria()["low"] is module.CRITERION
         assert suite.line == "low on task low_scratch"  # no describe hook: the task's name
         # Training keeps its seeds clear of the new suite's range, named in the one line.
-        with pytest.raises(ValueError, match=r"overlaps the low_nominal suite episodes 9000000\.\.9000999"):
-            check_seed(9_000_000 - 10, 16, 100)
+        with pytest.raises(ValueError, match=r"overlaps the low_nominal suite episodes 12000000\.\.12000999"):
+            check_seed(12_000_000 - 10, 16, 100)
         # Its criterion decides and formats; evaluate's table follows it.
         run = criteria.Rollout(
             dt=0.01,
