@@ -37,6 +37,8 @@ def _warn(old: str, new: str) -> None:
     warnings.warn(f"{old} moved to {new}: import it from there", DeprecationWarning, stacklevel=3)
 
 
+# quadcopter_env._moved has the same finder; importing it would load numpy and gymnasium before the commands
+# set up their Ctrl-C handling (agents/signals.py), so ``import agents`` keeps its own.
 class _OldPaths(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     """Finds each old path of :data:`MOVED` and loads it as the module at its new path."""
 

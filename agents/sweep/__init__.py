@@ -37,25 +37,5 @@ _HOMES = {
     "run_tune": "agents.sweep.tune",
     "start_ray": "agents.sweep.tune",
 }
-__all__ = [
-    "DEFAULT_SWEEP",
-    "LOCAL_OBJECT_STORE_BYTES",
-    "UNMET_S",
-    "Plan",
-    "SweepConfigError",
-    "distribution",
-    "failure_penalty",
-    "main",
-    "median_objective",
-    "objective",
-    "objective_note",
-    "parse_seeds",
-    "plan_study",
-    "plan_sweep",
-    "report_study",
-    "report_sweep",
-    "require_ray",
-    "run_tune",
-    "start_ray",
-]
+__all__ = sorted(_HOMES)
 __getattr__ = lazy_names(__name__, _HOMES)
