@@ -457,31 +457,39 @@ def _loop_s(row: np.ndarray, state: np.ndarray) -> None:
 
 
 @njit(cache=True, inline="always")
+def _loop_segment_s(row: np.ndarray, tau_s: float, state: np.ndarray) -> tuple[int, float]:
+    """Where the waypoint loop is at time ``tau_s``: the segment's index and the fraction of it flown (constant
+    speed along each segment); ``(-1, 0)`` when every waypoint is in one place."""
+    n, loop = int(row[_NUM_WP]), state[_LOOP]
+    if loop <= 0.0:
+        return -1, 0.0
+    s_m = (tau_s % loop) * row[_SPEED]  # the distance flown along the loop
+    for k in range(n):
+        length = _segment_m(state, k, n)[3]
+        if s_m <= length or k == n - 1:
+            return k, (min(s_m / length, 1.0) if length > 0.0 else 0.0)
+        s_m -= length
+    return n - 1, 1.0  # not reached: the last segment takes the rest
+
+
+@njit(cache=True, inline="always")
 def _waypoint_reference_s(row: np.ndarray, tau_s: float, state: np.ndarray) -> None:
     """The waypoint loop at time ``tau_s`` into the reference columns (constant speed along each segment)."""
-    n, speed = int(row[_NUM_WP]), row[_SPEED]
     for j in range(3):
         state[_REF + j] = state[_WAYPOINTS + j]
         state[_REF_V + j] = 0.0
         state[_REF_A + j] = 0.0
-    loop = state[_LOOP]
-    if loop <= 0.0:  # every waypoint in one place: hold it
+    k, f = _loop_segment_s(row, tau_s, state)
+    if k < 0:  # every waypoint in one place: hold it
         return
-    s_m = (tau_s % loop) * speed  # the distance flown along the loop
-    for k in range(n):
-        dx, dy, dz, length = _segment_m(state, k, n)
-        if s_m <= length or k == n - 1:
-            f = min(s_m / length, 1.0) if length > 0.0 else 0.0
-            a = _WAYPOINTS + 3 * k
-            state[_REF], state[_REF + 1], state[_REF + 2] = (
-                state[a] + f * dx, state[a + 1] + f * dy, state[a + 2] + f * dz,
-            )  # fmt: skip
-            if length > 0.0:
-                state[_REF_V], state[_REF_V + 1], state[_REF_V + 2] = (
-                    speed * dx / length, speed * dy / length, speed * dz / length,
-                )  # fmt: skip
-            return
-        s_m -= length
+    n, speed = int(row[_NUM_WP]), row[_SPEED]
+    dx, dy, dz, length = _segment_m(state, k, n)
+    a = _WAYPOINTS + 3 * k
+    state[_REF], state[_REF + 1], state[_REF + 2] = state[a] + f * dx, state[a + 1] + f * dy, state[a + 2] + f * dz
+    if length > 0.0:
+        state[_REF_V], state[_REF_V + 1], state[_REF_V + 2] = (
+            speed * dx / length, speed * dy / length, speed * dz / length,
+        )  # fmt: skip
 
 
 @njit(cache=True, inline="always")
@@ -493,18 +501,12 @@ def _position_at_m(row: np.ndarray, tau_s: float, state: np.ndarray) -> tuple[fl
         return (
             row[_CENTRE] + row[_SIZE] * math.sin(ax), row[_CENTRE + 1] + row[_SIZE + 1] * math.sin(ay), row[_CENTRE + 2]
         )  # fmt: skip
-    n, loop = int(row[_NUM_WP]), state[_LOOP]
-    if loop <= 0.0:
+    k, f = _loop_segment_s(row, tau_s, state)
+    if k < 0:
         return state[_WAYPOINTS], state[_WAYPOINTS + 1], state[_WAYPOINTS + 2]
-    s_m = (tau_s % loop) * row[_SPEED]
-    for k in range(n):
-        dx, dy, dz, length = _segment_m(state, k, n)
-        if s_m <= length or k == n - 1:
-            f = min(s_m / length, 1.0) if length > 0.0 else 0.0
-            a = _WAYPOINTS + 3 * k
-            return state[a] + f * dx, state[a + 1] + f * dy, state[a + 2] + f * dz
-        s_m -= length
-    return state[_WAYPOINTS], state[_WAYPOINTS + 1], state[_WAYPOINTS + 2]
+    dx, dy, dz, _ = _segment_m(state, k, int(row[_NUM_WP]))
+    a = _WAYPOINTS + 3 * k
+    return state[a] + f * dx, state[a + 1] + f * dy, state[a + 2] + f * dz
 
 
 @njit(cache=True, inline="always")
