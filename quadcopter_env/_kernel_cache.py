@@ -1,7 +1,7 @@
 """Keep Numba's on-disk kernel cache in step with the package's sources.
 
-Numba keys a cached kernel on the source file of the function it compiled, but the step kernels inline
-functions from other modules (``tasks.reward_s``, ``dynamics.rk4_s``, ...). After an edit or an update
+Numba keys a cached kernel on the source file of the function it compiled, but a kernel carries the machine code
+of the functions it calls from other modules (``tasks.reward_s``, ``dynamics.rk4_s``, ...). After an edit or an update
 that changes only such a module, Numba would load the old machine code and run the old physics or reward
 without a word. So the package records a hash of all its sources beside the cache and, when the sources
 differ from it, removes the package's cached kernels before any is loaded; they compile afresh on first use.

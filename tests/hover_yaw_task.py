@@ -64,24 +64,24 @@ def row(task: HoverYawTask, weights: hover.RewardWeights) -> np.ndarray:
 initial_s, terminal_s = hover.initial_s, hover.terminal_s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def reference_s(row: np.ndarray, t_s: float, state: np.ndarray) -> None:
     hover.reference_s(row, t_s, state)
     state[_YAW_REF] = row[_COMMAND] * min(1.0, t_s / row[_RAMP])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def _yaw_error_s(yaw: float, reference: float) -> float:
     """``yaw - reference`` wrapped to [-pi, pi)."""
     return (yaw - reference + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def observation_s(row: np.ndarray, state: np.ndarray, x: np.ndarray, obs: np.ndarray) -> None:
     obs[0] = _yaw_error_s(euler_from_quat_s(x[6], x[7], x[8], x[9])[2], state[_YAW_REF])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def reward_terms_s(
     row: np.ndarray,
     state: np.ndarray,

@@ -32,7 +32,7 @@ row, initial_s, reference_s = hover.row, hover.initial_s, hover.reference_s
 observation_s, reward_terms_s = hover.observation_s, hover.reward_terms_s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def terminal_s(row, state, x, tilt):
     code = hover.terminal_s(row, state, x, tilt)
     if code == 0 and x[2] < LANDED_BELOW_Z_M:

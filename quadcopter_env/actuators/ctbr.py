@@ -164,7 +164,7 @@ def row(params: QuadParams, realism: Any = None) -> np.ndarray:
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def command_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, action: np.ndarray, cmd: np.ndarray) -> None:
     """Clip the action to [-1, 1] in place and hold its setpoint (the thrust within the row's limits) for the
     rate loop; ``cmd`` gets the motor state (the loop's first tick, before the first substep, rewrites it; the
@@ -221,7 +221,7 @@ def filtered_rate_s(row: np.ndarray, state: np.ndarray, axis: int, rate_rad_s: f
     return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def substep_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, x: np.ndarray, cmd: np.ndarray) -> bool:
     """A tick of the rate loop on the body rates of ``x`` (or the filtered gyro of them); the motor speeds of its
     commands into ``cmd``."""
@@ -238,7 +238,7 @@ def substep_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, x: np.ndarray, 
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def begin_s(row: np.ndarray, state: np.ndarray, v: np.ndarray) -> None:
     """pidReset of the three rate PIDs; no setpoint, motors off until the first step's; the gyro filter (if on)
     starts at the first tick."""
@@ -251,7 +251,7 @@ def begin_s(row: np.ndarray, state: np.ndarray, v: np.ndarray) -> None:
         state[_MOTORS + j] = 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def hover_action_s(row: np.ndarray, v: np.ndarray, omega_hover: float, out: np.ndarray) -> None:
     """The hover thrust command of the model at ``omega_hover`` (rad/s) and zero rates."""
     thrust = v[P_K] * omega_hover * omega_hover

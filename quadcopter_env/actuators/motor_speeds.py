@@ -69,7 +69,7 @@ def motor_speed_s(action: float, omega_min: float, omega_max: float) -> float:
     return omega_min + 0.5 * (action + 1.0) * (omega_max - omega_min)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def command_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, action: np.ndarray, cmd: np.ndarray) -> None:
     """Clip the action to [-1, 1] in place and write the motor speeds it commands into ``cmd`` (rad/s)."""
     for j in range(ACTION_SIZE):
@@ -83,12 +83,12 @@ def substep_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, x: np.ndarray, 
     return False
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def begin_s(row: np.ndarray, state: np.ndarray, v: np.ndarray) -> None:
     """Motor speeds keep no state."""
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def hover_action_s(row: np.ndarray, v: np.ndarray, omega_hover: float, out: np.ndarray) -> None:
     """Write the action that commands ``omega_hover`` (rad/s) on every motor of the model ``v`` into ``out``."""
     lo, hi = v[P_WMIN], v[P_WMAX]

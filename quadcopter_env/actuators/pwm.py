@@ -206,7 +206,7 @@ def sag_step_s(row: np.ndarray, state: np.ndarray, action: np.ndarray) -> float:
     return voltage
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def command_s(row: np.ndarray, state: np.ndarray, v: np.ndarray, action: np.ndarray, cmd: np.ndarray) -> None:
     """Clip the action to [-1, 1] in place and write the motor speeds (rad/s) of its PWM commands into ``cmd``."""
     for j in range(ACTION_SIZE):
@@ -236,7 +236,7 @@ def sag_hover_s(row: np.ndarray, omega_hover: float) -> tuple[float, float, floa
     return pwm, current, voltage
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def begin_s(row: np.ndarray, state: np.ndarray, v: np.ndarray) -> None:
     """With the battery under load: a full battery (``open_circuit_v``) carrying the hover's current."""
     if row[_SAG] != 0.0:
@@ -246,7 +246,7 @@ def begin_s(row: np.ndarray, state: np.ndarray, v: np.ndarray) -> None:
         state[_S_V] = voltage
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def hover_action_s(row: np.ndarray, v: np.ndarray, omega_hover: float, out: np.ndarray) -> None:
     """The action of the PWM command whose thrust (the 2015 table) or speed (a stand curve, at its loaded voltage
     under "sag") is the model's at ``omega_hover``, on every motor."""

@@ -11,9 +11,11 @@ results are bit for bit the same). Every env thus steps the same code.
 
 A task and an actuator are modules with a compiled interface (:mod:`quadcopter_env.tasks.hover`,
 :mod:`quadcopter_env.actuators.motor_speeds`). The functions here name them ``task`` and ``actuator``, module
-globals that Numba resolves when it compiles, so a component costs what code written in place would. The kernels below
-compose the hover task and the motor-speed actuator; :func:`compose` builds the same kernels for others, by
-binding those two names to other modules (Numba caches each composition apart, keyed by its name).
+globals that Numba resolves when it compiles. The kernels below compose the hover task and the motor-speed
+actuator; :func:`compose` builds the same kernels for others, by binding those two names to other modules
+(Numba caches each composition apart, keyed by its name). The components' functions, the integrators and the
+measurement are called, not inlined: each compiles once per install and serves every composition, which then
+compiles only the functions here (docs/performance.md).
 
 Rows (:mod:`quadcopter_env.layout`): each vehicle carries one float64 row ``vehicle[i]`` (``V_*``: its
 episode's model in the ``P_*`` columns, its motors, disturbance, step count, the task's and the actuator's
@@ -171,7 +173,7 @@ def _observe_s(
     return euler_from_quat_s(x[6], x[7], x[8], x[9])[2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def begin_vehicle_s(
     x: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray, constants: np.ndarray, obs: np.ndarray, rng: tuple
 ) -> None:
@@ -197,7 +199,7 @@ def begin_vehicle_s(
     _observe_s(x, v, a, constants, obs, rng, True)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def step_vehicle_s(
     x: np.ndarray,
     v: np.ndarray,

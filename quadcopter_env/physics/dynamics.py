@@ -228,20 +228,20 @@ def _rk4_with_s(x: np.ndarray, wr: tuple, h: float, substeps: int, derivative: A
         _rk4_stage_update(x, s, h, k1, k2, k3, k4)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def rk4_s(x: np.ndarray, wr: tuple, h: float, substeps: int) -> None:
     """Advance one state array in place by ``substeps`` classical RK4 steps of ``h`` s under the wrench ``wr``
     of :func:`wrench_s`, renormalising ``q``."""
     _rk4_with_s(x, wr, h, substeps, derivative_t)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def rk4_plain_s(x: np.ndarray, wr: tuple, h: float, substeps: int) -> None:
     """:func:`rk4_s` under the wrench of :func:`wrench_plain_s`."""
     _rk4_with_s(x, wr, h, substeps, derivative_plain_t)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def advance_s(x: np.ndarray, omega: np.ndarray, p: np.ndarray, dist: np.ndarray, disturbed: bool, h: float, n: int):
     """Advance one state by ``n`` RK4 steps of ``h`` s under held motor speeds ``omega``.
 
@@ -354,7 +354,7 @@ def lag_speeds_t(lag: tuple) -> tuple[float, float, float, float]:
     return lag[0] + lag[8], lag[1] + lag[9], lag[2] + lag[10], lag[3] + lag[11]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def rk4_motor_s(
     x: np.ndarray, omega: np.ndarray, cmd: np.ndarray, p: np.ndarray, dist: np.ndarray, h: float, substeps: int
 ) -> None:

@@ -52,7 +52,7 @@ def _uniform_in_s(options: np.ndarray, j: int, next_double: Any, rng_state: Any)
     return lo + (hi - lo) * next_double_s(next_double, rng_state)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def draw_model_s(p: np.ndarray, v: np.ndarray, options: np.ndarray, next_double: Any, rng_state: Any) -> None:
     """Draw the episode's model into ``v`` from the nominal row ``p`` (``randomize``), with its hover speed."""
     for j in range(_NUM_COLUMNS):
@@ -90,7 +90,7 @@ def draw_model_s(p: np.ndarray, v: np.ndarray, options: np.ndarray, next_double:
     v[V_OMEGA_HOVER] = 0.5 * math.sqrt(v[P_MASS] * v[P_G] / v[P_K])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def draw_disturbance_s(v: np.ndarray, options: np.ndarray, next_double: Any, rng_state: Any) -> None:
     """Draw the episode's constant force and torque and the gust's start (its stationary distribution)."""
     if options[O_DISTURB] == 0.0:

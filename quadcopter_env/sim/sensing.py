@@ -83,7 +83,7 @@ def tilt_s(x: np.ndarray) -> float:
     return math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8]))))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def measure_s(
     x: np.ndarray,
     target: np.ndarray,
@@ -169,7 +169,7 @@ def measure_s(
             out[j] += sigma * z
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def observe_delayed_s(
     x: np.ndarray,
     target: np.ndarray,
@@ -200,7 +200,7 @@ def observe_delayed_s(
         obs[j] = v[oldest + j]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def integrate_error_s(v: np.ndarray, options: np.ndarray, obs: np.ndarray, start: bool, at: int) -> None:
     """Add the observed position error times the control period to the vehicle's integral (each axis
     clipped to the bound: anti-windup; 0 at the start) and write it at entry ``at`` of ``obs``. Beyond the
@@ -231,7 +231,7 @@ def integrate_error_s(v: np.ndarray, options: np.ndarray, obs: np.ndarray, start
         obs[at + j] = total
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def push_history_s(
     v: np.ndarray,
     options: np.ndarray,

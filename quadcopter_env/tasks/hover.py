@@ -383,7 +383,7 @@ def row(task: HoverTask, weights: RewardWeights) -> np.ndarray:
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def initial_s(row: np.ndarray, next_double: Any, rng_state: Any, x: np.ndarray, state: np.ndarray) -> None:
     """Draw a start state into ``x``: :meth:`HoverTask.sample_start`, bit for bit (its 12 uniform draws in
     order: position, Euler angles, velocity, body rates, each ``-1 + 2 * next_double()``). Hover draws no
@@ -401,25 +401,25 @@ def initial_s(row: np.ndarray, next_double: Any, rng_state: Any, x: np.ndarray, 
     x[6], x[7], x[8], x[9] = quat_from_euler_s(e0, e1, e2)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def reference_s(row: np.ndarray, t_s: float, state: np.ndarray) -> None:
     """The reference at episode time ``t_s``: the target, always."""
     for j in range(3):
         state[j] = row[_TARGET + j]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def observation_s(row: np.ndarray, state: np.ndarray, x: np.ndarray, obs: np.ndarray) -> None:
     """Hover observes nothing beyond the measurement."""
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def terminal_s(row: np.ndarray, state: np.ndarray, x: np.ndarray, tilt: float) -> int:
     """:func:`termination_code_s` against the reference."""
     return termination_code_s(x, state, row[_LIMITS : _LIMITS + 5], tilt)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def reward_terms_s(
     row: np.ndarray,
     state: np.ndarray,

@@ -203,7 +203,7 @@ def descent_s(start_z_m: float, lowest_z_m: float, speed_m_s: float, t_s: float)
     return lowest_z_m + d, -speed_m_s * d / _FLARE_D_M
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def reference_s(row: np.ndarray, t_s: float, state: np.ndarray) -> None:
     """The reference at episode time ``t_s``: above the pad, descending from ``target_N`` (:func:`descent_s`)."""
     lowest = row[_PAD] + row[_PAD + 3] - SINK_BELOW_CONTACT_M
@@ -223,7 +223,7 @@ def touchdown_s(row: np.ndarray, x: np.ndarray, tilt: float) -> int:
     return _LANDED if speed <= row[_PAD + 4] and tilt <= row[_PAD + 5] else _HARD
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def terminal_s(row: np.ndarray, state: np.ndarray, x: np.ndarray, tilt: float) -> int:
     """Not finite first, then touchdown, then the hover task's flight volume and tilt (the reference's)."""
     for j in range(13):
@@ -233,7 +233,7 @@ def terminal_s(row: np.ndarray, state: np.ndarray, x: np.ndarray, tilt: float) -
     return code if code else hover.termination_code_s(x, state, row[_LIMITS : _LIMITS + 5], tilt)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def reward_terms_s(
     row: np.ndarray,
     state: np.ndarray,

@@ -509,7 +509,7 @@ def _position_at_m(row: np.ndarray, tau_s: float, state: np.ndarray) -> tuple[fl
     return state[a] + f * dx, state[a + 1] + f * dy, state[a + 2] + f * dz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def reference_s(row: np.ndarray, t_s: float, state: np.ndarray) -> None:
     """The reference at episode time ``t_s`` (shifted by the episode's time offset): position, velocity and
     acceleration, frame N (module docstring)."""
@@ -538,7 +538,7 @@ def _uniform_s(next_double: Any, rng_state: Any) -> float:
     return -1.0 + 2.0 * next_double_s(next_double, rng_state)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def initial_s(row: np.ndarray, next_double: Any, rng_state: Any, x: np.ndarray, state: np.ndarray) -> None:
     """Draw an episode: :meth:`TrackTask.sample_start`, draw for draw (the waypoints, the time offset, then
     the start state around the reference at time 0, as the hover task draws its start around the target)."""
@@ -565,7 +565,7 @@ def initial_s(row: np.ndarray, next_double: Any, rng_state: Any, x: np.ndarray, 
     x[6], x[7], x[8], x[9] = quat_from_euler_s(e0, e1, e2)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def observation_s(row: np.ndarray, state: np.ndarray, x: np.ndarray, obs: np.ndarray) -> None:
     """The velocity error ``v_N - v*`` (m/s, N), the reference acceleration ``a*`` (m/s^2, N), then the
     look-ahead points ``p*(tau + k dt_la) - p_N`` (m, N), if any (:func:`observation_layout`)."""
@@ -578,7 +578,7 @@ def observation_s(row: np.ndarray, state: np.ndarray, x: np.ndarray, obs: np.nda
         obs[at], obs[at + 1], obs[at + 2] = px - x[0], py - x[1], pz - x[2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def terminal_s(row: np.ndarray, state: np.ndarray, x: np.ndarray, tilt: float) -> int:
     """0 while flying, else the index in :data:`TERMINATION_REASONS` of the first failure found."""
     for j in range(13):
@@ -602,7 +602,7 @@ def _effort_s(action: np.ndarray, action_hover: np.ndarray) -> float:
     return effort
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def reward_terms_s(
     row: np.ndarray,
     state: np.ndarray,
