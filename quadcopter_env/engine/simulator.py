@@ -435,40 +435,31 @@ def _copy_row(src: np.ndarray, dst: np.ndarray, i: int) -> None:
 def _make_vector_step_kernel(parallel: bool) -> Any:
     """Compile the vector step over ``range`` (serial) or ``prange`` (parallel); one body for both.
 
-    The arguments are flat: a named tuple costs more to unbox per call than its arrays passed one by one
-    (docs/performance.md).
+    What travels together is one tuple argument (named tuples: :class:`VectorModel`, :class:`VectorState`,
+    :class:`VectorStepOut`, :class:`VectorFinal`), unpacked here; the envs call the machine code for their
+    argument types directly (:func:`compiled_entry`), so a tuple costs no more to pass than its arrays.
     """
     loop = prange if parallel else range
 
     @_kernel(parallel=parallel)
     def vector_step(
         actions: np.ndarray,
-        params: np.ndarray,
-        constants: np.ndarray,
-        x: np.ndarray,
-        vehicle: np.ndarray,
         action: np.ndarray,
-        same_step: bool,
-        next_step: bool,
-        reset_first: np.ndarray,
-        next_double: Any,
-        rng_states: np.ndarray,
-        obs: np.ndarray,
-        reward: np.ndarray,
-        terminated: np.ndarray,
-        truncated: np.ndarray,
-        terms: np.ndarray,
-        termination: np.ndarray,
-        state_out: np.ndarray,
-        omega: np.ndarray,
-        final_obs: np.ndarray,
-        final_terms: np.ndarray,
-        final_termination: np.ndarray,
-        final_state: np.ndarray,
-        final_omega: np.ndarray,
-        ended_rows: np.ndarray,
-        ended_mask: np.ndarray,
+        model: VectorModel,
+        state: VectorState,
+        autoreset: tuple,
+        generators: tuple,
+        out: VectorStepOut,
+        final: VectorFinal,
+        ended_at: tuple,
     ) -> int:
+        params, constants = model
+        x, vehicle = state
+        same_step, next_step, reset_first = autoreset
+        next_double, rng_states = generators
+        obs, reward, terminated, truncated, terms, termination, state_out, omega = out
+        final_obs, final_terms, final_termination, final_state, final_omega = final
+        ended_rows, ended_mask = ended_at
         for i in range(action.shape[0]):
             for j in range(4):
                 a = actions[i, j]
@@ -526,8 +517,8 @@ def _make_vector_step_kernel(parallel: bool) -> Any:
 
 #: Step N vehicles by one control period, counting steps and autoresetting ended episodes, in place.
 #:
-#: Called as ``vector_step_kernel(actions, *model, *state, action, same_step, next_step, reset_first,
-#: next_double, rng_states, *out, *final, ended_rows, ended_mask)`` with a :class:`VectorModel`, a
+#: Called as ``vector_step_kernel(actions, action, model, state, (same_step, next_step, reset_first),
+#: (next_double, rng_states), out, final, (ended_rows, ended_mask))`` with a :class:`VectorModel`, a
 #: :class:`VectorState` (updated in place), a :class:`VectorStepOut` and a :class:`VectorFinal` of
 #: ``(N, ...)`` buffers:
 #:

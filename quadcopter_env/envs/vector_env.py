@@ -403,7 +403,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
                 kernel = self._serial_kernels.get(actions.dtype)
             if kernel is None:
                 actions, kernel = self._serial_kernel_for(actions, out)
-            ended = kernel(actions, *inputs, *out, *final, self._ended_rows, ended_mask)
+            ended = kernel(actions, *inputs, out, final, (self._ended_rows, ended_mask))
         else:
             # Numba's dispatchers type each call: one float64 array, the env's own, keeps them to one overload.
             if type(actions) is np.ndarray and actions.shape == self._action_shape and actions.dtype.kind == "f":
@@ -412,7 +412,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
                 self._action[...] = check_action_shape(actions, self._action_shape)
             kernel = choice.next()
             start = time.perf_counter()
-            ended = kernel(self._action, *inputs, *out, *final, self._ended_rows, ended_mask)
+            ended = kernel(self._action, *inputs, out, final, (self._ended_rows, ended_mask))
             choice.record(time.perf_counter() - start)
         if ended < 0:
             bad = -1 - ended
@@ -425,10 +425,8 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         """The step kernel's arguments before its outputs, built once (the generators' C interface included)."""
         mode, core = self.autoreset_mode, self._core
         # DISABLED: never set the next-step flags, so the kernel resets nothing.
-        self._kernel_inputs = (
-            *self._model, *self._state, self._action, self._same_step, mode == AutoresetMode.NEXT_STEP,
-            self._reset_first, core.next_double, core.rng_states,
-        )  # fmt: skip
+        autoreset = (self._same_step, mode == AutoresetMode.NEXT_STEP, self._reset_first)
+        self._kernel_inputs = (self._action, self._model, self._state, autoreset, (core.next_double, core.rng_states))
         return self._kernel_inputs
 
     def _serial_kernel_for(self, actions: Any, out: VectorStepOut) -> tuple[np.ndarray, Any]:
@@ -439,8 +437,8 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         kernel = self._serial_kernels.get(actions.dtype)
         if kernel is None:
             kernel = self._core.step_entry(
-                self._core.kernels.vector_step, actions, *self._kernel_inputs, *out, *self._final, self._ended_rows,
-                self._ended_mask,
+                self._core.kernels.vector_step, actions, *self._kernel_inputs, out, self._final,
+                (self._ended_rows, self._ended_mask),
             )  # fmt: skip
         return actions, kernel
 
