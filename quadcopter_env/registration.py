@@ -99,6 +99,20 @@ def task_component(task_settings: object) -> types.ModuleType:
     return module
 
 
+def task_scene(task_settings: object) -> Any:
+    """What the render and the replay draw for ``task_settings`` (a :class:`quadcopter_env.tasks.scene.Scene`):
+    its task's ``scene(settings)``, or the default task's for a task without one."""
+    module = task_component(task_settings)
+    scene = getattr(module, "scene", None) or TASKS[DEFAULT_TASK].scene
+    try:
+        return scene(task_settings)
+    except AttributeError as err:
+        raise TypeError(
+            f"task {module.NAME!r} has no scene(settings) and the default task's needs {err.name!r}: define "
+            "scene in its module (docs/extending.md)"
+        ) from None
+
+
 _TASK_INTERFACE = (
     "NAME", "SETTINGS", "WEIGHTS", "REWARD_TERMS", "NUM_TERMS", "TERMINATION_REASONS", "ROW_SIZE", "STATE_SIZE",
     "OBSERVATION", "OBSERVATION_SIZE", "row", "initial_s", "reference_s", "observation_s", "terminal_s",
@@ -117,7 +131,8 @@ _TASK_INTERFACE = (
 #: ``lookahead_path(settings, task_state, times_s) -> (T, K, 3)``, points ahead on the reference the policy
 #: observes (m, N), which the replay draws. ``CONTROLLER_KEYWORDS``, a tuple of the task's keywords that belong
 #: to the controller (what it observes), is kept from a run's config in every evaluation suite.
-_TASK_OPTIONAL = ("reference_path", "describe", "observation_layout", "lookahead_path")
+#: ``scene(settings) -> Scene``: what the render and the replay draw (:func:`task_scene`).
+_TASK_OPTIONAL = ("reference_path", "describe", "observation_layout", "lookahead_path", "scene")
 
 
 #: The actuators by the name the env's ``action`` keyword takes (``EnvSettings.actuator``): modules with the

@@ -78,11 +78,11 @@ def test_the_rollouts_distance_is_to_the_moving_reference_of_the_envs_own_task_s
             obs, _, terminated, _, _ = env.step(balanced(obs[None])[0])
             state, task_state = env.unwrapped.state, env.unwrapped.task_state
             expected.append(np.linalg.norm(state[P_N] - task_state[REFERENCE]))
-            moved = max(moved, float(np.linalg.norm(task_state[REFERENCE] - env.unwrapped.settings.task.target_N)))
+            moved = max(moved, float(np.linalg.norm(task_state[REFERENCE] - env.unwrapped.settings.task.centre_N)))
         env.close()
         assert run.steps_flown[i] == len(expected) and run.terminated[i] == terminated
         np.testing.assert_allclose(run.error_m[: len(expected), i], expected, rtol=0, atol=1e-12)
-    assert moved > 0.5  # the reference left the path's centre: the distance is not to target_N
+    assert moved > 0.5  # the reference left the path's centre: the distance is not to the centre
 
 
 def test_the_tracking_criterion_decides_on_the_rms_over_the_last_5_s():

@@ -17,6 +17,7 @@ from agents._moved import lazy_names
 #: Each public name -> the module it lives in.
 _HOMES = {
     "CONTROLLER_KEYWORDS": "agents.evaluate.suites",
+    "controller_keywords": "agents.evaluate.suites",
     "Criterion": "quadcopter_env.tasks.criteria",
     "EVAL_SEED": "quadcopter_env.tasks.criteria",
     "Evaluation": "quadcopter_env.tasks.criteria",
@@ -77,6 +78,7 @@ __all__ = [
     "SuiteMismatchError",
     "all_suites",
     "check_episodes",
+    "controller_keywords",
     "criteria",
     "criterion_for",
     "default_suites",

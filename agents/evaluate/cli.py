@@ -1,4 +1,4 @@
-"""Evaluate a trained run or a baseline on the hover (or the tracking) criterion, 100 episodes at once.
+"""Evaluate a trained run or a baseline on its task's criterion and held-out suites, 100 episodes at once.
 
     python -m agents.evaluate runs/ppo_hover-seed0 lqr balanced    # table; into the run's metrics.json
     python -m agents.evaluate lqr -o lqr.json                       # a baseline writes metrics only if asked
@@ -12,48 +12,18 @@
 **A run folder is code.** Loading one unpickles its ``vecnormalize.pkl`` and ``model.zip``, which runs whatever
 its author put there, as running their script would: evaluate only run folders you made or trust.
 
-**The hover criterion.** The default ``Quadcopter-v0`` (or the run's env keywords), 10 s episodes from the
-seeded start distribution, the deterministic policy. An episode succeeds if it is not terminated and, over
-its last 5 s, the distance to the target stays under 0.10 m with a mean under 0.05 m and the tilt stays under
-10 degrees. A controller passes with at least 95 successes of 100 episodes.
-
-**The tracking criterion** (``TrackingCriterion``, the ``track`` suites; :mod:`quadcopter_env.tasks.track`). An
-episode succeeds if it is not terminated and the RMS distance ``|p_N - p*|`` to the moving reference (the task
-state's ``reference_N`` after each step) over its last 5 s is under 0.1 m; 95 of 100 episodes must succeed.
-
-**Suites** (``--suite``). Each is a fixed set of env keywords, a criterion and its own held-out first seed:
-
-=================== ========================  ======================================================================
-suite               first seed                env keywords (criterion: hover, unless said)
-=================== ========================  ======================================================================
-``nominal``         ``EVAL_SEED``             the controller's own env (a run's ``config.yaml``; for a baseline the
-                                              first run's vehicle, or the default env) without ``randomize``,
-                                              ``disturbance``, ``observation_noise``: the default, today's criterion
-``robust``          ``ROBUST_SEED``           ``model="cf2x"`` (motor lag on), ``randomize="cf2x"`` (a new vehicle
-                                              every episode), ``disturbance="l2f"`` (constant force, sigma 5 % of the
-                                              weight, and torque, sigma 2.65e-5 N m, per episode),
-                                              ``observation_noise="l2f"``
-``thrown``          ``THROWN_SEED``           ``model="cf2x"`` nominal, ``observation="rotation_matrix"``,
-                                              ``max_tilt_rad=pi`` (no tilt termination; ground and flight volume
-                                              still end it), ``target_N=(0, 0, 1.5)``, roll and pitch uniform in
-                                              +-90 deg (tilt up to 90 deg), yaw in +-180 deg, body rates +-4 rad/s
-                                              and velocity +-1 m/s per axis
-``track``           ``TRACK_SEED``            ``model="cf2x"`` nominal, ``task="track"``, ``reference="figure8"``
-                                              (the task's defaults: size, period and a random phase per episode;
-                                              the suite's line gives the peak speed); the tracking criterion
-``track_robust``    ``TRACK_ROBUST_SEED``     ``track``'s keywords and ``robust``'s perturbations:
-                                              ``randomize="cf2x"``, ``disturbance="l2f"``,
-                                              ``observation_noise="l2f"``; the tracking criterion
-``track_fast``      ``TRACK_FAST_SEED``       ``track_robust``'s, the figure eight at 3.0 m/s peak
-                                              (``period_s=FAST_PERIOD_S``, 4.68 s); the tracking criterion
-``track_waypoints`` ``TRACK_WAYPOINTS_SEED``  ``track_robust``'s with ``reference="waypoints"`` (a loop of 4
-                                              waypoints drawn per episode, 1 m/s); the tracking criterion
-=================== ========================  ======================================================================
+**Criteria and suites are the tasks'.** A run is judged on its task's ``CRITERION`` (the default task's for a
+task without one), 100 episodes by default, with the deterministic policy: the hover criterion and the tracking
+criterion are defined, with their thresholds, in :mod:`quadcopter_env.tasks.hover` and
+:mod:`quadcopter_env.tasks.track`. ``--suite`` flies any registered task's ``SUITES``: each a fixed set of env
+keywords, a criterion and its own held-out first seed (:class:`quadcopter_env.tasks.criteria.Suite`).
+``python -m agents.evaluate --list-suites`` prints every one, with its task, first seed and keywords.
 
 Each tracking table also counts the episodes that meet the criterion with a stricter 0.05 m RMS
 (``rms < 0.05 m``, reported beside, not judged).
 
-In every suite but ``nominal`` a run keeps its own controller keywords (:data:`CONTROLLER_KEYWORDS`: the action,
+In every suite but ``nominal`` a run keeps its own controller keywords
+(:func:`~agents.evaluate.suites.controller_keywords`: the action,
 observation mode, action history, position error integral, delay, control rate) unless the suite fixes one. A run
 the suite cannot fly is refused with one line: it was trained on another task than the suite's (a hover run's
 observation lacks the tracking task's velocity error; a tracking run is not judged on hover), its observation
@@ -108,10 +78,10 @@ from agents.evaluate.report import (
 )
 from agents.evaluate.rollouts import judge, rollout
 from agents.evaluate.suites import (
-    CONTROLLER_KEYWORDS,
     SUITE_NAMES,
     SuiteMismatchError,
     all_suites,
+    controller_keywords,
     criteria,
     default_suites,
     describe_suite,
@@ -139,6 +109,15 @@ from quadcopter_env.tasks.criteria import (
 
 # ----------------------------------------------------------------------------------------------------
 # Command line
+
+
+def suites_table() -> str:
+    """Every registered task's suites, one Markdown row each: name, task, first seed, criterion, keywords."""
+    rows = ["| suite | task | first seed | criterion | env keywords |", "|---|---|---:|---|---|"]
+    for suite in all_suites().values():
+        keywords = ", ".join(f"{k}={v!r}" for k, v in suite.env.items()) or "the controller's own"
+        rows.append(f"| {suite.name} | {suite.task} | {suite.seed} | {suite.criterion} | {keywords} |")
+    return "\n".join(rows)
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
@@ -176,7 +155,15 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Evaluation]:
     )
     parser.add_argument("--plot", type=Path, metavar="PNG", help="also plot a few episodes of each controller")
     parser.add_argument("--plot-episodes", type=int, default=4, help="episodes per controller in the plot")
+    parser.add_argument("--list-suites", action="store_true", help="print every registered suite and exit")
     args = parser.parse_args(argv)
+    if args.list_suites:
+        try:
+            import_task_modules(args.imports)
+        except (ValueError, TypeError, FileNotFoundError, ImportError) as err:
+            parser.fail(str(err))
+        print(suites_table())
+        return {}
 
     try:
         import_task_modules(args.imports)
@@ -296,7 +283,7 @@ def _plan(
                         loaded[source] = PPOController(source)
                     controller = loaded[source]
                 else:
-                    own = {k: v for k, v in run_env.items() if k not in CONTROLLER_KEYWORDS or k == "control_hz"}
+                    own = {k: v for k, v in run_env.items() if k not in controller_keywords() or k == "control_hz"}
                     kwargs = suite_env_kwargs(suite, own, who=name, adapts=True)
                     kwargs.update(overrides)
                     controller, _ = load_controller(source, kwargs)

@@ -15,8 +15,8 @@ from quadcopter_env.tasks.criteria import (
     Suite,
 )
 
-#: Env keywords that belong to the controller (how it observes and how often it acts): a suite takes them
-#: from the run's ``config.yaml``; a suite that fixes one of them refuses a controller that differs.
+#: The env's own keywords that belong to the controller (how it observes and how often it acts); with every
+#: registered task's, :func:`controller_keywords`.
 CONTROLLER_KEYWORDS: tuple[str, ...] = (
     "action",
     "observation",
@@ -29,8 +29,17 @@ CONTROLLER_KEYWORDS: tuple[str, ...] = (
     "substeps",
     "allow_coarse_rk4",
     "reward_weights",
-    *sorted({k for module in TASKS.values() for k in getattr(module, "CONTROLLER_KEYWORDS", ())}),
 )
+
+
+def controller_keywords() -> tuple[str, ...]:
+    """Env keywords that belong to the controller: a suite takes them from the run's ``config.yaml``, and a suite
+    that fixes one of them refuses a controller that differs. :data:`CONTROLLER_KEYWORDS`, then each registered
+    task's ``CONTROLLER_KEYWORDS`` (read now, so a task registered later counts too)."""
+    tasks = {k for module in TASKS.values() for k in getattr(module, "CONTROLLER_KEYWORDS", ())}
+    return (*CONTROLLER_KEYWORDS, *sorted(tasks - set(CONTROLLER_KEYWORDS)))
+
+
 #: Env keywords the ``nominal`` suite leaves out of a run's config: it flies the nominal vehicle.
 PERTURBATION_KEYWORDS: tuple[str, ...] = ("randomize", "disturbance", "observation_noise")
 
@@ -47,7 +56,8 @@ def all_suites() -> dict[str, Suite]:
     return {suite.name: suite for task in ordered for suite in by_task.get(task, ())}
 
 
-#: The suites of the shipped tasks at import (module docstring); :func:`all_suites` has later registrations too.
+#: The suites of the shipped tasks at import (``--list-suites`` prints them); :func:`all_suites` has later
+#: registrations too.
 SUITES: dict[str, Suite] = all_suites()
 SUITE_NAMES: tuple[str, ...] = tuple(SUITES)
 
@@ -138,13 +148,14 @@ def suite_env_kwargs(
         "position_error_integral_radius_m": None,
         "observation_delay_steps": 0,
     }
+    controller = controller_keywords()
     for key, value in suite.env.items():
-        if not adapts and key in CONTROLLER_KEYWORDS and own.get(key, defaults.get(key)) != value:
+        if not adapts and key in controller and own.get(key, defaults.get(key)) != value:
             raise SuiteMismatchError(
                 f"{who} was made for {key}={own.get(key, defaults.get(key))!r}, but the {suite.name} suite flies "
                 f"{key}={value!r}: train with --set env.{key}={value} (or leave the {suite.name} suite out)"
             )
-    kwargs = {k: v for k, v in own.items() if k in CONTROLLER_KEYWORDS}
+    kwargs = {k: v for k, v in own.items() if k in controller}
     kwargs.update(suite.env)
     return kwargs
 

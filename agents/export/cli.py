@@ -8,18 +8,8 @@ run's ``VecNormalize`` statistics (if training normalised observations), the act
 (the deterministic action; for a ``residual_history`` policy the network's output plus the mean of the
 observation's action history) clipped to the action space as SB3's ``predict`` clips it, and the action map to
 the command of the run's actuator (its env's ``action``), generated from the command table the actuator module
-declares (``COMMAND``, :mod:`quadcopter_env.actuators.command`; an actuator without one is refused):
-
-================  =====================  ======================================================================
-actuator          command                entries
-================  =====================  ======================================================================
-``motor_speeds``  ``motor_speeds_rad_s``  motor speeds (rad/s) from the run's model,
-                                         ``omega = omega_min + (action + 1) / 2 (omega_max - omega_min)``
-``pwm``           ``pwm_counts``         the firmware's 16-bit motor commands ``floor((a + 1) / 2 * 65535 + 0.5)``
-                                         (whole counts 0..65535)
-``ctbr``          ``ctbr_setpoint``      the thrust command (counts, as ``pwm``), then the roll, pitch, yaw rate
-                                         setpoints ``720 a_1``, ``720 a_2``, ``400 a_3`` (deg/s, frame C)
-================  =====================  ======================================================================
+declares (``COMMAND``, :mod:`quadcopter_env.actuators.command`; an actuator without one is refused). Each
+actuator module's ``COMMAND`` names its command and entries; docs/export.md tabulates the shipped ones.
 
 Per-motor entries are in the order of the airframe the run was trained on (:data:`~agents.policies.MOTOR_ORDER`:
 front, left, back, right on the '+' layout; M1 front-right, M2 back-right, M3 back-left, M4 front-left on the X

@@ -12,8 +12,8 @@ evaluation and its ``nominal`` suite stay ``env``::
 key                meaning
 =================  =============================================================================================
 ``share``          fraction of the ``n_envs`` vehicles that fly ``env`` updated with ``mixed_starts.env``, in (0, 1)
-``env``            env keywords over the run's ``env``; controller keywords (:data:`CONTROLLER_KEYWORDS`) and
-                   the task stay the run's, so both parts observe, act and are rewarded alike
+``env``            env keywords over the run's ``env``; controller keywords (:func:`~agents.evaluate.suites.
+                   controller_keywords`) and the task stay the run's, so both parts observe, act and are rewarded alike
 =================  =============================================================================================
 
 Sub-env ``i`` is seeded ``seed + i`` whichever part holds it, so a mixed run seeds its vehicles as an unmixed one.
@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from agents.evaluate.suites import CONTROLLER_KEYWORDS
+from agents.evaluate.suites import controller_keywords
 from quadcopter_env.envs.env import EnvSettings
 from quadcopter_env.envs.sb3 import QuadcopterSB3VecEnv, make_sb3_vec_env
 
@@ -49,7 +49,7 @@ def check_mixed_starts(config: Mapping[str, Any], source: str = "config") -> Non
         raise ValueError(
             f"mixed_starts.env in {source} must be a non-empty mapping of env keywords, got {mix['env']!r}"
         )
-    fixed = sorted(set(mix["env"]) & {*CONTROLLER_KEYWORDS, "task"})
+    fixed = sorted(set(mix["env"]) & {*controller_keywords(), "task"})
     if fixed:
         raise ValueError(
             f"mixed_starts.env in {source} sets {', '.join(fixed)}, which both parts must share: set it in env instead"

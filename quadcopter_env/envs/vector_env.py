@@ -41,6 +41,7 @@ from quadcopter_env.engine.simulator import (
 from quadcopter_env.envs.env import observation_space
 from quadcopter_env.layout import V_STEPS
 from quadcopter_env.physics.params import FIELDS, QuadParams
+from quadcopter_env.registration import task_scene
 from quadcopter_env.sim.realism import V_MOTOR
 from quadcopter_env.tasks.hover import REWARD_TERMS
 
@@ -194,7 +195,7 @@ class QuadcopterVectorEnv(gym.vector.VectorEnv):
         # The last observation of every sub-env (a reset returns it for the sub-envs it does not reset).
         self._last_obs = np.zeros((n, s.obs_size), dtype=np.float32)
         if not s.realism.any:
-            observe_kernel(self._state.x, np.tile(s.task.target_N, (n, 1)), self._last_obs)
+            observe_kernel(self._state.x, np.tile(task_scene(s.task).centre_N, (n, 1)), self._last_obs)
         self._last_omega = np.zeros((n, 4))  # motor speeds of the last step or reset, for render()
         self._reset_first = np.zeros(n, dtype=bool)  # next-step autoreset: ended on the previous step
         self._started = np.zeros(n, dtype=bool)  # reset at least once

@@ -55,6 +55,7 @@ from quadcopter_env.registration import register_task
 from quadcopter_env.sim.draws import next_double_s
 from quadcopter_env.sim.sensing import observe_s, tilt_s
 from quadcopter_env.tasks import criteria
+from quadcopter_env.tasks.scene import Scene
 
 OBS_SIZE = EULER_SIZE
 #: Observation layout (index -> name, unit, frame): :data:`quadcopter_env.layout.MEASUREMENTS` ``["euler"]``.
@@ -433,6 +434,11 @@ def reward_terms_s(
 ) -> float:
     """:func:`reward_s` against the reference, with the row's weights."""
     return reward_s(x, action, action_hover, state, terminated, row[_WEIGHTS : _WEIGHTS + NUM_TERMS], terms, yaw, tilt)
+
+
+def scene(task: HoverTask) -> Scene:
+    """What the render and the replay draw: the flight volume around the target, and the ground."""
+    return Scene(task.target_N, task.flight_half_width_m, task.ground_z_m)
 
 
 # ----------------------------------------------------------------------------------------------------

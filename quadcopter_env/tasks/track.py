@@ -56,6 +56,7 @@ from quadcopter_env.physics.rotations import quat_from_euler_s
 from quadcopter_env.registration import register_task
 from quadcopter_env.sim.draws import next_double_s
 from quadcopter_env.tasks import criteria, hover
+from quadcopter_env.tasks.scene import Scene
 
 NAME = "track"
 REFERENCES = ("circle", "figure8", "lissajous", "waypoints")
@@ -279,17 +280,6 @@ class TrackTask:
         a, b, phi = self.lissajous()
         tau = np.linspace(0.0, self.period_s * max(1.0, 1.0 / min(a, b)), 100_001)
         return float(np.max(np.hypot(sx * a * w * np.cos(a * w * tau + phi), sy * b * w * np.cos(b * w * tau))))
-
-    @property
-    def target_N(self) -> np.ndarray:
-        """The path's centre (m, N): where the renderer centres its view."""
-        return self.centre_N
-
-    @property
-    def flight_half_width_m(self) -> np.ndarray:
-        """Half widths (m) of a box holding the path and its flight volume: the renderer's view."""
-        extent = self.waypoint_box_m if self.reference == "waypoints" else np.array([*self.size_m, 0.0])
-        return extent + self.max_position_error_m
 
     def start_ranges(self) -> np.ndarray:
         """Packed start ranges ``(4, 3)``: position, Euler angles, velocity, body rates (as the hover task's)."""
@@ -841,6 +831,13 @@ BASELINES = ("geometric",)
 CONTROLLER_KEYWORDS = ("reference_lookahead", "reference_lookahead_spacing_s")
 #: The references as the suite lines name them.
 REFERENCE_NAMES = {"circle": "circle", "figure8": "figure eight", "lissajous": "Lissajous curve"}
+
+
+def scene(task: TrackTask) -> Scene:
+    """What the render and the replay draw: a box holding the path and its flight volume, around the path's
+    centre, and the ground."""
+    extent = task.waypoint_box_m if task.reference == "waypoints" else np.array([*task.size_m, 0.0])
+    return Scene(task.centre_N, extent + task.max_position_error_m, task.ground_z_m)
 
 
 def describe(task: TrackTask) -> str:

@@ -22,7 +22,8 @@ from quadcopter_env.layout import STATE_SIZE
 from quadcopter_env.physics.dynamics import P_N, Q_NC, V_N, state_derivative
 from quadcopter_env.physics.params import FRONT_MOTORS, MOTOR_ORDER, QuadParams
 from quadcopter_env.physics.rotations import rotmat_from_quat
-from quadcopter_env.tasks.hover import HoverTask
+from quadcopter_env.registration import task_scene
+from quadcopter_env.tasks.scene import Scene
 
 #: The rotors in action order on each airframe layout, and those on the front arms (drawn red): the airframe's
 #: :data:`~quadcopter_env.physics.params.MOTOR_ORDER` and :data:`~quadcopter_env.physics.params.FRONT_MOTORS`.
@@ -107,10 +108,10 @@ class Camera:
             raise ValueError("Camera must look at a point other than its eye and not straight up or down")
 
     @classmethod
-    def for_task(cls, task: HoverTask, width: int = 480, height: int = 480) -> Camera:
+    def for_task(cls, task: Any, width: int = 480, height: int = 480) -> Camera:
         """A view of the target's surroundings (about half the flight volume) from the front right, a little above."""
-        hw = float(np.max(task.flight_half_width_m))
-        t = task.target_N
+        scene = task_scene(task)
+        hw, t = scene.size_m, scene.centre_N
         eye = (t[0] + 0.85 * hw, t[1] - 1.1 * hw, t[2] + 0.45 * hw)
         look = (t[0], t[1], t[2] - 0.15 * hw)
         return cls(eye_N=eye, look_at_N=look, width=width, height=height)
@@ -138,7 +139,7 @@ def render_frame(
     state: np.ndarray,
     motor_speeds_rad_s: np.ndarray,
     params: QuadParams,
-    task: HoverTask,
+    task: Any,
     camera: Camera | None = None,
 ) -> np.ndarray:
     """Draw one vehicle: an ``(height, width, 3)`` ``uint8`` RGB frame.
@@ -158,9 +159,10 @@ def render_frame(
     camera = camera or Camera.for_task(task)
     image = Image.new("RGB", (camera.width, camera.height), SKY_RGB)
     draw = ImageDraw.Draw(image)
-    hw = np.broadcast_to(task.flight_half_width_m, (3,))
-    _draw_ground(draw, camera, task, hw)
-    _draw_target(draw, camera, task.target_N, 0.05 * float(np.max(hw)))
+    scene = task_scene(task)
+    hw = scene.half_width_m
+    _draw_ground(draw, camera, scene)
+    _draw_target(draw, camera, scene.centre_N, 0.05 * scene.size_m)
 
     x = np.asarray(state, dtype=np.float64)
     if not np.all(np.isfinite(x)):
@@ -168,7 +170,7 @@ def render_frame(
     p_N, R_NC = x[P_N], rotmat_from_quat(x[Q_NC])
     arm_m = max(float(params.arm_length), MIN_DRAWN_ARM_FRACTION * float(np.max(hw)))
     rotors_N = p_N + rotor_positions_C(arm_m, params.layout) @ R_NC.T
-    shadow = np.array([p_N[0], p_N[1], task.ground_z_m])
+    shadow = np.array([p_N[0], p_N[1], scene.ground_z_m])
     _draw_disc(draw, camera, shadow, np.eye(3), arm_m, SHADOW_RGB, None)
     _draw_line(draw, camera, shadow, p_N, SHADOW_RGB, 1)
 
@@ -221,9 +223,9 @@ def _draw_disc(draw, camera: Camera, centre_N, R_NC, radius_m: float, rgb: tuple
         draw.polygon(pts, fill=rgb, outline=outline)
 
 
-def _draw_ground(draw, camera: Camera, task: HoverTask, hw: np.ndarray) -> None:
+def _draw_ground(draw, camera: Camera, scene: Scene) -> None:
     """Grid lines on the ground plane under the flight volume, every quarter of its half width."""
-    t, z = task.target_N, task.ground_z_m
+    t, z, hw = scene.centre_N, scene.ground_z_m, scene.half_width_m
     for k in np.linspace(-1.0, 1.0, 9):
         x_line = np.array([[t[0] + k * hw[0], t[1] - hw[1], z], [t[0] + k * hw[0], t[1] + hw[1], z]])
         y_line = np.array([[t[0] - hw[0], t[1] + k * hw[1], z], [t[0] + hw[0], t[1] + k * hw[1], z]])

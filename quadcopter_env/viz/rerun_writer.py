@@ -51,7 +51,7 @@ The four measurement panels show the blocks of the ``"euler"`` measurement
 (noise and delay included), else the noise-free measurement of the recorded true state against the reference
 position (:func:`~quadcopter_env.tasks.hover.observe`), since other modes observe no Euler angles. For the tracking
 task ``/world/flight_volume`` is the box that holds the path and its termination ball (``max_position_error_m``
-around the moving reference; :attr:`~quadcopter_env.tasks.track.TrackTask.flight_half_width_m`), and the default
+around the moving reference; :func:`quadcopter_env.tasks.track.scene`), and the default
 blueprint adds the tracking-error panel (:func:`plot_groups`).
 
 The file appears under its name only once it is complete: it is written to ``NAME.rrd.partial`` and renamed
@@ -75,6 +75,7 @@ from quadcopter_env.layout import MEASUREMENTS
 from quadcopter_env.physics.dynamics import P_N, Q_NC
 from quadcopter_env.physics.params import FRONT_MOTORS, MOTOR_ORDER
 from quadcopter_env.physics.rotations import quat_to_xyzw
+from quadcopter_env.registration import task_scene
 from quadcopter_env.tasks.hover import REWARD_TERMS, observe
 from quadcopter_env.viz.render import (
     ARM_RGB,
@@ -194,8 +195,6 @@ def plotted_measurement(tr: Trajectory) -> np.ndarray:
     """
     if tr.observation_mode == "euler":
         return tr.observation[:, : _MEASUREMENT.size]
-    if not tr.moving_reference:
-        return observe(tr.state, tr.task.target_N)
     return observe(tr.state, tr.reference_N)
 
 
@@ -222,8 +221,10 @@ def default_blueprint(
     )
     eye = None
     if task is not None:
-        hw = float(np.max(task.flight_half_width_m))
-        eye = rrb.EyeControls3D(position=task.target_N + hw * np.array([0.45, -0.6, 0.3]), look_target=task.target_N)
+        frame = task_scene(task)
+        eye = rrb.EyeControls3D(
+            position=frame.centre_N + frame.size_m * np.array([0.45, -0.6, 0.3]), look_target=frame.centre_N
+        )
     scene = rrb.Spatial3DView(
         origin="/world",
         name="Scene (frame N, z up)",
@@ -341,8 +342,8 @@ class ReplayWriter:
     def _log_scene(self, task: Any) -> None:
         rr, rec = self._rr, self._rec
         self._scene_task = task
-        hw = np.broadcast_to(task.flight_half_width_m, (3,))
-        t, z = task.target_N, task.ground_z_m
+        frame = task_scene(task)
+        hw, t, z = frame.half_width_m, frame.centre_N, frame.ground_z_m
         ks = np.linspace(-1.0, 1.0, 9)
         strips = [[[t[0] + k * hw[0], t[1] - hw[1], z], [t[0] + k * hw[0], t[1] + hw[1], z]] for k in ks]
         strips += [[[t[0] - hw[0], t[1] + k * hw[1], z], [t[0] + hw[0], t[1] + k * hw[1], z]] for k in ks]
@@ -373,7 +374,7 @@ class ReplayWriter:
             static=True,
             strict=True,
         )
-        hw = float(np.max(tr.task.flight_half_width_m))
+        hw = task_scene(tr.task).size_m
         if tr.moving_reference:  # the path and its point, per episode (their styles here)
             path = rr.LineStrips3D.from_fields(colors=[_REFERENCE_RGB], radii=0.002 * hw)
             rec.log(f"world/references/{v}", path, static=True, strict=True)
@@ -383,7 +384,7 @@ class ReplayWriter:
                 ahead = rr.Points3D.from_fields(colors=[_LOOKAHEAD_RGB], radii=0.003 * hw)
                 rec.log(f"world/lookahead/{v}", ahead, static=True, strict=True)
         else:
-            target = rr.Points3D([tr.task.target_N], colors=[_REFERENCE_RGB], radii=0.01 * hw)
+            target = rr.Points3D([tr.reference_N[0]], colors=[_REFERENCE_RGB], radii=0.01 * hw)
             rec.log(f"world/targets/{v}", target, static=True, strict=True)
         trail = rr.LineStrips3D.from_fields(colors=[90, 90, 200], radii=0.002 * hw)
         rec.log(f"world/trails/{v}", trail, static=True, strict=True)

@@ -38,7 +38,7 @@ def task_component(task: Any) -> types.ModuleType:
 
 def has_moving_reference(task: Any) -> bool:
     """Whether the task's reference moves with episode time: its module has ``reference_path(task, task_state,
-    times_s)`` (the tracking task); else the reference is the fixed ``task.target_N`` (hover)."""
+    times_s)`` (the tracking task); else the reference stays where the reset put it (hover)."""
     return callable(getattr(task_component(task), "reference_path", None))
 
 
@@ -163,13 +163,15 @@ class Trajectory:
     def reference_path(self) -> np.ndarray:
         """``(T+1, 9)`` the reference at each state row: position (m), velocity (m/s), acceleration (m/s^2),
         frame N. A moving reference from the episode's draws (:attr:`task_state`) at :attr:`episode_times_s`,
-        by the task module's closed form (:func:`quadcopter_env.tasks.track.reference_path`); else the fixed
-        ``task.target_N`` at rest."""
+        by the task module's closed form (:func:`quadcopter_env.tasks.track.reference_path`); else the held
+        reference at rest."""
         if self.moving_reference:
             path = task_component(self.task).reference_path(self.task, self.task_state, self.episode_times_s)
             return np.asarray(path, dtype=np.float64).reshape(self.num_steps + 1, 9)
         path = np.zeros((self.num_steps + 1, 9))
-        path[:, 0:3] = np.asarray(self.task.target_N, dtype=np.float64)
+        # A reference that stays put: the task state's first columns (docs/extending.md), else the scene's centre.
+        held = self.task_state[:3] if self.task_state is not None else registration.task_scene(self.task).centre_N
+        path[:, 0:3] = np.asarray(held, dtype=np.float64)
         return path
 
     @property
