@@ -82,12 +82,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--json", type=Path, default=None, help="also write every figure as JSON to this file")
     args = parser.parse_args(argv)
     pairs = args.compositions or [f"{t}/{a}" for t in TASKS for a in ACTIONS]
-    try:
-        args.pairs = [tuple(pair.split("/")) for pair in pairs]
-        bad = [p for p in args.pairs if len(p) != 2 or p[0] not in TASKS or p[1] not in ACTIONS]
-    except ValueError:
-        bad = pairs
-    if bad:
+    args.pairs = [tuple(pair.split("/")) for pair in pairs]
+    if any(len(p) != 2 or p[0] not in TASKS or p[1] not in ACTIONS for p in args.pairs):
         parser.error(f"--compositions takes TASK/ACTION with a task of {TASKS} and an action of {ACTIONS}")
     return args
 

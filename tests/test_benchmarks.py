@@ -112,3 +112,14 @@ def test_the_thrown_starts_report_is_the_union_of_the_controllers_and_the_suites
     assert none <= {row["episode"] for row in report["failed_by_first"]}
     for row in report["failed_by_first"]:  # the thrown suite's starts: 1.5 +- 0.5 m, tilt up to 90 degrees
         assert 1.0 <= row["height_m"] <= 2.0 and 0 <= row["tilt_deg"] <= 90.0 and row["ended"]
+
+
+def test_the_first_use_benchmark_takes_every_shipped_composition_and_refuses_another_in_one_line(capsys):
+    from benchmarks.first_use import ACTIONS, TASKS, parse_args
+
+    assert parse_args([]).pairs == [(t, a) for t in TASKS for a in ACTIONS]
+    assert parse_args(["--compositions", "track/ctbr"]).pairs == [("track", "ctbr")]
+    for bad in ("track", "track/thrust", "fly/ctbr", "a/b/c"):
+        with pytest.raises(SystemExit):
+            parse_args(["--compositions", bad])
+        assert "--compositions takes TASK/ACTION" in capsys.readouterr().err
