@@ -1,9 +1,14 @@
-"""Run folders made in a second, without training: an untrained SB3 PPO saved in the layout of agents.policies."""
+"""Run folders made in a second, without training: an untrained SB3 PPO saved in the layout of agents.policies;
+where the notebooks' runs are."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
+
+#: Where the notebooks (run in ``notebooks/``) write their runs: a test that flies a notebook's recipe trains it
+#: there with :func:`agents.train.train_once`, so the two share one training.
+NOTEBOOK_RUNS = Path(__file__).resolve().parents[1] / "notebooks" / "runs"
 
 
 def untrained_run(folder: Path, env_kwargs: dict[str, Any], seed: int = 0) -> Path:

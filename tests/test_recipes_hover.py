@@ -20,7 +20,8 @@ from agents.config import CONFIG_DIR, apply_overrides, load_config
 from agents.evaluate import EVAL_SEED, ROBUST_SEED, SUITES, evaluate_controller, judge, rollout, suite_env_kwargs
 from agents.export import CPolicyController, OnnxPolicyController, main, record_observations
 from agents.policies import load_controller
-from agents.train import train
+from agents.train import train, train_once
+from tests.run_helpers import NOTEBOOK_RUNS
 
 pytestmark = pytest.mark.slow
 
@@ -59,8 +60,15 @@ def _recipe_as_its_header_runs_it(tmp_path_factory, name: str, stop_at_criterion
 
 
 @pytest.fixture(scope="module")
-def fast_recipe_summary(tmp_path_factory):
-    return _recipe_as_its_header_runs_it(tmp_path_factory, "ppo_hover_cf2x_fast")
+def fast_recipe_summary():
+    """The fast recipe as its header runs it (seed 0, ``--stop-at-criterion``): notebook 05's run, trained once for
+    both (:func:`agents.train.train_once`)."""
+    torch.set_num_threads(1)
+    name = "ppo_hover_cf2x_fast"
+    config = load_config(CONFIG_DIR / f"{name}.yaml")
+    return train_once(
+        config, output_dir=NOTEBOOK_RUNS, run_name="notebook-cf2x", config_name=name, stop_at_criterion=True
+    )
 
 
 @pytest.fixture(scope="module")

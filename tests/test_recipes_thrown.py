@@ -1,7 +1,8 @@
 """The thrown recipe (configs/ppo_hover_cf2x_thrown.yaml), trained once here as its header runs it and judged on
 the held-out ``thrown``, ``robust`` and nominal suites; its exported C and ONNX policies recover as it does.
 
-Its own file, so that pytest's workers (``--dist loadfile``) train it beside the other hover recipes.
+Its own file, so that pytest's workers (``--dist loadfile``) train it beside the other hover recipes; notebook 05
+flies the same run (one training for both, whichever comes first).
 """
 
 from __future__ import annotations
@@ -13,17 +14,20 @@ from agents.config import CONFIG_DIR, load_config
 from agents.evaluate import SUITES, evaluate_controller, judge, rollout, suite_env_kwargs
 from agents.export import CPolicyController, OnnxPolicyController, main
 from agents.policies import load_controller
-from agents.train import train
+from agents.train import train_once
+from tests.run_helpers import NOTEBOOK_RUNS
 
 pytestmark = pytest.mark.slow
 NAME = "ppo_hover_cf2x_thrown"
 
 
 @pytest.fixture(scope="module")
-def thrown_recipe_summary(tmp_path_factory):
-    """``configs/ppo_hover_cf2x_thrown.yaml`` as its header runs it: seed 0, its whole budget."""
+def thrown_recipe_summary():
+    """``configs/ppo_hover_cf2x_thrown.yaml`` as its header runs it: seed 0, its whole budget; the run notebook 05
+    trains, trained once for both (:func:`agents.train.train_once`)."""
     torch.set_num_threads(1)
-    return train(load_config(CONFIG_DIR / f"{NAME}.yaml"), output_dir=tmp_path_factory.mktemp(NAME), config_name=NAME)
+    config = load_config(CONFIG_DIR / f"{NAME}.yaml")
+    return train_once(config, output_dir=NOTEBOOK_RUNS, run_name="notebook-cf2x-thrown", config_name=NAME)
 
 
 def test_the_thrown_recipe_recovers_from_a_throw_and_still_hovers_the_robust_and_nominal_suites(

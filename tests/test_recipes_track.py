@@ -11,10 +11,11 @@ import json
 import pytest
 import torch
 
-from agents.config import CONFIG_DIR, load_config
+from agents.config import CONFIG_DIR, apply_overrides, load_config
 from agents.evaluate import SUITES, TrackingCriterion, TrackingEvaluation, evaluate_controller, suite_env_kwargs
 from agents.policies import load_controller
-from agents.train import final_evaluation, train
+from agents.train import final_evaluation, train, train_once
+from tests.run_helpers import NOTEBOOK_RUNS
 
 pytestmark = pytest.mark.slow
 
@@ -60,12 +61,13 @@ def test_a_track_runs_final_table_flies_the_geometric_baseline_on_the_tracking_c
 
 
 @pytest.fixture(scope="module")
-def robust_recipe(tmp_path_factory):
-    """The look-ahead recipe trained whole, as its header runs it (seed 0)."""
+def robust_recipe():
+    """The look-ahead recipe trained whole, as its header runs it (seed 0), with notebook 06's fewer periodic
+    evaluations (which leave training unchanged): the notebook's run, trained once for both."""
     torch.set_num_threads(1)
     name = "ppo_track_cf2x_robust"
-    root = tmp_path_factory.mktemp(name)
-    return train(load_config(CONFIG_DIR / f"{name}.yaml"), output_dir=root, config_name=name)
+    config = apply_overrides(load_config(CONFIG_DIR / f"{name}.yaml"), ["eval_freq=1966080"])
+    return train_once(config, output_dir=NOTEBOOK_RUNS, run_name="notebook-track", config_name=name)
 
 
 @pytest.mark.parametrize(("suite_name", "successes", "rms_m"), [("track_robust", 45, 0.04), ("track_fast", 44, 0.07)])

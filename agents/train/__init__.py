@@ -8,6 +8,7 @@ module             what it holds
 ``callbacks``      periodic evaluation, checkpoints and the clock; the progress bar
 ``run_folder``     the run folder: its summary, files and checks
 ``mixed_starts``   training vehicles from two start distributions
+``reuse``          one training for every reader of the same run (a notebook and a test)
 =================  ==================================================================================
 
 The names of ``agents.train`` before it was a package are found here on first use (loading no library before).
@@ -38,6 +39,8 @@ _HOMES = {
     "learning_rate_schedule": "agents.train.setup",
     "live_controller": "agents.train.setup",
     "main": "agents.train.run",
+    "train_once": "agents.train.reuse",
+    "training_inputs_digest": "agents.train.reuse",
     "make_training_env": "agents.train.setup",
     "plan_run_dir": "agents.train.run_folder",
     "print_schedule_change": "agents.train.run",
