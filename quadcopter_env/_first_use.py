@@ -1,8 +1,9 @@
 """First use: the compiled kernels are built once and cached; say so when that happens at run time.
 
 Numba compiles a kernel on its first call and caches the machine code next to the sources, so only the first
-use on a machine (or after the sources change) waits for it: about a minute for each env kind, longer on a
-busy machine. So that this wait is not taken for a hang, the package listens to Numba's compile events
+use on a machine (or after the sources change) waits for it: half a minute for the default task and action, then
+10-25 s for each other task x action (``python benchmarks/first_use.py`` measures them), longer on a busy
+machine. So that this wait is not taken for a hang, the package listens to Numba's compile events
 (``numba.core.event``, which fire only when a kernel is compiled, not when it is loaded from the cache) and
 prints one line to stderr when one of its kernels starts to compile after a quiet spell. ``make setup``
 compiles every kernel the README's commands reach ahead of time with ``python -m quadcopter_env.first_use``
