@@ -29,11 +29,14 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import load_average, machine  # beside this script
 
+import quadcopter_env  # noqa: F401 (registers the shipped tasks and actions)
+from quadcopter_env import registration
+
 ROOT = Path(__file__).resolve().parents[1]
 NOTICE_START = "compiling Quadcopter-v0 kernels"
-#: The shipped components; ctbr and pwm command the Crazyflie's X airframe, so they fly ``model="cf2x"``.
-TASKS = ("hover", "track", "land")
-ACTIONS = ("motor_speeds", "ctbr", "pwm")
+#: The shipped components, as registered; an action other than the default commands the Crazyflie's X airframe
+#: (ctbr, pwm), so it flies ``model="cf2x"``.
+TASKS, ACTIONS = tuple(registration.TASKS), tuple(registration.ACTUATORS)
 USE = """
 import sys, numpy as np, gymnasium as gym, quadcopter_env
 task, action, kind = sys.argv[1:4]

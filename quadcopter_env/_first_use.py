@@ -2,7 +2,7 @@
 
 Numba compiles a kernel on its first call and caches the machine code next to the sources, so only the first
 use on a machine (or after the sources change) waits for it: half a minute for the default task and action, then
-10-25 s for each other task x action (``python benchmarks/first_use.py`` measures them), longer on a busy
+8-15 s for each other task x action (``python benchmarks/first_use.py`` measures them), longer on a busy
 machine. So that this wait is not taken for a hang, the package listens to Numba's compile events
 (``numba.core.event``, which fire only when a kernel is compiled, not when it is loaded from the cache) and
 prints one line to stderr when one of its kernels starts to compile after a quiet spell. ``make setup``

@@ -283,7 +283,8 @@ def _plan(
                         loaded[source] = PPOController(source)
                     controller = loaded[source]
                 else:
-                    own = {k: v for k, v in run_env.items() if k not in controller_keywords() or k == "control_hz"}
+                    controller_only = set(controller_keywords()) - {"control_hz"}
+                    own = {k: v for k, v in run_env.items() if k not in controller_only}
                     kwargs = suite_env_kwargs(suite, own, who=name, adapts=True)
                     kwargs.update(overrides)
                     controller, _ = load_controller(source, kwargs)

@@ -23,6 +23,7 @@ from filelock import FileLock
 from agents.files import atomic_write_text, read_json_document
 from agents.train.run import train
 from agents.train.run_folder import TrainingSummary
+from quadcopter_env._kernel_cache import sources_digest
 
 INPUTS_NAME = "inputs.sha256"
 #: How a run may have ended to be reused: trained whole, or stopped where its criterion was met.
@@ -33,14 +34,12 @@ _ROOT = Path(__file__).resolve().parents[2]
 
 
 def training_inputs_digest(config: Mapping[str, Any], stop_at_criterion: bool) -> str:
-    """SHA-256 of what a training's result depends on: the config, the stop rule, every ``.py`` file of
-    ``quadcopter_env`` and ``agents`` (paths and bytes) and :data:`TRAINING_LIBRARIES`' versions."""
+    """SHA-256 of what a training's result depends on: the config, the stop rule, the sources of ``quadcopter_env``
+    and ``agents`` (:func:`quadcopter_env._kernel_cache.sources_digest`) and :data:`TRAINING_LIBRARIES`' versions."""
     digest = hashlib.sha256()
     digest.update(json.dumps({"config": config, "stop": stop_at_criterion}, sort_keys=True, default=repr).encode())
     for package in ("quadcopter_env", "agents"):
-        for path in sorted((_ROOT / package).rglob("*.py")):
-            digest.update(path.relative_to(_ROOT).as_posix().encode())
-            digest.update(path.read_bytes())
+        digest.update(sources_digest(_ROOT / package).encode())
     for name in TRAINING_LIBRARIES:
         digest.update(f"{name}=={importlib.metadata.version(name)}".encode())
     return digest.hexdigest()
